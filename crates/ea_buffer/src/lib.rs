@@ -1,0 +1,1 @@
+//! Experience-Assembling replay buffer (under construction).

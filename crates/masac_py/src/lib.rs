@@ -1,0 +1,29 @@
+//! `masac._native`: the Python bindings of masac's Rust core.
+//!
+//! One crate wraps the pure crates (`agile_eye_sim`, `ea_buffer`, `tracking_task`). Shapes are
+//! checked here, values in the core; every error goes through [`errors::enter_native`] or the
+//! `From<NativeError> for PyErr` conversion, which raise classes of `masac.errors`.
+
+mod errors;
+mod kinematics;
+mod task;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+mod _native {
+    #[pymodule_export]
+    use super::kinematics::{
+        cam_matrix, closure_residual, euler_to_r, fk, ik, jacobian, r_to_euler, singularity_index,
+    };
+    #[pymodule_export]
+    use super::task::{reward, rmse_per_joint};
+
+    use pyo3::prelude::*;
+
+    #[pymodule_init]
+    fn init(m: &Bound<'_, PyModule>) -> PyResult<()> {
+        m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+        Ok(())
+    }
+}
