@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Sets up everything masac needs, idempotently: a virtual environment in .venv with the Python
+# dependencies (torch is installed once and reused), and the Rust extension built in release
+# mode. The second run takes seconds: uv sees the satisfied requirements, cargo reuses target/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+log() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
+
+command -v cargo >/dev/null || { echo "cargo (Rust) is required: https://rustup.rs" >&2; exit 1; }
+PY=${PYTHON:-python3}
+if ! command -v uv >/dev/null 2>&1; then
+  log "installing uv"
+  "$PY" -m pip install --quiet --disable-pip-version-check uv
+fi
+if [ ! -x .venv/bin/python ]; then
+  log "creating .venv"
+  uv venv --quiet .venv --python "$("$PY" -c 'import sys; print(sys.executable)')"
+fi
+log "python dependencies"
+uv pip install --quiet --python .venv/bin/python -r pyproject.toml --all-extras
+log "building the Rust extension (release)"
+VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" maturin develop --release --uv --quiet 2>&1 \
+  | grep -v -E '^(📦|🔗|🐍|⚠️  Warning: .*PATH|✏️|📖|🛠)' || true
+.venv/bin/python -c "import masac; print('[setup] masac', masac.__version__, 'ready')"
