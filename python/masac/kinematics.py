@@ -32,6 +32,7 @@ __all__ = [
     "fk",
     "jacobian",
     "closure_residual",
+    "joint_axes",
     "singularity_index",
     "euler_zyx_to_R",
     "R_to_euler_zyx",
@@ -88,6 +89,12 @@ def jacobian(theta, R) -> np.ndarray:
 def closure_residual(theta, R) -> np.ndarray:
     """The loop-closure residuals ``w_i . v_i`` ``(..., 3)``: zero on a consistent pose."""
     return _native.closure_residual(as_f64("theta", theta), as_f64("R", R))
+
+
+def joint_axes(theta, R) -> np.ndarray:
+    """The joint axes in B ``(..., 3, 3, 3)``: ``[..., i, 0]`` is the motor axis ``u_i``,
+    ``[..., i, 1]`` the elbow axis ``w_i`` and ``[..., i, 2]`` the platform axis ``v_i`` of leg ``i``."""
+    return _native.joint_axes(as_f64("theta", theta), as_f64("R", R))
 
 
 def singularity_index(R) -> np.ndarray:

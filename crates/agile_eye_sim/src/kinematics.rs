@@ -398,6 +398,25 @@ pub fn closure_residual_batch(theta: &[f64], rs: &[f64]) -> SimResult<Vec<f64>> 
     Ok(out)
 }
 
+/// Batched joint axes: `theta` `(N, 3)`, `rs` `(N, 3, 3)`; returns `(N, 3, 3, 3)`, item
+/// `[n][i]` holding the rows `u_i, w_i, v_i` of leg `i` in B (for drawing and diagnostics).
+pub fn joint_axes_batch(theta: &[f64], rs: &[f64]) -> SimResult<Vec<f64>> {
+    let n = check_vec3s("theta", theta)?;
+    let m = check_rotations("R", rs)?;
+    check_same_count("R", m, n, "theta")?;
+    let mut out = Vec::with_capacity(27 * n);
+    for k in 0..n {
+        let w = elbow_axes(&vec3_at(theta, k));
+        let v = platform_axes(&mat_at(rs, k));
+        for i in 0..3 {
+            for axis in [motor_axis(i), w[i], v[i]] {
+                out.extend_from_slice(axis.as_slice());
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// Batched [`singularity_index`]: `rs` `(N, 3, 3)`; returns `(N,)`.
 pub fn singularity_index_batch(rs: &[f64]) -> SimResult<Vec<f64>> {
     let n = check_rotations("R", rs)?;

@@ -107,6 +107,18 @@ pub fn closure_residual<'py>(
     to_out(py, out, lead, &[3])
 }
 
+/// The joint axes (..., 3, 3, 3): item [..., i, :, :] holds the rows u_i, w_i, v_i of leg i.
+#[pyfunction]
+pub fn joint_axes<'py>(
+    py: Python<'py>,
+    theta: PyReadonlyArrayDyn<'py, f64>,
+    r: PyReadonlyArrayDyn<'py, f64>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let (lead, th, rr) = theta_and_r(&theta, &r)?;
+    let out = enter_native(py, || Ok(k::joint_axes_batch(th, rr)?))?;
+    to_out(py, out, lead, &[3, 3, 3])
+}
+
 /// The singularity index s2 (...,).
 #[pyfunction]
 pub fn singularity_index<'py>(

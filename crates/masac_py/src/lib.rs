@@ -14,7 +14,8 @@ use pyo3::prelude::*;
 mod _native {
     #[pymodule_export]
     use super::kinematics::{
-        cam_matrix, closure_residual, euler_to_r, fk, ik, jacobian, r_to_euler, singularity_index,
+        cam_matrix, closure_residual, euler_to_r, fk, ik, jacobian, joint_axes, r_to_euler,
+        singularity_index,
     };
     #[pymodule_export]
     use super::task::{reward, rmse_per_joint};
