@@ -19,7 +19,7 @@ Model (SPEC §1-§5):
   ``R_bed = Rz(yaw) Ry(pitch) Rx(roll)``). The bed is driven kinematically: every physics step its
   joint positions and rates are overwritten with the prescribed signal and its acceleration is
   imposed through a motor on a joint with a huge armature (``BED_ARMATURE``), so the robot's
-  reaction on the bed is ~1e-9 of the load. A mocap base is *not* used: MuJoCo gives mocap bodies
+  reaction moment (< 1 N m) changes it by < 1e-6 rad/s^2. A mocap base is *not* used: MuJoCo gives mocap bodies
   no velocity, so the robot would be teleported with the base and feel neither the bed's
   rotation rate nor its acceleration (no inertial loads), against SPEC §6.
 
@@ -725,7 +725,7 @@ def self_check() -> None:
             t_fall = sim.time
             break
     print(
-        f"[fall] zero torque from home: |theta| reaches position_limit {sim.position_limit} at t = {t_fall} s"
+        f"[fall] zero torque from home: |theta| reaches position_limit {sim.position_limit} at t = {t_fall:.3f} s"
     )
 
     # --- closure over a 20 s PD episode
