@@ -1,0 +1,76 @@
+"""Classic baselines: PID controllers on the motor angles.
+
+``VelocityPID`` is the paper's baseline: in velocity mode, each motor's speed command is
+``omega_i = Kp e_i + Ki int e_i dt`` (paper: Kp = 30, Ki = 5), ``e_i = theta_ref_i(t_k+1) -
+theta_i(t_k)``, the reference every controller is shown. ``TorquePID`` is the same idea in torque
+mode, with a derivative term on the speed error (its gains are ours, tuned on the training
+scenario). Both read the reference from the ``tracking`` observation and keep one integrator per
+env and motor; they follow the learners' ``predict`` interface, so the evaluation treats them alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from masac.errors import InvalidValueError
+
+
+class _PIDBase:
+    control_mode = "torque"
+
+    def __init__(self, env, kp: float, ki: float, kd: float = 0.0, integral_limit: float = 1.0):
+        self.kp, self.ki, self.kd = float(kp), float(ki), float(kd)
+        self.integral_limit = float(integral_limit)
+        self.name = f"{type(self).__name__}(kp={kp:g}, ki={ki:g}" + (f", kd={kd:g})" if kd else ")")
+        self.bind(env)
+
+    def bind(self, env) -> None:
+        """Attaches the controller to a (batch) env: its period, limits and episode counters."""
+        if env.observation != "tracking":
+            raise InvalidValueError("env: a PID needs the reference: use observation='tracking'")
+        if env.control_mode != self.control_mode:
+            raise InvalidValueError(f"env: {type(self).__name__} runs in {self.control_mode} mode, "
+                                    f"the env is in {env.control_mode} mode")
+        self.env = env
+        self.dt = env.sim.control_period
+        self.integral = np.zeros((env.num_envs, 3))
+        self._episode = env.episode_id.copy()
+
+    def _split(self, obs: np.ndarray):
+        """theta, thetadot, ref(t_k+1), ref(t_k+2) per motor, each (n, 3), from batch-env obs."""
+        n = obs.shape[0]
+        if self.env.num_agents == 3:
+            o = obs[:, :, :4]
+            return o[..., 0], o[..., 1], o[..., 2], o[..., 3]
+        o = obs[:, 0, :12].reshape(n, 4, 3)
+        return o[:, 0], o[:, 1], o[:, 2], o[:, 3]
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        theta, thetadot, ref1, ref2 = self._split(np.asarray(obs))
+        new = self.env.episode_id != self._episode          # a robot started a new episode
+        self.integral[new] = 0.0
+        self._episode = self.env.episode_id.copy()
+        e = ref1 - theta
+        self.integral = np.clip(self.integral + e * self.dt, -self.integral_limit, self.integral_limit)
+        ref_rate = (ref2 - ref1) / self.dt
+        u = self.kp * e + self.ki * self.integral + self.kd * (ref_rate - thetadot)
+        a = u / self.env.action_scale
+        return np.clip(a, -1.0, 1.0).reshape(obs.shape[0], self.env.num_agents, -1)
+
+
+class VelocityPID(_PIDBase):
+    """The paper's velocity-mode PI(D): motor speed commands (rad/s)."""
+
+    control_mode = "velocity"
+
+    def __init__(self, env, kp: float = 30.0, ki: float = 5.0, kd: float = 0.0, integral_limit: float = 1.0):
+        super().__init__(env, kp, ki, kd, integral_limit)
+
+
+class TorquePID(_PIDBase):
+    """A torque-mode PID on each motor angle (N*m), with derivative action on the speed error."""
+
+    control_mode = "torque"
+
+    def __init__(self, env, kp: float = 20.0, ki: float = 40.0, kd: float = 0.4, integral_limit: float = 0.05):
+        super().__init__(env, kp, ki, kd, integral_limit)

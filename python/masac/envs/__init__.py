@@ -1,0 +1,33 @@
+"""Environments of the Agile Eye tracking task.
+
+- :class:`AgileEyeParallelEnv`: PettingZoo ``ParallelEnv``, one agent per limb (``limb_0..2``);
+- :class:`AgileEyeEnv`: Gymnasium ``Env``, one agent for all three motors
+  (``gymnasium.make("masac/AgileEye-v0")``);
+- :class:`AgileEyeVectorEnv`: Gymnasium ``VectorEnv`` backed by one batched simulator call
+  (``gymnasium.make_vec("masac/AgileEye-v0", num_envs=16)``);
+- :class:`AgileEyeBatchEnv`: the batched multi-agent env the learners use (arrays with an agent
+  axis), on which the others are built;
+- :func:`render_frame`, :func:`save_episode`: pictures and GIF/MP4 episodes.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+
+from masac.envs.batch import AgileEyeBatchEnv
+from masac.envs.gym_env import AgileEyeEnv
+from masac.envs.parallel import AgileEyeParallelEnv
+from masac.envs.render import render_frame, save_episode
+from masac.envs.vector import AgileEyeVectorEnv
+
+__all__ = ["AgileEyeBatchEnv", "AgileEyeEnv", "AgileEyeParallelEnv", "AgileEyeVectorEnv",
+           "render_frame", "save_episode", "parallel_env"]
+
+if "masac/AgileEye-v0" not in gymnasium.registry:
+    gymnasium.register(id="masac/AgileEye-v0", entry_point="masac.envs.gym_env:AgileEyeEnv",
+                       vector_entry_point="masac.envs.vector:AgileEyeVectorEnv")
+
+
+def parallel_env(**kwargs) -> AgileEyeParallelEnv:
+    """PettingZoo-style constructor: ``masac.envs.parallel_env(render_mode=..., ...)``."""
+    return AgileEyeParallelEnv(**kwargs)

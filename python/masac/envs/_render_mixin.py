@@ -1,0 +1,48 @@
+"""Rendering shared by the environments: a frame of robot 0 of a batch env."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from masac import kinematics as kin
+from masac.envs.render import render_frame
+
+
+def frame_of(batch, env_index: int = 0) -> np.ndarray:
+    sim = batch.sim
+    roll, pitch, yaw = sim.bed_euler[env_index]
+    R_WB = kin.euler_zyx_to_R([yaw, pitch, roll]) @ kin.CAM.T
+    geom = sim.limits
+    return render_frame(sim.theta[env_index], sim.platform_R[env_index], R_WB,
+                        proximal_radius=geom["proximal_radius"], distal_radius=geom["distal_radius"],
+                        text=f"t = {sim.time[env_index]:.2f} s")
+
+
+class HumanWindow:
+    """Shows frames in a matplotlib window (no-op without a display backend)."""
+
+    def __init__(self):
+        self._fig = None
+        self._img = None
+
+    def show(self, frame: np.ndarray) -> None:
+        import matplotlib
+        import matplotlib.pyplot as plt
+
+        if matplotlib.get_backend().lower() in ("agg", "pdf", "svg", "ps", "cairo", "template"):
+            return
+        if self._fig is None:
+            self._fig, ax = plt.subplots()
+            ax.axis("off")
+            self._img = ax.imshow(frame)
+        else:
+            self._img.set_data(frame)
+        self._fig.canvas.draw_idle()
+        plt.pause(0.001)
+
+    def close(self) -> None:
+        if self._fig is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._fig)
+            self._fig = None

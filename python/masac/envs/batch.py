@@ -1,0 +1,302 @@
+"""The batched tracking task: many simulated Agile Eyes, one agent axis, no Python loop over envs.
+
+:class:`AgileEyeBatchEnv` is what the learners train on and what the PettingZoo, Gymnasium and
+vector environments are built from. One call of :meth:`step` advances every robot by one control
+period through one call of the Rust simulator, computes every agent's reward with the task's
+reward function (Rust), and resets finished robots in the same step (Gymnasium's ``SAME_STEP``
+autoreset: the observation returned for a finished robot is the first of its next episode, and
+the last one of the finished episode is in ``info["final_obs"]``).
+
+Observation of agent i at control step k (``observation="tracking"``, the default)::
+
+    (theta_i(t_k), thetadot_i(t_k), theta_ref_i(t_k+1), theta_ref_i(t_k+2), s_d(t_k))
+
+the agent's motor angle and speed, its reference for the instant it steers to and the one after
+(a short preview, so the reference's rate is visible), and the shared dynamic state ``s_d``: the
+bed's (roll, pitch, yaw) and their rates. ``observation="paper"`` drops the two reference values,
+as in the paper (whose agents are "not aware" of the reference). With ``agents="single"`` one
+agent commands all three motors and observes ``(theta, thetadot, ref(t_k+1), ref(t_k+2), s_d)``
+of all three legs (18 values; 12 in ``paper`` mode).
+
+Reward of agent i for step k: ``r_i = -scale * |theta_i(t_k+1) - theta_ref_i(t_k+1)|`` (``l1``,
+the paper's Eq. 13) against the reference it was shown, IK noise included.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from masac import task
+from masac._arrays import as_f64
+from masac.errors import InvalidValueError, NonFiniteError, ShapeError
+
+OBSERVATION_MODES = ("tracking", "paper")
+AGENT_GROUPINGS = ("per_limb", "single")
+#: reference instants in an observation, relative to the current control step
+PREVIEW = (1, 2)
+
+
+class AgileEyeBatchEnv:
+    """``num_envs`` Agile Eyes tracking references, with an agent axis.
+
+    Args:
+        num_envs: robots simulated side by side (one Rust call steps them all).
+        agents: ``"per_limb"`` (three agents, one per motor: MASAC) or ``"single"`` (one agent
+            commanding the three motors: SAC).
+        observation: ``"tracking"`` (default) or ``"paper"``; see the module docs.
+        control_mode: ``"torque"`` (actions scale ``torque_limit``) or ``"velocity"``
+            (actions scale ``velocity_limit``; the motor's servo tracks that speed).
+        bed: whether the disturbance bed moves.
+        reference: ``"random"`` (a random smooth trajectory per episode), or a user trajectory
+            of camera-frame Euler angles ``(T, 3)`` or rotation matrices ``(T, 3, 3)`` sampled at
+            the control period.
+        episode_steps: control steps per episode (default: the robot file's ``episode_steps``).
+        reward: ``"l1"`` (paper Eq. 13) or ``"l2"``; ``reward_scale`` multiplies it.
+        seed: seed of the whole batch (env ``i`` of episode ``e`` is seeded from it).
+        robot, physics_dt, control_period: passed to :class:`masac.sim.AgileEyeSim`.
+        autoreset: reset finished robots inside :meth:`step` (``SAME_STEP``); with ``False`` a
+            finished robot keeps its last state until :meth:`reset`.
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        agents: str = "per_limb",
+        observation: str = "tracking",
+        control_mode: str = "torque",
+        bed: bool = True,
+        reference: Any = "random",
+        episode_steps: int | None = None,
+        reward: str = "l1",
+        reward_scale: float = 1.0,
+        seed: int | None = None,
+        robot: str | None = None,
+        physics_dt: float | None = None,
+        control_period: float | None = None,
+        autoreset: bool = True,
+    ):
+        from masac.sim import AgileEyeSim
+
+        if agents not in AGENT_GROUPINGS:
+            raise InvalidValueError(f"agents: expected one of {AGENT_GROUPINGS}, got {agents!r}")
+        if observation not in OBSERVATION_MODES:
+            raise InvalidValueError(
+                f"observation: expected one of {OBSERVATION_MODES}, got {observation!r}")
+        self.agents = agents
+        self.observation = observation
+        self.reward_kind = reward
+        self.reward_scale = float(reward_scale)
+        task.reward(np.zeros((1, 1)), np.zeros((1, 1)), reward, self.reward_scale)  # validates
+        self._settings = dict(agents=agents, observation=observation, control_mode=control_mode,
+                              bed=bool(bed), episode_steps=episode_steps, reward=reward,
+                              reward_scale=self.reward_scale, robot=robot, physics_dt=physics_dt,
+                              control_period=control_period)
+        self.sim = AgileEyeSim(num_envs=num_envs, control_mode=control_mode, bed=bed,
+                               reference=reference, seed=seed, robot=robot,
+                               physics_dt=physics_dt, control_period=control_period)
+        self.num_envs = int(num_envs)
+        self.control_mode = control_mode
+        limits = self.sim.limits
+        self.action_scale = limits["torque_limit"] if control_mode == "torque" else limits["velocity_limit"]
+        self.episode_steps = int(episode_steps or self.sim.episode_steps)
+        if self.episode_steps < 1:
+            raise InvalidValueError(f"episode_steps: must be >= 1, got {episode_steps}")
+        self.num_agents = 3 if agents == "per_limb" else 1
+        self.legs_per_agent = 1 if agents == "per_limb" else 3
+        L = self.legs_per_agent
+        self.preview = PREVIEW if observation == "tracking" else ()
+        # per agent: o = (theta, thetadot) of its legs; ref = (theta_ref(t_k), previews...)
+        self.own_obs_dim = 2 * L
+        self.achieved_dim = L
+        self.ref_dim = L * (1 + len(self.preview))
+        self.dyn_dim = 6
+        self.agent_obs_dim = self.own_obs_dim + L * len(self.preview) + self.dyn_dim
+        self.agent_act_dim = L
+        self.autoreset = bool(autoreset)
+        self._seed = seed
+        self._episode_counter = 0
+        self.episode_id = np.zeros(self.num_envs, dtype=np.int64)
+        self.step_in_episode = np.zeros(self.num_envs, dtype=np.int64)
+        self._feature = self._feature_matrix()
+
+    # -----------------------------------------------------------------------------------------
+    # observation layout
+    # -----------------------------------------------------------------------------------------
+    def _parts(self) -> dict[str, np.ndarray]:
+        """The current state split as the buffer stores it (agent axis first after envs)."""
+        n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
+        theta, thetadot = self.sim.theta, self.sim.thetadot                    # (n, 3)
+        ref = self.sim.reference_window([0, *self.preview])                      # (n, P+1, 3)
+        o = np.concatenate([theta.reshape(n, A, L), thetadot.reshape(n, A, L)], axis=-1)
+        ref_a = ref.reshape(n, -1, A, L).transpose(0, 2, 1, 3).reshape(n, A, -1)
+        dyn = np.concatenate([self.sim.bed_euler, self.sim.bed_rates], axis=-1)  # (n, 6)
+        return {"obs": o, "achieved": theta.reshape(n, A, L).copy(), "ref": ref_a, "dyn": dyn}
+
+    def compose(self, parts: dict[str, np.ndarray], next: bool = False) -> np.ndarray:
+        """Agent observations ``(batch, agents, agent_obs_dim)`` from stored parts (the env's own
+        or a buffer sample's; ``next=True`` reads the ``next_*`` fields). The one place where an
+        observation is assembled, so the buffer's relabelled rows give the same observations."""
+        p = "next_" if next else ""
+        o, ref, dyn = parts[p + "obs"], parts[p + "ref"], parts[p + "dyn"]
+        B, A = o.shape[0], o.shape[1]
+        preview = ref[..., self.achieved_dim:]
+        d = np.broadcast_to(np.asarray(dyn).reshape(B, 1, -1), (B, A, self.dyn_dim))
+        return np.concatenate([o, preview, d], axis=-1).astype(np.float64, copy=False)
+
+    def _feature_matrix(self) -> np.ndarray:
+        """A fixed linear map of observations to network inputs of order one: speeds / 10, the
+        reference preview as tracking errors (ref - theta) x 10 and its step-to-step change x 100
+        (a rate in rad/s), the bed's angles x 5 and rates x 0.5."""
+        L, P = self.legs_per_agent, len(self.preview)
+        D = self.agent_obs_dim
+        M = np.zeros((D, D))
+        for j in range(L):
+            M[j, j] = 1.0                       # theta
+            M[L + j, L + j] = 0.1               # thetadot
+            for k in range(P):
+                row = 2 * L + k * L + j
+                if k == 0:                      # ref(t_k+1) - theta
+                    M[row, row] = 10.0
+                    M[row, j] = -10.0
+                else:                           # ref(t_k+1+k) - ref(t_k+k)
+                    M[row, row] = 100.0
+                    M[row, row - L] = -100.0
+        base = 2 * L + P * L
+        for j in range(3):
+            M[base + j, base + j] = 5.0
+            M[base + 3 + j, base + 3 + j] = 0.5
+        return M
+
+    def normalize(self, obs):
+        """Network inputs from observations (NumPy or torch, ``(..., agent_obs_dim)``)."""
+        try:
+            import torch
+
+            if isinstance(obs, torch.Tensor):
+                return obs @ torch.as_tensor(self._feature.T, dtype=obs.dtype)
+        except ImportError:  # pragma: no cover
+            pass
+        return np.asarray(obs) @ self._feature.T
+
+    # -----------------------------------------------------------------------------------------
+    # the episode loop
+    # -----------------------------------------------------------------------------------------
+    def _env_seeds(self, env_ids: np.ndarray) -> np.ndarray | None:
+        if self._seed is None:
+            return None
+        # Episode e of env i gets a seed drawn from (seed, i, e): reproducible, independent of
+        # how many envs run beside it.
+        return np.array([np.random.SeedSequence([self._seed, int(i), int(self._episode_counter_of[i])])
+                         .generate_state(1, np.uint64)[0] % (2**63) for i in env_ids], dtype=np.uint64)
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Resets every robot (a new episode each); returns observations ``(num_envs, agents,
+        agent_obs_dim)``."""
+        if seed is not None:
+            self._seed = int(seed)
+        self._episode_counter_of = np.zeros(self.num_envs, dtype=np.int64)
+        ids = np.arange(self.num_envs)
+        self.sim.reset(seed=self._env_seeds(ids), env_ids=None)
+        self.episode_id = np.arange(self._episode_counter, self._episode_counter + self.num_envs)
+        self._episode_counter += self.num_envs
+        self.step_in_episode[:] = 0
+        self._current = self._parts()
+        return self.compose(self._current)
+
+    def _commands(self, actions) -> np.ndarray:
+        a = as_f64("actions", actions)
+        expected = (self.num_envs, self.num_agents, self.agent_act_dim)
+        if a.shape != expected:
+            raise ShapeError(f"actions: expected shape {expected}, got {a.shape}")
+        if not np.isfinite(a).all():
+            bad = np.argwhere(~np.isfinite(a))[0]
+            raise NonFiniteError(f"actions: non-finite value for env {bad[0]}, agent {bad[1]}")
+        return np.clip(a, -1.0, 1.0).reshape(self.num_envs, 3) * self.action_scale
+
+    def step(self, actions):
+        """Advances every robot one control period.
+
+        Returns ``(obs, rewards, terminated, truncated, info)`` with ``rewards`` of shape
+        ``(num_envs, agents)``, ``terminated`` (always False: the task has no terminal state)
+        and ``truncated`` of shape ``(num_envs,)``. ``info`` holds arrays: ``reason`` (0 none,
+        1 time limit, 2 position limit, 3 numerical failure), ``theta_ref_clean``, the
+        ``parts``/``next_parts`` of the transition for a replay buffer, and for finished robots
+        ``final_obs``, the last observation of their episode.
+        """
+        commands = self._commands(actions)
+        shown = self._current["ref"]                       # the references shown at t_k
+        self.sim.step(commands)
+        nxt = self._parts()
+        n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
+        target = shown[..., L:2 * L] if self.preview else nxt["ref"][..., :L]
+        rewards = task.reward(nxt["achieved"].reshape(n, A, L, 1).reshape(n * A * L, 1),
+                              target.reshape(n * A * L, 1), self.reward_kind,
+                              self.reward_scale).reshape(n, A, L).sum(-1)
+        self.step_in_episode += 1
+        reason = np.zeros(n, dtype=np.int8)
+        reason[self.step_in_episode >= self.episode_steps] = 1
+        reason[self.sim.beyond_position_limit] = 2
+        reason[self.sim.failed] = 3
+        truncated = reason > 0
+        terminated = np.zeros(n, dtype=bool)
+        info: dict[str, Any] = {
+            "reason": reason,
+            "theta_ref_clean": self.sim.theta_ref_clean.copy(),
+            "episode_id": self.episode_id.copy(),
+            "step": self.step_in_episode.copy() - 1,
+            "parts": self._current,
+            "next_parts": nxt,
+        }
+        obs = self.compose(nxt)
+        if truncated.any() and self.autoreset:
+            done = np.flatnonzero(truncated)
+            info["final_obs"] = obs[done].copy()
+            info["done_ids"] = done
+            self._episode_counter_of[done] += 1
+            self.sim.reset(seed=self._env_seeds(done), env_ids=done)
+            self.episode_id[done] = np.arange(self._episode_counter, self._episode_counter + len(done))
+            self._episode_counter += len(done)
+            self.step_in_episode[done] = 0
+            # info["next_parts"] keeps the finished transitions; the new state starts new episodes
+            self._current = self._parts()
+            obs = self.compose(self._current)
+        elif truncated.any():
+            info["final_obs"] = obs[truncated].copy()
+            info["done_ids"] = np.flatnonzero(truncated)
+            self._current = nxt
+        else:
+            self._current = nxt
+        return obs, rewards, terminated, truncated, info
+
+    # -----------------------------------------------------------------------------------------
+    # replay buffer plumbing
+    # -----------------------------------------------------------------------------------------
+    def make_buffer(self, capacity: int, ea=None, seed: int | None = None):
+        """An :class:`masac.buffer.EABuffer` shaped for this env's agents, with the env's reward."""
+        from masac.buffer import EABuffer
+
+        return EABuffer(capacity, num_agents=self.num_agents, obs_dim=self.own_obs_dim,
+                        ref_dim=self.ref_dim, achieved_dim=self.achieved_dim,
+                        dyn_dim=self.dyn_dim, act_dim=self.agent_act_dim, ea=ea,
+                        reward=self.reward_kind, reward_scale=self.reward_scale, seed=seed)
+
+    def store(self, buffer, actions, rewards, terminated, truncated, info) -> None:
+        """Adds the transitions of the last :meth:`step` to ``buffer`` (one batched call)."""
+        p, q = info["parts"], info["next_parts"]
+        buffer.add(obs=p["obs"], achieved=p["achieved"], ref=p["ref"], dyn=p["dyn"],
+                   act=np.asarray(actions, dtype=np.float64).clip(-1, 1), rew=rewards,
+                   next_obs=q["obs"], next_achieved=q["achieved"], next_ref=q["ref"],
+                   next_dyn=q["dyn"], terminated=terminated, truncated=truncated,
+                   episode_id=info["episode_id"], step=info["step"])
+
+    # -----------------------------------------------------------------------------------------
+    def spec_dict(self) -> dict[str, Any]:
+        """The settings that rebuild this env (for saved models)."""
+        return dict(self._settings)
+
+    @classmethod
+    def from_spec_dict(cls, d: dict[str, Any], num_envs: int = 1, seed: int | None = None):
+        return cls(num_envs=num_envs, seed=seed, **d)

@@ -1,0 +1,140 @@
+"""``AgileEyeParallelEnv``: the Agile Eye as a PettingZoo ``ParallelEnv``, one agent per limb."""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from masac import kinematics as kin
+from masac._arrays import as_f64
+from masac.envs._render_mixin import HumanWindow, frame_of
+from masac.envs.batch import AgileEyeBatchEnv
+from masac.envs.spaces import action_box, observation_box
+from masac.errors import InvalidValueError, NonFiniteError, ShapeError
+
+REASONS = {0: "", 1: "time_limit", 2: "position_limit", 3: "numerical_failure"}
+
+
+class AgileEyeParallelEnv(ParallelEnv):
+    """Three agents ``limb_0..limb_2``; agent i commands motor i with an action in ``[-1, 1]``.
+
+    Every keyword of :class:`~masac.envs.AgileEyeBatchEnv` is accepted (``observation``,
+    ``control_mode``, ``bed``, ``reference``, ``episode_steps``, ``reward``, ``reward_scale``,
+    ``seed``, ``robot``, ``physics_dt``, ``control_period``). ``state()`` is the joint state for
+    centralised critics (the single-agent observation of all three limbs).
+
+    Infos of every agent: ``theta_ref_clean`` (its noise-free reference at the current instant),
+    ``camera_euler`` and ``camera_euler_ref`` (the platform's camera-frame (yaw, pitch, roll) and
+    their clean reference) and, at the end, ``truncation_reason``.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "name": "agile_eye_v0",
+                "is_parallelizable": True, "render_fps": 25}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise InvalidValueError(f"render_mode: expected one of {self.metadata['render_modes']}, "
+                                    f"got {render_mode!r}")
+        self.render_mode = render_mode
+        self._batch = AgileEyeBatchEnv(1, agents="per_limb", autoreset=False, **kwargs)
+        self.possible_agents = [f"limb_{i}" for i in range(3)]
+        self.agents: list[str] = []
+        b = self._batch
+        self._obs_space = observation_box(1, len(b.preview))
+        self.state_space = observation_box(3, len(b.preview))
+        self._act_space = action_box(1)
+        self._window = HumanWindow() if render_mode == "human" else None
+        self._needs_reset = True
+
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent: str):
+        return self._obs_space
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent: str):
+        return self._act_space
+
+    # -------------------------------------------------------------------------------------------
+    def _infos(self, reason: int = 0) -> dict[str, dict[str, Any]]:
+        sim = self._batch.sim
+        ref_clean = sim.theta_ref_clean[0]
+        cam = kin.R_to_camera_euler(sim.platform_R[0])
+        cam_ref = kin.R_to_camera_euler(kin.fk(ref_clean))
+        out = {}
+        for i, a in enumerate(self.possible_agents):
+            out[a] = {"theta_ref_clean": float(ref_clean[i]), "camera_euler": cam.copy(),
+                      "camera_euler_ref": cam_ref.copy()}
+            if reason:
+                out[a]["truncation_reason"] = REASONS[reason]
+        return out
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is None and self._batch._seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        obs = self._batch.reset(seed=seed)[0]
+        self.agents = list(self.possible_agents)
+        self._needs_reset = False
+        if self.render_mode == "human":
+            self.render()
+        return {a: obs[i].copy() for i, a in enumerate(self.agents)}, self._infos()
+
+    def _action_array(self, actions: dict) -> np.ndarray:
+        if not isinstance(actions, dict):
+            raise InvalidValueError(f"actions: expected a dict keyed by agent, got {type(actions).__name__}")
+        missing = [a for a in self.agents if a not in actions]
+        unknown = [a for a in actions if a not in self.possible_agents]
+        if missing or unknown:
+            raise InvalidValueError(f"actions: missing agents {missing}, unknown agents {unknown}")
+        out = np.zeros((1, 3, 1))
+        for i, a in enumerate(self.possible_agents):
+            x = as_f64(f"actions[{a!r}]", actions[a])
+            if x.size != 1 or x.ndim > 1:
+                raise ShapeError(f"actions[{a!r}]: expected shape (1,), got {x.shape}")
+            if not np.isfinite(x).all():
+                raise NonFiniteError(f"actions[{a!r}]: non-finite value {x.ravel()[0]}")
+            out[0, i, 0] = x.ravel()[0]
+        return out
+
+    def step(self, actions: dict):
+        if self._needs_reset:
+            raise InvalidValueError("step: the episode is over (or never started); call reset()")
+        obs, rew, term, trunc, info = self._batch.step(self._action_array(actions))
+        reason = int(info["reason"][0])
+        if trunc[0]:
+            obs = info["final_obs"]
+        agents = self.agents
+        observations = {a: obs[0, i].copy() for i, a in enumerate(agents)}
+        rewards = {a: float(rew[0, i]) for i, a in enumerate(agents)}
+        terminations = {a: bool(term[0]) for a in agents}
+        truncations = {a: bool(trunc[0]) for a in agents}
+        infos = self._infos(reason)
+        if trunc[0] or term[0]:
+            self.agents = []
+            self._needs_reset = True
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        b = self._batch
+        p = b._current
+        o = p["obs"][0]                      # (3, 2): theta_i, thetadot_i
+        preview = p["ref"][0][:, 1:]         # (3, P)
+        parts = [o[:, 0], o[:, 1]] + [preview[:, k] for k in range(preview.shape[1])] + [p["dyn"][0]]
+        return np.concatenate(parts).astype(np.float64)
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        frame = frame_of(self._batch)
+        if self.render_mode == "rgb_array":
+            return frame
+        self._window.show(frame)
+        return None
+
+    def close(self):
+        if self._window is not None:
+            self._window.close()

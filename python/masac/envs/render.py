@@ -1,0 +1,110 @@
+"""Drawing the Agile Eye: an RGB frame of the linkage, and episodes written to GIF or MP4.
+
+The picture is an orthographic view of the robot in the world frame W (z up): the base (grey),
+each leg's proximal and distal links as arcs on their spheres (one colour per leg), the
+platform (the triangle of its three joint points) and the pointing axis (black). The joint axes
+come from :func:`masac.kinematics.joint_axes`, so the drawing is the kinematics, not a copy of it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from masac import kinematics as kin
+
+LEG_COLOURS = [(214, 69, 65), (46, 134, 193), (39, 174, 96)]
+
+
+def _arc(a: np.ndarray, b: np.ndarray, radius: float, n: int = 16) -> np.ndarray:
+    """Points on the great-circle arc of the sphere of ``radius`` from direction a to b."""
+    ang = np.arccos(np.clip(a @ b, -1.0, 1.0))
+    if ang < 1e-9:
+        return np.stack([a * radius] * 2)
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    pts = (np.sin((1 - s) * ang) * a + np.sin(s * ang) * b) / np.sin(ang)
+    return pts * radius
+
+
+def _view(azimuth: float, elevation: float) -> np.ndarray:
+    """Rows: screen-right and screen-up axes of an orthographic camera, in W."""
+    az, el = np.radians(azimuth), np.radians(elevation)
+    right = np.array([-np.sin(az), np.cos(az), 0.0])
+    forward = -np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    up = np.cross(right, forward)
+    return np.stack([right, up])
+
+
+def render_frame(
+    theta: Sequence[float],
+    R: np.ndarray,
+    R_WB: np.ndarray | None = None,
+    *,
+    proximal_radius: float = 0.100,
+    distal_radius: float = 0.085,
+    size: tuple[int, int] = (360, 360),
+    azimuth: float = 35.0,
+    elevation: float = 20.0,
+    text: str | None = None,
+) -> np.ndarray:
+    """An ``(H, W, 3)`` uint8 picture of the robot at motor angles ``theta`` and platform
+    orientation ``R`` (in B), its base at ``R_WB`` (default ``CAM^T``: the bed at rest)."""
+    R_WB = kin.CAM.T if R_WB is None else np.asarray(R_WB, dtype=float)
+    axes = kin.joint_axes(np.asarray(theta, float), np.asarray(R, float))  # (3 legs, u/w/v, 3)
+    W, H = size
+    img = Image.new("RGB", (W, H), (250, 250, 250))
+    draw = ImageDraw.Draw(img)
+    P = _view(azimuth, elevation)
+    scale = 0.38 * min(W, H) / proximal_radius
+    centre = np.array([W / 2, H * 0.58])
+
+    def px(points_b: np.ndarray) -> list[tuple[float, float]]:
+        pts = (points_b @ R_WB.T) @ P.T
+        return [(centre[0] + scale * x, centre[1] - scale * y) for x, y in np.atleast_2d(pts)]
+
+    # Base: a plate below O, through the three motor points.
+    motors = np.stack([axes[i, 0] * proximal_radius for i in range(3)])
+    draw.polygon(px(motors), fill=(215, 215, 215), outline=(150, 150, 150))
+    for i in range(3):
+        u, w, v = axes[i]
+        colour = LEG_COLOURS[i]
+        draw.line(px(_arc(u, w, proximal_radius)), fill=colour, width=5)
+        draw.line(px(_arc(w, v, distal_radius)), fill=tuple(int(c * 0.7) for c in colour), width=4)
+        for p, r in [(u * proximal_radius, 6), (w * proximal_radius, 4)]:
+            (x, y), = px(p)
+            draw.ellipse([x - r, y - r, x + r, y + r], fill=(60, 60, 60))
+    plat = np.stack([axes[i, 2] * distal_radius for i in range(3)])
+    draw.polygon(px(plat), fill=(245, 200, 80), outline=(120, 90, 20))
+    d = np.asarray(R, float) @ kin.CAM[:, 2]
+    draw.line(px(np.stack([np.zeros(3), d * 1.6 * proximal_radius])), fill=(20, 20, 20), width=3)
+    if text:
+        draw.text((8, 8), text, fill=(30, 30, 30))
+    return np.asarray(img, dtype=np.uint8).copy()
+
+
+def save_episode(frames: Iterable[np.ndarray], path: str | Path, fps: int = 25) -> Path:
+    """Writes frames to a GIF (always available) or an MP4 (needs ``imageio-ffmpeg``),
+    atomically: the file appears complete or not at all."""
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    frames = [np.asarray(f, dtype=np.uint8) for f in frames]
+    if not frames:
+        raise ValueError("frames: no frame to write")
+    suffix = path.suffix.lower()
+    tmp = path.with_name(path.stem + ".partial" + path.suffix)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".gif":
+        imageio.mimsave(tmp, frames, duration=1000 / fps, loop=0)
+    elif suffix == ".mp4":
+        try:
+            imageio.mimsave(tmp, frames, fps=fps)
+        except Exception as exc:  # no ffmpeg plugin
+            raise RuntimeError(f"path: writing MP4 needs imageio-ffmpeg ({exc}); use a .gif path") from None
+    else:
+        raise ValueError(f"path: expected a .gif or .mp4 file, got {path.name!r}")
+    tmp.replace(path)
+    return path

@@ -1,0 +1,24 @@
+"""Observation and action spaces of the Agile Eye environments (shared by every env class)."""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+#: bounds of the observation components (rad, rad/s); the simulator marks an env failed long
+#: before a speed could reach them.
+ANGLE_BOUND = np.pi
+SPEED_BOUND = 1.0e3
+
+
+def observation_box(legs: int, preview: int, dtype=np.float64) -> spaces.Box:
+    """``(theta x legs, thetadot x legs, preview refs x legs, bed angles x 3, bed rates x 3)``."""
+    high = np.concatenate([
+        np.full(legs, ANGLE_BOUND), np.full(legs, SPEED_BOUND), np.full(legs * preview, ANGLE_BOUND),
+        np.full(3, ANGLE_BOUND), np.full(3, SPEED_BOUND)])
+    return spaces.Box(-high, high, dtype=dtype)
+
+
+def action_box(dim: int) -> spaces.Box:
+    """Normalised commands in ``[-1, 1]``: ``tau = a * torque_limit`` or ``omega = a * velocity_limit``."""
+    return spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)

@@ -1,0 +1,61 @@
+"""``AgileEyeVectorEnv``: a Gymnasium ``VectorEnv`` of single-agent Agile Eyes, one Rust call per
+step for all of them (no Python loop over envs).
+
+Autoreset mode: ``SAME_STEP`` (``metadata["autoreset_mode"]``). When a robot's episode ends, the
+observation returned for it is the first of its next episode; the last observation of the ended
+episode is in ``infos["final_obs"]`` (with the mask ``infos["_final_obs"]``), which is what an
+off-policy learner stores as the next observation.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from masac.envs._render_mixin import frame_of
+from masac.envs.batch import AgileEyeBatchEnv
+from masac.envs.spaces import action_box, observation_box
+
+
+class AgileEyeVectorEnv(VectorEnv):
+    """``num_envs`` single-agent Agile Eyes; keywords as :class:`~masac.envs.AgileEyeBatchEnv`."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25,
+                "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any):
+        kwargs.pop("seed", None)
+        self._batch = AgileEyeBatchEnv(num_envs, agents="single", autoreset=True, **kwargs)
+        self.num_envs = int(num_envs)
+        self.render_mode = render_mode
+        self.single_observation_space = observation_box(3, len(self._batch.preview))
+        self.single_action_space = action_box(3)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._np_random_seed = seed
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        obs = self._batch.reset(seed=seed)[:, 0]
+        return obs.copy(), {}
+
+    def step(self, actions):
+        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 1, 3) \
+            if np.shape(actions) == (self.num_envs, 3) else actions
+        obs, rew, term, trunc, binfo = self._batch.step(a)
+        infos: dict[str, Any] = {"reason": binfo["reason"], "_reason": np.ones(self.num_envs, bool)}
+        if "final_obs" in binfo:
+            final = np.zeros((self.num_envs, self._batch.agent_obs_dim))
+            final[binfo["done_ids"]] = binfo["final_obs"][:, 0]
+            mask = np.zeros(self.num_envs, bool)
+            mask[binfo["done_ids"]] = True
+            infos["final_obs"] = final
+            infos["_final_obs"] = mask
+        return obs[:, 0].copy(), rew[:, 0].copy(), term.copy(), trunc.copy(), infos
+
+    def render(self):
+        return frame_of(self._batch, 0) if self.render_mode == "rgb_array" else None

@@ -1,0 +1,97 @@
+"""Plots in the manner of the paper's figures, written atomically as PNG.
+
+- :func:`plot_training`: training reward against environment steps for several learners (Fig. 3);
+- :func:`plot_tracking`: the platform's camera-frame Euler angles against their reference, one
+  panel per angle (Figs. 4-6), and the motor angles against theirs;
+- :func:`plot_rmse`: the per-motor RMSE of several controllers as grouped bars (Table I).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".partial.png")
+    fig.savefig(tmp, dpi=110)
+    tmp.replace(path)
+    _plt().close(fig)
+    return path
+
+
+def plot_training(curves: dict[str, list[dict]], path: str | Path, per_step: bool = True) -> Path:
+    """``curves[name]`` is a learner's ``logs`` (``timesteps``, ``episode_return``)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, logs in curves.items():
+        t = np.array([e["timesteps"] for e in logs])
+        r = np.array([e["episode_return"] for e in logs])
+        ok = np.isfinite(r)
+        ax.plot(t[ok], r[ok], marker="o", ms=3, label=name)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("mean episode reward (sum over agents)")
+    ax.set_title("Training reward")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_tracking(result, path: str | Path) -> Path:
+    """Camera-frame Euler angles and motor angles of episode 0 of an evaluation, with references."""
+    plt = _plt()
+    fig, axes = plt.subplots(3, 2, figsize=(11, 7), sharex=True)
+    names = ["yaw", "pitch", "roll"]
+    for i in range(3):
+        ax = axes[i, 0]
+        ax.plot(result.t, result.euler_ref[:, i], "k--", lw=1.2, label="reference")
+        ax.plot(result.t, result.euler[:, i], lw=1.0, label=result.name)
+        ax.set_ylabel(f"{names[i]} (rad)")
+        ax.grid(alpha=0.3)
+        ax = axes[i, 1]
+        ax.plot(result.t, result.theta_ref[:, i], "k--", lw=1.2, label="reference")
+        ax.plot(result.t, result.theta[:, i], lw=1.0, label=result.name)
+        ax.set_ylabel(f"theta{i + 1} (rad)")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_title("platform, camera-frame Euler angles")
+    axes[0, 1].set_title("motor angles")
+    axes[0, 0].legend(fontsize=8, loc="upper right")
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    m = result.rmse_mean
+    fig.suptitle(f"{result.name}: RMSE {m[0]:.4f} / {m[1]:.4f} / {m[2]:.4f}, sum {result.rmse_sum:.4f} rad")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_rmse(results, path: str | Path, paper: dict[str, list[float]] | None = None) -> Path:
+    """Grouped bars of per-motor RMSE; ``paper`` adds the paper's Table I rows for reference."""
+    plt = _plt()
+    rows = [(r.name, r.rmse_mean) for r in results]
+    if paper:
+        rows += [(f"paper: {k}", np.asarray(v)) for k, v in paper.items()]
+    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(rows)), 4))
+    x = np.arange(len(rows))
+    w = 0.25
+    for i in range(3):
+        ax.bar(x + (i - 1) * w, [r[1][i] for r in rows], w, label=f"motor {i + 1}")
+    ax.set_xticks(x, [r[0] for r in rows], rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel("RMSE (rad)")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend()
+    fig.tight_layout()
+    return _save(fig, path)
