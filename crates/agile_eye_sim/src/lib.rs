@@ -11,5 +11,8 @@
 
 pub mod error;
 pub mod kinematics;
+pub mod mechanism;
+pub mod robot;
+pub mod signal;
 
 pub use error::{SimError, SimResult};

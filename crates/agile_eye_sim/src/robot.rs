@@ -1,0 +1,424 @@
+//! The robot description (`robot.toml`, SPEC §1-§7) and the inertias derived from it (SPEC §4).
+//!
+//! The file is parsed with `serde` and `deny_unknown_fields`: a missing key, an unknown key or a
+//! value of the wrong type is a [`SimError::Config`] naming the key as `section.key`. Values are
+//! then range-checked ([`Robot::validate`]), again naming the key.
+//!
+//! The crate embeds the package's copy of the file (`python/masac/robot.toml`) as the default
+//! robot ([`Robot::default_robot`]), so Rust and Python read the same numbers.
+
+use crate::error::{SimError, SimResult};
+use crate::kinematics::{elbow_axis_home, motor_axis, platform_axis_home};
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// The text of the project's robot file, embedded at build time.
+pub const DEFAULT_ROBOT_TOML: &str = include_str!("../../../python/masac/robot.toml");
+
+/// `[geometry]`: the arc radii of the links.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geometry {
+    pub proximal_radius: f64,
+    pub distal_radius: f64,
+}
+
+/// `[inertia]`: masses and the platform disc.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Inertia {
+    pub proximal_mass: f64,
+    pub distal_mass: f64,
+    pub platform_mass: f64,
+    pub platform_com_offset: f64,
+    pub platform_disc_radius: f64,
+    pub platform_disc_thickness: f64,
+}
+
+/// `[actuators]`: the motors (SPEC §5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Actuators {
+    pub rotor_inertia: f64,
+    pub motor_damping: f64,
+    pub passive_damping: f64,
+    pub torque_limit: f64,
+    pub velocity_limit: f64,
+    pub velocity_servo_gain: f64,
+    pub position_limit: f64,
+}
+
+/// `[simulation]`: time steps and gravity.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Simulation {
+    pub physics_dt: f64,
+    pub control_period: f64,
+    pub gravity: f64,
+    pub episode_steps: usize,
+}
+
+/// `[bed]`: the disturbance bed (SPEC §6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bed {
+    pub pivot_depth: f64,
+    pub amplitude_roll: f64,
+    pub amplitude_pitch: f64,
+    pub amplitude_yaw: f64,
+    pub frequency_band: [f64; 2],
+}
+
+/// `[reference]`: the reference trajectories (SPEC §7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Reference {
+    pub amplitude_yaw: f64,
+    pub amplitude_pitch: f64,
+    pub amplitude_roll: f64,
+    pub frequency_band: [f64; 2],
+    pub ik_noise_std: f64,
+}
+
+/// The whole robot file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Robot {
+    pub name: String,
+    pub geometry: Geometry,
+    pub inertia: Inertia,
+    pub actuators: Actuators,
+    pub simulation: Simulation,
+    pub bed: Bed,
+    pub reference: Reference,
+}
+
+/// Mass properties of one body at home, in B (origin O).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyInertia {
+    pub mass: f64,
+    /// Centre of mass (m, in B).
+    pub com: Vector3<f64>,
+    /// Inertia tensor about the centre of mass, axes of B.
+    pub i_com: Matrix3<f64>,
+    /// Inertia tensor about O, axes of B.
+    pub i_o: Matrix3<f64>,
+}
+
+/// The eight bodies' mass properties at home (the base has none: it is driven).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyInertias {
+    pub proximal: [BodyInertia; 3],
+    pub distal: [BodyInertia; 3],
+    pub platform: BodyInertia,
+}
+
+/// A thin uniform quarter-circle rod of mass `m`, radius `r`, from unit axis `a` to unit axis
+/// `b` (orthogonal), on the sphere about O (SPEC §4).
+pub fn quarter_arc(m: f64, r: f64, a: &Vector3<f64>, b: &Vector3<f64>) -> BodyInertia {
+    let com = r * (2.0 / PI) * (a + b);
+    let i_o = m
+        * r
+        * r
+        * (Matrix3::identity()
+            - a * a.transpose() * 0.5
+            - b * b.transpose() * 0.5
+            - (a * b.transpose() + b * a.transpose()) / PI);
+    let i_com = i_o - m * (com.norm_squared() * Matrix3::identity() - com * com.transpose());
+    BodyInertia {
+        mass: m,
+        com,
+        i_com,
+        i_o,
+    }
+}
+
+/// The pointing axis at home, `d0 = z_C = -(1, 1, 1)/sqrt(3)`.
+pub fn pointing_axis_home() -> Vector3<f64> {
+    -Vector3::new(1.0, 1.0, 1.0) / 3f64.sqrt()
+}
+
+fn parse_error_key(text: &str, err: &toml::de::Error) -> (String, String) {
+    let msg = err.message().to_string();
+    // serde names the field between backticks: "missing field `x`", "unknown field `x`, ...".
+    let field = msg
+        .split('`')
+        .nth(1)
+        .map(|s| s.to_string())
+        .unwrap_or_default();
+    // The section is the last `[table]` header before the error's position.
+    let section = err.span().and_then(|span| {
+        // A missing key's span is its whole table, an unknown key's span the key itself: in
+        // both cases the table is the last header that starts before the span ends.
+        text[..span.end.min(text.len())]
+            .lines()
+            .rev()
+            .find_map(|l| {
+                let t = l.trim();
+                (t.starts_with('[') && !t.starts_with("[["))
+                    .then(|| t.trim_matches(|c| c == '[' || c == ']').trim().to_string())
+            })
+    });
+    let key = match (section, field.is_empty()) {
+        (Some(_), false) if msg.starts_with("missing field") && text_is_table(text, &field) => {
+            field.clone()
+        }
+        (Some(s), false) => format!("{s}.{field}"),
+        (None, false) => field.clone(),
+        (Some(s), true) => s,
+        (None, true) => String::new(),
+    };
+    (key, msg.trim().to_string())
+}
+
+/// Whether `name` is one of the top-level tables (a missing table is reported by its own name).
+fn text_is_table(_text: &str, name: &str) -> bool {
+    matches!(
+        name,
+        "name" | "geometry" | "inertia" | "actuators" | "simulation" | "bed" | "reference"
+    )
+}
+
+impl Robot {
+    /// Parses and validates a robot file's text.
+    pub fn from_toml_str(text: &str) -> SimResult<Self> {
+        let robot: Robot = toml::from_str(text).map_err(|e| {
+            let (key, msg) = parse_error_key(text, &e);
+            SimError::Config { key, msg }
+        })?;
+        robot.validate()?;
+        Ok(robot)
+    }
+
+    /// Reads, parses and validates a robot file.
+    pub fn from_file(path: impl AsRef<std::path::Path>) -> SimResult<Self> {
+        let p = path.as_ref();
+        let text = std::fs::read_to_string(p).map_err(|e| SimError::Io {
+            path: p.display().to_string(),
+            msg: e.to_string(),
+        })?;
+        Self::from_toml_str(&text)
+    }
+
+    /// The project's robot (the embedded `robot.toml`).
+    pub fn default_robot() -> Self {
+        Self::from_toml_str(DEFAULT_ROBOT_TOML).expect("the embedded robot.toml is valid")
+    }
+
+    /// Range checks, each naming its key.
+    pub fn validate(&self) -> SimResult<()> {
+        let positive = [
+            ("geometry.proximal_radius", self.geometry.proximal_radius),
+            ("geometry.distal_radius", self.geometry.distal_radius),
+            ("inertia.proximal_mass", self.inertia.proximal_mass),
+            ("inertia.distal_mass", self.inertia.distal_mass),
+            ("inertia.platform_mass", self.inertia.platform_mass),
+            (
+                "inertia.platform_disc_radius",
+                self.inertia.platform_disc_radius,
+            ),
+            (
+                "inertia.platform_disc_thickness",
+                self.inertia.platform_disc_thickness,
+            ),
+            ("actuators.torque_limit", self.actuators.torque_limit),
+            ("actuators.velocity_limit", self.actuators.velocity_limit),
+            (
+                "actuators.velocity_servo_gain",
+                self.actuators.velocity_servo_gain,
+            ),
+            ("actuators.position_limit", self.actuators.position_limit),
+            ("simulation.physics_dt", self.simulation.physics_dt),
+            ("simulation.control_period", self.simulation.control_period),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(SimError::Config {
+                    key: key.into(),
+                    msg: format!("must be finite and > 0, got {v}"),
+                });
+            }
+        }
+        let non_negative = [
+            (
+                "inertia.platform_com_offset",
+                self.inertia.platform_com_offset,
+            ),
+            ("actuators.rotor_inertia", self.actuators.rotor_inertia),
+            ("actuators.motor_damping", self.actuators.motor_damping),
+            ("actuators.passive_damping", self.actuators.passive_damping),
+            ("simulation.gravity", self.simulation.gravity),
+            ("bed.pivot_depth", self.bed.pivot_depth),
+            ("bed.amplitude_roll", self.bed.amplitude_roll),
+            ("bed.amplitude_pitch", self.bed.amplitude_pitch),
+            ("bed.amplitude_yaw", self.bed.amplitude_yaw),
+            ("reference.amplitude_yaw", self.reference.amplitude_yaw),
+            ("reference.amplitude_pitch", self.reference.amplitude_pitch),
+            ("reference.amplitude_roll", self.reference.amplitude_roll),
+            ("reference.ik_noise_std", self.reference.ik_noise_std),
+        ];
+        for (key, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(SimError::Config {
+                    key: key.into(),
+                    msg: format!("must be finite and >= 0, got {v}"),
+                });
+            }
+        }
+        for (key, band) in [
+            ("bed.frequency_band", self.bed.frequency_band),
+            ("reference.frequency_band", self.reference.frequency_band),
+        ] {
+            if !(band[0].is_finite() && band[1].is_finite() && 0.0 <= band[0] && band[0] <= band[1])
+            {
+                return Err(SimError::Config {
+                    key: key.into(),
+                    msg: format!("must be [low, high] with 0 <= low <= high, got {band:?}"),
+                });
+            }
+        }
+        let steps = self.simulation.control_period / self.simulation.physics_dt;
+        if (steps - steps.round()).abs() > 1e-9 * steps.max(1.0) || steps.round() < 1.0 {
+            return Err(SimError::Config {
+                key: "simulation.control_period".into(),
+                msg: format!(
+                    "must be a whole multiple of physics_dt ({}), got {}",
+                    self.simulation.physics_dt, self.simulation.control_period
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// The mass properties of every body at home (SPEC §4).
+    pub fn body_inertias(&self) -> BodyInertias {
+        let g = &self.geometry;
+        let m = &self.inertia;
+        let proximal = std::array::from_fn(|i| {
+            quarter_arc(
+                m.proximal_mass,
+                g.proximal_radius,
+                &motor_axis(i),
+                &elbow_axis_home(i),
+            )
+        });
+        let distal = std::array::from_fn(|i| {
+            quarter_arc(
+                m.distal_mass,
+                g.distal_radius,
+                &elbow_axis_home(i),
+                &platform_axis_home(i),
+            )
+        });
+        let d0 = pointing_axis_home();
+        let (rho, l, mp) = (
+            m.platform_disc_radius,
+            m.platform_disc_thickness,
+            m.platform_mass,
+        );
+        let ia = mp * rho * rho / 2.0;
+        let it = mp * (3.0 * rho * rho + l * l) / 12.0;
+        let i_com = it * Matrix3::identity() + (ia - it) * d0 * d0.transpose();
+        let com = m.platform_com_offset * d0;
+        let i_o = i_com + mp * (com.norm_squared() * Matrix3::identity() - com * com.transpose());
+        BodyInertias {
+            proximal,
+            distal,
+            platform: BodyInertia {
+                mass: mp,
+                com,
+                i_com,
+                i_o,
+            },
+        }
+    }
+
+    /// Physics steps per control period.
+    pub fn substeps_per_control(&self) -> usize {
+        (self.simulation.control_period / self.simulation.physics_dt).round() as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_robot_parses() {
+        let r = Robot::default_robot();
+        assert_eq!(r.name, "agile_eye");
+        assert_eq!(r.substeps_per_control(), 10);
+    }
+
+    #[test]
+    fn inertias_match_the_spec_table() {
+        let b = Robot::default_robot().body_inertias();
+        let close = |a: f64, e: f64, tol: f64| assert!((a - e).abs() <= tol, "{a} vs {e}");
+        let p = &b.proximal[0];
+        close(p.com[0], 0.063662, 1e-6);
+        close(p.com[1], -0.063662, 1e-6);
+        close(p.com[2], 0.0, 1e-12);
+        for (k, e) in [7.6e-5, 7.6e-5, 1.52e-4].iter().enumerate() {
+            close(p.i_com[(k, k)], *e, 0.6e-6);
+        }
+        close(p.i_com[(0, 1)], -7.0e-5, 0.6e-6);
+        close(p.i_com[(0, 2)], 0.0, 1e-12);
+        close(p.i_com[(1, 2)], 0.0, 1e-12);
+        let d = &b.distal[0];
+        close(d.com[1], -0.054113, 1e-6);
+        close(d.com[2], -0.054113, 1e-6);
+        for (k, e) in [8.2e-5, 4.1e-5, 4.1e-5].iter().enumerate() {
+            close(d.i_com[(k, k)], *e, 0.6e-6);
+        }
+        close(d.i_com[(1, 2)], 3.8e-5, 0.6e-6);
+        close(d.i_com[(0, 1)], 0.0, 1e-12);
+        let pl = &b.platform;
+        for k in 0..3 {
+            close(pl.com[k], -0.011547, 1e-6);
+            close(pl.i_com[(k, k)], 1.39e-4, 0.6e-6);
+        }
+        close(pl.i_com[(0, 1)], 3.1e-5, 0.6e-6);
+        close(pl.i_com[(0, 2)], 3.1e-5, 0.6e-6);
+        close(pl.i_com[(1, 2)], 3.1e-5, 0.6e-6);
+        // Legs 2 and 3 are the cyclic permutation x -> y -> z -> x of leg 1.
+        for i in 1..3 {
+            let perm = |v: usize| (v + i) % 3;
+            for r in 0..3 {
+                close(b.proximal[i].com[perm(r)], p.com[r], 1e-15);
+                close(b.distal[i].com[perm(r)], d.com[r], 1e-15);
+                for c in 0..3 {
+                    close(
+                        b.proximal[i].i_com[(perm(r), perm(c))],
+                        p.i_com[(r, c)],
+                        1e-18,
+                    );
+                    close(
+                        b.distal[i].i_com[(perm(r), perm(c))],
+                        d.i_com[(r, c)],
+                        1e-18,
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn missing_and_unknown_keys_are_named() {
+        let text = DEFAULT_ROBOT_TOML.replace("distal_mass = 0.060", "");
+        match Robot::from_toml_str(&text) {
+            Err(SimError::Config { key, .. }) => assert_eq!(key, "inertia.distal_mass"),
+            other => panic!("{other:?}"),
+        }
+        let text = DEFAULT_ROBOT_TOML.replace("gravity = 9.81", "gravity = 9.81\ngravityy = 1.0");
+        match Robot::from_toml_str(&text) {
+            Err(SimError::Config { key, .. }) => assert_eq!(key, "simulation.gravityy"),
+            other => panic!("{other:?}"),
+        }
+        let text = DEFAULT_ROBOT_TOML.replace("torque_limit = 1.0", "torque_limit = -1.0");
+        match Robot::from_toml_str(&text) {
+            Err(SimError::Config { key, .. }) => assert_eq!(key, "actuators.torque_limit"),
+            other => panic!("{other:?}"),
+        }
+    }
+}
