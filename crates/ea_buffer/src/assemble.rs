@@ -1,0 +1,597 @@
+//! The index of stored real rows and the Experience-Assembling pass.
+//!
+//! The [`Indexer`] is owned by whoever runs a pass (the background assembler thread or an
+//! explicit `assemble()` call) behind a mutex that writers and samplers never touch. It follows
+//! the real ring's tickets in order: each newly committed row is read once (seqlock-checked) and
+//! inserted into the grid(s) and into its episode's step table; the entry of the row it
+//! overwrote is removed first. So the index always describes exactly the rows up to
+//! `next_ticket` (property-tested against a brute-force model), without any quadratic scan.
+
+use crate::buffer::Shared;
+use crate::config::{EaConfig, MatchMode};
+use crate::index::Grid;
+use crate::ring::{committed_seq, SlotRing};
+use crate::store::{Row, FLAG_ASSEMBLED, FLAG_TERMINATED, FLAG_TRUNCATED, RELABEL_SHIFT};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::collections::{HashMap, VecDeque};
+use std::time::Instant;
+
+const NONE: u64 = u64::MAX;
+
+/// What the index knows of one episode.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Episode {
+    /// `(step, slot)` of its indexed rows, sorted by step.
+    pub rows: VecDeque<(u32, u32)>,
+    /// The real-ring ticket from which on the episode counts as ended (`end_episode` records the
+    /// head at the call; a terminated/truncated row its own ticket + 1).
+    pub ended_at: Option<u64>,
+    /// Whether it has been used as a source trajectory already.
+    pub assembled: bool,
+}
+
+impl Episode {
+    fn position(&self, step: u32) -> Result<usize, usize> {
+        // rows almost always arrive in step order: check the back first
+        match self.rows.back() {
+            Some(&(s, _)) if s < step => Err(self.rows.len()),
+            _ => self.rows.binary_search_by_key(&step, |&(s, _)| s),
+        }
+    }
+}
+
+/// Cumulative assembly statistics.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct AsmStats {
+    pub passes: u64,
+    pub matches_found: u64,
+    pub segments_aborted: u64,
+    pub rows_assembled_total: u64,
+    pub episodes_assembled: u64,
+    pub seconds_total: f64,
+    pub last_pass_seconds: f64,
+}
+
+/// What one pass did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PassReport {
+    /// Real rows newly indexed.
+    pub rows_indexed: u64,
+    /// Episodes used as sources in this pass.
+    pub episodes: u64,
+    /// Matches (segments) assembled.
+    pub matches: u64,
+    /// Rows written to the assembled region.
+    pub rows_assembled: u64,
+    /// Segments abandoned because a row they needed was overwritten meanwhile.
+    pub segments_aborted: u64,
+    /// Wall time of the pass.
+    pub seconds: f64,
+}
+
+/// A match: the source row `a` (of the episode being assembled), the reference row `b`, the
+/// segment length and which agents it relabels.
+#[derive(Debug, Clone, Copy)]
+struct Match {
+    b: u32,
+    m: usize,
+    agent: Option<usize>,
+}
+
+pub(crate) struct Indexer {
+    cfg: EaConfig,
+    jr: usize,
+    rd: usize,
+    n_agents: usize,
+    seed: u64,
+    /// Next real-ring ticket to index.
+    pub next_ticket: u64,
+    slot_ticket: Vec<u64>,
+    slot_episode: Vec<u64>,
+    slot_step: Vec<u32>,
+    /// `next_achieved` of each indexed slot (the query keys), `jr` values a slot.
+    keys_ach: Vec<f64>,
+    /// `next_reference` of each indexed slot (the indexed keys).
+    keys_ref: Vec<f64>,
+    grids: Vec<Grid>,
+    pub episodes: HashMap<u64, Episode>,
+    run_len: Vec<u32>,
+    pub stats: AsmStats,
+    scratch_ach: Vec<f64>,
+    scratch_ref: Vec<f64>,
+    seg_src: Vec<Row>,
+    seg_ref: Row,
+}
+
+impl Indexer {
+    pub fn new(cfg: EaConfig, d: &crate::config::Dims, real_cap: usize, seed: u64) -> Self {
+        let jr = d.joint_ref();
+        let grids = if cfg.enabled {
+            match cfg.match_mode {
+                MatchMode::Joint => vec![Grid::new(jr, cfg.tolerance)],
+                MatchMode::PerAgent => (0..d.num_agents)
+                    .map(|_| Grid::new(d.ref_dim, cfg.tolerance))
+                    .collect(),
+            }
+        } else {
+            vec![]
+        };
+        Self {
+            cfg,
+            jr,
+            rd: d.ref_dim,
+            n_agents: d.num_agents,
+            seed,
+            next_ticket: 0,
+            slot_ticket: vec![NONE; real_cap],
+            slot_episode: vec![0; real_cap],
+            slot_step: vec![0; real_cap],
+            keys_ach: vec![0.0; real_cap * jr],
+            keys_ref: vec![0.0; real_cap * jr],
+            grids,
+            episodes: HashMap::new(),
+            run_len: vec![0; real_cap],
+            stats: AsmStats::default(),
+            scratch_ach: vec![0.0; jr],
+            scratch_ref: vec![0.0; jr],
+            seg_src: Vec::new(),
+            seg_ref: Row::zeros(d),
+        }
+    }
+
+    /// Indexes every newly committed real row, in ticket order, up to the first one still being
+    /// written. Returns the number of rows indexed.
+    pub fn catch_up(&mut self, sh: &Shared) -> u64 {
+        let ring = &sh.real;
+        let head = ring.head();
+        let mut indexed = 0;
+        while self.next_ticket < head {
+            let t = self.next_ticket;
+            let slot = ring.slot_of(t);
+            let s = ring.seq(slot);
+            if s < committed_seq(t) {
+                break; // still being written (or not begun): index it next time
+            }
+            self.evict(slot);
+            if s == committed_seq(t) {
+                let (ep, step, flags) =
+                    sh.store
+                        .read_key(slot, &mut self.scratch_ach, &mut self.scratch_ref);
+                if ring.read_validate(slot, s) {
+                    self.insert(slot, t, ep, step, flags);
+                    indexed += 1;
+                }
+            }
+            // s > committed_seq(t): overwritten before we saw it; the newer ticket comes later.
+            self.next_ticket += 1;
+        }
+        indexed
+    }
+
+    fn grid_keys(&self, slot: usize) -> impl Iterator<Item = (usize, std::ops::Range<usize>)> + '_ {
+        let (jr, rd) = (self.jr, self.rd);
+        let per_agent = self.cfg.match_mode == MatchMode::PerAgent;
+        (0..self.grids.len()).map(move |g| {
+            if per_agent {
+                (g, slot * jr + g * rd..slot * jr + (g + 1) * rd)
+            } else {
+                (g, slot * jr..(slot + 1) * jr)
+            }
+        })
+    }
+
+    fn insert(&mut self, slot: usize, t: u64, ep: u64, step: u32, flags: u32) {
+        let jr = self.jr;
+        self.slot_ticket[slot] = t;
+        self.slot_episode[slot] = ep;
+        self.slot_step[slot] = step;
+        self.keys_ach[slot * jr..(slot + 1) * jr].copy_from_slice(&self.scratch_ach);
+        self.keys_ref[slot * jr..(slot + 1) * jr].copy_from_slice(&self.scratch_ref);
+        let keys: Vec<_> = self.grid_keys(slot).collect();
+        for (g, r) in keys {
+            let key = &self.keys_ref[r];
+            self.grids[g].insert(key, slot as u32);
+        }
+        let e = self.episodes.entry(ep).or_default();
+        let dup = match e.position(step) {
+            Ok(i) => {
+                let old = e.rows[i].1;
+                e.rows[i].1 = slot as u32;
+                Some(old as usize)
+            }
+            Err(i) => {
+                e.rows.insert(i, (step, slot as u32));
+                None
+            }
+        };
+        if flags & (FLAG_TERMINATED | FLAG_TRUNCATED) != 0 {
+            e.ended_at = Some(e.ended_at.map_or(t + 1, |x| x.min(t + 1)));
+        }
+        if let Some(old) = dup {
+            // A repeated (episode, step): the newer row wins the episode's table; the older
+            // row stays stored (and sampleable) but is no longer a candidate for assembly.
+            self.unindex_keys(old);
+            self.slot_ticket[old] = NONE;
+        }
+    }
+
+    fn unindex_keys(&mut self, slot: usize) {
+        let keys: Vec<_> = self.grid_keys(slot).collect();
+        for (g, r) in keys {
+            let removed = self.grids[g].remove(&self.keys_ref[r], slot as u32);
+            debug_assert!(removed, "index lost slot {slot}");
+        }
+    }
+
+    /// Removes whatever the index holds for `slot` (its row is being overwritten).
+    fn evict(&mut self, slot: usize) {
+        if self.slot_ticket[slot] == NONE {
+            return;
+        }
+        self.unindex_keys(slot);
+        self.slot_ticket[slot] = NONE;
+        let ep = self.slot_episode[slot];
+        let step = self.slot_step[slot];
+        if let Some(e) = self.episodes.get_mut(&ep) {
+            if let Ok(i) = e.position(step) {
+                if e.rows[i].1 as usize == slot {
+                    e.rows.remove(i);
+                }
+            }
+            if e.rows.is_empty() {
+                self.episodes.remove(&ep);
+            }
+        }
+    }
+
+    /// Marks episodes as ended (from `end_episode`), as of ticket `at`.
+    pub fn mark_ended(&mut self, ep: u64, at: u64) {
+        let e = self.episodes.entry(ep).or_default();
+        e.ended_at = Some(e.ended_at.map_or(at, |x| x.min(at)));
+    }
+
+    /// Indexes new rows, applies pending `end_episode` calls, and assembles every ended episode
+    /// not yet used as a source.
+    pub fn pass(&mut self, sh: &Shared) -> PassReport {
+        let t0 = Instant::now();
+        let mut rep = PassReport {
+            rows_indexed: self.catch_up(sh),
+            ..Default::default()
+        };
+        let pending: Vec<(u64, u64)> = std::mem::take(&mut *sh.lock_pending());
+        for (ep, at) in pending {
+            self.mark_ended(ep, at);
+        }
+        let ready: Vec<u64> = {
+            let mut v: Vec<u64> = self
+                .episodes
+                .iter()
+                .filter(|(_, e)| !e.assembled && e.ended_at.is_some_and(|a| a <= self.next_ticket))
+                .map(|(&id, _)| id)
+                .collect();
+            v.sort_unstable();
+            v
+        };
+        if !ready.is_empty() {
+            if self.cfg.enabled && sh.asm.is_some() {
+                self.compute_run_lengths();
+                for &ep in &ready {
+                    self.assemble_episode(sh, ep, &mut rep);
+                }
+            }
+            for ep in &ready {
+                if let Some(e) = self.episodes.get_mut(ep) {
+                    e.assembled = true;
+                    if e.rows.is_empty() {
+                        self.episodes.remove(ep);
+                    }
+                }
+            }
+            rep.episodes = ready.len() as u64;
+        }
+        rep.seconds = t0.elapsed().as_secs_f64();
+        let s = &mut self.stats;
+        s.passes += 1;
+        s.matches_found += rep.matches;
+        s.segments_aborted += rep.segments_aborted;
+        s.rows_assembled_total += rep.rows_assembled;
+        s.episodes_assembled += rep.episodes;
+        s.seconds_total += rep.seconds;
+        s.last_pass_seconds = rep.seconds;
+        rep
+    }
+
+    /// `run_len[slot]`: how many consecutive steps of its episode end at this row.
+    fn compute_run_lengths(&mut self) {
+        for e in self.episodes.values() {
+            let mut prev: Option<(u32, u32)> = None;
+            for &(step, slot) in &e.rows {
+                let run = match prev {
+                    Some((ps, pr)) if ps.checked_add(1) == Some(step) => pr + 1,
+                    _ => 1,
+                };
+                self.run_len[slot as usize] = run;
+                prev = Some((step, run));
+            }
+        }
+    }
+
+    /// The best reference row for query `key` in grid `g`: within tolerance, of another
+    /// episode, giving a segment of at least `min_segment_len`; smallest `(distance, episode,
+    /// step)` first.
+    fn best_match(
+        &self,
+        g: usize,
+        key: &[f64],
+        exclude: u64,
+        p_avail: usize,
+    ) -> Option<(u32, usize)> {
+        let cfg = &self.cfg;
+        let (jr, rd) = (self.jr, self.rd);
+        let off = if cfg.match_mode == MatchMode::PerAgent {
+            g * rd
+        } else {
+            0
+        };
+        let kd = key.len();
+        let cap = cfg.max_segment_len.unwrap_or(usize::MAX);
+        let mut best: Option<(f64, u64, u32, u32, usize)> = None;
+        self.grids[g].for_each_near(key, |b| {
+            let bs = b as usize;
+            let ep = self.slot_episode[bs];
+            if ep == exclude {
+                return;
+            }
+            let kb = &self.keys_ref[bs * jr + off..bs * jr + off + kd];
+            let dist = cfg.norm.dist(key, kb);
+            if !(dist <= cfg.tolerance) {
+                return;
+            }
+            let m = p_avail.min(self.run_len[bs] as usize).min(cap);
+            if m < cfg.min_segment_len {
+                return;
+            }
+            let cand = (dist, ep, self.slot_step[bs], b, m);
+            let better = match &best {
+                None => true,
+                Some(cur) => (cand.0, cand.1, cand.2) < (cur.0, cur.1, cur.2),
+            };
+            if better {
+                best = Some(cand);
+            }
+        });
+        best.map(|(_, _, _, b, m)| (b, m))
+    }
+
+    fn assemble_episode(&mut self, sh: &Shared, ep: u64, rep: &mut PassReport) {
+        let rows: Vec<(u32, u32)> = match self.episodes.get(&ep) {
+            Some(e) if !e.rows.is_empty() => e.rows.iter().copied().collect(),
+            _ => return,
+        };
+        let k_max = self.cfg.matches_per_trajectory;
+        if k_max == 0 {
+            return;
+        }
+        let mut order: Vec<usize> = (0..rows.len()).collect();
+        order.shuffle(&mut episode_rng(self.seed, ep));
+        let jr = self.jr;
+        let mut found = 0usize;
+        'outer: for pos in order {
+            let a = rows[pos].1 as usize;
+            let p_avail = self.run_len[a] as usize;
+            let agents: Vec<Option<usize>> = match self.cfg.match_mode {
+                MatchMode::Joint => vec![None],
+                MatchMode::PerAgent => (0..self.n_agents).map(Some).collect(),
+            };
+            for agent in agents {
+                if found >= k_max {
+                    break 'outer;
+                }
+                let (g, range) = match agent {
+                    None => (0, a * jr..(a + 1) * jr),
+                    Some(k) => (k, a * jr + k * self.rd..a * jr + (k + 1) * self.rd),
+                };
+                let key: Vec<f64> = self.keys_ach[range].to_vec();
+                if let Some((b, m)) = self.best_match(g, &key, ep, p_avail) {
+                    let mt = Match { b, m, agent };
+                    match self.emit(sh, &rows, pos, mt) {
+                        Some(n) => {
+                            found += 1;
+                            rep.matches += 1;
+                            rep.rows_assembled += n as u64;
+                        }
+                        None => rep.segments_aborted += 1,
+                    }
+                }
+            }
+        }
+    }
+
+    /// Reads `slot` into `row` if it still holds the indexed ticket.
+    fn read_checked(&self, ring: &SlotRing, sh: &Shared, slot: usize, row: &mut Row) -> bool {
+        let t = self.slot_ticket[slot];
+        if t == NONE {
+            return false;
+        }
+        let s = ring.seq(slot);
+        if s != committed_seq(t) {
+            return false;
+        }
+        sh.store.read_row(slot, row);
+        ring.read_validate(slot, s)
+    }
+
+    /// Builds and stores the segment of a match; `None` if a row it needs was overwritten.
+    fn emit(
+        &mut self,
+        sh: &Shared,
+        rows_i: &[(u32, u32)],
+        pos_a: usize,
+        mt: Match,
+    ) -> Option<usize> {
+        let asm = sh.asm.as_ref()?;
+        let b = mt.b as usize;
+        let ep_j = self.slot_episode[b];
+        let rows_j: Vec<(u32, u32)> = {
+            let e = self.episodes.get(&ep_j)?;
+            let pos_b = e.position(self.slot_step[b]).ok()?;
+            e.rows.range(pos_b + 1 - mt.m..=pos_b).copied().collect()
+        };
+        let m = mt.m;
+        let src_slots: Vec<u32> = rows_i[pos_a + 1 - m..=pos_a].iter().map(|r| r.1).collect();
+        let d = sh.store.d;
+        while self.seg_src.len() < m {
+            self.seg_src.push(Row::zeros(&d));
+        }
+        let mut seg_src = std::mem::take(&mut self.seg_src);
+        let mut seg_ref = std::mem::replace(&mut self.seg_ref, Row::zeros(&d));
+        let reward = self.cfg.reward;
+        let rd = self.rd;
+        let all_mask: u32 = ((1u64 << self.n_agents) - 1) as u32;
+        let mut ok = true;
+        for t in 0..m {
+            let (src, rf) = (src_slots[t] as usize, rows_j[t].1 as usize);
+            if !self.read_checked(&sh.real, sh, src, &mut seg_src[t])
+                || !self.read_checked(&sh.real, sh, rf, &mut seg_ref)
+            {
+                ok = false;
+                break;
+            }
+            let row = &mut seg_src[t];
+            let agents = match mt.agent {
+                None => 0..self.n_agents,
+                Some(k) => k..k + 1,
+            };
+            let mut mask = 0u32;
+            for k in agents {
+                let r = k * rd..(k + 1) * rd;
+                row.reference[r.clone()].copy_from_slice(&seg_ref.reference[r.clone()]);
+                row.next_reference[r.clone()].copy_from_slice(&seg_ref.next_reference[r.clone()]);
+                row.reward[k] =
+                    reward.reward(&row.next_achieved[r.clone()], &row.next_reference[r]) as f32;
+                mask |= 1 << k;
+            }
+            if mt.agent.is_none() {
+                debug_assert_eq!(mask, all_mask);
+            }
+            row.flags = (row.flags & (FLAG_TERMINATED | FLAG_TRUNCATED))
+                | FLAG_ASSEMBLED
+                | (mask << RELABEL_SHIFT);
+            row.ref_episode = ep_j;
+            row.ref_step = seg_ref.step;
+        }
+        if ok {
+            let first = asm.claim(m as u64);
+            for (t, row) in seg_src.iter().take(m).enumerate() {
+                let tk = first + t as u64;
+                let slot = asm.begin_write(tk);
+                sh.store.write_row(sh.real_cap + slot, row);
+                asm.end_write(slot, tk);
+            }
+            asm.add_committed(m as u64);
+        }
+        self.seg_src = seg_src;
+        self.seg_ref = seg_ref;
+        ok.then_some(m)
+    }
+
+    /// Checks that the index describes exactly the rows of tickets
+    /// `[next_ticket - real_cap, next_ticket)` that are still stored (single-threaded use).
+    pub fn check_consistency(&self, sh: &Shared) -> Result<(), String> {
+        let ring = &sh.real;
+        let cap = ring.capacity() as u64;
+        let lo = self.next_ticket.saturating_sub(cap);
+        let mut expected = 0usize;
+        let mut ach = vec![0.0; self.jr];
+        let mut rf = vec![0.0; self.jr];
+        for slot in 0..ring.capacity() {
+            let t = self.slot_ticket[slot];
+            let s = ring.seq(slot);
+            if t == NONE {
+                continue;
+            }
+            if t < lo || t >= self.next_ticket {
+                return Err(format!(
+                    "slot {slot} indexed with ticket {t} outside [{lo}, {})",
+                    self.next_ticket
+                ));
+            }
+            if s != committed_seq(t) {
+                return Err(format!(
+                    "slot {slot} indexed with ticket {t} but holds seq {s}"
+                ));
+            }
+            let (ep, step, _) = sh.store.read_key(slot, &mut ach, &mut rf);
+            if ep != self.slot_episode[slot] || step != self.slot_step[slot] {
+                return Err(format!("slot {slot}: episode/step mismatch"));
+            }
+            if rf != self.keys_ref[slot * self.jr..(slot + 1) * self.jr]
+                || ach != self.keys_ach[slot * self.jr..(slot + 1) * self.jr]
+            {
+                return Err(format!("slot {slot}: keys differ from the stored row"));
+            }
+            for (g, r) in self.grid_keys(slot) {
+                if !self.grids[g].contains(&self.keys_ref[r], slot as u32) {
+                    return Err(format!("slot {slot} missing from grid {g}"));
+                }
+            }
+            let e = self
+                .episodes
+                .get(&ep)
+                .ok_or(format!("episode {ep} of slot {slot} missing"))?;
+            match e.position(step) {
+                Ok(i) if e.rows[i].1 as usize == slot => {}
+                _ => return Err(format!("slot {slot} missing from episode {ep}")),
+            }
+            expected += 1;
+        }
+        for g in &self.grids {
+            if g.len() != expected {
+                return Err(format!(
+                    "grid holds {} items, {} rows indexed",
+                    g.len(),
+                    expected
+                ));
+            }
+        }
+        let in_eps: usize = self.episodes.values().map(|e| e.rows.len()).sum();
+        if in_eps != expected {
+            return Err(format!(
+                "episode tables hold {in_eps} rows, {expected} indexed"
+            ));
+        }
+        Ok(())
+    }
+
+    /// The indexed rows: `(slot, ticket, episode, step)`.
+    pub fn indexed(&self) -> Vec<(usize, u64, u64, u32)> {
+        (0..self.slot_ticket.len())
+            .filter(|&s| self.slot_ticket[s] != NONE)
+            .map(|s| {
+                (
+                    s,
+                    self.slot_ticket[s],
+                    self.slot_episode[s],
+                    self.slot_step[s],
+                )
+            })
+            .collect()
+    }
+}
+
+/// The RNG that orders the candidate times p of source episode `ep` (public so that reference
+/// implementations can reproduce the order).
+pub fn episode_rng(seed: u64, ep: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed ^ 0x45_41_5f_6f_72_64_65_72);
+    r.set_stream(ep);
+    r
+}
+
+/// The order in which the `n` rows (sorted by step) of source episode `ep` are tried.
+pub fn source_order(seed: u64, ep: u64, n: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(&mut episode_rng(seed, ep));
+    order
+}

@@ -1,0 +1,672 @@
+//! The buffer: construction, `add`, `end_episode`, `sample`, assembly passes and the background
+//! assembler.
+
+use crate::assemble::{AsmStats, Indexer, PassReport};
+use crate::config::{check_fraction, Dims, EaConfig, MAX_MATCH_DIM};
+use crate::error::{BufferError, Result};
+use crate::ring::SlotRing;
+use crate::store::{input_rewards, Row, SampleOut, Store, Transitions};
+use crate::sync::{fence, spin, Ordering};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::collections::HashSet;
+use std::sync::atomic::{AtomicBool, AtomicU64};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// Everything the threads share.
+pub(crate) struct Shared {
+    pub d: Dims,
+    pub cfg: EaConfig,
+    pub seed: u64,
+    pub capacity: usize,
+    pub real_cap: usize,
+    pub real: SlotRing,
+    pub asm: Option<SlotRing>,
+    pub store: Store,
+    pub indexer: Mutex<Indexer>,
+    pending_end: Mutex<Vec<(u64, u64)>>,
+    pub sample_calls: AtomicU64,
+    pub rows_added: AtomicU64,
+    wake: (Mutex<bool>, Condvar),
+    stop: AtomicBool,
+    pub assembler_error: Mutex<Option<String>>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    // A panic while holding a lock is a bug that the caller reports; the data is plain.
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Shared {
+    pub(crate) fn lock_pending(&self) -> MutexGuard<'_, Vec<(u64, u64)>> {
+        lock(&self.pending_end)
+    }
+    pub(crate) fn lock_indexer(&self) -> MutexGuard<'_, Indexer> {
+        lock(&self.indexer)
+    }
+    fn ring(&self, assembled: bool) -> &SlotRing {
+        if assembled {
+            self.asm.as_ref().expect("assembled ring")
+        } else {
+            &self.real
+        }
+    }
+}
+
+/// A snapshot of the buffer's counters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stats {
+    /// Real rows held now.
+    pub rows_real: u64,
+    /// Assembled rows held now.
+    pub rows_assembled: u64,
+    /// Real rows added since creation (including overwritten ones).
+    pub rows_added_total: u64,
+    pub capacity: u64,
+    pub capacity_real: u64,
+    pub capacity_assembled: u64,
+    /// Real rows the index has caught up with (tickets).
+    pub rows_indexed: u64,
+    /// Episodes the index currently knows.
+    pub episodes_indexed: u64,
+    pub asm: AsmStats,
+    /// Whether the background assembler runs.
+    pub assembler_running: bool,
+}
+
+/// The multi-agent replay buffer with Experience Assembling. All methods take `&self` and may be
+/// called from any number of threads at once.
+pub struct Buffer {
+    sh: Arc<Shared>,
+    worker: Mutex<Option<JoinHandle<()>>>,
+}
+
+impl std::fmt::Debug for Buffer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Buffer")
+            .field("dims", &self.sh.d)
+            .field("capacity", &self.sh.capacity)
+            .field("len", &self.len())
+            .finish()
+    }
+}
+
+impl Drop for Buffer {
+    fn drop(&mut self) {
+        let _ = self.stop_assembler();
+    }
+}
+
+impl Buffer {
+    /// A buffer of `capacity` rows in total. With assembly enabled,
+    /// `floor(capacity * max_assembled_share)` of them form the assembled region (its own
+    /// ring) and the rest hold real rows.
+    pub fn new(capacity: usize, dims: Dims, cfg: EaConfig, seed: u64) -> Result<Self> {
+        dims.validate()?;
+        cfg.validate()?;
+        if capacity == 0 || capacity > u32::MAX as usize {
+            return Err(BufferError::invalid(
+                "capacity",
+                format!("must be in 1..=2^32-1, got {capacity}"),
+            ));
+        }
+        let asm_cap = if cfg.enabled {
+            (capacity as f64 * cfg.max_assembled_share).floor() as usize
+        } else {
+            0
+        };
+        if cfg.enabled && (asm_cap == 0 || asm_cap == capacity) {
+            return Err(BufferError::invalid(
+                "max_assembled_share",
+                format!(
+                    "capacity {capacity} x share {} leaves no room for the {} region",
+                    cfg.max_assembled_share,
+                    if asm_cap == 0 { "assembled" } else { "real" }
+                ),
+            ));
+        }
+        if cfg.enabled && cfg.key_dim(&dims) > MAX_MATCH_DIM {
+            return Err(BufferError::invalid(
+                "ref_dim",
+                format!(
+                    "the grid index supports matching keys of at most {MAX_MATCH_DIM} dimensions, got {} (use match_mode=\"per_agent\" or fewer reference dimensions)",
+                    cfg.key_dim(&dims)
+                ),
+            ));
+        }
+        let real_cap = capacity - asm_cap;
+        let bytes = Store::bytes_per_row(&dims) as u128 * capacity as u128;
+        if bytes > (1u128 << 40) {
+            return Err(BufferError::invalid(
+                "capacity",
+                format!("{capacity} rows would need {bytes} bytes"),
+            ));
+        }
+        let sh = Shared::build(dims, cfg, seed, capacity, real_cap);
+        Ok(Self {
+            sh: Arc::new(sh),
+            worker: Mutex::new(None),
+        })
+    }
+
+    pub(crate) fn shared(&self) -> &Shared {
+        &self.sh
+    }
+
+    pub fn dims(&self) -> Dims {
+        self.sh.d
+    }
+    pub fn config(&self) -> EaConfig {
+        self.sh.cfg
+    }
+    pub fn seed(&self) -> u64 {
+        self.sh.seed
+    }
+    pub fn capacity(&self) -> usize {
+        self.sh.capacity
+    }
+    /// Slots for real rows.
+    pub fn capacity_real(&self) -> usize {
+        self.sh.real_cap
+    }
+    /// Slots for assembled rows.
+    pub fn capacity_assembled(&self) -> usize {
+        self.sh.capacity - self.sh.real_cap
+    }
+
+    /// Rows held now (real and assembled).
+    pub fn len(&self) -> usize {
+        self.len_real() + self.len_assembled()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    pub fn len_real(&self) -> usize {
+        self.sh.real.len()
+    }
+    pub fn len_assembled(&self) -> usize {
+        self.sh.asm.as_ref().map_or(0, |r| r.len())
+    }
+
+    /// Adds a batch of transitions, validated as a whole first (on error nothing is stored).
+    /// Returns the ticket of the first row. Lock-free: the batch claims consecutive tickets
+    /// with one atomic add and writes each row under its slot's sequence number.
+    pub fn add(&self, t: &Transitions<'_>) -> Result<u64> {
+        let sh = &*self.sh;
+        let n = t.validate(&sh.d)?;
+        if n == 0 {
+            return Ok(sh.real.head());
+        }
+        let first = sh.real.claim(n as u64);
+        let na = sh.d.num_agents;
+        let mut rew = vec![0.0f64; na];
+        for i in 0..n {
+            match t.reward {
+                Some(r) => rew.copy_from_slice(&r[i * na..(i + 1) * na]),
+                None => input_rewards(&sh.cfg.reward, &sh.d, t, i, &mut rew),
+            }
+            let tk = first + i as u64;
+            let slot = sh.real.begin_write(tk);
+            sh.store.write_input(slot, t, i, &rew);
+            sh.real.end_write(slot, tk);
+        }
+        sh.real.add_committed(n as u64);
+        sh.rows_added
+            .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+        Ok(first)
+    }
+
+    /// Marks episodes as ended: they become sources for the next assembly pass. (A row with
+    /// `terminated` or `truncated` set ends its episode too.)
+    pub fn end_episode(&self, episodes: &[u64]) {
+        let at = self.sh.real.head();
+        {
+            let mut p = self.sh.lock_pending();
+            p.extend(episodes.iter().map(|&e| (e, at)));
+        }
+        self.sh.wake.1.notify_all();
+    }
+
+    /// Runs one assembly pass now (indexing new rows first). Waits for a running pass.
+    pub fn assemble(&self) -> PassReport {
+        self.sh.lock_indexer().pass(&self.sh)
+    }
+
+    /// Brings the index up to date without assembling.
+    pub fn index_now(&self) -> u64 {
+        self.sh.lock_indexer().catch_up(&self.sh)
+    }
+
+    /// Starts the background assembler: it indexes new rows and assembles newly ended episodes
+    /// every `interval` (sooner when `end_episode` is called).
+    pub fn start_assembler(&self, interval: Duration) -> Result<()> {
+        let mut w = lock(&self.worker);
+        if w.is_some() {
+            return Err(BufferError::State(
+                "the assembler is already running".into(),
+            ));
+        }
+        self.sh
+            .stop
+            .store(false, std::sync::atomic::Ordering::SeqCst);
+        *lock(&self.sh.assembler_error) = None;
+        let sh = Arc::clone(&self.sh);
+        let handle = std::thread::Builder::new()
+            .name("ea-assembler".into())
+            .spawn(move || {
+                let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| loop {
+                    if sh.stop.load(std::sync::atomic::Ordering::SeqCst) {
+                        break;
+                    }
+                    sh.lock_indexer().pass(&sh);
+                    let (m, cv) = &sh.wake;
+                    let g = lock(m);
+                    if sh.stop.load(std::sync::atomic::Ordering::SeqCst) {
+                        break;
+                    }
+                    let has_pending = !sh.lock_pending().is_empty();
+                    if !has_pending {
+                        let _ = cv.wait_timeout(g, interval);
+                    }
+                }));
+                if let Err(p) = run {
+                    let msg = p
+                        .downcast_ref::<&str>()
+                        .map(|s| s.to_string())
+                        .or_else(|| p.downcast_ref::<String>().cloned())
+                        .unwrap_or_else(|| "unknown panic".into());
+                    *lock(&sh.assembler_error) = Some(msg);
+                }
+            })
+            .map_err(|e| BufferError::State(format!("cannot start the assembler thread: {e}")))?;
+        *w = Some(handle);
+        Ok(())
+    }
+
+    /// Stops the background assembler (waiting for its pass to finish). Returns whether it was
+    /// running; an error if it had crashed.
+    pub fn stop_assembler(&self) -> Result<bool> {
+        let h = lock(&self.worker).take();
+        let Some(h) = h else { return Ok(false) };
+        self.sh
+            .stop
+            .store(true, std::sync::atomic::Ordering::SeqCst);
+        {
+            let _g = lock(&self.sh.wake.0);
+            self.sh.wake.1.notify_all();
+        }
+        let _ = h.join();
+        if let Some(msg) = lock(&self.sh.assembler_error).take() {
+            return Err(BufferError::State(format!(
+                "the assembler thread crashed: {msg}"
+            )));
+        }
+        Ok(true)
+    }
+
+    /// Whether the background assembler runs.
+    pub fn assembler_running(&self) -> bool {
+        lock(&self.worker).is_some()
+    }
+
+    /// The counters.
+    pub fn stats(&self) -> Stats {
+        let sh = &*self.sh;
+        let (asm, rows_indexed, episodes_indexed) = {
+            let ix = sh.lock_indexer();
+            (ix.stats, ix.next_ticket, ix.episodes.len() as u64)
+        };
+        Stats {
+            rows_real: self.len_real() as u64,
+            rows_assembled: self.len_assembled() as u64,
+            rows_added_total: sh.rows_added.load(std::sync::atomic::Ordering::Relaxed),
+            capacity: sh.capacity as u64,
+            capacity_real: sh.real_cap as u64,
+            capacity_assembled: (sh.capacity - sh.real_cap) as u64,
+            rows_indexed,
+            episodes_indexed,
+            asm,
+            assembler_running: self.assembler_running(),
+        }
+    }
+
+    /// Samples `batch` rows into `out` (every field given must have `batch * width` elements).
+    ///
+    /// `assembled_fraction` (or the configured `batch_assembled_fraction` when `None`) asks for
+    /// `round(fraction * batch)` assembled rows and the rest real; with neither, rows are drawn
+    /// uniformly over everything stored. With replacement, a fraction that cannot be met
+    /// because no assembled row exists yet gives an all-real batch; without replacement, asking
+    /// for more rows (of a kind) than stored is an [`BufferError::Empty`] error.
+    ///
+    /// Every returned row is whole: it was copied between two equal, even reads of its slot's
+    /// sequence number; rows being overwritten during the copy are drawn again.
+    pub fn sample(
+        &self,
+        batch: usize,
+        assembled_fraction: Option<f64>,
+        replace: bool,
+        out: &mut SampleOut<'_>,
+    ) -> Result<()> {
+        let sh = &*self.sh;
+        check_out(&sh.d, batch, out)?;
+        if let Some(f) = assembled_fraction {
+            check_fraction("assembled_fraction", f)?;
+        }
+        let n_r = self.len_real();
+        let n_a = self.len_assembled();
+        if n_r + n_a == 0 || (!replace && batch > n_r + n_a) {
+            return Err(BufferError::Empty {
+                what: "",
+                requested: batch,
+                available: n_r + n_a,
+            });
+        }
+        if batch == 0 {
+            return Ok(());
+        }
+        let call = sh
+            .sample_calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let mut rng = ChaCha8Rng::seed_from_u64(sh.seed);
+        rng.set_stream(call);
+        let frac = assembled_fraction.or(if sh.cfg.enabled {
+            sh.cfg.batch_assembled_fraction
+        } else {
+            None
+        });
+        // Which region each output row comes from, and its index there.
+        let fr = sh.real.filled_slots();
+        let fa = sh.asm.as_ref().map_or(0, |r| r.filled_slots());
+        let mut picks: Vec<(bool, usize)> = Vec::with_capacity(batch);
+        match frac {
+            Some(f) => {
+                let mut k_a = (f * batch as f64).round() as usize;
+                if replace {
+                    if n_a == 0 {
+                        k_a = 0;
+                    }
+                    if n_r == 0 {
+                        k_a = batch;
+                    }
+                    for i in 0..batch {
+                        let a = i < k_a;
+                        let n = if a { fa } else { fr };
+                        picks.push((a, rng.random_range(0..n)));
+                    }
+                } else {
+                    if k_a > n_a {
+                        return Err(BufferError::Empty {
+                            what: "assembled",
+                            requested: k_a,
+                            available: n_a,
+                        });
+                    }
+                    if batch - k_a > n_r {
+                        return Err(BufferError::Empty {
+                            what: "real",
+                            requested: batch - k_a,
+                            available: n_r,
+                        });
+                    }
+                    picks.extend(distinct(&mut rng, fa, k_a).into_iter().map(|i| (true, i)));
+                    picks.extend(
+                        distinct(&mut rng, fr, batch - k_a)
+                            .into_iter()
+                            .map(|i| (false, i)),
+                    );
+                }
+            }
+            None => {
+                let total = fr + fa;
+                let draws = if replace {
+                    (0..batch).map(|_| rng.random_range(0..total)).collect()
+                } else {
+                    distinct(&mut rng, total, batch)
+                };
+                picks.extend(draws.into_iter().map(|u| {
+                    if u < fr {
+                        (false, u)
+                    } else {
+                        (true, u - fr)
+                    }
+                }));
+            }
+        }
+        // Phase 1: a committed sequence number for every pick (redrawing in-flight slots when
+        // sampling with replacement, waiting for them without).
+        let mut seqs = vec![0u64; batch];
+        let mut slots = vec![0usize; batch];
+        for (k, pick) in picks.iter_mut().enumerate() {
+            let mut round = 0;
+            loop {
+                if let Some(s) = sh.ring(pick.0).read_begin(pick.1) {
+                    seqs[k] = s;
+                    break;
+                }
+                if replace {
+                    let n = if pick.0 { fa } else { fr };
+                    pick.1 = rng.random_range(0..n);
+                }
+                spin(&mut round);
+            }
+            slots[k] = store_slot(sh, *pick);
+        }
+        // Phase 2: gather column by column (independent loads, good memory-level parallelism).
+        sh.store.gather(&slots, out, 0);
+        // Phase 3: validate all at once; redo the rows that changed under us, one by one.
+        fence(Ordering::Acquire);
+        for k in 0..batch {
+            let (a, i) = picks[k];
+            if sh.ring(a).seq_relaxed(i) == seqs[k] {
+                continue;
+            }
+            let mut round = 0;
+            loop {
+                let (a, i) = picks[k];
+                if let Some(s) = sh.ring(a).read_begin(i) {
+                    let sl = store_slot(sh, (a, i));
+                    sh.store.gather(&[sl], out, k);
+                    if sh.ring(a).read_validate(i, s) {
+                        break;
+                    }
+                }
+                if replace {
+                    let n = if a { fa } else { fr };
+                    picks[k].1 = rng.random_range(0..n);
+                }
+                spin(&mut round);
+            }
+        }
+        Ok(())
+    }
+
+    /// Every stored row with its region and ticket, in slot order (consistent rows; waits for
+    /// rows being written). For tests, exports and `save`.
+    pub fn snapshot(&self) -> Vec<(bool, u64, Row)> {
+        let sh = &*self.sh;
+        let mut v = Vec::new();
+        for assembled in [false, true] {
+            if assembled && sh.asm.is_none() {
+                continue;
+            }
+            let ring = sh.ring(assembled);
+            for i in 0..ring.filled_slots() {
+                let mut row = Row::zeros(&sh.d);
+                let mut round = 0;
+                let t = loop {
+                    if let Some(s) = ring.read_begin(i) {
+                        sh.store.read_row(store_slot(sh, (assembled, i)), &mut row);
+                        if ring.read_validate(i, s) {
+                            break SlotRing::ticket_of_seq(s);
+                        }
+                    }
+                    spin(&mut round);
+                };
+                v.push((assembled, t, row));
+            }
+        }
+        v
+    }
+
+    /// Checks the index against the stored rows (single-threaded: no concurrent writers).
+    pub fn check_index(&self) -> std::result::Result<(), String> {
+        self.sh.lock_indexer().check_consistency(&self.sh)
+    }
+
+    /// The indexed real rows `(slot, ticket, episode, step)` (tests).
+    pub fn indexed_rows(&self) -> Vec<(usize, u64, u64, u32)> {
+        self.sh.lock_indexer().indexed()
+    }
+
+    /// Episodes the index knows: `(id, number of rows, ended, assembled)` sorted by id.
+    pub fn episodes(&self) -> Vec<(u64, usize, bool, bool)> {
+        let ix = self.sh.lock_indexer();
+        let mut v: Vec<_> = ix
+            .episodes
+            .iter()
+            .map(|(&id, e)| (id, e.rows.len(), e.ended_at.is_some(), e.assembled))
+            .collect();
+        v.sort_unstable();
+        v
+    }
+}
+
+fn store_slot(sh: &Shared, (assembled, i): (bool, usize)) -> usize {
+    if assembled {
+        sh.real_cap + i
+    } else {
+        i
+    }
+}
+
+/// `k` distinct values of `0..n` (Floyd's algorithm), in random order.
+fn distinct(rng: &mut ChaCha8Rng, n: usize, k: usize) -> Vec<usize> {
+    debug_assert!(k <= n);
+    if k == 0 {
+        return vec![];
+    }
+    if k * 4 >= n {
+        let mut all: Vec<usize> = (0..n).collect();
+        for i in 0..k {
+            let j = rng.random_range(i..n);
+            all.swap(i, j);
+        }
+        all.truncate(k);
+        return all;
+    }
+    let mut set = HashSet::with_capacity(k * 2);
+    let mut v = Vec::with_capacity(k);
+    for j in n - k..n {
+        let t = rng.random_range(0..=j);
+        let x = if set.insert(t) {
+            t
+        } else {
+            set.insert(j);
+            j
+        };
+        v.push(x);
+    }
+    // Floyd's order is biased toward the end: shuffle.
+    for i in (1..v.len()).rev() {
+        let j = rng.random_range(0..=i);
+        v.swap(i, j);
+    }
+    v
+}
+
+fn check_out(d: &Dims, batch: usize, out: &SampleOut<'_>) -> Result<()> {
+    let n = d.num_agents;
+    let f = |field: &'static str, len: Option<usize>, w: usize| -> Result<()> {
+        match len {
+            Some(l) if l != batch * w => Err(BufferError::Shape {
+                field,
+                expected: format!("{} values ({batch} x {w})", batch * w),
+                got: format!("{l} values"),
+            }),
+            _ => Ok(()),
+        }
+    };
+    f("obs", out.obs.as_ref().map(|s| s.len()), n * d.obs_dim)?;
+    f(
+        "achieved",
+        out.achieved.as_ref().map(|s| s.len()),
+        n * d.ref_dim,
+    )?;
+    f(
+        "reference",
+        out.reference.as_ref().map(|s| s.len()),
+        n * d.ref_dim,
+    )?;
+    f(
+        "dyn_state",
+        out.dyn_state.as_ref().map(|s| s.len()),
+        d.dyn_dim,
+    )?;
+    f(
+        "action",
+        out.action.as_ref().map(|s| s.len()),
+        n * d.act_dim,
+    )?;
+    f("reward", out.reward.as_ref().map(|s| s.len()), n)?;
+    f(
+        "next_obs",
+        out.next_obs.as_ref().map(|s| s.len()),
+        n * d.obs_dim,
+    )?;
+    f(
+        "next_achieved",
+        out.next_achieved.as_ref().map(|s| s.len()),
+        n * d.ref_dim,
+    )?;
+    f(
+        "next_reference",
+        out.next_reference.as_ref().map(|s| s.len()),
+        n * d.ref_dim,
+    )?;
+    f(
+        "next_dyn_state",
+        out.next_dyn_state.as_ref().map(|s| s.len()),
+        d.dyn_dim,
+    )?;
+    f("terminated", out.terminated.as_ref().map(|s| s.len()), 1)?;
+    f("truncated", out.truncated.as_ref().map(|s| s.len()), 1)?;
+    f("assembled", out.assembled.as_ref().map(|s| s.len()), 1)?;
+    f("relabelled", out.relabelled.as_ref().map(|s| s.len()), n)?;
+    f("episode", out.episode.as_ref().map(|s| s.len()), 1)?;
+    f("step", out.step.as_ref().map(|s| s.len()), 1)?;
+    f("ref_episode", out.ref_episode.as_ref().map(|s| s.len()), 1)?;
+    f("ref_step", out.ref_step.as_ref().map(|s| s.len()), 1)?;
+    Ok(())
+}
+
+impl Shared {
+    /// The shared state of an empty buffer (arguments already validated).
+    pub(crate) fn build(
+        d: Dims,
+        cfg: EaConfig,
+        seed: u64,
+        capacity: usize,
+        real_cap: usize,
+    ) -> Self {
+        let asm_cap = capacity - real_cap;
+        Shared {
+            d,
+            cfg,
+            seed,
+            capacity,
+            real_cap,
+            real: SlotRing::new(real_cap),
+            asm: (asm_cap > 0).then(|| SlotRing::new(asm_cap)),
+            store: Store::new(d, capacity),
+            indexer: Mutex::new(Indexer::new(cfg, &d, real_cap, seed)),
+            pending_end: Mutex::new(Vec::new()),
+            sample_calls: AtomicU64::new(0),
+            rows_added: AtomicU64::new(0),
+            wake: (Mutex::new(false), Condvar::new()),
+            stop: AtomicBool::new(false),
+            assembler_error: Mutex::new(None),
+        }
+    }
+}
