@@ -14,5 +14,8 @@ pub mod kinematics;
 pub mod mechanism;
 pub mod robot;
 pub mod signal;
+pub mod sim;
 
 pub use error::{SimError, SimResult};
+pub use robot::Robot;
+pub use sim::{Batch, ControlMode, Env, Seeds, SimConfig};

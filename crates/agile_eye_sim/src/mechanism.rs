@@ -160,6 +160,8 @@ pub struct Mechanism {
     projection: bool,
     /// The last platform orientation (the FK branch reference).
     r_last: M3,
+    /// The closure error at the end of the last step, before any projection.
+    last_drift: f64,
 }
 
 /// Mass properties with a full inertia tensor.
@@ -331,6 +333,7 @@ impl Mechanism {
             passive_damping: a.passive_damping,
             projection: settings.projection,
             r_last: M3::identity(),
+            last_drift: 0.0,
         })
     }
 
@@ -450,6 +453,17 @@ impl Mechanism {
         let c = self.coords();
         let states = Self::body_states_of(&c);
         closure_error_of(&c.theta, &states[6].r)
+    }
+
+    /// The closure error reached by rapier in the last step, before the projection (NaN when
+    /// the projection is off: then [`Self::closure_error`] is that figure).
+    pub fn last_drift(&self) -> f64 {
+        self.last_drift
+    }
+
+    /// Whether the per-step projection is on.
+    pub fn projection(&self) -> bool {
+        self.projection
     }
 
     /// Kinetic energy (J) relative to B, rotor armature included.
@@ -632,7 +646,10 @@ impl Mechanism {
         }
         self.world.step();
         if self.projection {
+            self.last_drift = self.closure_error();
             self.project();
+        } else {
+            self.last_drift = f64::NAN;
         }
         self.r_last = self.platform_r();
     }

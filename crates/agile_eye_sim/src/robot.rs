@@ -334,6 +334,11 @@ impl Robot {
         }
     }
 
+    /// The description as TOML text (parses back to the same robot).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("a robot always serialises")
+    }
+
     /// Physics steps per control period.
     pub fn substeps_per_control(&self) -> usize {
         (self.simulation.control_period / self.simulation.physics_dt).round() as usize
