@@ -4,7 +4,6 @@
 //! checked here, values in the core; every error goes through [`errors::enter_native`] or the
 //! `From<NativeError> for PyErr` conversion, which raise classes of `masac.errors`.
 
-mod buffer;
 mod errors;
 mod kinematics;
 mod sim;
@@ -14,8 +13,6 @@ use pyo3::prelude::*;
 
 #[pymodule]
 mod _native {
-    #[pymodule_export]
-    use super::buffer::PyEABuffer;
     #[pymodule_export]
     use super::kinematics::{
         cam_matrix, closure_residual, euler_to_r, fk, ik, jacobian, joint_axes, r_to_euler,
