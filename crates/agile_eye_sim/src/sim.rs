@@ -254,10 +254,9 @@ impl Env {
         self.noise_rng = ChaCha8Rng::seed_from_u64(self.rng.random());
         self.noise.clear();
         self.user_ref = user_ref;
-        if self.failure.is_some() {
-            // The rapier world may hold non-finite internals: rebuild it.
-            self.mech = Mechanism::new(&cfg.robot, &cfg.solver)?;
-        }
+        // A fresh rapier world every episode: an episode then depends on its seed (and given
+        // state) only, bit for bit, and a failed world's non-finite internals are gone.
+        self.mech = Mechanism::new(&cfg.robot, &cfg.solver)?;
         let (theta, thetadot) = match state {
             Some(s) => s,
             None => (self.theta_ref_clean_at(cfg, 0), [0.0; 3]),

@@ -26,7 +26,7 @@ pub enum BufferError {
     #[error("{what}: {message}")]
     InvalidValue { what: &'static str, message: String },
     /// The buffer holds fewer rows than a request needs.
-    #[error("cannot sample {requested} {what} rows: the buffer holds {available}")]
+    #[error("cannot sample {requested} {}rows: the buffer holds {available}{}", kind(what), if *available == 0 { "" } else { " (sampling without replacement)" })]
     Empty {
         what: &'static str,
         requested: usize,
@@ -41,6 +41,14 @@ pub enum BufferError {
     /// Reading or writing a file failed.
     #[error("{path}: {message}")]
     Io { path: String, message: String },
+}
+
+fn kind(what: &str) -> String {
+    if what.is_empty() {
+        String::new()
+    } else {
+        format!("{what} ")
+    }
 }
 
 impl BufferError {

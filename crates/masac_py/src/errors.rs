@@ -13,6 +13,8 @@ use pyo3::types::PyType;
 #[derive(Debug)]
 pub enum NativeError {
     Sim(agile_eye_sim::SimError),
+    /// A replay-buffer error (`masac.buffer`).
+    Buffer(ea_buffer::BufferError),
     Task(tracking_task::TaskError),
     /// A wrong-shaped array (raised by the bindings' own checks).
     Shape(String),
@@ -32,6 +34,11 @@ impl From<agile_eye_sim::SimError> for NativeError {
 impl From<tracking_task::TaskError> for NativeError {
     fn from(e: tracking_task::TaskError) -> Self {
         Self::Task(e)
+    }
+}
+impl From<ea_buffer::BufferError> for NativeError {
+    fn from(e: ea_buffer::BufferError) -> Self {
+        Self::Buffer(e)
     }
 }
 impl From<PyErr> for NativeError {
@@ -57,6 +64,19 @@ fn class_and_message(e: &NativeError) -> (&'static str, String) {
             (class, s.to_string())
         }
         NativeError::Task(t) => ("InvalidValueError", t.to_string()),
+        NativeError::Buffer(b) => {
+            use ea_buffer::BufferError as B;
+            let class = match b {
+                B::Shape { .. } => "ShapeError",
+                B::NonFinite { .. } => "NonFiniteError",
+                B::InvalidValue { .. } => "InvalidValueError",
+                B::Empty { .. } => "EmptyBufferError",
+                B::State(_) => "BufferError",
+                B::Corrupt { .. } => "CorruptFileError",
+                B::Io { .. } => "MasacIOError",
+            };
+            (class, b.to_string())
+        }
         NativeError::Shape(m) => ("ShapeError", m.clone()),
         NativeError::Value(m) => ("InvalidValueError", m.clone()),
         NativeError::Internal(m) => ("InternalError", m.clone()),

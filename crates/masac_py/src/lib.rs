@@ -4,6 +4,7 @@
 //! checked here, values in the core; every error goes through [`errors::enter_native`] or the
 //! `From<NativeError> for PyErr` conversion, which raise classes of `masac.errors`.
 
+mod buffer;
 mod errors;
 mod kinematics;
 mod sim;
@@ -20,6 +21,8 @@ mod _native {
     };
     #[pymodule_export]
     use super::sim::PySimBatch;
+    #[pymodule_export]
+    use super::buffer::PyEABuffer;
     #[pymodule_export]
     use super::task::{reward, rmse_per_joint};
 

@@ -1,0 +1,341 @@
+//! The simulator around the mechanism: actuators, bed, determinism, failures (ISSUE 3 tests
+//! 2b, 5, 6, 7, 8), plus a trajectory comparison against the reduced model.
+
+mod common;
+
+use agile_eye_sim::kinematics::cam;
+use agile_eye_sim::mechanism::{BaseMotion, Mechanism, SolverSettings};
+use agile_eye_sim::{Batch, ControlMode, Robot, Seeds, SimConfig, SimError};
+use common::{Reduced, V3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn config(mode: ControlMode, bed: bool) -> SimConfig {
+    SimConfig::new(Robot::default_robot(), mode, bed, true, None, None).unwrap()
+}
+
+/// Inverse dynamics of the reduced model with zero motor acceleration (the torque a motor
+/// must give to keep constant speeds `thd` at `th`).
+fn torque_at_constant_speed(model: &Reduced, th: &[f64; 3], thd: &[f64; 3]) -> V3 {
+    // accel(tau) is affine in tau: a = M^-1 (tau - h). So h = -M a(0).
+    let a0 = model.accel(th, thd, &[0.0; 3]);
+    -(model.mass_matrix(th) * a0)
+}
+
+/// ISSUE 3 test 5a: a constant speed command is tracked with the servo's steady-state error
+/// `tau_required / gain`.
+#[test]
+fn velocity_mode_constant_speed_has_the_servo_steady_state() {
+    let mut robot = Robot::default_robot();
+    robot.simulation.gravity = 0.0;
+    let model = Reduced::new(&robot, V3::zeros());
+    let gain = robot.actuators.velocity_servo_gain;
+    let cfg = SimConfig::new(robot, ControlMode::Velocity, false, false, None, None).unwrap();
+    let mut b = Batch::new(cfg, 1, 0, 1).unwrap();
+    let cmd = [1.0, -0.5, 0.8];
+    let mut worst: f64 = 0.0;
+    let mut lag: f64 = 0.0;
+    for k in 0..40 {
+        b.step(&cmd).unwrap();
+        if k < 10 {
+            continue; // the servo settles in a few physics steps; leave 0.1 s
+        }
+        let th: [f64; 3] = b.theta().try_into().unwrap();
+        let thd: [f64; 3] = b.thetadot().try_into().unwrap();
+        let tau = torque_at_constant_speed(&model, &th, &cmd);
+        for i in 0..3 {
+            let expected = cmd[i] - tau[i] / gain;
+            worst = worst.max((thd[i] - expected).abs());
+            lag = lag.max((cmd[i] - thd[i]).abs());
+        }
+    }
+    println!("steady-state lag up to {lag:.3e} rad/s, predicted within {worst:.3e}");
+    assert!(lag > 1e-3, "the test must see a steady-state error");
+    assert!(worst < 0.1 * lag, "{worst} vs lag {lag}");
+}
+
+/// ISSUE 3 test 5b: a sinusoidal speed command (held over each control period) is tracked
+/// within the bound of the servo loop `M de/dt + gain e = -h` (`e = thetadot - omega_cmd`,
+/// `h` the load torque: gravity, damping, velocity terms): between two periods the command
+/// jumps by at most `D = |d omega_cmd/dt| * control_period` (vector norm); the jump decays with
+/// the slowest time constant `T = lambda_max(M)/gain`, so at the end of a period
+/// `|e| <= D q / (1 - q) + max|h| / gain` with `q = exp(-control_period / T)`.
+#[test]
+fn velocity_mode_tracks_a_sinusoid_within_the_servo_bound() {
+    let robot = Robot::default_robot();
+    let g = cam() * V3::new(0.0, 0.0, -robot.simulation.gravity);
+    let model = Reduced::new(&robot, g);
+    let gain = robot.actuators.velocity_servo_gain;
+    let cfg = SimConfig::new(robot, ControlMode::Velocity, false, false, None, None).unwrap();
+    let cp = cfg.control_period();
+    let mut b = Batch::new(cfg, 1, 0, 1).unwrap();
+    let (amp, f) = (1.5, 1.0);
+    let w = 2.0 * std::f64::consts::PI * f;
+    let jump = 3f64.sqrt() * amp * w * cp;
+    let (mut worst_ratio, mut worst_err, mut worst_bound): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    for k in 0..100 {
+        let t = k as f64 * cp;
+        let cmd: [f64; 3] = std::array::from_fn(|i| amp * (w * t + i as f64).sin());
+        b.step(&cmd).unwrap();
+        if k < 5 {
+            continue;
+        }
+        let th: [f64; 3] = b.theta().try_into().unwrap();
+        let thd: [f64; 3] = b.thetadot().try_into().unwrap();
+        let lam = model.mass_matrix(&th).symmetric_eigenvalues().max();
+        let q = (-cp * gain / lam).exp();
+        let load = torque_at_constant_speed(&model, &th, &thd);
+        let bound = jump * q / (1.0 - q) + load.abs().max() / gain;
+        for i in 0..3 {
+            let e = (thd[i] - cmd[i]).abs();
+            worst_ratio = worst_ratio.max(e / bound);
+            worst_err = worst_err.max(e);
+            worst_bound = worst_bound.max(bound);
+        }
+    }
+    println!(
+        "sinusoid: worst error {worst_err:.3e} rad/s, bound up to {worst_bound:.3e}, \
+         worst ratio {worst_ratio:.2}"
+    );
+    assert!(worst_ratio < 1.0, "{worst_ratio}");
+}
+
+fn hold_pose_spread(bed: bool) -> f64 {
+    let cfg = config(ControlMode::Velocity, bed);
+    let mut b = Batch::new(cfg, 1, 3, 1).unwrap();
+    let th0: [f64; 3] = b.theta().try_into().unwrap();
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for k in 0..200 {
+        let th: [f64; 3] = b.theta().try_into().unwrap();
+        let cmd: [f64; 3] = std::array::from_fn(|i| 30.0 * (th0[i] - th[i]));
+        b.step(&cmd).unwrap();
+        if k >= 100 {
+            let th: [f64; 3] = b.theta().try_into().unwrap();
+            for i in 0..3 {
+                lo[i] = lo[i].min(th[i]);
+                hi[i] = hi[i].max(th[i]);
+            }
+        }
+    }
+    (0..3).map(|i| hi[i] - lo[i]).fold(0.0, f64::max)
+}
+
+/// ISSUE 3 test 6: the bed perturbs a robot holding a pose; with the bed off nothing moves.
+#[test]
+fn the_bed_perturbs_a_held_pose_and_bed_off_does_not() {
+    let off = hold_pose_spread(false);
+    let on = hold_pose_spread(true);
+    println!("motor-angle spread over 1 s while holding: bed off {off:.2e}, bed on {on:.2e}");
+    assert!(off < 1e-7, "{off}");
+    assert!(on > 1e-3, "{on}");
+}
+
+fn random_commands(seed: u64, steps: usize, n: usize) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..steps * n * 3)
+        .map(|_| rng.random_range(-0.2..0.2))
+        .collect()
+}
+
+/// ISSUE 3 test 7: bit-for-bit determinism, independent of num_envs and the thread count.
+#[test]
+fn trajectories_are_deterministic_and_independent_of_batch_size() {
+    let steps = 60;
+    let run = |n: usize, threads: usize| {
+        let mut b = Batch::new(config(ControlMode::Torque, true), n, 42, threads).unwrap();
+        // Env 0 gets the same commands in every batch: a PD around its start plus noise.
+        let noise = random_commands(1, steps, 1);
+        let th0: Vec<f64> = b.theta();
+        let mut traj = Vec::new();
+        for k in 0..steps {
+            let th = b.theta();
+            let thd = b.thetadot();
+            let cmd: Vec<f64> = (0..3 * n)
+                .map(|j| 3.0 * (th0[j] - th[j]) - 0.1 * thd[j] + noise[3 * k + j % 3])
+                .collect();
+            b.step(&cmd).unwrap();
+            traj.extend_from_slice(&b.theta()[..3]);
+            traj.extend_from_slice(&b.thetadot()[..3]);
+            traj.extend_from_slice(&b.bed_euler()[..3]);
+            traj.extend_from_slice(&b.reference_window(&[0, 1])[..6]);
+        }
+        traj
+    };
+    let a = run(1, 1);
+    let b = run(1, 1);
+    let c = run(64, 2);
+    let d = run(8, 0);
+    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(a.iter().zip(&d).all(|(x, y)| x.to_bits() == y.to_bits()));
+    // A reset with the same seed replays the same episode.
+    let mut e = Batch::new(config(ControlMode::Torque, true), 3, 5, 1).unwrap();
+    let r0 = e.reference_window(&[0, 10, 100]);
+    let cmds = random_commands(2, 20, 3);
+    let (t1, _) = e.rollout(&cmds, 20).unwrap();
+    e.reset(Seeds::Batch(5), None, None, None).unwrap();
+    assert_eq!(e.reference_window(&[0, 10, 100]), r0);
+    let (t2, _) = e.rollout(&cmds, 20).unwrap();
+    assert_eq!(t1, t2);
+    // Different envs get different episodes.
+    assert_ne!(r0[..9], r0[9..18]);
+}
+
+/// rollout equals repeated step.
+#[test]
+fn rollout_equals_steps() {
+    let n = 4;
+    let cmds = random_commands(3, 30, n);
+    let mut a = Batch::new(config(ControlMode::Torque, true), n, 9, 2).unwrap();
+    let mut b = Batch::new(config(ControlMode::Torque, true), n, 9, 1).unwrap();
+    let (th, thd) = a.rollout(&cmds, 30).unwrap();
+    for k in 0..30 {
+        b.step(&cmds[3 * n * k..3 * n * (k + 1)]).unwrap();
+        assert_eq!(&th[3 * n * k..3 * n * (k + 1)], &b.theta()[..]);
+        assert_eq!(&thd[3 * n * k..3 * n * (k + 1)], &b.thetadot()[..]);
+    }
+}
+
+/// ISSUE 3 test 8 (core side): bad commands are refused before anything moves; failures freeze
+/// an env with a reason and never produce NaN; a reset revives it.
+#[test]
+fn bad_input_and_numerical_failure() {
+    let mut b = Batch::new(config(ControlMode::Torque, true), 2, 1, 1).unwrap();
+    let before = b.theta();
+    let mut cmd = vec![0.0; 6];
+    cmd[4] = f64::NAN;
+    assert!(matches!(b.step(&cmd), Err(SimError::NonFinite { .. })));
+    assert!(matches!(b.step(&cmd[..5]), Err(SimError::Shape { .. })));
+    assert_eq!(b.theta(), before);
+    assert!(b.time().iter().all(|t| *t == 0.0));
+    assert!(matches!(
+        b.reset(Seeds::Keep, Some(&[0, 0]), None, None),
+        Err(SimError::InvalidValue { .. })
+    ));
+    assert!(matches!(
+        b.reset(Seeds::Keep, Some(&[5]), None, None),
+        Err(SimError::InvalidValue { .. })
+    ));
+    // Zero torque: the top-heavy robot falls through its workspace towards a singularity.
+    let mut cfg = config(ControlMode::Torque, false);
+    cfg.closure_threshold = 1e-3;
+    let mut f = Batch::new(cfg, 2, 1, 1).unwrap();
+    let mut saw_limit = false;
+    for _ in 0..300 {
+        f.step(&[0.0; 6]).unwrap();
+        saw_limit |= f.beyond_position_limit().iter().any(|x| *x);
+        for v in f.theta().iter().chain(&f.thetadot()).chain(&f.platform_r()) {
+            assert!(v.is_finite());
+        }
+    }
+    assert!(saw_limit);
+    let failed = f.failed();
+    println!("failed {failed:?}, reasons {:?}", f.failure_reasons());
+    assert!(
+        failed.iter().any(|x| *x),
+        "a falling robot should fail eventually"
+    );
+    let i = failed.iter().position(|x| *x).unwrap();
+    let frozen = f.theta();
+    f.step(&[0.0; 6]).unwrap();
+    assert_eq!(f.theta()[3 * i..3 * i + 3], frozen[3 * i..3 * i + 3]);
+    assert!(!f.failure_reasons()[i].is_empty());
+    f.reset(Seeds::Keep, Some(&[i]), None, None).unwrap();
+    assert!(!f.failed()[i]);
+    f.step(&[0.0; 6]).unwrap();
+}
+
+/// ISSUE 3 test 2b: 0.5 s trajectories of random torque steps (on a stabilising PD) against the
+/// reduced model integrated by RK4 at 5e-5 s under the same zero-order-hold torques. Bound:
+/// the global error of a first-order integrator, `G * N * dt^2/2 * max|d a/dt|`, with `G` the
+/// measured amplification of velocity perturbations along the reference trajectory (how fast
+/// nearby trajectories diverge) and `N = T/dt` steps.
+#[test]
+fn short_trajectories_follow_the_reduced_model() {
+    let robot = Robot::default_robot();
+    let g = cam() * V3::new(0.0, 0.0, -robot.simulation.gravity);
+    let model = Reduced::new(&robot, g);
+    let dt = robot.simulation.physics_dt;
+    let n = (0.5 / dt).round() as usize;
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    for trial in 0..3 {
+        let th0: [f64; 3] = std::array::from_fn(|_| rng.random_range(-0.4..0.4));
+        let noise: Vec<[f64; 3]> = (0..n / 10 + 1)
+            .map(|_| std::array::from_fn(|_| rng.random_range(-0.3..0.3)))
+            .collect();
+        let law = |k: usize, th: &[f64; 3], thd: &[f64; 3]| -> [f64; 3] {
+            std::array::from_fn(|i| {
+                (2.0 * (th0[i] - th[i]) - 0.1 * thd[i] + noise[k / 10][i]).clamp(-1.0, 1.0)
+            })
+        };
+        // Simulator.
+        let mut m = Mechanism::new(&robot, &SolverSettings::for_robot(&robot)).unwrap();
+        m.set_state(&th0, &[0.0; 3]).unwrap();
+        let mut sim = vec![th0];
+        for k in 0..n {
+            let c = m.coords();
+            m.step(&law(k, &c.theta, &c.thetadot), &BaseMotion::at_rest(g));
+            sim.push(m.theta());
+        }
+        // Reference: RK4 on the reduced model, torques held over each 1 ms step.
+        let integrate = |dv: [f64; 3]| {
+            let mut th = th0;
+            let mut thd = dv;
+            let sub = 20;
+            let h = dt / sub as f64;
+            let mut out = vec![th];
+            let mut max_jerk: f64 = 0.0;
+            for k in 0..n {
+                let tau = law(k, &th, &thd);
+                let a_start = model.accel(&th, &thd, &tau);
+                for _ in 0..sub {
+                    let f = |th: &[f64; 3], thd: &[f64; 3]| model.accel(th, thd, &tau);
+                    let add = |x: &[f64; 3], y: &V3, s: f64| -> [f64; 3] {
+                        std::array::from_fn(|i| x[i] + s * y[i])
+                    };
+                    let v = |x: &[f64; 3]| V3::from_column_slice(x);
+                    let k1v = v(&thd);
+                    let k1a = f(&th, &thd);
+                    let k2v = v(&add(&thd, &k1a, h / 2.0));
+                    let k2a = f(&add(&th, &k1v, h / 2.0), &add(&thd, &k1a, h / 2.0));
+                    let k3v = v(&add(&thd, &k2a, h / 2.0));
+                    let k3a = f(&add(&th, &k2v, h / 2.0), &add(&thd, &k2a, h / 2.0));
+                    let k4v = v(&add(&thd, &k3a, h));
+                    let k4a = f(&add(&th, &k3v, h), &add(&thd, &k3a, h));
+                    th = add(&th, &(k1v + 2.0 * k2v + 2.0 * k3v + k4v), h / 6.0);
+                    thd = add(&thd, &(k1a + 2.0 * k2a + 2.0 * k3a + k4a), h / 6.0);
+                }
+                let a_end = model.accel(&th, &thd, &tau);
+                max_jerk = max_jerk.max((a_end - a_start).norm() / dt);
+                out.push(th);
+            }
+            (out, max_jerk)
+        };
+        let (refr, max_jerk) = integrate([0.0; 3]);
+        let delta = 1e-6;
+        let (pert, _) = integrate([delta, -delta, delta]);
+        let gain = (0..=n)
+            .map(|k| {
+                (0..3)
+                    .map(|i| (pert[k][i] - refr[k][i]).abs())
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max)
+            / delta;
+        // A velocity error e_v injected at one step moves theta by at most gain * e_v later.
+        let bound = gain * n as f64 * 0.5 * dt * dt * max_jerk;
+        let err = (0..=n)
+            .map(|k| {
+                (0..3)
+                    .map(|i| (sim[k][i] - refr[k][i]).abs())
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max);
+        println!(
+            "trial {trial}: max |theta_sim - theta_ref| = {err:.3e} rad, bound {bound:.3e} \
+             (G = {gain:.3} s, max jerk {max_jerk:.1} rad/s^3)"
+        );
+        assert!(err < bound, "{err} vs {bound}");
+    }
+}
