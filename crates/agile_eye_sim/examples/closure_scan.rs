@@ -1,5 +1,5 @@
 //! Closure error vs substeps and dt: `cargo run --release --example closure_scan`.
-use agile_eye_sim::kinematics::{cam, motor_axis};
+use agile_eye_sim::kinematics::cam;
 use agile_eye_sim::mechanism::{BaseMotion, Mechanism, SolverSettings};
 use agile_eye_sim::robot::Robot;
 use nalgebra::Vector3;
@@ -9,8 +9,15 @@ use rand_chacha::ChaCha8Rng;
 fn main() {
     let robot = Robot::default_robot();
     let g = cam() * Vector3::new(0.0, 0.0, -robot.simulation.gravity);
-    let _ = motor_axis(0);
-    for &(dt, proj) in &[(1e-3, true), (1e-3, false)] {
+    println!("| physics_dt | substeps | projection | max closure error | before projection | us/step | theta(20 s) |");
+    println!("|---|---|---|---|---|---|---|");
+    for &(dt, proj) in &[
+        (1e-3, false),
+        (5e-4, false),
+        (2.5e-4, false),
+        (1e-3, true),
+        (5e-4, true),
+    ] {
         for &sub in &[1usize, 2, 4, 8] {
             let s = SolverSettings {
                 physics_dt: dt,
@@ -39,6 +46,7 @@ fn main() {
             let mut noise = [0.0; 3];
             let mut target = [0.0; 3];
             let mut maxerr: f64 = 0.0;
+            let mut maxdrift: f64 = 0.0;
             let t0 = std::time::Instant::now();
             for k in 0..n {
                 if k % per_ctrl == 0 {
@@ -58,9 +66,21 @@ fn main() {
                 });
                 m.step(&tau, &BaseMotion::at_rest(g));
                 maxerr = maxerr.max(m.closure_error());
+                if proj {
+                    maxdrift = maxdrift.max(m.last_drift());
+                }
             }
             let el = t0.elapsed().as_secs_f64();
-            println!("dt {dt:e} substeps {sub} projection {proj}: max closure {maxerr:.3e}  {:.2} us/step  theta {:?}", el / n as f64 * 1e6, m.theta());
+            println!(
+                "| {dt:e} | {sub} | {proj} | {maxerr:.2e} | {} | {:.1} | {:?} |",
+                if proj {
+                    format!("{maxdrift:.2e}")
+                } else {
+                    "-".into()
+                },
+                el / n as f64 * 1e6,
+                m.theta().map(|x| (x * 1e5).round() / 1e5)
+            );
         }
     }
 }
