@@ -354,3 +354,33 @@ def test_python_threads_add_and_sample_concurrently():
     assert buf.stats()["rows_added_total"] == 4 * 20 * 25
     buf.assemble()
     buf.check_index()
+
+
+@pytest.mark.parametrize("norm", ["l1", "l2", "linf"])
+def test_find_matches_equals_brute_force(norm):
+    rng = np.random.default_rng(1)
+    buf = make(8000, ea=EAConfig(tolerance=0.05, norm=norm), seed=0)
+    refs = np.round(rng.uniform(-1, 1, (4000, N, 1)) * 8) / 8  # a lattice: ties and exact hits
+    d = batch(4000)
+    d["next_ref"] = refs
+    d["episode"] = np.arange(4000) // 100
+    d["step"] = np.arange(4000) % 100
+    buf.add(**d)
+    q = refs[rng.integers(0, 4000, 300)] + rng.uniform(-0.04, 0.04, (300, N, 1))
+    q[::3] = rng.uniform(-1, 1, (100, N, 1))
+    got = buf.find_matches(q)
+    flat = refs.reshape(4000, -1)
+    for i in range(300):
+        diff = flat - q[i].reshape(-1)
+        dist = {"l1": np.abs(diff).sum(1), "l2": np.sqrt((diff ** 2).sum(1)),
+                "linf": np.abs(diff).max(1)}[norm]
+        ok = np.flatnonzero(dist <= 0.05)
+        assert got["found"][i] == (len(ok) > 0)
+        if len(ok):
+            best = min(ok, key=lambda j: (dist[j], d["episode"][j], d["step"][j]))
+            assert (got["episode"][i], got["step"][i]) == (d["episode"][best], d["step"][best])
+            assert got["distance"][i] == pytest.approx(dist[best], abs=1e-12)
+    with pytest.raises(errors.ShapeError):
+        buf.find_matches(np.zeros((3, N)))
+    with pytest.raises(errors.BufferError):
+        make(100, ea=False).find_matches(q)

@@ -293,6 +293,15 @@ class EABuffer:
         return self._b.sample(_int("batch_size", batch_size), frac, bool(replace),
                               None if keys is None else list(keys))
 
+    def find_matches(self, achieved, agent: Optional[int] = None) -> Dict[str, np.ndarray]:
+        """For each query, the stored reference nearest within ``ea.tolerance`` (the index
+        query of Experience Assembling, from any episode): ``found`` ``(Q,)`` bool,
+        ``episode``, ``step`` ``(Q,)`` int64 (-1 if none) and ``distance`` ``(Q,)`` float64.
+        ``achieved`` is ``(Q, num_agents, ref_dim)`` (joint mode) or ``(Q, ref_dim)`` with
+        ``agent`` (per-agent mode). The matched value is that row's ``next_ref``."""
+        a = as_f64("achieved", achieved)
+        return self._b.find_matches(a, None if agent is None else _int("agent", agent))
+
     def stats(self) -> Dict[str, Any]:
         """Counters: ``rows``, ``rows_real``, ``rows_assembled``, ``rows_added_total``,
         capacities, ``rows_indexed``, ``episodes_indexed``, ``episodes_assembled``,

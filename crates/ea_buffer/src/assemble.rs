@@ -365,6 +365,42 @@ impl Indexer {
         best.map(|(_, _, _, b, m)| (b, m))
     }
 
+    /// The nearest indexed reference within tolerance of `key` in grid `g` (ties: smallest
+    /// episode, then step), as `(slot, distance)`.
+    pub fn nearest(&self, g: usize, key: &[f64]) -> Option<(u32, f64)> {
+        let cfg = &self.cfg;
+        let (jr, rd) = (self.jr, self.rd);
+        let off = if cfg.match_mode == MatchMode::PerAgent {
+            g * rd
+        } else {
+            0
+        };
+        let kd = key.len();
+        let mut best: Option<(f64, u64, u32, u32)> = None;
+        self.grids.get(g)?.for_each_near(key, |b| {
+            let bs = b as usize;
+            let dist = cfg
+                .norm
+                .dist(key, &self.keys_ref[bs * jr + off..bs * jr + off + kd]);
+            if !(dist <= cfg.tolerance) {
+                return;
+            }
+            let c = (dist, self.slot_episode[bs], self.slot_step[bs], b);
+            if best.is_none_or(|x| (c.0, c.1, c.2) < (x.0, x.1, x.2)) {
+                best = Some(c);
+            }
+        });
+        best.map(|(d, _, _, b)| (b, d))
+    }
+
+    /// Episode and step of an indexed slot.
+    pub fn slot_info(&self, slot: u32) -> (u64, u32) {
+        (
+            self.slot_episode[slot as usize],
+            self.slot_step[slot as usize],
+        )
+    }
+
     fn assemble_episode(&mut self, sh: &Shared, ep: u64, rep: &mut PassReport) {
         let rows: Vec<(u32, u32)> = match self.episodes.get(&ep) {
             Some(e) if !e.rows.is_empty() => e.rows.iter().copied().collect(),

@@ -482,6 +482,86 @@ impl Buffer {
         Ok(())
     }
 
+    /// For each query (a joint achieved vector of `num_agents * ref_dim` values, or one
+    /// agent's `ref_dim` values with `agent = Some(k)` in per-agent mode), the stored real
+    /// row whose `next_reference` is nearest within the tolerance (ties: smallest episode, then
+    /// step), through the index (brought up to date first). Writes `found`, `episode`, `step`
+    /// and `distance` per query (`-1` / NaN when none).
+    #[allow(clippy::too_many_arguments)]
+    pub fn find_matches(
+        &self,
+        queries: &[f64],
+        agent: Option<usize>,
+        found: &mut [bool],
+        episode: &mut [i64],
+        step: &mut [i64],
+        distance: &mut [f64],
+    ) -> Result<()> {
+        let sh = &*self.sh;
+        if !sh.cfg.enabled {
+            return Err(BufferError::State(
+                "assembly is disabled: the buffer keeps no reference index".into(),
+            ));
+        }
+        let (g, kd) = match (sh.cfg.match_mode, agent) {
+            (crate::config::MatchMode::Joint, None) => (0, sh.d.joint_ref()),
+            (crate::config::MatchMode::PerAgent, Some(k)) if k < sh.d.num_agents => {
+                (k, sh.d.ref_dim)
+            }
+            (crate::config::MatchMode::Joint, Some(_)) => {
+                return Err(BufferError::invalid(
+                    "agent",
+                    "must be None in joint match mode",
+                ))
+            }
+            _ => {
+                return Err(BufferError::invalid(
+                    "agent",
+                    format!(
+                        "per-agent match mode needs an agent in 0..{}",
+                        sh.d.num_agents
+                    ),
+                ))
+            }
+        };
+        let q = found.len();
+        if queries.len() != q * kd || episode.len() != q || step.len() != q || distance.len() != q {
+            return Err(BufferError::Shape {
+                field: "achieved",
+                expected: format!("({q}, {kd}) values"),
+                got: format!("{} values", queries.len()),
+            });
+        }
+        if let Some(k) = queries.iter().position(|v| !v.is_finite()) {
+            return Err(BufferError::NonFinite {
+                field: "achieved",
+                row: k / kd.max(1),
+                element: k % kd.max(1),
+                value: queries[k],
+            });
+        }
+        let mut ix = sh.lock_indexer();
+        ix.catch_up(sh);
+        for i in 0..q {
+            match ix.nearest(g, &queries[i * kd..(i + 1) * kd]) {
+                Some((slot, d)) => {
+                    let (e, s) = ix.slot_info(slot);
+                    found[i] = true;
+                    episode[i] = e as i64;
+                    step[i] = s as i64;
+                    distance[i] = d;
+                }
+                None => {
+                    found[i] = false;
+                    episode[i] = -1;
+                    step[i] = -1;
+                    distance[i] = f64::NAN;
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Every stored row with its region and ticket, in slot order (consistent rows; waits for
     /// rows being written). For tests, exports and `save`.
     pub fn snapshot(&self) -> Vec<(bool, u64, Row)> {

@@ -9,7 +9,7 @@ use crate::errors::{enter_native, NativeError, NativeResult};
 use ea_buffer::{
     Buffer, Dims, EaConfig, MatchMode, Norm, RewardFn, RewardKind, SampleOut, Transitions,
 };
-use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
@@ -487,6 +487,41 @@ impl PyEABuffer {
         };
         self.fill(py, batch, assembled_fraction, replace, &arrays)?;
         Ok(batch)
+    }
+
+    /// For each query, the stored reference nearest within the tolerance: a dict of `found`
+    /// (Q,) bool, `episode`, `step` (Q,) int64 and `distance` (Q,) float64. `achieved` is
+    /// (Q, num_agents, ref_dim) in joint mode, (Q, ref_dim) with `agent` in per-agent mode.
+    #[pyo3(signature = (achieved, agent = None))]
+    fn find_matches<'py>(
+        &self,
+        py: Python<'py>,
+        achieved: PyReadonlyArrayDyn<'py, f64>,
+        agent: Option<usize>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let d = self.dims();
+        let trailing: Vec<usize> = if agent.is_some() {
+            vec![d.ref_dim]
+        } else {
+            vec![d.num_agents, d.ref_dim]
+        };
+        let q = achieved.shape().first().copied().unwrap_or(0);
+        let data = field("achieved", &achieved, q, &trailing)?;
+        let mut found = vec![false; q];
+        let mut ep = vec![0i64; q];
+        let mut st = vec![0i64; q];
+        let mut dist = vec![0f64; q];
+        let inner = &self.inner;
+        let (f, e, s, di) = enter_native(py, move || {
+            inner.find_matches(data, agent, &mut found, &mut ep, &mut st, &mut dist)?;
+            Ok((found, ep, st, dist))
+        })?;
+        let out = PyDict::new(py);
+        out.set_item("found", f.into_pyarray(py))?;
+        out.set_item("episode", e.into_pyarray(py))?;
+        out.set_item("step", s.into_pyarray(py))?;
+        out.set_item("distance", di.into_pyarray(py))?;
+        Ok(out)
     }
 
     fn __len__(&self) -> usize {
