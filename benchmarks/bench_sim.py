@@ -164,15 +164,55 @@ def closure_episode(seconds: float, seed: int = 1) -> dict:
             s2.step(np.clip(tau, -1, 1)[None])
             worst = max(worst, float(s2.closure_error[0]))
         res[f"rapier (masac), no projection, {sub} substep(s)"] = dict(closure=worst, drift=worst)
-    mj = AgileEyeMujoco()
-    mj.reset(theta=np.zeros(3))
-    worst = 0.0
-    for k in range(steps):
-        tau = 2.0 * (targets[k // 50] - mj.theta) - 0.1 * mj.thetadot + noise[k]
-        mj.step(tau, n=10)
-        worst = max(worst, mj.closure_error)
-    res["MuJoCo " + mujoco.__version__] = dict(closure=worst, drift=worst)
+    for dt, solref in MUJOCO_VARIANTS:
+        mj = AgileEyeMujoco(physics_dt=dt, solref=solref)
+        mj.reset(theta=np.zeros(3))
+        n = round(0.01 / dt)
+        worst = 0.0
+        for k in range(steps):
+            tau = 2.0 * (targets[k // 50] - mj.theta) - 0.1 * mj.thetadot + noise[k]
+            mj.step(tau, n=n)
+            worst = max(worst, mj.closure_error)
+        res[f"MuJoCo {mujoco.__version__}, dt {dt:g}, solref {solref}"] = dict(closure=worst, drift=worst)
     return res
+
+
+#: MuJoCo settings: the default (dt 1 ms, solref 0.02) and stiffer closures at smaller steps
+#: (solref's time constant at its minimum, 2 dt), to find the step that matches rapier's closure.
+MUJOCO_VARIANTS = ((1e-3, (0.02, 1.0)), (1e-3, (0.002, 1.0)), (2.5e-4, (5e-4, 1.0)), (1e-4, (2e-4, 1.0)))
+
+
+def agreement(seconds: float = 1.0, seed: int = 3) -> dict:
+    """Cross-check of the dynamics: the same closed-loop torque law (PD + noise, gravity on) in
+    both engines from the same state; max |theta_rapier - theta_mujoco| over the run."""
+    rng = np.random.default_rng(seed)
+    steps = int(round(seconds / 0.01))
+    noise = rng.uniform(-0.3, 0.3, (steps, 3))
+    th0 = np.array([0.2, -0.1, 0.3])
+    law = lambda th, thd, k: np.clip(2.0 * (th0 - th) - 0.1 * thd + noise[k], -1, 1)
+    out = {}
+    trajs = {}
+    sim = AgileEyeSim(num_envs=1, bed=False, seed=0)
+    sim.reset(theta=th0[None])
+    tr = []
+    for k in range(steps):
+        sim.step(law(sim.theta[0], sim.thetadot[0], k)[None])
+        tr.append(sim.theta[0].copy())
+    trajs["rapier"] = np.array(tr)
+    for dt, solref in (MUJOCO_VARIANTS[0], MUJOCO_VARIANTS[-1]):
+        mj = AgileEyeMujoco(physics_dt=dt, solref=solref)
+        mj.reset(theta=th0)
+        n = round(0.01 / dt)
+        tr = []
+        for k in range(steps):
+            mj.step(law(mj.theta, mj.thetadot, k), n=n)
+            tr.append(mj.theta.copy())
+        trajs[f"MuJoCo dt {dt:g}"] = np.array(tr)
+    keys = list(trajs)
+    for i in range(len(keys)):
+        for j in range(i + 1, len(keys)):
+            out[f"{keys[i]} vs {keys[j]}"] = float(np.abs(trajs[keys[i]] - trajs[keys[j]]).max())
+    return out
 
 
 def main(argv=None) -> int:
@@ -211,8 +251,33 @@ def main(argv=None) -> int:
     print("\nclosure error over a closed-loop episode (gravity on):")
     for k, v in ep.items():
         print(f"  {k}: max {v['closure']:.2e} rad (rapier before projection: {v['drift']:.2e})")
+    ag = agreement()
+    print("\ntrajectory agreement over 1 s of PD + random torques (gravity on), max |delta theta|:")
+    for k, v in ag.items():
+        print(f"  {k}: {v:.2e} rad")
+    # Throughput at matched closure error: MuJoCo needs dt = 0.1 ms and solref 2 dt for < 1e-5.
+    mj = AgileEyeMujoco(physics_dt=1e-4, solref=(2e-4, 1.0))
+    m = mj.model
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    s0 = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, mj.data, s0, spec)
+    nstep = 2000 if args.quick else 20000
+    ctrl = np.zeros((1, nstep, 3))
+    d = mujoco.MjData(m)
+    el = best(lambda: mj_rollout.rollout(m, d, s0[None], ctrl, nstep=nstep), repeat)
+    r1 = next(r for r in rows if r["engine"].startswith("rapier") and r["api"] == "rollout" and r["envs"] == 1)
+    sim_s_rapier = r1["steps_per_s"] * 1e-3
+    sim_s_mj = nstep / el * 1e-4
+    print(f"\nsimulated seconds per wall second, single env, one core, closure error < 1e-5 rad:"
+          f"\n  rapier (dt 1 ms, projection): {sim_s_rapier:.1f}"
+          f"\n  MuJoCo (dt 0.1 ms, solref 2 dt): {sim_s_mj:.1f}  ({nstep / el:,.0f} steps/s)"
+          f"\n  ratio {sim_s_rapier / sim_s_mj:.2f}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "closure_episode": ep}, indent=1))
+        Path(args.json).write_text(json.dumps({"rows": rows, "closure_episode": ep,
+                                               "agreement": ag,
+                                               "sim_seconds_per_second": {
+                                                   "rapier": sim_s_rapier, "mujoco_matched": sim_s_mj}},
+                                              indent=1))
     return 0
 
 

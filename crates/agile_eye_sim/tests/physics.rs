@@ -167,21 +167,22 @@ fn free_motion_conserves_energy() {
     let s = SolverSettings::for_robot(&robot);
     let mut m = Mechanism::new(&robot, &s).unwrap();
     let model = Reduced::new(&robot, V3::zeros());
-    m.set_state(&[0.1, -0.2, 0.15], &[1.5, -1.0, 2.0]).unwrap();
+    // Slow enough to stay inside the workspace for the whole 5 s of coasting.
+    let (th0, thd0) = ([0.1, -0.2, 0.15], [0.15, -0.1, 0.2]);
+    m.set_state(&th0, &thd0).unwrap();
     let e0 = m.kinetic_energy();
-    let e0_model = model.kinetic(&[0.1, -0.2, 0.15], &[1.5, -1.0, 2.0]);
+    let e0_model = model.kinetic(&th0, &thd0);
     assert!((e0 - e0_model).abs() < 1e-6 * e0, "{e0} vs {e0_model}");
     let mut worst = 0.0f64;
+    let mut max_theta = 0.0f64;
     for _ in 0..(5.0 / s.physics_dt).round() as usize {
         m.step(&[0.0; 3], &BaseMotion::at_rest(V3::zeros()));
         worst = worst.max((m.kinetic_energy() - e0).abs() / e0);
-        if m.theta().iter().any(|t| t.abs() > 1.2) {
-            break;
-        }
+        max_theta = m.theta().iter().fold(max_theta, |a, t| a.max(t.abs()));
     }
     println!(
-        "kinetic energy drift over free motion: {:.3e} (relative)",
-        worst
+        "kinetic energy drift over 5 s of free motion: {worst:.3e} (relative), max |theta| {max_theta:.2}"
     );
+    assert!(max_theta < 1.4, "stay in the workspace ({max_theta})");
     assert!(worst < 0.02, "{worst}");
 }
