@@ -250,7 +250,8 @@ def main(argv=None) -> int:
     ep = closure_episode(5.0 if args.quick else 20.0)
     print("\nclosure error over a closed-loop episode (gravity on):")
     for k, v in ep.items():
-        print(f"  {k}: max {v['closure']:.2e} rad (rapier before projection: {v['drift']:.2e})")
+        extra = f" (rapier before projection: {v['drift']:.2e})" if "projection" in k and "no projection" not in k else ""
+        print(f"  {k}: max {v['closure']:.2e} rad{extra}")
     ag = agreement()
     print("\ntrajectory agreement over 1 s of PD + random torques (gravity on), max |delta theta|:")
     for k, v in ag.items():
