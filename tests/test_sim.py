@@ -258,3 +258,50 @@ def test_energy_without_damping_and_gravity():
     e0 = float(sim.kinetic_energy[0])
     _ = sim.rollout(np.zeros((100, 1, 3)))
     assert abs(float(sim.kinetic_energy[0]) - e0) / e0 < 0.02
+
+
+def test_bed_dynamics_match_mujoco():
+    """The bed's inertial loads against an independent implementation: MuJoCo with the bed as
+    three prescribed hinges about the pivot (benchmarks/mujoco_agile_eye.py), the same bed signal
+    and the same closed-loop torque law, 1 s. Differences come from the two first-order
+    integrators at 1 ms (~3e-4 rad on a fixed base, benchmarks); a missing or wrong inertial term
+    shows as the bed's effect itself (compared against a run with the bed frozen)."""
+    pytest.importorskip("mujoco")
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    mja = pytest.importorskip("mujoco_agile_eye")
+
+    sim = AgileEyeSim(num_envs=1, bed=True, reference=False, seed=21)
+    th0 = np.array([0.2, -0.1, 0.3])
+    sim.reset(theta=th0[None])
+    steps = 100
+    law = lambda th, thd: np.clip(3.0 * (th0 - th) - 0.1 * thd, -1, 1)
+    ours = []
+    for k in range(steps):
+        sim.step(law(sim.theta[0], sim.thetadot[0])[None])
+        ours.append(sim.theta[0].copy())
+    ours = np.array(ours)
+    bed = sim.bed_signal(0, np.arange(steps * 10) * 1e-3)
+
+    def mujoco_run(frozen: bool):
+        mj = mja.AgileEyeMujoco(bed=True)
+        b0 = bed[0]
+        mj.reset(theta=th0, bed_rpy=b0[:3], bed_rates=np.zeros(3) if frozen else b0[3:6])
+        out = []
+        for k in range(steps):
+            traj = bed[10 * k:10 * k + 10].copy()
+            if frozen:
+                traj[:] = np.r_[b0[:3], np.zeros(6)]
+            mj.step(law(mj.theta, mj.thetadot), n=10, bed_traj=traj)
+            out.append(mj.theta.copy())
+        return np.array(out)
+
+    moving, frozen = mujoco_run(False), mujoco_run(True)
+    diff = np.abs(ours - moving).max()
+    effect = np.abs(moving - frozen).max()
+    assert effect > 1e-3, effect  # the bed matters in this run
+    assert diff < 0.1 * effect, (diff, effect)
+    print(f"bed run: rapier vs MuJoCo {diff:.2e} rad, bed effect {effect:.2e} rad")
+    assert diff < 1e-3, diff

@@ -264,6 +264,12 @@ class AgileEyeSim:
             raise InvalidValueError(f"offsets: must be >= 0, got {offs}")
         return self._native.reference_window(offs, bool(clean))
 
+    def bed_signal(self, env: int, times) -> np.ndarray:
+        """The bed of env ``env`` at ``times`` (s since its reset): ``(len(times), 9)`` =
+        (roll, pitch, yaw), their rates, their accelerations (zeros with the bed off)."""
+        t = as_finite_f64("times", times).reshape(-1)
+        return self._native.bed_signal(int(env), t.tolist())
+
     # ------------------------------------------------------------------------------------------
     @property
     def num_envs(self) -> int:

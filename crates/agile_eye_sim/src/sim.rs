@@ -442,6 +442,17 @@ impl Env {
         let (x, xd, _) = bed_eval(&self.bed, self.time(cfg));
         (x, xd)
     }
+    /// The bed's (roll, pitch, yaw), rates and accelerations at time `t` since reset, as nine
+    /// values (zeros when the bed is off). For cross-checks against other simulators.
+    pub fn bed_signal(&self, cfg: &SimConfig, t: f64) -> [f64; 9] {
+        if !cfg.bed {
+            return [0.0; 9];
+        }
+        let (x, xd, xdd) = bed_eval(&self.bed, t);
+        [
+            x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2],
+        ]
+    }
     /// The mechanism (diagnostics).
     pub fn mechanism(&self) -> &Mechanism {
         &self.mech

@@ -304,6 +304,24 @@ impl PySimBatch {
         };
         to_out(py, data, vec![self.inner.num_envs(), p, 3])
     }
+    /// The bed signal of env `env` at `times` (s since reset): (len, 9) = angles, rates,
+    /// accelerations, each (roll, pitch, yaw).
+    fn bed_signal<'py>(
+        &self,
+        py: Python<'py>,
+        env: usize,
+        times: Vec<f64>,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let e = self.inner.envs().get(env).ok_or_else(|| {
+            NativeError::Value(format!(
+                "env: {env} out of range for {} envs",
+                self.inner.num_envs()
+            ))
+        })?;
+        let cfg = self.inner.config();
+        let data: Vec<f64> = times.iter().flat_map(|t| e.bed_signal(cfg, *t)).collect();
+        to_out(py, data, vec![times.len(), 9])
+    }
     /// Kinetic energy of each robot relative to its base (J), rotor armature included.
     #[getter]
     fn kinetic_energy<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
