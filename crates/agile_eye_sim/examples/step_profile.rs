@@ -77,6 +77,25 @@ fn main() {
         n,
         |k| m2.step(&tau(k), &base),
     );
+    for (stab, ccd, pgs) in [
+        (1usize, 1usize, 16usize),
+        (0, 1, 16),
+        (1, 0, 16),
+        (0, 0, 16),
+        (0, 0, 4),
+    ] {
+        let mut m = Mechanism::new(&robot, &s).unwrap();
+        m.set_state(&[0.0; 3], &[0.0; 3]).unwrap();
+        let p = &mut m.world_mut().integration_parameters;
+        p.num_internal_stabilization_iterations = stab;
+        p.max_ccd_substeps = ccd;
+        p.num_internal_pgs_iterations = pgs;
+        time_it(
+            &format!("default step with stabilization {stab}, ccd substeps {ccd}, pgs {pgs}"),
+            n,
+            |k| m.step(&tau(k), &BaseMotion::at_rest(g)),
+        );
+    }
     let mut w = rapier3d_f64::prelude::PhysicsWorld::new();
     time_it("rapier PhysicsWorld::step on an empty world", n, |_| {
         w.step()
