@@ -434,10 +434,14 @@ impl Buffer {
                 }));
             }
         }
+        // Phase 0: prefetch the sequence numbers of every pick.
+        let mut slots: Vec<usize> = picks.iter().map(|&p| store_slot(sh, p)).collect();
+        for &(a, i) in &picks {
+            sh.ring(a).prefetch_seq(i);
+        }
         // Phase 1: a committed sequence number for every pick (redrawing in-flight slots when
         // sampling with replacement, waiting for them without).
         let mut seqs = vec![0u64; batch];
-        let mut slots = vec![0usize; batch];
         for (k, pick) in picks.iter_mut().enumerate() {
             let mut round = 0;
             loop {
@@ -453,7 +457,7 @@ impl Buffer {
             }
             slots[k] = store_slot(sh, *pick);
         }
-        // Phase 2: gather column by column (independent loads, good memory-level parallelism).
+        // Phase 2: gather row by row, prefetching ahead.
         sh.store.gather(&slots, out, 0);
         // Phase 3: validate all at once; redo the rows that changed under us, one by one.
         fence(Ordering::Acquire);

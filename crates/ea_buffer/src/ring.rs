@@ -26,7 +26,7 @@
 //! so a racing read is well defined and simply rejected, never undefined behaviour; relaxed
 //! atomic loads and stores compile to plain moves on x86-64 and AArch64.
 
-use crate::sync::{fence, spin, AtomicU64, Ordering, Padded};
+use crate::sync::{fence, spin, zeroed_col, AtomicU64, Col, Ordering, Padded};
 
 /// The committed sequence number of ticket `t`.
 #[inline]
@@ -43,7 +43,7 @@ pub struct SlotRing {
     head: Padded<AtomicU64>,
     /// How many tickets have been committed (for `len`).
     committed: Padded<AtomicU64>,
-    seq: Box<[AtomicU64]>,
+    seq: Col<AtomicU64>,
 }
 
 impl SlotRing {
@@ -54,7 +54,7 @@ impl SlotRing {
             cap: cap as u64,
             head: Padded(AtomicU64::new(0)),
             committed: Padded(AtomicU64::new(0)),
-            seq: (0..cap).map(|_| AtomicU64::new(0)).collect(),
+            seq: zeroed_col(cap),
         }
     }
 
@@ -162,6 +162,12 @@ impl SlotRing {
         for ((&slot, &s), o) in slots.iter().zip(seqs).zip(ok.iter_mut()) {
             *o = self.seq[slot].load(Ordering::Relaxed) == s;
         }
+    }
+
+    /// Prefetches the cache line of a slot's sequence number.
+    #[inline]
+    pub fn prefetch_seq(&self, slot: usize) {
+        crate::store::prefetch_range(&self.seq[slot..slot + 1]);
     }
 
     /// The raw sequence number of a slot, relaxed (after an Acquire fence: batched validation).

@@ -8,7 +8,7 @@
 
 use crate::config::Dims;
 use crate::error::{BufferError, Result};
-use crate::sync::{AtomicU32, AtomicU64, Ordering};
+use crate::sync::{zeroed_col, AtomicU32, AtomicU64, Col, Ordering};
 use tracking_task::RewardFn;
 
 pub(crate) const FLAG_TERMINATED: u32 = 1;
@@ -263,11 +263,11 @@ pub struct SampleOut<'a> {
     pub ref_step: Option<&'a mut [i64]>,
 }
 
-fn atomics32(n: usize) -> Box<[AtomicU32]> {
-    (0..n).map(|_| AtomicU32::new(0)).collect()
+fn atomics32(n: usize) -> Col<AtomicU32> {
+    zeroed_col(n)
 }
-fn atomics64(n: usize) -> Box<[AtomicU64]> {
-    (0..n).map(|_| AtomicU64::new(0)).collect()
+fn atomics64(n: usize) -> Col<AtomicU64> {
+    zeroed_col(n)
 }
 
 const R: Ordering = Ordering::Relaxed;
@@ -298,32 +298,29 @@ fn ld64(col: &[AtomicU64], off: usize, dst: &mut [f64]) {
         *d = f64::from_bits(a.load(R));
     }
 }
-#[inline]
-fn ld64_as32(col: &[AtomicU64], off: usize, dst: &mut [f32]) {
-    let n = dst.len();
-    for (d, a) in dst.iter_mut().zip(&col[off..off + n]) {
-        *d = f64::from_bits(a.load(R)) as f32;
-    }
-}
 
 /// The columns of a buffer (all regions).
+/// Buffers at least this large are gathered with software prefetching.
+const PREFETCH_ABOVE_BYTES: usize = 16 << 20;
+
 pub(crate) struct Store {
     pub d: Dims,
-    obs: Box<[AtomicU32]>,
-    achieved: Box<[AtomicU64]>,
-    reference: Box<[AtomicU64]>,
-    dyn_state: Box<[AtomicU32]>,
-    action: Box<[AtomicU32]>,
-    reward: Box<[AtomicU32]>,
-    next_obs: Box<[AtomicU32]>,
-    next_achieved: Box<[AtomicU64]>,
-    next_reference: Box<[AtomicU64]>,
-    next_dyn_state: Box<[AtomicU32]>,
-    flags: Box<[AtomicU32]>,
-    episode: Box<[AtomicU64]>,
-    step: Box<[AtomicU32]>,
-    ref_episode: Box<[AtomicU64]>,
-    ref_step: Box<[AtomicU32]>,
+    bytes: usize,
+    obs: Col<AtomicU32>,
+    achieved: Col<AtomicU64>,
+    reference: Col<AtomicU64>,
+    dyn_state: Col<AtomicU32>,
+    action: Col<AtomicU32>,
+    reward: Col<AtomicU32>,
+    next_obs: Col<AtomicU32>,
+    next_achieved: Col<AtomicU64>,
+    next_reference: Col<AtomicU64>,
+    next_dyn_state: Col<AtomicU32>,
+    flags: Col<AtomicU32>,
+    episode: Col<AtomicU64>,
+    step: Col<AtomicU32>,
+    ref_episode: Col<AtomicU64>,
+    ref_step: Col<AtomicU32>,
 }
 
 impl Store {
@@ -331,6 +328,7 @@ impl Store {
         let n = d.num_agents;
         Self {
             d,
+            bytes: Self::bytes_per_row(&d) * cap,
             obs: atomics32(cap * n * d.obs_dim),
             achieved: atomics64(cap * n * d.ref_dim),
             reference: atomics64(cap * n * d.ref_dim),
@@ -493,86 +491,183 @@ impl Store {
     }
 
     /// Gathers the rows in `slots` into `out` at rows `base + k` (relaxed loads: the caller
-    /// validates every row afterwards and regathers the ones that changed).
+    /// validates every row afterwards and regathers the ones that changed). Row by row, with
+    /// the fields of the row `AHEAD` places on prefetched, so that many cache misses are in
+    /// flight at once while each row is copied from lines that just arrived.
     pub fn gather(&self, slots: &[usize], out: &mut SampleOut<'_>, base: usize) {
+        const AHEAD: usize = 8;
         let d = &self.d;
         let n = d.num_agents;
-        macro_rules! g32 {
+        struct F32<'s, 'o> {
+            col: &'s [AtomicU32],
+            w: usize,
+            out: &'o mut [f32],
+        }
+        struct F64<'s, 'o> {
+            col: &'s [AtomicU64],
+            w: usize,
+            out: &'o mut [f32],
+        }
+        let mut f32s: Vec<F32<'_, '_>> = Vec::with_capacity(6);
+        let mut f64s: Vec<F64<'_, '_>> = Vec::with_capacity(4);
+        macro_rules! add32 {
             ($field:ident, $w:expr) => {
                 if let Some(o) = out.$field.as_deref_mut() {
-                    let w = $w;
-                    for (k, &s) in slots.iter().enumerate() {
-                        ld32(
-                            &self.$field,
-                            s * w,
-                            &mut o[(base + k) * w..(base + k + 1) * w],
-                        );
-                    }
+                    f32s.push(F32 {
+                        col: &self.$field,
+                        w: $w,
+                        out: o,
+                    });
                 }
             };
         }
-        macro_rules! g64 {
+        macro_rules! add64 {
             ($field:ident, $w:expr) => {
                 if let Some(o) = out.$field.as_deref_mut() {
-                    let w = $w;
-                    for (k, &s) in slots.iter().enumerate() {
-                        ld64_as32(
-                            &self.$field,
-                            s * w,
-                            &mut o[(base + k) * w..(base + k + 1) * w],
-                        );
-                    }
+                    f64s.push(F64 {
+                        col: &self.$field,
+                        w: $w,
+                        out: o,
+                    });
                 }
             };
         }
-        g32!(obs, n * d.obs_dim);
-        g64!(achieved, n * d.ref_dim);
-        g64!(reference, n * d.ref_dim);
-        g32!(dyn_state, d.dyn_dim);
-        g32!(action, n * d.act_dim);
-        g32!(reward, n);
-        g32!(next_obs, n * d.obs_dim);
-        g64!(next_achieved, n * d.ref_dim);
-        g64!(next_reference, n * d.ref_dim);
-        g32!(next_dyn_state, d.dyn_dim);
+        add32!(obs, n * d.obs_dim);
+        add32!(dyn_state, d.dyn_dim);
+        add32!(action, n * d.act_dim);
+        add32!(reward, n);
+        add32!(next_obs, n * d.obs_dim);
+        add32!(next_dyn_state, d.dyn_dim);
+        add64!(achieved, n * d.ref_dim);
+        add64!(reference, n * d.ref_dim);
+        add64!(next_achieved, n * d.ref_dim);
+        add64!(next_reference, n * d.ref_dim);
         let need_flags = out.terminated.is_some()
             || out.truncated.is_some()
             || out.assembled.is_some()
             || out.relabelled.is_some();
-        if need_flags {
-            for (k, &s) in slots.iter().enumerate() {
-                let f = self.flags[s].load(R);
-                let i = base + k;
+        let ints: [(
+            Option<&mut [i64]>,
+            Option<&[AtomicU64]>,
+            Option<&[AtomicU32]>,
+        ); 4] = [
+            (out.episode.as_deref_mut(), Some(&self.episode), None),
+            (out.step.as_deref_mut(), None, Some(&self.step)),
+            (
+                out.ref_episode.as_deref_mut(),
+                Some(&self.ref_episode),
+                None,
+            ),
+            (out.ref_step.as_deref_mut(), None, Some(&self.ref_step)),
+        ];
+        let mut ints: Vec<_> = ints.into_iter().filter(|x| x.0.is_some()).collect();
+        let prefetch_row = |s: usize,
+                            f32s: &[F32<'_, '_>],
+                            f64s: &[F64<'_, '_>],
+                            ints: &[(
+            Option<&mut [i64]>,
+            Option<&[AtomicU64]>,
+            Option<&[AtomicU32]>,
+        )]| {
+            for f in f32s {
+                prefetch_range(&f.col[s * f.w..(s + 1) * f.w]);
+            }
+            for f in f64s {
+                prefetch_range(&f.col[s * f.w..(s + 1) * f.w]);
+            }
+            if need_flags {
+                prefetch_range(&self.flags[s..s + 1]);
+            }
+            for (_, c64, c32) in ints {
+                if let Some(c) = c64 {
+                    prefetch_range(&c[s..s + 1]);
+                }
+                if let Some(c) = c32 {
+                    prefetch_range(&c[s..s + 1]);
+                }
+            }
+        };
+        // Small buffers live in the caches, where prefetching only costs instructions.
+        let prefetch = self.bytes >= PREFETCH_ABOVE_BYTES;
+        if prefetch {
+            for &s in slots.iter().take(AHEAD) {
+                prefetch_row(s, &f32s, &f64s, &ints);
+            }
+        }
+        for (k, &s) in slots.iter().enumerate() {
+            if prefetch {
+                if let Some(&ahead) = slots.get(k + AHEAD) {
+                    prefetch_row(ahead, &f32s, &f64s, &ints);
+                }
+            }
+            let i = base + k;
+            for f in f32s.iter_mut() {
+                let w = f.w;
+                for (o, a) in f.out[i * w..(i + 1) * w]
+                    .iter_mut()
+                    .zip(&f.col[s * w..(s + 1) * w])
+                {
+                    *o = f32::from_bits(a.load(R));
+                }
+            }
+            for f in f64s.iter_mut() {
+                let w = f.w;
+                for (o, a) in f.out[i * w..(i + 1) * w]
+                    .iter_mut()
+                    .zip(&f.col[s * w..(s + 1) * w])
+                {
+                    *o = f64::from_bits(a.load(R)) as f32;
+                }
+            }
+            if need_flags {
+                let fl = self.flags[s].load(R);
                 if let Some(o) = out.terminated.as_deref_mut() {
-                    o[i] = f & FLAG_TERMINATED != 0;
+                    o[i] = fl & FLAG_TERMINATED != 0;
                 }
                 if let Some(o) = out.truncated.as_deref_mut() {
-                    o[i] = f & FLAG_TRUNCATED != 0;
+                    o[i] = fl & FLAG_TRUNCATED != 0;
                 }
                 if let Some(o) = out.assembled.as_deref_mut() {
-                    o[i] = f & FLAG_ASSEMBLED != 0;
+                    o[i] = fl & FLAG_ASSEMBLED != 0;
                 }
                 if let Some(o) = out.relabelled.as_deref_mut() {
                     for a in 0..n {
-                        o[i * n + a] = f & (1 << (RELABEL_SHIFT + a as u32)) != 0;
+                        o[i * n + a] = fl & (1 << (RELABEL_SHIFT + a as u32)) != 0;
                     }
                 }
             }
+            for (o, c64, c32) in ints.iter_mut() {
+                let o = o.as_deref_mut().unwrap();
+                o[i] = match (c64, c32) {
+                    (Some(c), _) => c[s].load(R) as i64,
+                    (_, Some(c)) => c[s].load(R) as i64,
+                    _ => unreachable!(),
+                };
+            }
         }
-        macro_rules! gint {
-            ($field:ident) => {
-                if let Some(o) = out.$field.as_deref_mut() {
-                    for (k, &s) in slots.iter().enumerate() {
-                        o[base + k] = self.$field[s].load(R) as i64;
-                    }
-                }
-            };
-        }
-        gint!(episode);
-        gint!(step);
-        gint!(ref_episode);
-        gint!(ref_step);
     }
+}
+
+/// Prefetches the cache lines of `items` (a no-op off x86-64).
+#[inline(always)]
+pub(crate) fn prefetch_range<T>(items: &[T]) {
+    #[cfg(all(target_arch = "x86_64", not(loom)))]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        if items.is_empty() {
+            return;
+        }
+        let first = items.as_ptr() as usize;
+        let last = first + std::mem::size_of_val(items) - 1;
+        let mut line = first & !63;
+        while line <= last {
+            // SAFETY: prefetching is a hint and never faults; the lines belong to `items`.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(line as *const i8) };
+            line += 64;
+        }
+    }
+    #[cfg(not(all(target_arch = "x86_64", not(loom))))]
+    let _ = items;
 }
 
 /// Computes the `num_agents` rewards of input row `i` with the task's reward function.

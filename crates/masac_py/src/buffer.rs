@@ -105,6 +105,37 @@ fn nonneg(name: &str, v: &[i64]) -> NativeResult<Vec<u64>> {
         .collect()
 }
 
+enum SliceMut<'a> {
+    F(&'a mut [f32]),
+    B(&'a mut [bool]),
+    I(&'a mut [i64]),
+}
+
+/// Puts a slice into the field of `out` that `key` names (the kind matches `key_spec`).
+fn assign<'a>(out: &mut SampleOut<'a>, key: &str, s: SliceMut<'a>) {
+    match (key, s) {
+        ("obs", SliceMut::F(s)) => out.obs = Some(s),
+        ("achieved", SliceMut::F(s)) => out.achieved = Some(s),
+        ("ref", SliceMut::F(s)) => out.reference = Some(s),
+        ("dyn", SliceMut::F(s)) => out.dyn_state = Some(s),
+        ("action", SliceMut::F(s)) => out.action = Some(s),
+        ("reward", SliceMut::F(s)) => out.reward = Some(s),
+        ("next_obs", SliceMut::F(s)) => out.next_obs = Some(s),
+        ("next_achieved", SliceMut::F(s)) => out.next_achieved = Some(s),
+        ("next_ref", SliceMut::F(s)) => out.next_reference = Some(s),
+        ("next_dyn", SliceMut::F(s)) => out.next_dyn_state = Some(s),
+        ("terminated", SliceMut::B(s)) => out.terminated = Some(s),
+        ("truncated", SliceMut::B(s)) => out.truncated = Some(s),
+        ("assembled", SliceMut::B(s)) => out.assembled = Some(s),
+        ("relabelled", SliceMut::B(s)) => out.relabelled = Some(s),
+        ("episode", SliceMut::I(s)) => out.episode = Some(s),
+        ("step", SliceMut::I(s)) => out.step = Some(s),
+        ("ref_episode", SliceMut::I(s)) => out.ref_episode = Some(s),
+        ("ref_step", SliceMut::I(s)) => out.ref_step = Some(s),
+        _ => unreachable!("key_spec and assign disagree on {key:?}"),
+    }
+}
+
 /// The Experience-Assembling replay buffer (see `masac.buffer.EABuffer`).
 #[pyclass(name = "EABuffer", module = "masac._native", frozen)]
 pub struct PyEABuffer {
@@ -141,36 +172,6 @@ fn config_from(
 impl PyEABuffer {
     fn dims(&self) -> Dims {
         self.inner.dims()
-    }
-
-    fn alloc<'py>(
-        py: Python<'py>,
-        d: &Dims,
-        batch: usize,
-        keys: &[String],
-    ) -> NativeResult<Vec<(String, Bound<'py, PyAny>, Kind)>> {
-        let mut v = Vec::with_capacity(keys.len());
-        for k in keys {
-            let (trailing, kind) = key_spec(d, k).ok_or_else(|| {
-                NativeError::Value(format!(
-                    "keys: unknown key {k:?}; known keys: {}",
-                    ALL_KEYS.join(", ")
-                ))
-            })?;
-            let mut shape = vec![batch];
-            shape.extend(trailing);
-            // SAFETY: the arrays are filled completely by `sample` before Python sees them
-            // (on error they are dropped unseen).
-            let arr: Bound<'py, PyAny> = unsafe {
-                match kind {
-                    Kind::F32 => PyArrayDyn::<f32>::new(py, shape, false).into_any(),
-                    Kind::Bool => PyArrayDyn::<bool>::new(py, shape, false).into_any(),
-                    Kind::I64 => PyArrayDyn::<i64>::new(py, shape, false).into_any(),
-                }
-            };
-            v.push((k.clone(), arr, kind));
-        }
-        Ok(v)
     }
 
     /// Fills `arrays` (checked shapes and dtypes) with a sample.
@@ -223,37 +224,13 @@ impl PyEABuffer {
         }
         let mut out = SampleOut::default();
         for (k, s) in f32s {
-            match k {
-                "obs" => out.obs = Some(s),
-                "achieved" => out.achieved = Some(s),
-                "ref" => out.reference = Some(s),
-                "dyn" => out.dyn_state = Some(s),
-                "action" => out.action = Some(s),
-                "reward" => out.reward = Some(s),
-                "next_obs" => out.next_obs = Some(s),
-                "next_achieved" => out.next_achieved = Some(s),
-                "next_ref" => out.next_reference = Some(s),
-                "next_dyn" => out.next_dyn_state = Some(s),
-                _ => unreachable!(),
-            }
+            assign(&mut out, k, SliceMut::F(s));
         }
         for (k, s) in bools {
-            match k {
-                "terminated" => out.terminated = Some(s),
-                "truncated" => out.truncated = Some(s),
-                "assembled" => out.assembled = Some(s),
-                "relabelled" => out.relabelled = Some(s),
-                _ => unreachable!(),
-            }
+            assign(&mut out, k, SliceMut::B(s));
         }
         for (k, s) in ints {
-            match k {
-                "episode" => out.episode = Some(s),
-                "step" => out.step = Some(s),
-                "ref_episode" => out.ref_episode = Some(s),
-                "ref_step" => out.ref_step = Some(s),
-                _ => unreachable!(),
-            }
+            assign(&mut out, k, SliceMut::I(s));
         }
         let inner = &self.inner;
         enter_native(py, move || {
@@ -429,19 +406,67 @@ impl PyEABuffer {
         replace: bool,
         keys: Option<Vec<String>>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let keys: Vec<String> = keys.unwrap_or_else(|| {
-            ALL_KEYS[..DEFAULT_KEYS]
-                .iter()
-                .map(|s| s.to_string())
-                .collect()
-        });
-        let arrays = Self::alloc(py, &self.dims(), batch_size, &keys)?;
-        self.fill(py, batch_size, assembled_fraction, replace, &arrays)?;
-        let d = PyDict::new(py);
-        for (k, a, _) in arrays {
-            d.set_item(k, a)?;
+        let d = self.dims();
+        let keys: Vec<&str> = match &keys {
+            Some(v) => v.iter().map(|s| s.as_str()).collect(),
+            None => ALL_KEYS[..DEFAULT_KEYS].to_vec(),
+        };
+        let dict = PyDict::new(py);
+        let mut out = SampleOut::default();
+        for (i, &k) in keys.iter().enumerate() {
+            let (trailing, kind) = key_spec(&d, k).ok_or_else(|| {
+                NativeError::Value(format!(
+                    "keys: unknown key {k:?}; known keys: {}",
+                    ALL_KEYS.join(", ")
+                ))
+            })?;
+            if keys[..i].contains(&k) {
+                return Err(NativeError::Value(format!("keys: {k:?} given twice")).into());
+            }
+            let mut shape = Vec::with_capacity(3);
+            shape.push(batch_size);
+            shape.extend_from_slice(&trailing);
+            // SAFETY: fresh arrays, owned by `dict` until we return: the slices stay valid,
+            // nothing else sees the arrays before `sample` has filled them completely (on an
+            // error they are dropped unseen), and each slice is given to exactly one field.
+            unsafe {
+                match kind {
+                    Kind::F32 => {
+                        let a = PyArrayDyn::<f32>::new(py, shape, false);
+                        assign(
+                            &mut out,
+                            k,
+                            SliceMut::F(std::slice::from_raw_parts_mut(a.data(), a.len())),
+                        );
+                        dict.set_item(k, a)?;
+                    }
+                    Kind::Bool => {
+                        let a = PyArrayDyn::<bool>::new(py, shape, false);
+                        assign(
+                            &mut out,
+                            k,
+                            SliceMut::B(std::slice::from_raw_parts_mut(a.data(), a.len())),
+                        );
+                        dict.set_item(k, a)?;
+                    }
+                    Kind::I64 => {
+                        let a = PyArrayDyn::<i64>::new(py, shape, false);
+                        assign(
+                            &mut out,
+                            k,
+                            SliceMut::I(std::slice::from_raw_parts_mut(a.data(), a.len())),
+                        );
+                        dict.set_item(k, a)?;
+                    }
+                }
+            }
         }
-        Ok(d)
+        let inner = &self.inner;
+        enter_native(py, move || {
+            inner.sample(batch_size, assembled_fraction, replace, &mut out)?;
+            Ok(())
+        })?;
+        Ok(dict)
     }
 
     /// Fills the arrays of `out` (a dict key -> array of the right shape and dtype) with a
