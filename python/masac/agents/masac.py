@@ -22,6 +22,7 @@ The API follows Stable-Baselines3: ``learn``, ``predict``, ``save``, ``load``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import tempfile
@@ -53,7 +54,7 @@ class MASACConfig:
     learning_starts: int = 5_000
     #: gradient steps per vector-env step (update-to-data ratio x num_envs)
     gradient_steps: int = 1
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[int, ...] = (128, 128)
     #: run Experience Assembling every this many env steps (when ``ea`` is set)
     assemble_every: int = 2_000
     seed: int | None = None
@@ -195,8 +196,8 @@ class MASAC:
         B = c.batch_size
         s = self._inputs(self.env.compose(b, next=False))        # (N, B, obs)
         s2 = self._inputs(self.env.compose(b, next=True))
-        a = torch.as_tensor(b["act"], dtype=torch.float32)       # (B, N, act)
-        r = torch.as_tensor(b["rew"], dtype=torch.float32).T      # (N, B)
+        a = torch.as_tensor(b["action"], dtype=torch.float32)       # (B, N, act)
+        r = torch.as_tensor(b["reward"], dtype=torch.float32).T      # (N, B)
         not_done = 1.0 - torch.as_tensor(b["terminated"], dtype=torch.float32)  # (B,)
         x = s.transpose(0, 1).reshape(B, -1)                     # centralised input
         x2 = s2.transpose(0, 1).reshape(B, -1)
@@ -240,8 +241,8 @@ class MASAC:
             for p, pt in zip(self.critic.parameters(), self.critic_target.parameters()):
                 pt.lerp_(p, c.tau)
         self.num_updates += 1
-        return {"critic_loss": float(critic_loss), "actor_loss": float(actor_loss),
-                "alpha": float(alpha.mean()), "q": float(q.mean())}
+        return {"critic_loss": float(critic_loss.detach()), "actor_loss": float(actor_loss.detach()),
+                "alpha": float(alpha.mean()), "q": float(q.detach().mean())}
 
     # ---------------------------------------------------------------------------------------
     # persistence
@@ -262,7 +263,7 @@ class MASAC:
             "name": self.name,
             "config": cfg,
             "env": self.env.spec_dict(),
-            "ea": None if self.ea is None else self.ea.to_dict(),
+            "ea": None if self.ea is None else dataclasses.asdict(self.ea),
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
             "critic_target": self.critic_target.state_dict(),
@@ -294,7 +295,7 @@ class MASAC:
             raise InvalidValueError(f"path: {path} is not a masac model file")
         if env is None:
             env = AgileEyeBatchEnv.from_spec_dict(state["env"], num_envs=1)
-        ea = None if state["ea"] is None else EAConfig.from_dict(state["ea"])
+        ea = None if state["ea"] is None else EAConfig(**state["ea"])
         cfg = dict(state["config"])
         cfg["buffer_size"] = min(cfg["buffer_size"], 10_000)  # a loaded policy needs no big buffer
         model = cls(env, ea=ea, **cfg)

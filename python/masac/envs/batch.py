@@ -275,22 +275,29 @@ class AgileEyeBatchEnv:
     # replay buffer plumbing
     # -----------------------------------------------------------------------------------------
     def make_buffer(self, capacity: int, ea=None, seed: int | None = None):
-        """An :class:`masac.buffer.EABuffer` shaped for this env's agents, with the env's reward."""
-        from masac.buffer import EABuffer
+        """An :class:`masac.buffer.EABuffer` shaped for this env's agents, with the env's reward
+        (``ea=None``: a plain replay buffer, no assembly)."""
+        from dataclasses import replace
 
+        from masac.buffer import EABuffer, EAConfig
+
+        ea = EAConfig(enabled=False) if ea is None else ea
+        ea = replace(ea, reward=self.reward_kind, reward_scale=self.reward_scale)
+        kw = {}
+        if self.achieved_dim != self.ref_dim:
+            kw["achieved_dim"] = self.achieved_dim
         return EABuffer(capacity, num_agents=self.num_agents, obs_dim=self.own_obs_dim,
-                        ref_dim=self.ref_dim, achieved_dim=self.achieved_dim,
-                        dyn_dim=self.dyn_dim, act_dim=self.agent_act_dim, ea=ea,
-                        reward=self.reward_kind, reward_scale=self.reward_scale, seed=seed)
+                        ref_dim=self.ref_dim, dyn_dim=self.dyn_dim, act_dim=self.agent_act_dim,
+                        ea=ea, seed=seed, **kw)
 
     def store(self, buffer, actions, rewards, terminated, truncated, info) -> None:
         """Adds the transitions of the last :meth:`step` to ``buffer`` (one batched call)."""
         p, q = info["parts"], info["next_parts"]
         buffer.add(obs=p["obs"], achieved=p["achieved"], ref=p["ref"], dyn=p["dyn"],
-                   act=np.asarray(actions, dtype=np.float64).clip(-1, 1), rew=rewards,
+                   action=np.asarray(actions, dtype=np.float64).clip(-1, 1), reward=rewards,
                    next_obs=q["obs"], next_achieved=q["achieved"], next_ref=q["ref"],
                    next_dyn=q["dyn"], terminated=terminated, truncated=truncated,
-                   episode_id=info["episode_id"], step=info["step"])
+                   episode=info["episode_id"], step=info["step"])
 
     # -----------------------------------------------------------------------------------------
     def spec_dict(self) -> dict[str, Any]:
