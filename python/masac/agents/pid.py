@@ -3,8 +3,9 @@
 ``VelocityPID`` is the paper's baseline: in velocity mode, each motor's speed command is
 ``omega_i = Kp e_i + Ki int e_i dt`` (paper: Kp = 30, Ki = 5), ``e_i = theta_ref_i(t_k+1) -
 theta_i(t_k)``, the reference every controller is shown. ``TorquePID`` is the same idea in torque
-mode, with a derivative term on the speed error (its gains are ours, tuned on the training
-scenario). Both read the reference from the ``tracking`` observation and keep one integrator per
+mode, ``tau_i = Kp e_i + Ki int e_i dt - Kd thetadot_i``: the derivative acts on the measured
+speed, not on the reference, whose IK noise a derivative would amplify (its gains are ours, tuned
+on the training scenario's seeds, not the evaluation's). Both read the reference from the ``tracking`` observation and keep one integrator per
 env and motor; they follow the learners' ``predict`` interface, so the evaluation treats them alike.
 """
 
@@ -46,14 +47,13 @@ class _PIDBase:
         return o[:, 0], o[:, 1], o[:, 2], o[:, 3]
 
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        theta, thetadot, ref1, ref2 = self._split(np.asarray(obs))
+        theta, thetadot, ref1, _ = self._split(np.asarray(obs))
         new = self.env.episode_id != self._episode          # a robot started a new episode
         self.integral[new] = 0.0
         self._episode = self.env.episode_id.copy()
         e = ref1 - theta
         self.integral = np.clip(self.integral + e * self.dt, -self.integral_limit, self.integral_limit)
-        ref_rate = (ref2 - ref1) / self.dt
-        u = self.kp * e + self.ki * self.integral + self.kd * (ref_rate - thetadot)
+        u = self.kp * e + self.ki * self.integral - self.kd * thetadot
         a = u / self.env.action_scale
         return np.clip(a, -1.0, 1.0).reshape(obs.shape[0], self.env.num_agents, -1)
 
@@ -68,9 +68,9 @@ class VelocityPID(_PIDBase):
 
 
 class TorquePID(_PIDBase):
-    """A torque-mode PID on each motor angle (N*m), with derivative action on the speed error."""
+    """A torque-mode PID on each motor angle (N*m), derivative on the measured speed."""
 
     control_mode = "torque"
 
-    def __init__(self, env, kp: float = 20.0, ki: float = 40.0, kd: float = 0.4, integral_limit: float = 0.05):
+    def __init__(self, env, kp: float = 20.0, ki: float = 100.0, kd: float = 0.2, integral_limit: float = 0.05):
         super().__init__(env, kp, ki, kd, integral_limit)
