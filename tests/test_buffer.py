@@ -14,9 +14,20 @@ from masac.buffer import EXTRA_SAMPLE_KEYS, SAMPLE_KEYS, EABuffer, EAConfig
 N, OBS, REF, DYN, ACT = 3, 2, 1, 6, 1
 
 
+LAYOUT = ["columns"]
+
+
+@pytest.fixture(params=["columns", "rows"], autouse=True)
+def layout(request):
+    """Every test runs on both storage layouts."""
+    LAYOUT[0] = request.param
+    yield request.param
+    LAYOUT[0] = "columns"
+
+
 def make(capacity=1000, ea=None, seed=0, n=N, ref=REF):
     return EABuffer(capacity, num_agents=n, obs_dim=OBS, ref_dim=ref, dyn_dim=DYN, act_dim=ACT,
-                    ea=ea, seed=seed)
+                    ea=ea, seed=seed, layout=LAYOUT[0])
 
 
 def batch(b, ep=0, step0=0, rng=None, n=N, ref=REF, reward=True):
@@ -55,6 +66,11 @@ def test_defaults_and_config():
 def test_bad_config(kw):
     with pytest.raises(errors.InvalidValueError):
         make(100, ea=EAConfig(**kw))
+
+
+def test_bad_layout():
+    with pytest.raises(errors.InvalidValueError, match="layout"):
+        EABuffer(10, 3, 2, 1, 6, 1, layout="diagonal")
 
 
 def test_add_single_and_batch_and_sample_shapes():
@@ -266,7 +282,7 @@ def test_save_load_round_trip(tmp_path):
     buf.save(p)
     assert [f.name for f in tmp_path.iterdir()] == ["buf.eab"], "no temporary file left"
     back = EABuffer.load(p)
-    assert back.config == buf.config and back.ea == buf.ea
+    assert back.config == buf.config and back.ea == buf.ea and back.layout == buf.layout
     assert back.stats()["matches_found"] == buf.stats()["matches_found"]
     a, b = contents(buf), contents(back)
     for k in a:

@@ -141,6 +141,10 @@ class EABuffer:
         ea: an :class:`EAConfig` (default ``EAConfig()``); ``False`` disables assembly.
         seed: seeds sampling and the order in which assembly tries a source's rows
             (None: 0). Same seed, same calls, same draws.
+        layout: ``"columns"`` (one contiguous array per field, the default) or ``"rows"``
+            (one array of 64-byte-padded row records). Same behaviour and file format; ``rows``
+            samples large buffers several times faster (BENCHMARKS.md), ``columns`` is the
+            layout issue 4 specifies.
 
     All methods are thread-safe; ``add`` and ``sample`` release the GIL and take no lock.
     Stored precision: observations, dynamic states, actions and rewards are float32; achieved
@@ -150,7 +154,8 @@ class EABuffer:
 
     def __init__(self, capacity: int, num_agents: int, obs_dim: int, ref_dim: int,
                  dyn_dim: int, act_dim: int, ea: Union[EAConfig, bool, None] = None,
-                 seed: Optional[int] = None, *, _native_buffer: Any = None) -> None:
+                 seed: Optional[int] = None, *, layout: str = "columns",
+                 _native_buffer: Any = None) -> None:
         if _native_buffer is not None:
             self._b = _native_buffer
             cfg = self._b.config()
@@ -170,7 +175,8 @@ class EABuffer:
             self._b = _native.EABuffer(
                 _int("capacity", capacity), _int("num_agents", num_agents),
                 _int("obs_dim", obs_dim), _int("ref_dim", ref_dim), _int("dyn_dim", dyn_dim),
-                _int("act_dim", act_dim), seed=0 if seed is None else _int("seed", seed), **kw)
+                _int("act_dim", act_dim), seed=0 if seed is None else _int("seed", seed),
+                layout=str(layout), **kw)
             self._ea = ea
         c = self._b.config()
         self._n, self._obs, self._ref = c["num_agents"], c["obs_dim"], c["ref_dim"]
@@ -188,6 +194,11 @@ class EABuffer:
         return self._b.config()
 
     @property
+    def layout(self) -> str:
+        """The storage layout, ``"columns"`` or ``"rows"``."""
+        return self._b.config()["layout"]
+
+    @property
     def capacity(self) -> int:
         return self._b.config()["capacity"]
 
@@ -198,7 +209,8 @@ class EABuffer:
     def __repr__(self) -> str:
         c = self._b.config()
         return (f"EABuffer(capacity={c['capacity']}, num_agents={self._n}, obs_dim={self._obs}, "
-                f"ref_dim={self._ref}, dyn_dim={self._dyn}, act_dim={self._act}, len={len(self)})")
+                f"ref_dim={self._ref}, dyn_dim={self._dyn}, act_dim={self._act}, "
+                f"layout={c['layout']!r}, len={len(self)})")
 
     # -- writing ----------------------------------------------------------------------------
     def add(self, obs, achieved, ref, dyn, action, reward, next_obs, next_achieved, next_ref,

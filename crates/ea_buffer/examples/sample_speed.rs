@@ -1,6 +1,6 @@
 //! Times `Buffer::sample(256)` in Rust (no Python), all fields, at several capacities.
 //! Run: `cargo run --release -p ea_buffer --example sample_speed`
-use ea_buffer::{Buffer, Dims, EaConfig, SampleOut, Transitions};
+use ea_buffer::{Buffer, Dims, EaConfig, Layout, SampleOut, Transitions};
 use std::time::Instant;
 
 fn main() {
@@ -14,9 +14,12 @@ fn main() {
     let caps: Vec<usize> = std::env::var("CAPS")
         .map(|s| s.split(',').map(|x| x.parse().unwrap()).collect())
         .unwrap_or(vec![10_000, 100_000, 1_000_000]);
-    for cap in caps {
-        let b = Buffer::new(cap, d, EaConfig::disabled(), 0).unwrap();
-        let n = 10_000;
+    for (cap, layout) in caps
+        .iter()
+        .flat_map(|&c| [(c, Layout::Columns), (c, Layout::Rows)])
+    {
+        let b = Buffer::with_layout(cap, d, EaConfig::disabled(), 0, layout).unwrap();
+        let n = 1_000.min(cap);
         let v = |w: usize| {
             (0..n * w)
                 .map(|i| (i % 97) as f64 * 0.01)

@@ -5,7 +5,7 @@ use crate::assemble::{AsmStats, Indexer, PassReport};
 use crate::config::{check_fraction, Dims, EaConfig, MAX_MATCH_DIM};
 use crate::error::{BufferError, Result};
 use crate::ring::SlotRing;
-use crate::store::{input_rewards, Row, SampleOut, Store, Transitions};
+use crate::store::{input_rewards, Layout, Row, SampleOut, Store, Transitions};
 use crate::sync::{fence, spin, Ordering};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -104,6 +104,17 @@ impl Buffer {
     /// `floor(capacity * max_assembled_share)` of them form the assembled region (its own
     /// ring) and the rest hold real rows.
     pub fn new(capacity: usize, dims: Dims, cfg: EaConfig, seed: u64) -> Result<Self> {
+        Self::with_layout(capacity, dims, cfg, seed, Layout::Columns)
+    }
+
+    /// Like [`Buffer::new`], with a storage [`Layout`].
+    pub fn with_layout(
+        capacity: usize,
+        dims: Dims,
+        cfg: EaConfig,
+        seed: u64,
+        layout: Layout,
+    ) -> Result<Self> {
         dims.validate()?;
         cfg.validate()?;
         if capacity == 0 || capacity > u32::MAX as usize {
@@ -144,7 +155,7 @@ impl Buffer {
                 format!("{capacity} rows would need {bytes} bytes"),
             ));
         }
-        let sh = Shared::build(dims, cfg, seed, capacity, real_cap);
+        let sh = Shared::build(dims, cfg, seed, capacity, real_cap, layout);
         Ok(Self {
             sh: Arc::new(sh),
             worker: Mutex::new(None),
@@ -166,6 +177,9 @@ impl Buffer {
     }
     pub fn capacity(&self) -> usize {
         self.sh.capacity
+    }
+    pub fn layout(&self) -> Layout {
+        self.sh.store.layout()
     }
     /// Slots for real rows.
     pub fn capacity_real(&self) -> usize {
@@ -733,6 +747,7 @@ impl Shared {
         seed: u64,
         capacity: usize,
         real_cap: usize,
+        layout: Layout,
     ) -> Self {
         let asm_cap = capacity - real_cap;
         Shared {
@@ -743,7 +758,7 @@ impl Shared {
             real_cap,
             real: SlotRing::new(real_cap),
             asm: (asm_cap > 0).then(|| SlotRing::new(asm_cap)),
-            store: Store::new(d, capacity),
+            store: Store::new(d, capacity, layout),
             indexer: Mutex::new(Indexer::new(cfg, &d, real_cap, seed)),
             pending_end: Mutex::new(Vec::new()),
             sample_calls: AtomicU64::new(0),

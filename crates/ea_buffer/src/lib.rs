@@ -80,5 +80,5 @@ pub use buffer::{Buffer, Stats};
 pub use config::{Dims, EaConfig, MatchMode, Norm, MAX_AGENTS, MAX_MATCH_DIM};
 pub use error::{BufferError, Result};
 pub use persist::FORMAT_VERSION;
-pub use store::{Row, SampleOut, Transitions};
+pub use store::{Layout, Row, SampleOut, Transitions};
 pub use tracking_task::{RewardFn, RewardKind};

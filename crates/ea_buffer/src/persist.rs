@@ -5,7 +5,7 @@
 //!
 //! ```text
 //! payload:
-//!   magic "MASACEAB" | version u32 (= 1) | reserved u32
+//!   magic "MASACEAB" | version u32 (= 1) | storage layout u32 (0 columns, 1 rows)
 //!   dims: num_agents, obs_dim, ref_dim, dyn_dim, act_dim (u64 each)
 //!   capacity, capacity_real, seed (u64)
 //!   config: enabled u8, tolerance f64, norm u8, match_mode u8, matches_per_trajectory u64,
@@ -27,7 +27,7 @@ use crate::assemble::AsmStats;
 use crate::buffer::{Buffer, Shared};
 use crate::config::{Dims, EaConfig, MatchMode, Norm};
 use crate::error::{BufferError, Result};
-use crate::store::Row;
+use crate::store::{Layout, Row};
 use std::io::Write;
 use std::path::Path;
 use tracking_task::{RewardFn, RewardKind};
@@ -289,7 +289,10 @@ impl Buffer {
         ));
         w.0.extend_from_slice(MAGIC);
         w.u32(FORMAT_VERSION);
-        w.u32(0);
+        w.u32(match self.layout() {
+            Layout::Columns => 0,
+            Layout::Rows => 1,
+        });
         for v in [
             d.num_agents,
             d.obs_dim,
@@ -424,6 +427,11 @@ impl Buffer {
         if want != got {
             return Err(corrupt(format!("checksum mismatch (stored {want:016x}, computed {got:016x}): the file is corrupted")));
         }
+        let layout = match u32::from_le_bytes(b[12..16].try_into().unwrap()) {
+            0 => Layout::Columns,
+            1 => Layout::Rows,
+            x => return Err(corrupt(format!("unknown storage layout code {x}"))),
+        };
         let mut r = Rd {
             b: payload,
             pos: 16,
@@ -476,7 +484,7 @@ impl Buffer {
             batch_assembled_fraction: (!frac.is_nan()).then_some(frac),
             reward: RewardFn { kind, scale },
         };
-        let check = Buffer::new(capacity, d, cfg, seed)
+        let check = Buffer::with_layout(capacity, d, cfg, seed, layout)
             .map_err(|e| r.corrupt(format!("invalid header: {e}")))?;
         if check.capacity_real() != real_cap {
             return Err(r.corrupt("capacity split does not match the configuration"));

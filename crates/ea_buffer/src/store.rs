@@ -1,4 +1,5 @@
-//! Column-oriented, preallocated storage: one contiguous array per field, indexed by slot.
+//! Preallocated storage indexed by slot: column-oriented by default (one contiguous array per
+//! field), or row-oriented ([`Layout::Rows`]: one array of padded row records).
 //!
 //! Observations, dynamic states, actions and rewards are stored as `f32` (what learners
 //! consume); achieved vectors and references as `f64`, so that matching and the recomputed
@@ -8,7 +9,7 @@
 
 use crate::config::Dims;
 use crate::error::{BufferError, Result};
-use crate::sync::{zeroed_col, AtomicU32, AtomicU64, Col, Ordering};
+use crate::sync::{zeroed_col, AtomicU32, Col, Ordering};
 use tracking_task::RewardFn;
 
 pub(crate) const FLAG_TERMINATED: u32 = 1;
@@ -263,97 +264,247 @@ pub struct SampleOut<'a> {
     pub ref_step: Option<&'a mut [i64]>,
 }
 
-fn atomics32(n: usize) -> Col<AtomicU32> {
-    zeroed_col(n)
-}
-fn atomics64(n: usize) -> Col<AtomicU64> {
-    zeroed_col(n)
-}
-
 const R: Ordering = Ordering::Relaxed;
 
-#[inline]
-fn st32(col: &[AtomicU32], off: usize, src: impl Iterator<Item = f32>) {
-    for (a, v) in col[off..].iter().zip(src) {
-        a.store(v.to_bits(), R);
-    }
+/// How the fields of rows are laid out in memory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Layout {
+    /// One contiguous array per field (structure of arrays): the default.
+    #[default]
+    Columns,
+    /// One contiguous array of row records (array of structures), each padded to whole 64-byte
+    /// lines: a random row is a few adjacent cache lines instead of one line per field, which
+    /// makes uniform sampling of large buffers several times faster.
+    Rows,
 }
-#[inline]
-fn st64(col: &[AtomicU64], off: usize, src: &[f64]) {
-    for (a, v) in col[off..off + src.len()].iter().zip(src) {
-        a.store(v.to_bits(), R);
+
+impl Layout {
+    pub fn parse(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "columns" | "soa" => Ok(Self::Columns),
+            "rows" | "aos" => Ok(Self::Rows),
+            _ => Err(BufferError::invalid(
+                "layout",
+                format!("expected \"columns\" or \"rows\", got {s:?}"),
+            )),
+        }
     }
-}
-#[inline]
-fn ld32(col: &[AtomicU32], off: usize, dst: &mut [f32]) {
-    let n = dst.len();
-    for (d, a) in dst.iter_mut().zip(&col[off..off + n]) {
-        *d = f32::from_bits(a.load(R));
-    }
-}
-#[inline]
-fn ld64(col: &[AtomicU64], off: usize, dst: &mut [f64]) {
-    let n = dst.len();
-    for (d, a) in dst.iter_mut().zip(&col[off..off + n]) {
-        *d = f64::from_bits(a.load(R));
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Columns => "columns",
+            Self::Rows => "rows",
+        }
     }
 }
 
-/// The columns of a buffer (all regions).
+/// Row `i` of a flat `f64` batch of width `w`, as `f32`.
+fn f32s(v: &[f64], i: usize, w: usize) -> impl Iterator<Item = f32> + '_ {
+    v[i * w..(i + 1) * w].iter().map(|&x| x as f32)
+}
+
+/// Element types, stored as one or two 32-bit words.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ty {
+    F32,
+    F64,
+    U32,
+    U64,
+}
+
+impl Ty {
+    const fn words(self) -> usize {
+        match self {
+            Ty::F32 | Ty::U32 => 1,
+            Ty::F64 | Ty::U64 => 2,
+        }
+    }
+}
+
+/// Where a field lives: element `e` of slot `s` is at word
+/// `s * stride + off + e * ty.words()` of array `arr`.
+#[derive(Debug, Clone, Copy)]
+struct Loc {
+    arr: usize,
+    stride: usize,
+    off: usize,
+    n: usize,
+    ty: Ty,
+}
+
+// field indices
+const OBS: usize = 0;
+const ACH: usize = 1;
+const REF: usize = 2;
+const DYN: usize = 3;
+const ACT: usize = 4;
+const REW: usize = 5;
+const NOBS: usize = 6;
+const NACH: usize = 7;
+const NREF: usize = 8;
+const NDYN: usize = 9;
+const FLAGS: usize = 10;
+const EP: usize = 11;
+const STEP: usize = 12;
+const REFEP: usize = 13;
+const REFSTEP: usize = 14;
+const NFIELDS: usize = 15;
+
 /// Buffers at least this large are gathered with software prefetching.
 const PREFETCH_ABOVE_BYTES: usize = 16 << 20;
 
+/// The storage of a buffer (all regions), in either [`Layout`]. Every element is an atomic
+/// 32-bit word (64-bit values take two), so the seqlock's racing reads are well defined.
 pub(crate) struct Store {
     pub d: Dims,
+    layout: Layout,
     bytes: usize,
-    obs: Col<AtomicU32>,
-    achieved: Col<AtomicU64>,
-    reference: Col<AtomicU64>,
-    dyn_state: Col<AtomicU32>,
-    action: Col<AtomicU32>,
-    reward: Col<AtomicU32>,
-    next_obs: Col<AtomicU32>,
-    next_achieved: Col<AtomicU64>,
-    next_reference: Col<AtomicU64>,
-    next_dyn_state: Col<AtomicU32>,
-    flags: Col<AtomicU32>,
-    episode: Col<AtomicU64>,
-    step: Col<AtomicU32>,
-    ref_episode: Col<AtomicU64>,
-    ref_step: Col<AtomicU32>,
+    arrays: Vec<Col<AtomicU32>>,
+    loc: [Loc; NFIELDS],
 }
 
 impl Store {
-    pub fn new(d: Dims, cap: usize) -> Self {
+    fn field_specs(d: &Dims) -> [(usize, Ty); NFIELDS] {
         let n = d.num_agents;
+        [
+            (n * d.obs_dim, Ty::F32),
+            (n * d.ref_dim, Ty::F64),
+            (n * d.ref_dim, Ty::F64),
+            (d.dyn_dim, Ty::F32),
+            (n * d.act_dim, Ty::F32),
+            (n, Ty::F32),
+            (n * d.obs_dim, Ty::F32),
+            (n * d.ref_dim, Ty::F64),
+            (n * d.ref_dim, Ty::F64),
+            (d.dyn_dim, Ty::F32),
+            (1, Ty::U32),
+            (1, Ty::U64),
+            (1, Ty::U32),
+            (1, Ty::U64),
+            (1, Ty::U32),
+        ]
+    }
+
+    /// 32-bit words of one row record in the `Rows` layout (padded to 64-byte lines).
+    fn row_words(d: &Dims) -> usize {
+        let w: usize = Self::field_specs(d)
+            .iter()
+            .map(|(n, t)| n * t.words())
+            .sum();
+        w.div_ceil(16) * 16
+    }
+
+    pub fn new(d: Dims, cap: usize, layout: Layout) -> Self {
+        let specs = Self::field_specs(&d);
+        let mut loc = [Loc {
+            arr: 0,
+            stride: 0,
+            off: 0,
+            n: 0,
+            ty: Ty::U32,
+        }; NFIELDS];
+        let arrays = match layout {
+            Layout::Columns => {
+                for (f, &(n, ty)) in specs.iter().enumerate() {
+                    loc[f] = Loc {
+                        arr: f,
+                        stride: n * ty.words(),
+                        off: 0,
+                        n,
+                        ty,
+                    };
+                }
+                specs
+                    .iter()
+                    .map(|&(n, ty)| zeroed_col(cap * n * ty.words()))
+                    .collect()
+            }
+            Layout::Rows => {
+                let stride = Self::row_words(&d);
+                // 64-bit values first (8-byte aligned within the record), then the rest.
+                let mut off = 0;
+                for pass in [true, false] {
+                    for (f, &(n, ty)) in specs.iter().enumerate() {
+                        if (ty.words() == 2) == pass {
+                            loc[f] = Loc {
+                                arr: 0,
+                                stride,
+                                off,
+                                n,
+                                ty,
+                            };
+                            off += n * ty.words();
+                        }
+                    }
+                }
+                vec![zeroed_col(cap * stride)]
+            }
+        };
+        let bytes = 4 * arrays.iter().map(|a| a.len()).sum::<usize>();
         Self {
             d,
-            bytes: Self::bytes_per_row(&d) * cap,
-            obs: atomics32(cap * n * d.obs_dim),
-            achieved: atomics64(cap * n * d.ref_dim),
-            reference: atomics64(cap * n * d.ref_dim),
-            dyn_state: atomics32(cap * d.dyn_dim),
-            action: atomics32(cap * n * d.act_dim),
-            reward: atomics32(cap * n),
-            next_obs: atomics32(cap * n * d.obs_dim),
-            next_achieved: atomics64(cap * n * d.ref_dim),
-            next_reference: atomics64(cap * n * d.ref_dim),
-            next_dyn_state: atomics32(cap * d.dyn_dim),
-            flags: atomics32(cap),
-            episode: atomics64(cap),
-            step: atomics32(cap),
-            ref_episode: atomics64(cap),
-            ref_step: atomics32(cap),
+            layout,
+            bytes,
+            arrays,
+            loc,
         }
     }
 
-    /// Bytes of storage per row.
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
+    /// Bytes of storage per row (both layouts are within a line of this).
     pub fn bytes_per_row(d: &Dims) -> usize {
-        let n = d.num_agents;
-        4 * (2 * n * d.obs_dim + 2 * d.dyn_dim + n * d.act_dim + n)
-            + 8 * 4 * n * d.ref_dim
-            + 4 * 3
-            + 8 * 2
+        4 * Self::row_words(d)
+    }
+
+    #[inline]
+    fn words(&self, f: usize, s: usize) -> &[AtomicU32] {
+        let l = &self.loc[f];
+        let start = s * l.stride + l.off;
+        &self.arrays[l.arr][start..start + l.n * l.ty.words()]
+    }
+
+    #[inline]
+    fn put_f32(&self, f: usize, s: usize, v: impl Iterator<Item = f32>) {
+        for (a, x) in self.words(f, s).iter().zip(v) {
+            a.store(x.to_bits(), R);
+        }
+    }
+    #[inline]
+    fn put_f64(&self, f: usize, s: usize, v: &[f64]) {
+        for (a, x) in self.words(f, s).chunks_exact(2).zip(v) {
+            let b = x.to_bits();
+            a[0].store(b as u32, R);
+            a[1].store((b >> 32) as u32, R);
+        }
+    }
+    #[inline]
+    fn put_u64(&self, f: usize, s: usize, v: u64) {
+        let w = self.words(f, s);
+        w[0].store(v as u32, R);
+        w[1].store((v >> 32) as u32, R);
+    }
+    #[inline]
+    fn get_f32(&self, f: usize, s: usize, out: &mut [f32]) {
+        for (o, a) in out.iter_mut().zip(self.words(f, s)) {
+            *o = f32::from_bits(a.load(R));
+        }
+    }
+    #[inline]
+    fn get_f64(&self, f: usize, s: usize, out: &mut [f64]) {
+        for (o, a) in out.iter_mut().zip(self.words(f, s).chunks_exact(2)) {
+            *o = f64::from_bits(a[0].load(R) as u64 | (a[1].load(R) as u64) << 32);
+        }
+    }
+    #[inline]
+    fn get_u32(&self, f: usize, s: usize) -> u32 {
+        self.words(f, s)[0].load(R)
+    }
+    #[inline]
+    fn get_u64(&self, f: usize, s: usize) -> u64 {
+        let w = self.words(f, s);
+        w[0].load(R) as u64 | (w[1].load(R) as u64) << 32
     }
 
     /// Writes row `i` of a validated input batch into `slot` (`reward` holds the `num_agents`
@@ -361,266 +512,225 @@ impl Store {
     pub fn write_input(&self, slot: usize, t: &Transitions<'_>, i: usize, reward: &[f64]) {
         let d = &self.d;
         let n = d.num_agents;
-        let (wo, wr, wa) = (n * d.obs_dim, n * d.ref_dim, n * d.act_dim);
-        st32(
-            &self.obs,
-            slot * wo,
-            t.obs[i * wo..(i + 1) * wo].iter().map(|&v| v as f32),
-        );
-        st64(&self.achieved, slot * wr, &t.achieved[i * wr..(i + 1) * wr]);
-        st64(
-            &self.reference,
-            slot * wr,
-            &t.reference[i * wr..(i + 1) * wr],
-        );
-        st32(
-            &self.dyn_state,
-            slot * d.dyn_dim,
-            t.dyn_state[i * d.dyn_dim..(i + 1) * d.dyn_dim]
-                .iter()
-                .map(|&v| v as f32),
-        );
-        st32(
-            &self.action,
-            slot * wa,
-            t.action[i * wa..(i + 1) * wa].iter().map(|&v| v as f32),
-        );
-        st32(&self.reward, slot * n, reward.iter().map(|&v| v as f32));
-        st32(
-            &self.next_obs,
-            slot * wo,
-            t.next_obs[i * wo..(i + 1) * wo].iter().map(|&v| v as f32),
-        );
-        st64(
-            &self.next_achieved,
-            slot * wr,
-            &t.next_achieved[i * wr..(i + 1) * wr],
-        );
-        st64(
-            &self.next_reference,
-            slot * wr,
-            &t.next_reference[i * wr..(i + 1) * wr],
-        );
-        st32(
-            &self.next_dyn_state,
-            slot * d.dyn_dim,
-            t.next_dyn_state[i * d.dyn_dim..(i + 1) * d.dyn_dim]
-                .iter()
-                .map(|&v| v as f32),
-        );
+        let (wo, wr, wa, wd) = (n * d.obs_dim, n * d.ref_dim, n * d.act_dim, d.dyn_dim);
+        self.put_f32(OBS, slot, f32s(t.obs, i, wo));
+        self.put_f64(ACH, slot, &t.achieved[i * wr..(i + 1) * wr]);
+        self.put_f64(REF, slot, &t.reference[i * wr..(i + 1) * wr]);
+        self.put_f32(DYN, slot, f32s(t.dyn_state, i, wd));
+        self.put_f32(ACT, slot, f32s(t.action, i, wa));
+        self.put_f32(REW, slot, reward.iter().map(|&x| x as f32));
+        self.put_f32(NOBS, slot, f32s(t.next_obs, i, wo));
+        self.put_f64(NACH, slot, &t.next_achieved[i * wr..(i + 1) * wr]);
+        self.put_f64(NREF, slot, &t.next_reference[i * wr..(i + 1) * wr]);
+        self.put_f32(NDYN, slot, f32s(t.next_dyn_state, i, wd));
         let flags =
             (t.terminated[i] as u32) * FLAG_TERMINATED + (t.truncated[i] as u32) * FLAG_TRUNCATED;
-        self.flags[slot].store(flags, R);
-        self.episode[slot].store(t.episode[i], R);
-        self.step[slot].store(t.step[i] as u32, R);
-        self.ref_episode[slot].store(t.episode[i], R);
-        self.ref_step[slot].store(t.step[i] as u32, R);
+        self.words(FLAGS, slot)[0].store(flags, R);
+        self.put_u64(EP, slot, t.episode[i]);
+        self.words(STEP, slot)[0].store(t.step[i] as u32, R);
+        self.put_u64(REFEP, slot, t.episode[i]);
+        self.words(REFSTEP, slot)[0].store(t.step[i] as u32, R);
     }
 
     /// Writes an owned row into `slot`.
     pub fn write_row(&self, slot: usize, r: &Row) {
-        let d = &self.d;
-        let n = d.num_agents;
-        let (wo, wr, wa) = (n * d.obs_dim, n * d.ref_dim, n * d.act_dim);
-        st32(&self.obs, slot * wo, r.obs.iter().copied());
-        st64(&self.achieved, slot * wr, &r.achieved);
-        st64(&self.reference, slot * wr, &r.reference);
-        st32(
-            &self.dyn_state,
-            slot * d.dyn_dim,
-            r.dyn_state.iter().copied(),
-        );
-        st32(&self.action, slot * wa, r.action.iter().copied());
-        st32(&self.reward, slot * n, r.reward.iter().copied());
-        st32(&self.next_obs, slot * wo, r.next_obs.iter().copied());
-        st64(&self.next_achieved, slot * wr, &r.next_achieved);
-        st64(&self.next_reference, slot * wr, &r.next_reference);
-        st32(
-            &self.next_dyn_state,
-            slot * d.dyn_dim,
-            r.next_dyn_state.iter().copied(),
-        );
-        self.flags[slot].store(r.flags, R);
-        self.episode[slot].store(r.episode, R);
-        self.step[slot].store(r.step, R);
-        self.ref_episode[slot].store(r.ref_episode, R);
-        self.ref_step[slot].store(r.ref_step, R);
+        self.put_f32(OBS, slot, r.obs.iter().copied());
+        self.put_f64(ACH, slot, &r.achieved);
+        self.put_f64(REF, slot, &r.reference);
+        self.put_f32(DYN, slot, r.dyn_state.iter().copied());
+        self.put_f32(ACT, slot, r.action.iter().copied());
+        self.put_f32(REW, slot, r.reward.iter().copied());
+        self.put_f32(NOBS, slot, r.next_obs.iter().copied());
+        self.put_f64(NACH, slot, &r.next_achieved);
+        self.put_f64(NREF, slot, &r.next_reference);
+        self.put_f32(NDYN, slot, r.next_dyn_state.iter().copied());
+        self.words(FLAGS, slot)[0].store(r.flags, R);
+        self.put_u64(EP, slot, r.episode);
+        self.words(STEP, slot)[0].store(r.step, R);
+        self.put_u64(REFEP, slot, r.ref_episode);
+        self.words(REFSTEP, slot)[0].store(r.ref_step, R);
     }
 
     /// Copies `slot` into `r` (relaxed loads: validate with the ring afterwards).
     pub fn read_row(&self, slot: usize, r: &mut Row) {
-        let d = &self.d;
-        let n = d.num_agents;
-        let (wo, wr, wa) = (n * d.obs_dim, n * d.ref_dim, n * d.act_dim);
-        ld32(&self.obs, slot * wo, &mut r.obs);
-        ld64(&self.achieved, slot * wr, &mut r.achieved);
-        ld64(&self.reference, slot * wr, &mut r.reference);
-        ld32(&self.dyn_state, slot * d.dyn_dim, &mut r.dyn_state);
-        ld32(&self.action, slot * wa, &mut r.action);
-        ld32(&self.reward, slot * n, &mut r.reward);
-        ld32(&self.next_obs, slot * wo, &mut r.next_obs);
-        ld64(&self.next_achieved, slot * wr, &mut r.next_achieved);
-        ld64(&self.next_reference, slot * wr, &mut r.next_reference);
-        ld32(
-            &self.next_dyn_state,
-            slot * d.dyn_dim,
-            &mut r.next_dyn_state,
-        );
-        r.flags = self.flags[slot].load(R);
-        r.episode = self.episode[slot].load(R);
-        r.step = self.step[slot].load(R);
-        r.ref_episode = self.ref_episode[slot].load(R);
-        r.ref_step = self.ref_step[slot].load(R);
+        self.get_f32(OBS, slot, &mut r.obs);
+        self.get_f64(ACH, slot, &mut r.achieved);
+        self.get_f64(REF, slot, &mut r.reference);
+        self.get_f32(DYN, slot, &mut r.dyn_state);
+        self.get_f32(ACT, slot, &mut r.action);
+        self.get_f32(REW, slot, &mut r.reward);
+        self.get_f32(NOBS, slot, &mut r.next_obs);
+        self.get_f64(NACH, slot, &mut r.next_achieved);
+        self.get_f64(NREF, slot, &mut r.next_reference);
+        self.get_f32(NDYN, slot, &mut r.next_dyn_state);
+        r.flags = self.get_u32(FLAGS, slot);
+        r.episode = self.get_u64(EP, slot);
+        r.step = self.get_u32(STEP, slot);
+        r.ref_episode = self.get_u64(REFEP, slot);
+        r.ref_step = self.get_u32(REFSTEP, slot);
     }
 
-    /// Copies what the index needs of `slot`: episode, step, flags, next_achieved, next_reference.
+    /// Copies what the index needs of `slot`: episode, step, flags, next_achieved,
+    /// next_reference.
     pub fn read_key(
         &self,
         slot: usize,
         next_achieved: &mut [f64],
         next_reference: &mut [f64],
     ) -> (u64, u32, u32) {
-        let wr = self.d.joint_ref();
-        ld64(&self.next_achieved, slot * wr, next_achieved);
-        ld64(&self.next_reference, slot * wr, next_reference);
+        self.get_f64(NACH, slot, next_achieved);
+        self.get_f64(NREF, slot, next_reference);
         (
-            self.episode[slot].load(R),
-            self.step[slot].load(R),
-            self.flags[slot].load(R),
+            self.get_u64(EP, slot),
+            self.get_u32(STEP, slot),
+            self.get_u32(FLAGS, slot),
         )
+    }
+
+    /// Prefetches the lines of the requested fields of `slot`.
+    #[inline]
+    fn prefetch_slot(&self, slot: usize, fields: &[usize]) {
+        match self.layout {
+            Layout::Rows => {
+                let l = &self.loc[0];
+                prefetch_range(&self.arrays[0][slot * l.stride..(slot + 1) * l.stride]);
+            }
+            Layout::Columns => {
+                for &f in fields {
+                    prefetch_range(self.words(f, slot));
+                }
+            }
+        }
+    }
+
+    /// Where field `f` of every slot is: (array, stride, offset) in words.
+    #[inline]
+    fn plan(&self, f: usize) -> (&[AtomicU32], usize, usize, usize) {
+        let l = &self.loc[f];
+        (&self.arrays[l.arr], l.stride, l.off, l.n)
     }
 
     /// Gathers the rows in `slots` into `out` at rows `base + k` (relaxed loads: the caller
     /// validates every row afterwards and regathers the ones that changed). Row by row, with
-    /// the fields of the row `AHEAD` places on prefetched, so that many cache misses are in
-    /// flight at once while each row is copied from lines that just arrived.
+    /// the row `AHEAD` places on prefetched (in large buffers), so that many cache misses are
+    /// in flight at once while each row is copied from lines that just arrived.
     pub fn gather(&self, slots: &[usize], out: &mut SampleOut<'_>, base: usize) {
         const AHEAD: usize = 8;
-        let d = &self.d;
-        let n = d.num_agents;
-        struct F32<'s, 'o> {
-            col: &'s [AtomicU32],
-            w: usize,
-            out: &'o mut [f32],
+        struct P<'s, 'o, T> {
+            arr: &'s [AtomicU32],
+            stride: usize,
+            off: usize,
+            n: usize,
+            out: &'o mut [T],
         }
-        struct F64<'s, 'o> {
-            col: &'s [AtomicU64],
-            w: usize,
-            out: &'o mut [f32],
-        }
-        let mut f32s: Vec<F32<'_, '_>> = Vec::with_capacity(6);
-        let mut f64s: Vec<F64<'_, '_>> = Vec::with_capacity(4);
-        macro_rules! add32 {
-            ($field:ident, $w:expr) => {
-                if let Some(o) = out.$field.as_deref_mut() {
-                    f32s.push(F32 {
-                        col: &self.$field,
-                        w: $w,
-                        out: o,
-                    });
-                }
-            };
-        }
-        macro_rules! add64 {
-            ($field:ident, $w:expr) => {
-                if let Some(o) = out.$field.as_deref_mut() {
-                    f64s.push(F64 {
-                        col: &self.$field,
-                        w: $w,
-                        out: o,
-                    });
-                }
-            };
-        }
-        add32!(obs, n * d.obs_dim);
-        add32!(dyn_state, d.dyn_dim);
-        add32!(action, n * d.act_dim);
-        add32!(reward, n);
-        add32!(next_obs, n * d.obs_dim);
-        add32!(next_dyn_state, d.dyn_dim);
-        add64!(achieved, n * d.ref_dim);
-        add64!(reference, n * d.ref_dim);
-        add64!(next_achieved, n * d.ref_dim);
-        add64!(next_reference, n * d.ref_dim);
+        let n_agents = self.d.num_agents;
         let need_flags = out.terminated.is_some()
             || out.truncated.is_some()
             || out.assembled.is_some()
             || out.relabelled.is_some();
-        let ints: [(
-            Option<&mut [i64]>,
-            Option<&[AtomicU64]>,
-            Option<&[AtomicU32]>,
-        ); 4] = [
-            (out.episode.as_deref_mut(), Some(&self.episode), None),
-            (out.step.as_deref_mut(), None, Some(&self.step)),
-            (
-                out.ref_episode.as_deref_mut(),
-                Some(&self.ref_episode),
-                None,
-            ),
-            (out.ref_step.as_deref_mut(), None, Some(&self.ref_step)),
-        ];
-        let mut ints: Vec<_> = ints.into_iter().filter(|x| x.0.is_some()).collect();
-        let prefetch_row = |s: usize,
-                            f32s: &[F32<'_, '_>],
-                            f64s: &[F64<'_, '_>],
-                            ints: &[(
-            Option<&mut [i64]>,
-            Option<&[AtomicU64]>,
-            Option<&[AtomicU32]>,
-        )]| {
-            for f in f32s {
-                prefetch_range(&f.col[s * f.w..(s + 1) * f.w]);
-            }
-            for f in f64s {
-                prefetch_range(&f.col[s * f.w..(s + 1) * f.w]);
-            }
-            if need_flags {
-                prefetch_range(&self.flags[s..s + 1]);
-            }
-            for (_, c64, c32) in ints {
-                if let Some(c) = c64 {
-                    prefetch_range(&c[s..s + 1]);
-                }
-                if let Some(c) = c32 {
-                    prefetch_range(&c[s..s + 1]);
+        let mut fields: Vec<usize> = vec![];
+        if self.layout == Layout::Columns {
+            for (f, on) in [
+                (OBS, out.obs.is_some()),
+                (DYN, out.dyn_state.is_some()),
+                (ACT, out.action.is_some()),
+                (REW, out.reward.is_some()),
+                (NOBS, out.next_obs.is_some()),
+                (NDYN, out.next_dyn_state.is_some()),
+                (ACH, out.achieved.is_some()),
+                (REF, out.reference.is_some()),
+                (NACH, out.next_achieved.is_some()),
+                (NREF, out.next_reference.is_some()),
+                (FLAGS, need_flags),
+                (EP, out.episode.is_some()),
+                (STEP, out.step.is_some()),
+                (REFEP, out.ref_episode.is_some()),
+                (REFSTEP, out.ref_step.is_some()),
+            ] {
+                if on {
+                    fields.push(f);
                 }
             }
-        };
-        // Small buffers live in the caches, where prefetching only costs instructions.
+        }
+        macro_rules! mk {
+            ($f:expr, $o:expr) => {{
+                let (arr, stride, off, n) = self.plan($f);
+                P {
+                    arr,
+                    stride,
+                    off,
+                    n,
+                    out: $o,
+                }
+            }};
+        }
+        let mut f32s: Vec<P<'_, '_, f32>> = Vec::with_capacity(6);
+        let mut f64s: Vec<P<'_, '_, f32>> = Vec::with_capacity(4);
+        for (f, o) in [
+            (OBS, out.obs.as_deref_mut()),
+            (DYN, out.dyn_state.as_deref_mut()),
+            (ACT, out.action.as_deref_mut()),
+            (REW, out.reward.as_deref_mut()),
+            (NOBS, out.next_obs.as_deref_mut()),
+            (NDYN, out.next_dyn_state.as_deref_mut()),
+        ] {
+            if let Some(o) = o {
+                f32s.push(mk!(f, o));
+            }
+        }
+        for (f, o) in [
+            (ACH, out.achieved.as_deref_mut()),
+            (REF, out.reference.as_deref_mut()),
+            (NACH, out.next_achieved.as_deref_mut()),
+            (NREF, out.next_reference.as_deref_mut()),
+        ] {
+            if let Some(o) = o {
+                f64s.push(mk!(f, o));
+            }
+        }
+        let mut i64s: Vec<(P<'_, '_, i64>, bool)> = Vec::with_capacity(4);
+        for (f, o) in [
+            (EP, out.episode.as_deref_mut()),
+            (STEP, out.step.as_deref_mut()),
+            (REFEP, out.ref_episode.as_deref_mut()),
+            (REFSTEP, out.ref_step.as_deref_mut()),
+        ] {
+            if let Some(o) = o {
+                i64s.push((mk!(f, o), self.loc[f].ty == Ty::U64));
+            }
+        }
+        let (farr, fstride, foff, _) = self.plan(FLAGS);
         let prefetch = self.bytes >= PREFETCH_ABOVE_BYTES;
         if prefetch {
             for &s in slots.iter().take(AHEAD) {
-                prefetch_row(s, &f32s, &f64s, &ints);
+                self.prefetch_slot(s, &fields);
             }
         }
         for (k, &s) in slots.iter().enumerate() {
             if prefetch {
                 if let Some(&ahead) = slots.get(k + AHEAD) {
-                    prefetch_row(ahead, &f32s, &f64s, &ints);
+                    self.prefetch_slot(ahead, &fields);
                 }
             }
             let i = base + k;
-            for f in f32s.iter_mut() {
-                let w = f.w;
-                for (o, a) in f.out[i * w..(i + 1) * w]
-                    .iter_mut()
-                    .zip(&f.col[s * w..(s + 1) * w])
-                {
+            for p in f32s.iter_mut() {
+                let b = s * p.stride + p.off;
+                let src = &p.arr[b..b + p.n];
+                let dst = &mut p.out[i * p.n..(i + 1) * p.n];
+                for (o, a) in dst.iter_mut().zip(src) {
                     *o = f32::from_bits(a.load(R));
                 }
             }
-            for f in f64s.iter_mut() {
-                let w = f.w;
-                for (o, a) in f.out[i * w..(i + 1) * w]
-                    .iter_mut()
-                    .zip(&f.col[s * w..(s + 1) * w])
-                {
-                    *o = f64::from_bits(a.load(R)) as f32;
+            for p in f64s.iter_mut() {
+                let b = s * p.stride + p.off;
+                let src = &p.arr[b..b + 2 * p.n];
+                let dst = &mut p.out[i * p.n..(i + 1) * p.n];
+                for (o, a) in dst.iter_mut().zip(src.chunks_exact(2)) {
+                    *o = f64::from_bits(a[0].load(R) as u64 | (a[1].load(R) as u64) << 32) as f32;
                 }
             }
             if need_flags {
-                let fl = self.flags[s].load(R);
+                let fl = farr[s * fstride + foff].load(R);
                 if let Some(o) = out.terminated.as_deref_mut() {
                     o[i] = fl & FLAG_TERMINATED != 0;
                 }
@@ -631,17 +741,18 @@ impl Store {
                     o[i] = fl & FLAG_ASSEMBLED != 0;
                 }
                 if let Some(o) = out.relabelled.as_deref_mut() {
-                    for a in 0..n {
-                        o[i * n + a] = fl & (1 << (RELABEL_SHIFT + a as u32)) != 0;
+                    for a in 0..n_agents {
+                        o[i * n_agents + a] = fl & (1 << (RELABEL_SHIFT + a as u32)) != 0;
                     }
                 }
             }
-            for (o, c64, c32) in ints.iter_mut() {
-                let o = o.as_deref_mut().unwrap();
-                o[i] = match (c64, c32) {
-                    (Some(c), _) => c[s].load(R) as i64,
-                    (_, Some(c)) => c[s].load(R) as i64,
-                    _ => unreachable!(),
+            for (p, wide) in i64s.iter_mut() {
+                let b = s * p.stride + p.off;
+                let lo = p.arr[b].load(R) as u64;
+                p.out[i] = if *wide {
+                    (lo | (p.arr[b + 1].load(R) as u64) << 32) as i64
+                } else {
+                    lo as i64
                 };
             }
         }

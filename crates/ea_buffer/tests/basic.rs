@@ -52,8 +52,14 @@ fn assembled_rows(b: &Buffer) -> Vec<(u64, Row)> {
 
 #[test]
 fn ring_overwrites_the_oldest_rows() {
+    ring_overwrites(ea_buffer::Layout::Columns);
+    ring_overwrites(ea_buffer::Layout::Rows);
+}
+
+fn ring_overwrites(layout: ea_buffer::Layout) {
     let d = dims(3, 1);
-    let b = Buffer::new(5, d, EaConfig::disabled(), 0).unwrap();
+    let b = Buffer::with_layout(5, d, EaConfig::disabled(), 0, layout).unwrap();
+    assert_eq!(b.layout(), layout);
     let rf = RewardFn::default();
     for step in 0..8u64 {
         let mut x = Batch::new(true);

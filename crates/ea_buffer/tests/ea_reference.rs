@@ -5,7 +5,9 @@
 
 mod common;
 use common::*;
-use ea_buffer::{source_order, Buffer, Dims, EaConfig, MatchMode, Norm, RewardFn, RewardKind, Row};
+use ea_buffer::{
+    source_order, Buffer, Dims, EaConfig, Layout, MatchMode, Norm, RewardFn, RewardKind, Row,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
@@ -227,7 +229,12 @@ fn assembly_equals_brute_force_on_random_data() {
             ..cfg
         };
         let real_cap = rng.random_range(40..120);
-        let b = Buffer::new(real_cap * 10, d, cfg, case).unwrap();
+        let layout = if case % 2 == 0 {
+            Layout::Columns
+        } else {
+            Layout::Rows
+        };
+        let b = Buffer::with_layout(real_cap * 10, d, cfg, case, layout).unwrap();
         assert!(b.capacity_real() >= real_cap);
         let mut expected = vec![];
         let mut next_ep = 0u64;

@@ -3,7 +3,7 @@
 
 mod common;
 use common::*;
-use ea_buffer::{Buffer, Dims, EaConfig, MatchMode, RewardFn, SampleOut};
+use ea_buffer::{Buffer, Dims, EaConfig, Layout, MatchMode, RewardFn, SampleOut};
 use proptest::prelude::*;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
@@ -61,7 +61,7 @@ fn rv(d: &Dims, ep: u64, step: u64) -> RefVals {
 /// (ticket, episode, step, ended-flag row)
 type MRow = (u64, u64, u64, bool);
 
-fn run(ops: Vec<Op>, cap: usize, per_agent: bool) -> Result<(), TestCaseError> {
+fn run(ops: Vec<Op>, cap: usize, per_agent: bool, rows: bool) -> Result<(), TestCaseError> {
     let d = Dims {
         num_agents: 2,
         obs_dim: 2,
@@ -79,7 +79,8 @@ fn run(ops: Vec<Op>, cap: usize, per_agent: bool) -> Result<(), TestCaseError> {
         },
         ..Default::default()
     };
-    let b = Buffer::new(cap, d, cfg, 7).unwrap();
+    let layout = if rows { Layout::Rows } else { Layout::Columns };
+    let b = Buffer::with_layout(cap, d, cfg, 7, layout).unwrap();
     let real_cap = b.capacity_real();
     let mut model: Vec<MRow> = vec![];
     let mut next_ticket = 0u64;
@@ -202,7 +203,7 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
 
     #[test]
-    fn buffer_matches_the_model(ops in proptest::collection::vec(op(), 1..60), cap in 4usize..40, per_agent in any::<bool>()) {
-        run(ops, cap, per_agent)?;
+    fn buffer_matches_the_model(ops in proptest::collection::vec(op(), 1..60), cap in 4usize..40, per_agent in any::<bool>(), rows in any::<bool>()) {
+        run(ops, cap, per_agent, rows)?;
     }
 }

@@ -6,7 +6,7 @@
 
 mod common;
 use common::*;
-use ea_buffer::{Buffer, Dims, EaConfig, RewardFn, SampleOut};
+use ea_buffer::{Buffer, Dims, EaConfig, Layout, RewardFn, SampleOut};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -117,7 +117,7 @@ fn verify(s: &Sampled, i: usize, rf: &RewardFn) -> Result<(), String> {
     Ok(())
 }
 
-fn stress(capacity: usize, seconds: f64, interval_ms: u64) -> (u64, u64, u64) {
+fn stress(capacity: usize, layout: Layout, seconds: f64, interval_ms: u64) -> (u64, u64, u64) {
     let rf = RewardFn::default();
     let cfg = EaConfig {
         tolerance: 0.01,
@@ -125,7 +125,7 @@ fn stress(capacity: usize, seconds: f64, interval_ms: u64) -> (u64, u64, u64) {
         max_segment_len: Some(8),
         ..Default::default()
     };
-    let b = Arc::new(Buffer::new(capacity, D, cfg, 1).unwrap());
+    let b = Arc::new(Buffer::with_layout(capacity, D, cfg, 1, layout).unwrap());
     b.start_assembler(Duration::from_millis(interval_ms))
         .unwrap();
     let stop = Arc::new(AtomicBool::new(false));
@@ -257,11 +257,18 @@ fn stress(capacity: usize, seconds: f64, interval_ms: u64) -> (u64, u64, u64) {
 #[test]
 fn four_writers_two_samplers_and_the_assembler() {
     // a roomy ring: assembly finds matches while rows are written and sampled
-    let (checked, checked_asm, assembled) = stress(1 << 14, 2.0, 2);
+    let (checked, checked_asm, assembled) = stress(1 << 14, Layout::Columns, 1.5, 2);
     eprintln!("large ring: {checked} rows verified ({checked_asm} assembled), {assembled} assembled in total");
     assert!(checked > 10_000 && checked_asm > 0 && assembled > 0);
     // a tiny ring that writers lap while others write and samplers read the same slots
-    let (checked, _, _) = stress(48, 1.5, 1);
+    let (checked, _, _) = stress(48, Layout::Columns, 1.0, 1);
     eprintln!("tiny ring: {checked} rows verified");
+    assert!(checked > 1_000);
+    // the row-record layout, roomy then tiny
+    let (checked, checked_asm, _) = stress(1 << 14, Layout::Rows, 1.0, 2);
+    eprintln!("rows layout, large ring: {checked} rows verified ({checked_asm} assembled)");
+    assert!(checked > 10_000 && checked_asm > 0);
+    let (checked, _, _) = stress(48, Layout::Rows, 0.5, 1);
+    eprintln!("rows layout, tiny ring: {checked} rows verified");
     assert!(checked > 1_000);
 }

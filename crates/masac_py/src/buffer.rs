@@ -7,7 +7,7 @@
 
 use crate::errors::{enter_native, NativeError, NativeResult};
 use ea_buffer::{
-    Buffer, Dims, EaConfig, MatchMode, Norm, RewardFn, RewardKind, SampleOut, Transitions,
+    Buffer, Dims, EaConfig, Layout, MatchMode, Norm, RewardFn, RewardKind, SampleOut, Transitions,
 };
 use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -246,7 +246,8 @@ impl PyEABuffer {
     #[pyo3(signature = (capacity, num_agents, obs_dim, ref_dim, dyn_dim, act_dim, *, enabled = true,
         tolerance = 0.01, norm = "l2", match_mode = "joint", matches_per_trajectory = 4,
         max_segment_len = None, min_segment_len = 1, max_assembled_share = 0.5,
-        batch_assembled_fraction = None, reward = "l1", reward_scale = 1.0, seed = 0))]
+        batch_assembled_fraction = None, reward = "l1", reward_scale = 1.0, seed = 0,
+        layout = "columns"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -268,7 +269,9 @@ impl PyEABuffer {
         reward: &str,
         reward_scale: f64,
         seed: u64,
+        layout: &str,
     ) -> PyResult<Self> {
+        let layout = Layout::parse(layout).map_err(NativeError::from)?;
         let cfg = config_from(
             enabled,
             tolerance,
@@ -289,7 +292,9 @@ impl PyEABuffer {
             dyn_dim,
             act_dim,
         };
-        let inner = enter_native(py, || Ok(Buffer::new(capacity, dims, cfg, seed)?))?;
+        let inner = enter_native(py, || {
+            Ok(Buffer::with_layout(capacity, dims, cfg, seed, layout)?)
+        })?;
         Ok(Self { inner })
     }
 
@@ -589,6 +594,7 @@ impl PyEABuffer {
         out.set_item("dyn_dim", d.dyn_dim)?;
         out.set_item("act_dim", d.act_dim)?;
         out.set_item("seed", self.inner.seed())?;
+        out.set_item("layout", self.inner.layout().name())?;
         out.set_item("enabled", c.enabled)?;
         out.set_item("tolerance", c.tolerance)?;
         out.set_item("norm", c.norm.name())?;
