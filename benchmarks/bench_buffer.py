@@ -6,7 +6,8 @@ Measured in one run, side by side (Agile Eye dimensions: 3 agents, obs 2, ref 1,
   ``--capacity`` rows;
 * ``sample(256)`` from that buffer once full;
 
-  for ``masac.buffer.EABuffer`` (Python API, EA enabled), a plain NumPy ring buffer (a dict of
+  for ``masac.buffer.EABuffer`` (Python API, EA enabled; both storage layouts, ``columns`` =
+  one array per field and ``rows`` = padded row records), a plain NumPy ring buffer (a dict of
   preallocated float32 arrays, one per field, fancy-indexed), ``cpprb.ReplayBuffer`` (the same
   14 fields) and Stable-Baselines3's ``ReplayBuffer`` (its fixed fields: the per-state parts
   packed into one 18-wide observation, actions 3, a scalar reward; ``sample`` returns torch
@@ -135,26 +136,26 @@ def bench_add_sample(cap: int, seconds: float, repeat: int) -> Dict[str, Dict[st
     thousand = data(1000, rng)
     out: Dict[str, Dict[str, float]] = {}
 
-    # masac.buffer
-    buf = EABuffer(2 * cap, N, OBS, REF, DYN, ACT, ea=EAConfig(), seed=0)  # real region = cap
-    r1 = rate(lambda: buf.add(**one), seconds, repeat)
-    rb = rate(lambda: buf.add(**thousand), seconds, repeat) * 1000
     fill = data(10_000, rng)
-    while buf.stats()["rows_real"] < cap:
-        buf.add(**fill)
-    rs = rate(lambda: buf.sample(256), seconds, repeat)
-    pre = {k: np.zeros((256, *s), np.float32 if k not in ("terminated", "truncated", "episode",
-           "step") else (np.bool_ if k in ("terminated", "truncated") else np.int64))
-           for k, s in FIELDS.items()}
-    pre = {("dyn" if k == "dyn" else k): v for k, v in pre.items()}
-    pre["assembled"] = np.zeros(256, np.bool_)
-    ri = rate(lambda: buf.sample(256, out=pre), seconds, repeat)
     learner = ["obs", "ref", "dyn", "action", "reward", "next_obs", "next_ref", "next_dyn",
                "terminated"]
-    rl = rate(lambda: buf.sample(256, keys=learner), seconds, repeat)
-    out["masac EABuffer"] = {"add1": r1, "add1000": rb, "sample256": rs, "sample256_into": ri,
-                             "sample256_learner_keys": rl}
-    del buf
+    for layout in ("columns", "rows"):
+        # EA enabled: the real region holds `cap` rows
+        buf = EABuffer(2 * cap, N, OBS, REF, DYN, ACT, ea=EAConfig(), seed=0, layout=layout)
+        r1 = rate(lambda: buf.add(**one), seconds, repeat)
+        rb = rate(lambda: buf.add(**thousand), seconds, repeat) * 1000
+        while buf.stats()["rows_real"] < cap:
+            buf.add(**fill)
+        rs = rate(lambda: buf.sample(256), seconds, repeat)
+        pre = {k: np.zeros((256, *s), np.bool_ if k in ("terminated", "truncated") else (
+               np.int64 if k in ("episode", "step") else np.float32))
+               for k, s in FIELDS.items()}
+        pre["assembled"] = np.zeros(256, np.bool_)
+        ri = rate(lambda: buf.sample(256, out=pre), seconds, repeat)
+        rl = rate(lambda: buf.sample(256, keys=learner), seconds, repeat)
+        out[f"masac EABuffer ({layout})"] = {"add1": r1, "add1000": rb, "sample256": rs,
+                                            "sample256_into": ri, "sample256_learner_keys": rl}
+        del buf
 
     ring = NumpyRing(cap, np.random.default_rng(0))
     r1 = rate(lambda: ring.add(**one), seconds, repeat)
@@ -304,9 +305,10 @@ def main() -> None:
         extra = (f" ({v['sample256_into']:,.0f} into caller arrays; "
                  f"{v['sample256_learner_keys']:,.0f} with 9 learner keys)") if "sample256_into" in v else ""
         print(f"| {k} | {v['add1']:,.0f} | {v['add1000']:,.0f} | {v['sample256']:,.0f}{extra} |")
-    for k in ("cpprb", "NumPy ring", "SB3 ReplayBuffer"):
-        print(f"sample(256), all fields, vs {k}: "
-              f"{ab['masac EABuffer']['sample256'] / ab[k]['sample256']:.1f}x")
+    for lay in ("columns", "rows"):
+        m = ab[f"masac EABuffer ({lay})"]["sample256"]
+        print(f"sample(256), all fields, {lay} layout: " + ", ".join(
+            f"{m / ab[k]['sample256']:.1f}x {k}" for k in ("cpprb", "NumPy ring", "SB3 ReplayBuffer")))
     res["matching"] = m = bench_matching(sizes, a.seconds, a.repeat)
     print("\nmatching: nearest stored reference within 0.01 (L2), joint 3-D")
     print("| stored refs | grid index (queries/s) | brute-force NumPy (queries/s) | speed-up | index inserts/s | queries matched |")

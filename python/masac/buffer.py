@@ -54,6 +54,7 @@ SAMPLE_KEYS = (
 #: the episode and step whose reference they carry ``(batch,)``.
 EXTRA_SAMPLE_KEYS = ("relabelled", "ref_episode", "ref_step")
 
+_I64_MAX = np.iinfo(np.int64).max
 _FLOAT_FIELDS = ("obs", "achieved", "ref", "dyn", "action", "next_obs", "next_achieved",
                  "next_ref", "next_dyn")
 
@@ -107,6 +108,8 @@ def _contig(arr: np.ndarray, dtype: Any) -> np.ndarray:
 
 
 def _flags(name: str, value: Any) -> np.ndarray:
+    if isinstance(value, (bool, np.bool_)):  # the one-transition fast path
+        return np.array(bool(value))
     arr = np.asarray(value)
     if arr.dtype.kind not in "biu":
         raise DTypeError(f"{name}: expected booleans, got dtype {arr.dtype}")
@@ -114,6 +117,10 @@ def _flags(name: str, value: Any) -> np.ndarray:
 
 
 def _ids(name: str, value: Any) -> np.ndarray:
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        if not 0 <= value <= _I64_MAX:  # the one-transition fast path
+            raise InvalidValueError(f"{name}: must be in [0, 2**63), got {value}")
+        return np.array(int(value), dtype=np.int64)
     arr = np.asarray(value)
     if arr.dtype.kind not in "iu":
         raise DTypeError(f"{name}: expected integers, got dtype {arr.dtype}")
