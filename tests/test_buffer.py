@@ -400,3 +400,55 @@ def test_find_matches_equals_brute_force(norm):
         buf.find_matches(np.zeros((3, N)))
     with pytest.raises(errors.BufferError):
         make(100, ea=False).find_matches(q)
+
+
+def test_crash_during_save_leaves_the_previous_file(tmp_path, layout):
+    """A process killed (SIGKILL) while save() writes its temporary file leaves the previous
+    file intact and loadable."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    if layout == "rows":
+        pytest.skip("the file format does not depend on the layout; one run is enough")
+    p = tmp_path / "b.eab"
+    small = make(100, ea=False)
+    small.add(**batch(7))
+    small.save(p)
+    before = p.read_bytes()
+    script = f"""
+import numpy as np
+from masac.buffer import EABuffer
+b = EABuffer(400_000, 3, 2, 1, 6, 1, ea=False)
+d = {{k: np.zeros((100_000, *s)) for k, s in dict(obs=(3, 2), achieved=(3, 1), ref=(3, 1), dyn=(6,),
+      action=(3, 1), next_obs=(3, 2), next_achieved=(3, 1), next_ref=(3, 1), next_dyn=(6,)).items()}}
+for i in range(4):
+    b.add(reward=None, terminated=np.zeros(100_000, bool), truncated=np.zeros(100_000, bool),
+          episode=np.full(100_000, i), step=np.arange(100_000), **d)
+print("ready", flush=True)
+b.save({str(p)!r})
+print("saved", flush=True)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    killed_mid_write = False
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        t0 = time.time()
+        while time.time() - t0 < 20 and proc.poll() is None:
+            if any(f.name.startswith(".b.eab.tmp-") for f in tmp_path.iterdir()):
+                proc.send_signal(signal.SIGKILL)
+                killed_mid_write = True
+                break
+            time.sleep(0.0005)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert killed_mid_write, "the save finished before the test could interrupt it"
+    # the target still holds the previous file, whole
+    assert p.read_bytes() == before
+    assert len(EABuffer.load(p)) == 7
+    # what the killed save leaves is only its temporary file, which load never sees
+    assert {f.name for f in tmp_path.iterdir()} - {"b.eab"} <= {
+        f.name for f in tmp_path.iterdir() if f.name.startswith(".b.eab.tmp-")}

@@ -581,31 +581,44 @@ impl Buffer {
     }
 
     /// Every stored row with its region and ticket, in slot order (consistent rows; waits for
-    /// rows being written). For tests, exports and `save`.
+    /// rows being written). For tests and exports.
     pub fn snapshot(&self) -> Vec<(bool, u64, Row)> {
-        let sh = &*self.sh;
         let mut v = Vec::new();
+        let mut row = Row::zeros(&self.sh.d);
         for assembled in [false, true] {
-            if assembled && sh.asm.is_none() {
-                continue;
-            }
-            let ring = sh.ring(assembled);
-            for i in 0..ring.filled_slots() {
-                let mut row = Row::zeros(&sh.d);
-                let mut round = 0;
-                let t = loop {
-                    if let Some(s) = ring.read_begin(i) {
-                        sh.store.read_row(store_slot(sh, (assembled, i)), &mut row);
-                        if ring.read_validate(i, s) {
-                            break SlotRing::ticket_of_seq(s);
-                        }
-                    }
-                    spin(&mut round);
-                };
-                v.push((assembled, t, row));
-            }
+            self.for_each_row(assembled, &mut row, |t, r| {
+                v.push((assembled, t, r.clone()))
+            });
         }
         v
+    }
+
+    /// Calls `f(ticket, row)` for every row of a region in slot order, each read whole (waiting
+    /// for rows being written).
+    pub(crate) fn for_each_row(
+        &self,
+        assembled: bool,
+        row: &mut Row,
+        mut f: impl FnMut(u64, &Row),
+    ) {
+        let sh = &*self.sh;
+        if assembled && sh.asm.is_none() {
+            return;
+        }
+        let ring = sh.ring(assembled);
+        for i in 0..ring.filled_slots() {
+            let mut round = 0;
+            let t = loop {
+                if let Some(s) = ring.read_begin(i) {
+                    sh.store.read_row(store_slot(sh, (assembled, i)), row);
+                    if ring.read_validate(i, s) {
+                        break SlotRing::ticket_of_seq(s);
+                    }
+                }
+                spin(&mut round);
+            };
+            f(t, row);
+        }
     }
 
     /// Checks the index against the stored rows (single-threaded: no concurrent writers).

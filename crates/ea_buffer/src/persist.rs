@@ -281,11 +281,10 @@ impl Buffer {
         for (ep, at) in std::mem::take(&mut *sh.lock_pending()) {
             ix.mark_ended(ep, at);
         }
-        let rows = self.snapshot();
         let d = sh.d;
         let cfg = sh.cfg;
         let mut w = W(Vec::with_capacity(
-            256 + rows.len() * (crate::store::Store::bytes_per_row(&d) + 8),
+            256 + sh.capacity * crate::store::Store::bytes_per_row(&d),
         ));
         w.0.extend_from_slice(MAGIC);
         w.u32(FORMAT_VERSION);
@@ -340,25 +339,31 @@ impl Buffer {
         }
         w.f64(s.seconds_total);
         w.f64(s.last_pass_seconds);
+        let mut row = Row::zeros(&d);
         for assembled in [false, true] {
-            let part: Vec<&(bool, u64, Row)> = rows.iter().filter(|r| r.0 == assembled).collect();
             let ring_cap = if assembled {
                 sh.capacity - sh.real_cap
             } else {
                 sh.real_cap
             };
+            let mut part = W(Vec::new());
+            let mut n = 0u64;
+            let mut max_ticket = None::<u64>;
+            self.for_each_row(assembled, &mut row, |t, r| {
+                part.row(r);
+                n += 1;
+                max_ticket = Some(max_ticket.map_or(t, |m: u64| m.max(t)));
+            });
             // Quiescent: the tickets are exactly those of `head`. Under concurrent writers a
             // partly filled ring is renumbered as its first lap (restore normalises tickets).
-            let head = if part.len() < ring_cap {
-                part.len() as u64
+            let head = if (n as usize) < ring_cap {
+                n
             } else {
-                part.iter().map(|r| r.1 + 1).max().unwrap_or(0)
+                max_ticket.map_or(0, |m| m + 1)
             };
             w.u64(head);
-            w.u64(part.len() as u64);
-            for (_, _, r) in part {
-                w.row(r);
-            }
+            w.u64(n);
+            w.0.extend_from_slice(&part.0);
         }
         let mut eps: Vec<_> = ix
             .episodes
