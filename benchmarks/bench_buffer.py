@@ -21,7 +21,8 @@ Measured in one run, side by side (Agile Eye dimensions: 3 agents, obs 2, ref 1,
   angles lagging them with noise; default EAConfig: tolerance 0.01, 4 matches per episode,
   uncapped segments), indexing included, and with segments capped at 64.
 
-Each timing is the best of ``--repeat`` runs of a loop lasting about ``--seconds``.
+Each timing is the best of ``--repeat`` runs of a loop lasting about ``--seconds``; the add and
+sample figures visit the contenders in turn within each round.
 Run: ``python benchmarks/bench_buffer.py [--quick] [--json out.json]``.
 """
 
@@ -130,64 +131,59 @@ def sb3_pack(d, i=None):
 
 
 def bench_add_sample(cap: int, seconds: float, repeat: int) -> Dict[str, Dict[str, float]]:
+    """All contenders are built and filled first; each measurement then visits them in turn,
+    ``repeat`` rounds, keeping each one's best: on a shared machine the background load hits
+    all of them alike."""
     rng = np.random.default_rng(0)
     one = data(1, rng)
     one = {k: v[0] for k, v in one.items()}
     thousand = data(1000, rng)
-    out: Dict[str, Dict[str, float]] = {}
-
     fill = data(10_000, rng)
     learner = ["obs", "ref", "dyn", "action", "reward", "next_obs", "next_ref", "next_dyn",
                "terminated"]
+    ops: Dict[str, Dict[str, Callable[[], None]]] = {}
     for layout in ("columns", "rows"):
         # EA enabled: the real region holds `cap` rows
         buf = EABuffer(2 * cap, N, OBS, REF, DYN, ACT, ea=EAConfig(), seed=0, layout=layout)
-        r1 = rate(lambda: buf.add(**one), seconds, repeat)
-        rb = rate(lambda: buf.add(**thousand), seconds, repeat) * 1000
         while buf.stats()["rows_real"] < cap:
             buf.add(**fill)
-        rs = rate(lambda: buf.sample(256), seconds, repeat)
         pre = {k: np.zeros((256, *s), np.bool_ if k in ("terminated", "truncated") else (
                np.int64 if k in ("episode", "step") else np.float32))
                for k, s in FIELDS.items()}
         pre["assembled"] = np.zeros(256, np.bool_)
-        ri = rate(lambda: buf.sample(256, out=pre), seconds, repeat)
-        rl = rate(lambda: buf.sample(256, keys=learner), seconds, repeat)
-        out[f"masac EABuffer ({layout})"] = {"add1": r1, "add1000": rb, "sample256": rs,
-                                            "sample256_into": ri, "sample256_learner_keys": rl}
-        del buf
-
+        ops[f"masac EABuffer ({layout})"] = {
+            "add1": (lambda b=buf: b.add(**one)),
+            "add1000": (lambda b=buf: b.add(**thousand)),
+            "sample256": (lambda b=buf: b.sample(256)),
+            "sample256_into": (lambda b=buf, o=pre: b.sample(256, out=o)),
+            "sample256_learner_keys": (lambda b=buf: b.sample(256, keys=learner)),
+        }
     ring = NumpyRing(cap, np.random.default_rng(0))
-    r1 = rate(lambda: ring.add(**one), seconds, repeat)
-    rb = rate(lambda: ring.add(**thousand), seconds, repeat) * 1000
-    ring.full = True
-    rs = rate(lambda: ring.sample(256), seconds, repeat)
-    out["NumPy ring"] = {"add1": r1, "add1000": rb, "sample256": rs}
-    del ring
-
+    ring.full = True  # preallocated; sampling cost does not depend on the values
+    ops["NumPy ring"] = {"add1": lambda: ring.add(**one), "add1000": lambda: ring.add(**thousand),
+                         "sample256": lambda: ring.sample(256)}
     cb = make_cpprb(cap)
-    c_one = {k: np.asarray(v) for k, v in one.items()}
-    r1 = rate(lambda: cb.add(**c_one), seconds, repeat)
-    rb = rate(lambda: cb.add(**thousand), seconds, repeat) * 1000
     while cb.get_stored_size() < cap:
         cb.add(**fill)
-    rs = rate(lambda: cb.sample(256), seconds, repeat)
-    out["cpprb"] = {"add1": r1, "add1000": rb, "sample256": rs}
-    del cb
-
+    c_one = {k: np.asarray(v) for k, v in one.items()}
+    ops["cpprb"] = {"add1": lambda: cb.add(**c_one), "add1000": lambda: cb.add(**thousand),
+                    "sample256": lambda: cb.sample(256)}
     sb = make_sb3(cap)
+    sb.full = True  # preallocated, as above
     packed = sb3_pack(one)
-    r1 = rate(lambda: sb.add(*packed, [{}]), seconds, repeat)
     packs = [sb3_pack(thousand, i) for i in range(1000)]
 
-    def add_1000():
+    def sb_add_1000():
         for p in packs:
             sb.add(*p, [{}])
-    rb = rate(add_1000, seconds, repeat) * 1000
-    sb.full = True  # the arrays are preallocated (zeros): sampling cost does not depend on values
-    rs = rate(lambda: sb.sample(256), seconds, repeat)
-    out["SB3 ReplayBuffer"] = {"add1": r1, "add1000": rb, "sample256": rs}
-    del sb
+    ops["SB3 ReplayBuffer"] = {"add1": lambda: sb.add(*packed, [{}]), "add1000": sb_add_1000,
+                               "sample256": lambda: sb.sample(256)}
+    out: Dict[str, Dict[str, float]] = {k: {} for k in ops}
+    for _ in range(repeat):
+        for name, d in ops.items():
+            for op, fn in d.items():
+                r = rate(fn, seconds, 1) * (1000 if op == "add1000" else 1)
+                out[name][op] = max(out[name].get(op, 0.0), r)
     return out
 
 

@@ -12,9 +12,11 @@
 //! reward; the shared dynamic state `s_d` (`dyn_dim`); the same four state parts at the next
 //! time; `terminated` / `truncated`; the episode id and the step within it; whether the row is
 //! real or assembled (and which agents were relabelled, from which episode and step).
-//! Storage is preallocated and column-oriented ([`store`]): one contiguous array per field.
-//! Observations, dynamic states, actions and rewards are `f32`; achieved vectors and
-//! references are `f64`.
+//! Storage is preallocated and column-oriented ([`store`]): one contiguous array per field —
+//! or, with [`Layout::Rows`], one array of 64-byte-padded row records, which samples large
+//! buffers several times faster (a random row is 4–5 adjacent cache lines instead of one line
+//! per field). Observations, dynamic states, actions and rewards are `f32`; achieved vectors
+//! and references are `f64`.
 //!
 //! The capacity is split into two rings over the same columns: real rows, and (with EA
 //! enabled) `floor(capacity * max_assembled_share)` slots for assembled rows. Each ring
