@@ -155,6 +155,25 @@ impl Buffer {
                 format!("{capacity} rows would need {bytes} bytes"),
             ));
         }
+        // Storage, sequence numbers and (with EA) the index's per-row tables.
+        let index_bytes = if cfg.enabled {
+            24 + 16 * dims.joint_ref()
+        } else {
+            0
+        };
+        let need = bytes + 8 * capacity as u128 + (index_bytes * real_cap) as u128;
+        if let Some(avail) = available_memory() {
+            if need > avail as u128 {
+                return Err(BufferError::invalid(
+                    "capacity",
+                    format!(
+                        "{capacity} rows need about {:.1} GiB; only {:.1} GiB of memory is available",
+                        need as f64 / (1u64 << 30) as f64,
+                        avail as f64 / (1u64 << 30) as f64
+                    ),
+                ));
+            }
+        }
         let sh = Shared::build(dims, cfg, seed, capacity, real_cap, layout);
         Ok(Self {
             sh: Arc::new(sh),
@@ -642,6 +661,14 @@ impl Buffer {
         v.sort_unstable();
         v
     }
+}
+
+/// `MemAvailable` of `/proc/meminfo` (Linux), in bytes: allocating more would fail or swap.
+fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
 }
 
 fn store_slot(sh: &Shared, (assembled, i): (bool, usize)) -> usize {

@@ -639,3 +639,15 @@ fn background_assembler_assembles_ended_episodes() {
     assert!(!b.stop_assembler().unwrap());
     b.check_index().unwrap();
 }
+
+#[test]
+fn a_capacity_beyond_memory_is_an_error_not_an_abort() {
+    let d = dims(3, 1);
+    match Buffer::new(4_000_000_000, d, EaConfig::default(), 0) {
+        Err(BufferError::InvalidValue {
+            what: "capacity",
+            message,
+        }) => assert!(message.contains("GiB"), "{message}"),
+        other => panic!("{other:?}"),
+    }
+}
