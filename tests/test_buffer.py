@@ -452,3 +452,12 @@ print("saved", flush=True)
     # what the killed save leaves is only its temporary file, which load never sees
     assert {f.name for f in tmp_path.iterdir()} - {"b.eab"} <= {
         f.name for f in tmp_path.iterdir() if f.name.startswith(".b.eab.tmp-")}
+
+
+def test_absurd_batch_size_is_refused():
+    buf = make(100, ea=False)
+    buf.add(**batch(10))
+    with pytest.raises(errors.InvalidValueError, match="batch_size"):
+        buf.sample(1 << 40)
+    with pytest.raises(errors.InvalidValueError):
+        buf.sample(-1)

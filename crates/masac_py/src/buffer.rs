@@ -412,6 +412,13 @@ impl PyEABuffer {
         keys: Option<Vec<String>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let d = self.dims();
+        // A batch larger than any buffer could hold is a mistake, not a reason to exhaust memory.
+        if batch_size > (1 << 28) {
+            return Err(NativeError::Value(format!(
+                "batch_size: must be at most 2^28, got {batch_size}"
+            ))
+            .into());
+        }
         let keys: Vec<&str> = match &keys {
             Some(v) => v.iter().map(|s| s.as_str()).collect(),
             None => ALL_KEYS[..DEFAULT_KEYS].to_vec(),
