@@ -58,6 +58,9 @@ class AgileEyeBatchEnv:
         robot, physics_dt, control_period: passed to :class:`masac.sim.AgileEyeSim`.
         autoreset: reset finished robots inside :meth:`step` (``SAME_STEP``); with ``False`` a
             finished robot keeps its last state until :meth:`reset`.
+        num_threads: threads of the simulator spreading the robots (1: the calling thread,
+            default; 0: all cores); passed to :class:`masac.sim.AgileEyeSim`. Results do not
+            depend on it.
     """
 
     def __init__(
@@ -77,6 +80,7 @@ class AgileEyeBatchEnv:
         physics_dt: float | None = None,
         control_period: float | None = None,
         autoreset: bool = True,
+        num_threads: int = 1,
     ):
         from masac.sim import AgileEyeSim
 
@@ -93,10 +97,11 @@ class AgileEyeBatchEnv:
         self._settings = dict(agents=agents, observation=observation, control_mode=control_mode,
                               bed=bool(bed), episode_steps=episode_steps, reward=reward,
                               reward_scale=self.reward_scale, robot=robot, physics_dt=physics_dt,
-                              control_period=control_period)
+                              control_period=control_period, num_threads=int(num_threads))
         self.sim = AgileEyeSim(num_envs=num_envs, control_mode=control_mode, bed=bed,
                                reference=reference, seed=seed, robot=robot,
-                               physics_dt=physics_dt, control_period=control_period)
+                               physics_dt=physics_dt, control_period=control_period,
+                               num_threads=int(num_threads))
         self.num_envs = int(num_envs)
         self.control_mode = control_mode
         limits = self.sim.limits
@@ -228,7 +233,9 @@ class AgileEyeBatchEnv:
         """
         commands = self._commands(actions)
         shown = self._current["ref"]                       # the references shown at t_k
-        self.sim.step(commands)
+        # commands are checked above (shape, finite, float64, C order): step the native batch
+        # directly; AgileEyeSim.step would also read back an observation that _parts reads anew
+        self.sim._native.step(commands)
         nxt = self._parts()
         n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
         target = shown[..., L:2 * L] if self.preview else nxt["ref"][..., :L]
