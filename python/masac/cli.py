@@ -1,15 +1,30 @@
 """The ``masac`` command line.
 
-``masac demo``  the main job on a small default (see ``masac demo --help``).
+  masac demo        the main job on a small default: a short MASAC-EA training, then an
+                    evaluation against the PID baselines; prints a table, writes plots
+  masac train       train one learner (masac-ea, masac, sac-ea, sac) and save it
+  masac evaluate    evaluate saved models and baselines on the paper's metric
+  masac reproduce   the paper's comparison (Table I, Figs. 3-7) plus our torque-mode controllers
+  masac kinematics  the kinematics of a sample pointing trajectory (table and plot)
+
+Run ``masac COMMAND --help`` for the options of each.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
+
+#: The paper's Table I (rad), for side-by-side printing.
+PAPER_TABLE = {
+    "MASAC-EA (torque)": [0.0208, 0.0173, 0.0171],
+    "SAC-EA (torque)": [0.0669, 0.0245, 0.0191],
+    "PID (velocity)": [0.0095, 0.0090, 0.0090],
+}
 
 
 def _table(headers: list[str], rows: list[list[str]]) -> str:
@@ -20,15 +35,119 @@ def _table(headers: list[str], rows: list[list[str]]) -> str:
     return "\n".join(out)
 
 
+def _print_results(results) -> None:
+    rows = []
+    for r in results:
+        d = r.row()
+        rows.append([d["controller"], f"{d['motor1']:.4f}", f"{d['motor2']:.4f}", f"{d['motor3']:.4f}",
+                     f"{d['sum']:.4f}", d["completed"]])
+    for name, v in PAPER_TABLE.items():
+        rows.append([f"paper: {name}", *(f"{x:.4f}" for x in v), f"{sum(v):.4f}", ""])
+    print(_table(["controller", "motor 1", "motor 2", "motor 3", "sum", "episodes"], rows))
+
+
+def _train(algo: str, steps: int, envs: int, seed: int, out: Path, episode_steps: int | None,
+           progress: bool, **learner_kwargs):
+    from masac.training import env_for, make_controller, write_csv_atomic
+
+    env = env_for(algo, envs, seed=seed, episode_steps=episode_steps)
+    model = make_controller(algo, env, seed=seed, **learner_kwargs)
+    t0 = time.perf_counter()
+    model.learn(steps, progress_bar=progress, log_every=max(1000, steps // 25))
+    took = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / f"{algo}.pt")
+    write_csv_atomic(out / f"{algo}_training.csv", model.logs)
+    print(f"{model.name}: {steps} steps, {model.num_updates} updates in {took:.0f} s -> {out / f'{algo}.pt'}")
+    return model
+
+
+def _evaluate(models: dict, episodes: int, seed: int, episode_steps: int | None, baselines=True):
+    from masac.evaluation import evaluate
+    from masac.training import BASELINES, env_for, make_controller
+
+    results = []
+    for algo, model in models.items():
+        env = env_for(algo, episodes, autoreset=False, episode_steps=episode_steps)
+        results.append(evaluate(model, env, seed=seed, name=model.name + " (torque)"))
+    if baselines:
+        for algo in BASELINES:
+            env = env_for(algo, episodes, autoreset=False, episode_steps=episode_steps)
+            ctl = make_controller(algo, env)
+            label = "PID (velocity)" if algo == "pid-velocity" else "PID (torque, ours)"
+            results.append(evaluate(ctl, env, seed=seed, name=label))
+    return results
+
+
+def _write_report(results, out: Path, curves: dict | None = None) -> None:
+    from masac import plots
+    from masac.evaluation import format_table
+    from masac.training import write_csv_atomic, write_text_atomic
+
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv_atomic(out / "rmse.csv", [r.row() for r in results])
+    write_text_atomic(out / "rmse.md", format_table(results) + "\n")
+    plots.plot_rmse(results, out / "rmse.png", paper=PAPER_TABLE)
+    for r in results:
+        slug = "".join(c if c.isalnum() else "_" for c in r.name).strip("_").lower()
+        plots.plot_tracking(r, out / f"tracking_{slug}.png")
+    if curves:
+        plots.plot_training(curves, out / "training.png")
+    print(f"wrote {out}/rmse.md, rmse.csv, rmse.png, tracking_*.png" + (", training.png" if curves else ""))
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Kinematics of a sample pointing trajectory: motor angles by IK, the FK round trip, the
-    singularity index; prints a summary table and writes a plot."""
-    import matplotlib
+    """A short MASAC-EA training and an evaluation against the PIDs (the README's main job)."""
+    out = Path(args.out)
+    model = _train("masac-ea", args.steps, args.envs, args.seed, out, args.episode_steps,
+                   not args.no_progress, learning_starts=min(5000, args.steps // 4),
+                   gradient_steps=args.gradient_steps)
+    results = _evaluate({"masac-ea": model}, args.episodes, args.eval_seed, None)
+    print()
+    _print_results(results)
+    _write_report(results, out, {model.name: model.logs})
+    return 0
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
+def cmd_train(args: argparse.Namespace) -> int:
+    _train(args.algo, args.steps, args.envs, args.seed, Path(args.out), args.episode_steps,
+           not args.no_progress, gradient_steps=args.gradient_steps)
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from masac.agents import MASAC
+
+    models = {}
+    for p in args.models:
+        m = MASAC.load(p)
+        algo = m.name.lower()
+        models[algo] = m
+    results = _evaluate(models, args.episodes, args.eval_seed, None, baselines=not args.no_baselines)
+    _print_results(results)
+    _write_report(results, Path(args.out))
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Train every learner with the same budget and hyper-parameters, then evaluate all."""
+    out = Path(args.out)
+    models, curves = {}, {}
+    for algo in args.algos:
+        m = _train(algo, args.steps, args.envs, args.seed, out, args.episode_steps,
+                   not args.no_progress, gradient_steps=args.gradient_steps)
+        models[algo] = m
+        curves[m.name] = m.logs
+    results = _evaluate(models, args.episodes, args.eval_seed, None)
+    _print_results(results)
+    _write_report(results, out, curves)
+    return 0
+
+
+def cmd_kinematics(args: argparse.Namespace) -> int:
+    """Kinematics of a sample pointing trajectory: IK, the FK round trip, the singularity index."""
     from masac import kinematics as kin
+    from masac.plots import _plt, _save
 
     t = np.linspace(0.0, 20.0, 2001)
     euler = np.stack([0.35 * np.sin(2 * np.pi * 0.1 * t),
@@ -43,8 +162,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(_table(["", "min theta (rad)", "max theta (rad)"], rows))
     print(f"\nFK(IK(R)) max error {fk_err:.1e}; singularity index s2 in [{s2.min():.3f}, {s2.max():.3f}];"
           f" cond(J) <= {cond.max():.2f}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    plt = _plt()
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for i, name in enumerate(["yaw", "pitch", "roll"]):
         ax[0].plot(t, euler[:, i], label=name)
@@ -57,22 +175,64 @@ def cmd_demo(args: argparse.Namespace) -> int:
         a.grid(alpha=0.3)
     fig.suptitle("Agile Eye: a pointing trajectory and its motor angles (IK)")
     fig.tight_layout()
-    path = out / "kinematics_demo.png"
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
+    path = _save(fig, Path(args.out) / "kinematics_demo.png")
     print(f"wrote {path}")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
+    from masac.training import ALGORITHMS, LEARNERS
+
     parser = argparse.ArgumentParser(prog="masac", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p, steps: int, envs: int):
+        p.add_argument("--steps", type=int, default=steps, help=f"environment steps (default {steps})")
+        p.add_argument("--envs", type=int, default=envs, help=f"robots simulated side by side (default {envs})")
+        p.add_argument("--gradient-steps", type=int, default=4,
+                       help="gradient steps per batch step of the robots (default 4)")
+        p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+        p.add_argument("--episode-steps", type=int, default=None,
+                       help="control steps per training episode (default: the robot file's 2000)")
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    def evaluation(p):
+        p.add_argument("--episodes", type=int, default=4, help="evaluation episodes (default 4)")
+        p.add_argument("--eval-seed", type=int, default=2024, help="evaluation seed (default 2024)")
+
     p = sub.add_parser("demo", help="the main job on a small default")
-    p.add_argument("--out", default="out", help="folder for plots (default: out)")
+    common(p, steps=30_000, envs=8)
+    evaluation(p)
+    p.add_argument("--out", default="out", help="output folder (default: out)")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("train", help="train one learner")
+    p.add_argument("algo", choices=LEARNERS)
+    common(p, steps=200_000, envs=8)
+    p.add_argument("--out", default="runs", help="output folder (default: runs)")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="evaluate saved models and the baselines")
+    p.add_argument("models", nargs="*", help="saved model files (.pt)")
+    evaluation(p)
+    p.add_argument("--no-baselines", action="store_true")
+    p.add_argument("--out", default="out", help="output folder (default: out)")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("reproduce", help="the paper's comparison")
+    p.add_argument("--algos", nargs="+", default=list(LEARNERS), choices=LEARNERS)
+    common(p, steps=200_000, envs=8)
+    evaluation(p)
+    p.add_argument("--out", default="results", help="output folder (default: results)")
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("kinematics", help="kinematics of a sample trajectory")
+    p.add_argument("--out", default="out")
+    p.set_defaults(func=cmd_kinematics)
+
     args = parser.parse_args(argv)
+    del ALGORITHMS
     return int(args.func(args))
 
 

@@ -1,0 +1,90 @@
+"""Building, training and comparing the controllers of the paper by name.
+
+``ALGORITHMS`` names the learners of the paper's comparison (Table I, Fig. 3) and the baselines:
+
+==============  =====================================================  ============
+name            what                                                   mode
+==============  =====================================================  ============
+``masac-ea``    MASAC with Experience Assembling (the paper's method)  torque
+``masac``       MASAC without EA                                       torque
+``sac-ea``      single-agent SAC with EA                               torque
+``sac``         vanilla single-agent SAC                               torque
+``pid-velocity`` the paper's PID (Kp 30, Ki 5)                         velocity
+``pid-torque``  a torque-mode PID (ours)                               torque
+==============  =====================================================  ============
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from masac.errors import InvalidValueError
+
+LEARNERS = ("masac-ea", "masac", "sac-ea", "sac")
+BASELINES = ("pid-velocity", "pid-torque")
+ALGORITHMS = LEARNERS + BASELINES
+
+
+def env_for(algo: str, num_envs: int, seed: int | None = None, autoreset: bool = True,
+            **env_kwargs: Any):
+    """The batch env an algorithm runs on (agent grouping and control mode follow the name)."""
+    from masac.envs import AgileEyeBatchEnv
+
+    if algo not in ALGORITHMS:
+        raise InvalidValueError(f"algo: expected one of {ALGORITHMS}, got {algo!r}")
+    agents = "single" if algo.startswith("sac") else "per_limb"
+    mode = "velocity" if algo == "pid-velocity" else "torque"
+    return AgileEyeBatchEnv(num_envs, agents=agents, control_mode=mode, seed=seed,
+                            autoreset=autoreset, **env_kwargs)
+
+
+def make_controller(algo: str, env, seed: int | None = None, ea_kwargs: dict | None = None,
+                    **learner_kwargs: Any):
+    """A learner (not yet trained) or a PID baseline for ``env``."""
+    from masac.agents import MASAC, TorquePID, VelocityPID
+    from masac.buffer import EAConfig
+
+    if algo == "pid-velocity":
+        return VelocityPID(env)
+    if algo == "pid-torque":
+        return TorquePID(env)
+    if algo not in LEARNERS:
+        raise InvalidValueError(f"algo: expected one of {ALGORITHMS}, got {algo!r}")
+    ea = EAConfig(**(ea_kwargs or {})) if algo.endswith("-ea") else None
+    model = MASAC(env, ea=ea, seed=seed, **learner_kwargs)
+    return model
+
+
+def write_csv_atomic(path: str | Path, rows: list[dict[str, Any]]) -> Path:
+    """Writes dict rows as CSV via a temporary file and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    with os.fdopen(fd, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+    return path
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+    return path
+
+
+def write_json_atomic(path: str | Path, obj: Any) -> Path:
+    return write_text_atomic(path, json.dumps(obj, indent=2, default=float))
