@@ -55,6 +55,8 @@ class MASACConfig:
     #: gradient steps per vector-env step (update-to-data ratio x num_envs)
     gradient_steps: int = 1
     hidden: tuple[int, ...] = (128, 128)
+    #: entropy target of each agent; None: ``-act_dim`` (SAC's default)
+    target_entropy: float | None = None
     #: run Experience Assembling every this many env steps (when ``ea`` is set)
     assemble_every: int = 2_000
     seed: int | None = None
@@ -102,7 +104,8 @@ class MASAC:
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.full((self.n,), float(np.log(c.init_alpha)), requires_grad=True)
-        self.target_entropy = -float(self.act_dim)
+        self.target_entropy = (-float(self.act_dim) if c.target_entropy is None
+                               else float(c.target_entropy))
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.learning_rate)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.learning_rate)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=c.learning_rate)

@@ -46,3 +46,21 @@ class HumanWindow:
 
             plt.close(self._fig)
             self._fig = None
+
+
+class RenderingMixin:
+    """``render``/``close`` of the single-robot environments (``render_mode``, ``_batch`` and
+    ``_window`` are set by the env)."""
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        frame = frame_of(self._batch)
+        if self.render_mode == "rgb_array":
+            return frame
+        self._window.show(frame)
+        return None
+
+    def close(self):
+        if self._window is not None:
+            self._window.close()

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from masac import kinematics as kin
-from masac.envs._render_mixin import HumanWindow, frame_of
+from masac.envs._render_mixin import HumanWindow, RenderingMixin
 from masac.envs.batch import AgileEyeBatchEnv
 from masac.envs.parallel import REASONS
 from masac.envs.spaces import action_box, observation_box
@@ -16,7 +16,7 @@ from masac._arrays import as_f64
 from masac.errors import InvalidValueError, ShapeError
 
 
-class AgileEyeEnv(gym.Env):
+class AgileEyeEnv(RenderingMixin, gym.Env):
     """Observation ``(theta x3, thetadot x3, ref(t_k+1) x3, ref(t_k+2) x3, bed angles, bed rates)``
     (``paper`` mode: without the references), action ``[-1, 1]^3``, reward the sum of the three
     motors' rewards. Registered as ``gymnasium.make("masac/AgileEye-v0", ...)``; every keyword of
@@ -71,16 +71,3 @@ class AgileEyeEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs[0, 0].copy(), float(rew[0, 0]), bool(term[0]), bool(trunc[0]), info
-
-    def render(self):
-        if self.render_mode is None:
-            return None
-        frame = frame_of(self._batch)
-        if self.render_mode == "rgb_array":
-            return frame
-        self._window.show(frame)
-        return None
-
-    def close(self):
-        if self._window is not None:
-            self._window.close()

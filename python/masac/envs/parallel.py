@@ -10,7 +10,7 @@ from pettingzoo import ParallelEnv
 
 from masac import kinematics as kin
 from masac._arrays import as_f64
-from masac.envs._render_mixin import HumanWindow, frame_of
+from masac.envs._render_mixin import HumanWindow, RenderingMixin
 from masac.envs.batch import AgileEyeBatchEnv
 from masac.envs.spaces import action_box, observation_box
 from masac.errors import InvalidValueError, NonFiniteError, ShapeError
@@ -18,7 +18,7 @@ from masac.errors import InvalidValueError, NonFiniteError, ShapeError
 REASONS = {0: "", 1: "time_limit", 2: "position_limit", 3: "numerical_failure"}
 
 
-class AgileEyeParallelEnv(ParallelEnv):
+class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
     """Three agents ``limb_0..limb_2``; agent i commands motor i with an action in ``[-1, 1]``.
 
     Every keyword of :class:`~masac.envs.AgileEyeBatchEnv` is accepted (``observation``,
@@ -125,16 +125,3 @@ class AgileEyeParallelEnv(ParallelEnv):
         preview = p["ref"][0][:, 1:]         # (3, P)
         parts = [o[:, 0], o[:, 1]] + [preview[:, k] for k in range(preview.shape[1])] + [p["dyn"][0]]
         return np.concatenate(parts).astype(np.float64)
-
-    def render(self):
-        if self.render_mode is None:
-            return None
-        frame = frame_of(self._batch)
-        if self.render_mode == "rgb_array":
-            return frame
-        self._window.show(frame)
-        return None
-
-    def close(self):
-        if self._window is not None:
-            self._window.close()
