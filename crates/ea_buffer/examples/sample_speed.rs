@@ -8,6 +8,7 @@ fn main() {
         num_agents: 3,
         obs_dim: 2,
         ref_dim: 1,
+        achieved_dim: 1,
         dyn_dim: 6,
         act_dim: 1,
     };

@@ -82,7 +82,11 @@ struct Match {
 
 pub(crate) struct Indexer {
     cfg: EaConfig,
-    jr: usize,
+    /// `num_agents * achieved_dim`: the width of the key tables (a slot's joint key).
+    ja: usize,
+    /// `achieved_dim`: one agent's key.
+    ad: usize,
+    /// `ref_dim`: one agent's reference (the key is its first `ad` components).
     rd: usize,
     n_agents: usize,
     seed: u64,
@@ -91,15 +95,17 @@ pub(crate) struct Indexer {
     slot_ticket: Vec<u64>,
     slot_episode: Vec<u64>,
     slot_step: Vec<u32>,
-    /// `next_achieved` of each indexed slot (the query keys), `jr` values a slot.
+    /// `next_achieved` of each indexed slot (the query keys), `ja` values a slot.
     keys_ach: Vec<f64>,
-    /// `next_reference` of each indexed slot (the indexed keys).
+    /// The first `achieved_dim` components of each agent's `next_reference` of each indexed
+    /// slot (the indexed keys), `ja` values a slot.
     keys_ref: Vec<f64>,
     grids: Vec<Grid>,
     pub episodes: HashMap<u64, Episode>,
     run_len: Vec<u32>,
     pub stats: AsmStats,
     scratch_ach: Vec<f64>,
+    /// A whole `next_reference` (`num_agents * ref_dim`).
     scratch_ref: Vec<f64>,
     seg_src: Vec<Row>,
     seg_ref: Row,
@@ -107,20 +113,23 @@ pub(crate) struct Indexer {
 
 impl Indexer {
     pub fn new(cfg: EaConfig, d: &crate::config::Dims, real_cap: usize, seed: u64) -> Self {
-        let jr = d.joint_ref();
+        let ja = d.joint_achieved();
         let grids = if cfg.enabled {
             match cfg.match_mode {
-                MatchMode::Joint => vec![Grid::new(jr, cfg.tolerance)],
+                MatchMode::Joint => vec![Grid::new(ja, cfg.tolerance)],
                 MatchMode::PerAgent => (0..d.num_agents)
-                    .map(|_| Grid::new(d.ref_dim, cfg.tolerance))
+                    .map(|_| Grid::new(d.achieved_dim, cfg.tolerance))
                     .collect(),
             }
         } else {
             vec![]
         };
+        // Without EA the index keeps episode tables only: no key tables.
+        let key_slots = if cfg.enabled { real_cap } else { 0 };
         Self {
             cfg,
-            jr,
+            ja,
+            ad: d.achieved_dim,
             rd: d.ref_dim,
             n_agents: d.num_agents,
             seed,
@@ -128,14 +137,14 @@ impl Indexer {
             slot_ticket: vec![NONE; real_cap],
             slot_episode: vec![0; real_cap],
             slot_step: vec![0; real_cap],
-            keys_ach: vec![0.0; real_cap * jr],
-            keys_ref: vec![0.0; real_cap * jr],
+            keys_ach: vec![0.0; key_slots * ja],
+            keys_ref: vec![0.0; key_slots * ja],
             grids,
             episodes: HashMap::new(),
             run_len: vec![0; real_cap],
             stats: AsmStats::default(),
-            scratch_ach: vec![0.0; jr],
-            scratch_ref: vec![0.0; jr],
+            scratch_ach: vec![0.0; ja],
+            scratch_ref: vec![0.0; d.joint_ref()],
             seg_src: Vec::new(),
             seg_ref: Row::zeros(d),
         }
@@ -171,24 +180,29 @@ impl Indexer {
     }
 
     fn grid_keys(&self, slot: usize) -> impl Iterator<Item = (usize, std::ops::Range<usize>)> + '_ {
-        let (jr, rd) = (self.jr, self.rd);
+        let (ja, ad) = (self.ja, self.ad);
         let per_agent = self.cfg.match_mode == MatchMode::PerAgent;
         (0..self.grids.len()).map(move |g| {
             if per_agent {
-                (g, slot * jr + g * rd..slot * jr + (g + 1) * rd)
+                (g, slot * ja + g * ad..slot * ja + (g + 1) * ad)
             } else {
-                (g, slot * jr..(slot + 1) * jr)
+                (g, slot * ja..(slot + 1) * ja)
             }
         })
     }
 
     fn insert(&mut self, slot: usize, t: u64, ep: u64, step: u32, flags: u32) {
-        let jr = self.jr;
         self.slot_ticket[slot] = t;
         self.slot_episode[slot] = ep;
         self.slot_step[slot] = step;
-        self.keys_ach[slot * jr..(slot + 1) * jr].copy_from_slice(&self.scratch_ach);
-        self.keys_ref[slot * jr..(slot + 1) * jr].copy_from_slice(&self.scratch_ref);
+        if self.cfg.enabled {
+            let (ja, ad, rd) = (self.ja, self.ad, self.rd);
+            self.keys_ach[slot * ja..(slot + 1) * ja].copy_from_slice(&self.scratch_ach);
+            let keys = &mut self.keys_ref[slot * ja..(slot + 1) * ja];
+            for (k, key) in keys.chunks_exact_mut(ad).enumerate() {
+                key.copy_from_slice(&self.scratch_ref[k * rd..k * rd + ad]);
+            }
+        }
         let keys: Vec<_> = self.grid_keys(slot).collect();
         for (g, r) in keys {
             let key = &self.keys_ref[r];
@@ -329,9 +343,9 @@ impl Indexer {
         p_avail: usize,
     ) -> Option<(u32, usize)> {
         let cfg = &self.cfg;
-        let (jr, rd) = (self.jr, self.rd);
+        let (ja, ad) = (self.ja, self.ad);
         let off = if cfg.match_mode == MatchMode::PerAgent {
-            g * rd
+            g * ad
         } else {
             0
         };
@@ -344,7 +358,7 @@ impl Indexer {
             if ep == exclude {
                 return;
             }
-            let kb = &self.keys_ref[bs * jr + off..bs * jr + off + kd];
+            let kb = &self.keys_ref[bs * ja + off..bs * ja + off + kd];
             let dist = cfg.norm.dist(key, kb);
             if !(dist <= cfg.tolerance) {
                 return;
@@ -369,9 +383,9 @@ impl Indexer {
     /// episode, then step), as `(slot, distance)`.
     pub fn nearest(&self, g: usize, key: &[f64]) -> Option<(u32, f64)> {
         let cfg = &self.cfg;
-        let (jr, rd) = (self.jr, self.rd);
+        let (ja, ad) = (self.ja, self.ad);
         let off = if cfg.match_mode == MatchMode::PerAgent {
-            g * rd
+            g * ad
         } else {
             0
         };
@@ -381,7 +395,7 @@ impl Indexer {
             let bs = b as usize;
             let dist = cfg
                 .norm
-                .dist(key, &self.keys_ref[bs * jr + off..bs * jr + off + kd]);
+                .dist(key, &self.keys_ref[bs * ja + off..bs * ja + off + kd]);
             if !(dist <= cfg.tolerance) {
                 return;
             }
@@ -412,7 +426,7 @@ impl Indexer {
         }
         let mut order: Vec<usize> = (0..rows.len()).collect();
         order.shuffle(&mut episode_rng(self.seed, ep));
-        let jr = self.jr;
+        let (ja, ad) = (self.ja, self.ad);
         let mut found = 0usize;
         'outer: for pos in order {
             let a = rows[pos].1 as usize;
@@ -426,8 +440,8 @@ impl Indexer {
                     break 'outer;
                 }
                 let (g, range) = match agent {
-                    None => (0, a * jr..(a + 1) * jr),
-                    Some(k) => (k, a * jr + k * self.rd..a * jr + (k + 1) * self.rd),
+                    None => (0, a * ja..(a + 1) * ja),
+                    Some(k) => (k, a * ja + k * ad..a * ja + (k + 1) * ad),
                 };
                 let key: Vec<f64> = self.keys_ach[range].to_vec();
                 if let Some((b, m)) = self.best_match(g, &key, ep, p_avail) {
@@ -484,7 +498,7 @@ impl Indexer {
         let mut seg_src = std::mem::take(&mut self.seg_src);
         let mut seg_ref = std::mem::replace(&mut self.seg_ref, Row::zeros(&d));
         let reward = self.cfg.reward;
-        let rd = self.rd;
+        let (rd, ad) = (self.rd, self.ad);
         let all_mask: u32 = ((1u64 << self.n_agents) - 1) as u32;
         let mut ok = true;
         for t in 0..m {
@@ -502,11 +516,15 @@ impl Indexer {
             };
             let mut mask = 0u32;
             for k in agents {
+                // the whole reference is relabelled; the reward compares the achieved vector
+                // with its first `achieved_dim` components
                 let r = k * rd..(k + 1) * rd;
                 row.reference[r.clone()].copy_from_slice(&seg_ref.reference[r.clone()]);
-                row.next_reference[r.clone()].copy_from_slice(&seg_ref.next_reference[r.clone()]);
-                row.reward[k] =
-                    reward.reward(&row.next_achieved[r.clone()], &row.next_reference[r]) as f32;
+                row.next_reference[r.clone()].copy_from_slice(&seg_ref.next_reference[r]);
+                row.reward[k] = reward.reward(
+                    &row.next_achieved[k * ad..(k + 1) * ad],
+                    &row.next_reference[k * rd..k * rd + ad],
+                ) as f32;
                 mask |= 1 << k;
             }
             if mt.agent.is_none() {
@@ -540,8 +558,10 @@ impl Indexer {
         let cap = ring.capacity() as u64;
         let lo = self.next_ticket.saturating_sub(cap);
         let mut expected = 0usize;
-        let mut ach = vec![0.0; self.jr];
-        let mut rf = vec![0.0; self.jr];
+        let (ja, ad, rd) = (self.ja, self.ad, self.rd);
+        let mut ach = vec![0.0; ja];
+        let mut rf = vec![0.0; rd * (ja / ad)];
+        let mut rf_key = vec![0.0; ja];
         for slot in 0..ring.capacity() {
             let t = self.slot_ticket[slot];
             let s = ring.seq(slot);
@@ -563,8 +583,12 @@ impl Indexer {
             if ep != self.slot_episode[slot] || step != self.slot_step[slot] {
                 return Err(format!("slot {slot}: episode/step mismatch"));
             }
-            if rf != self.keys_ref[slot * self.jr..(slot + 1) * self.jr]
-                || ach != self.keys_ach[slot * self.jr..(slot + 1) * self.jr]
+            for (k, key) in rf_key.chunks_exact_mut(ad).enumerate() {
+                key.copy_from_slice(&rf[k * rd..k * rd + ad]);
+            }
+            if self.cfg.enabled
+                && (rf_key != self.keys_ref[slot * ja..(slot + 1) * ja]
+                    || ach != self.keys_ach[slot * ja..(slot + 1) * ja])
             {
                 return Err(format!("slot {slot}: keys differ from the stored row"));
             }

@@ -139,11 +139,18 @@ impl Buffer {
             ));
         }
         if cfg.enabled && cfg.key_dim(&dims) > MAX_MATCH_DIM {
+            // The key is the achieved vector: name the dimension the caller set.
+            let what = if dims.achieved_dim == dims.ref_dim {
+                "ref_dim"
+            } else {
+                "achieved_dim"
+            };
             return Err(BufferError::invalid(
-                "ref_dim",
+                what,
                 format!(
-                    "the grid index supports matching keys of at most {MAX_MATCH_DIM} dimensions, got {} (use match_mode=\"per_agent\" or fewer reference dimensions)",
-                    cfg.key_dim(&dims)
+                    "the grid index supports matching keys of at most {MAX_MATCH_DIM} dimensions, got {} ({}num_agents x achieved_dim; use match_mode=\"per_agent\" or fewer achieved dimensions)",
+                    cfg.key_dim(&dims),
+                    if cfg.match_mode == crate::config::MatchMode::Joint { "" } else { "not " },
                 ),
             ));
         }
@@ -157,7 +164,7 @@ impl Buffer {
         }
         // Storage, sequence numbers and (with EA) the index's per-row tables.
         let index_bytes = if cfg.enabled {
-            24 + 16 * dims.joint_ref()
+            24 + 16 * dims.joint_achieved()
         } else {
             0
         };
@@ -519,10 +526,10 @@ impl Buffer {
         Ok(())
     }
 
-    /// For each query (a joint achieved vector of `num_agents * ref_dim` values, or one
-    /// agent's `ref_dim` values with `agent = Some(k)` in per-agent mode), the stored real
-    /// row whose `next_reference` is nearest within the tolerance (ties: smallest episode, then
-    /// step), through the index (brought up to date first). Writes `found`, `episode`, `step`
+    /// For each query (a joint achieved vector of `num_agents * achieved_dim` values, or one
+    /// agent's `achieved_dim` values with `agent = Some(k)` in per-agent mode), the stored real
+    /// row whose `next_reference` (its agents' first `achieved_dim` components) is nearest
+    /// within the tolerance (ties: smallest episode, then step), through the index (brought up to date first). Writes `found`, `episode`, `step`
     /// and `distance` per query (`-1` / NaN when none).
     #[allow(clippy::too_many_arguments)]
     pub fn find_matches(
@@ -541,9 +548,9 @@ impl Buffer {
             ));
         }
         let (g, kd) = match (sh.cfg.match_mode, agent) {
-            (crate::config::MatchMode::Joint, None) => (0, sh.d.joint_ref()),
+            (crate::config::MatchMode::Joint, None) => (0, sh.d.joint_achieved()),
             (crate::config::MatchMode::PerAgent, Some(k)) if k < sh.d.num_agents => {
-                (k, sh.d.ref_dim)
+                (k, sh.d.achieved_dim)
             }
             (crate::config::MatchMode::Joint, Some(_)) => {
                 return Err(BufferError::invalid(
@@ -730,7 +737,7 @@ fn check_out(d: &Dims, batch: usize, out: &SampleOut<'_>) -> Result<()> {
     f(
         "achieved",
         out.achieved.as_ref().map(|s| s.len()),
-        n * d.ref_dim,
+        n * d.achieved_dim,
     )?;
     f(
         "reference",
@@ -756,7 +763,7 @@ fn check_out(d: &Dims, batch: usize, out: &SampleOut<'_>) -> Result<()> {
     f(
         "next_achieved",
         out.next_achieved.as_ref().map(|s| s.len()),
-        n * d.ref_dim,
+        n * d.achieved_dim,
     )?;
     f(
         "next_reference",

@@ -14,8 +14,13 @@ pub struct Dims {
     pub num_agents: usize,
     /// Per-agent observation o_i.
     pub obs_dim: usize,
-    /// Per-agent achieved vector and reference s_ref_i.
+    /// Per-agent reference s_ref_i (stored and relabelled whole).
     pub ref_dim: usize,
+    /// Per-agent achieved vector (the part of o_i a reference describes), `1..=ref_dim`. It is
+    /// compared with the first `achieved_dim` components of a reference (matching, rewards);
+    /// the rest of a reference (e.g. a preview of later reference values) is carried along.
+    /// [`Dims::new`] sets it to `ref_dim`.
+    pub achieved_dim: usize,
     /// Shared dynamic state s_d (may be 0).
     pub dyn_dim: usize,
     /// Per-agent action.
@@ -23,6 +28,32 @@ pub struct Dims {
 }
 
 impl Dims {
+    /// Dimensions with `achieved_dim = ref_dim` (the achieved vector is the whole reference).
+    pub fn new(
+        num_agents: usize,
+        obs_dim: usize,
+        ref_dim: usize,
+        dyn_dim: usize,
+        act_dim: usize,
+    ) -> Self {
+        Self {
+            num_agents,
+            obs_dim,
+            ref_dim,
+            achieved_dim: ref_dim,
+            dyn_dim,
+            act_dim,
+        }
+    }
+
+    /// The same dimensions with another `achieved_dim`.
+    pub fn with_achieved_dim(self, achieved_dim: usize) -> Self {
+        Self {
+            achieved_dim,
+            ..self
+        }
+    }
+
     /// Checks the dimensions.
     pub fn validate(&self) -> Result<()> {
         if self.num_agents == 0 || self.num_agents > MAX_AGENTS {
@@ -53,13 +84,29 @@ impl Dims {
                 ));
             }
         }
+        if self.achieved_dim == 0 || self.achieved_dim > self.ref_dim {
+            return Err(BufferError::invalid(
+                "achieved_dim",
+                format!(
+                    "must be in 1..=ref_dim = {}, got {}",
+                    self.ref_dim, self.achieved_dim
+                ),
+            ));
+        }
         Ok(())
     }
 
-    /// `num_agents * ref_dim`: the length of a joint achieved / reference vector.
+    /// `num_agents * ref_dim`: the length of a joint reference vector.
     #[inline]
     pub fn joint_ref(&self) -> usize {
         self.num_agents * self.ref_dim
+    }
+
+    /// `num_agents * achieved_dim`: the length of a joint achieved vector (and of the joint
+    /// matching key, the agents' reference prefixes).
+    #[inline]
+    pub fn joint_achieved(&self) -> usize {
+        self.num_agents * self.achieved_dim
     }
 }
 
@@ -108,7 +155,7 @@ impl Norm {
 /// Which vectors the matching test compares.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum MatchMode {
-    /// All agents jointly: the norm of the concatenated `num_agents * ref_dim` vector.
+    /// All agents jointly: the norm of the concatenated `num_agents * achieved_dim` vector.
     #[default]
     Joint,
     /// Each agent on its own: a match of agent k relabels agent k only.
@@ -232,11 +279,12 @@ impl EaConfig {
         Ok(())
     }
 
-    /// Dimension of one matching key: the joint reference vector or one agent's.
+    /// Dimension of one matching key: the joint achieved vector or one agent's (compared with
+    /// the first `achieved_dim` components of each agent's reference).
     pub fn key_dim(&self, dims: &Dims) -> usize {
         match self.match_mode {
-            MatchMode::Joint => dims.joint_ref(),
-            MatchMode::PerAgent => dims.ref_dim,
+            MatchMode::Joint => dims.joint_achieved(),
+            MatchMode::PerAgent => dims.achieved_dim,
         }
     }
 }

@@ -8,8 +8,10 @@
 //! ## Data model
 //! A transition (a *row*) of `N` agents holds, per agent, the observation `o_i` (`obs_dim`),
 //! the *achieved* vector (the part of `o_i` a reference describes — for the Agile Eye the motor
-//! angle; `ref_dim`), the reference `s_ref_i` (`ref_dim`), the action (`act_dim`) and the
-//! reward; the shared dynamic state `s_d` (`dyn_dim`); the same four state parts at the next
+//! angle; `achieved_dim`), the reference `s_ref_i` (`ref_dim >= achieved_dim`: its first
+//! `achieved_dim` components are what the achieved vector is compared with, the rest — e.g. a
+//! preview of later reference values — is carried along and relabelled with it), the action
+//! (`act_dim`) and the reward; the shared dynamic state `s_d` (`dyn_dim`); the same four state parts at the next
 //! time; `terminated` / `truncated`; the episode id and the step within it; whether the row is
 //! real or assembled (and which agents were relabelled, from which episode and step).
 //! Storage is preallocated and column-oriented ([`store`]): one contiguous array per field —
@@ -28,7 +30,8 @@
 //! `next_achieved` is `achieved(E, p)` and its `next_reference` is `s_ref(E, p)`).
 //!
 //! 1. **Index.** Every stored real row `b` is indexed under its key `next_reference[b]`
-//!    (jointly: the `N * ref_dim` vector; per agent: one key per agent) in a uniform hash grid
+//!    restricted to each agent's first `achieved_dim` components (jointly: the
+//!    `N * achieved_dim` vector; per agent: one key per agent) in a uniform hash grid
 //!    of cell side `tolerance` ([`index`]). The index follows the ring: rows are added in
 //!    ticket order as they are committed and removed when overwritten.
 //! 2. **Sources.** An episode becomes a *source* once it has ended (`end_episode`, or a row
@@ -38,7 +41,8 @@
 //! 3. **Match.** For a source `E_i`, its rows `a` are tried in a seeded random order
 //!    ([`assemble::source_order`]). Row `a` (time `p = step(a) + 1`) matches row `b` of
 //!    another episode `E_j` (`j != i`, time `q = step(b) + 1`) when
-//!    `||next_achieved[a] - next_reference[b]|| <= tolerance`, i.e.
+//!    `||next_achieved[a] - next_reference[b]|| <= tolerance` (the reference's first
+//!    `achieved_dim` components per agent), i.e.
 //!    `||achieved(E_i, p) - s_ref(E_j, q)|| <= tolerance`, with the configured norm (L1, L2 or
 //!    L∞) over all agents jointly (default) or over one agent's vectors (`per_agent`). Of all
 //!    matching `b`, the one with the smallest `(distance, episode id, step)` is used.
@@ -47,7 +51,8 @@
 //!    when the episodes are stored from step 0. Matches with `m < min_segment_len` are
 //!    skipped. The segment is the rows of `E_i` at steps `p-m .. p-1`, each with its
 //!    `reference` and `next_reference` replaced by those of the row of `E_j` at steps
-//!    `q-m .. q-1` (the `t`-th with the `t`-th), and its reward recomputed by the task's
+//!    `q-m .. q-1` (the `t`-th with the `t`-th; all `ref_dim` components), and its reward
+//!    recomputed (on the first `achieved_dim` components) by the task's
 //!    reward function [`tracking_task::RewardFn`]:
 //!    `r_k = f(next_achieved_k, new next_reference_k)` for every relabelled agent `k`
 //!    (`f = -scale * |.|_1`, the paper's Eq. 13, by default). Everything else (observations,
@@ -81,6 +86,6 @@ pub use assemble::{source_order, AsmStats, PassReport};
 pub use buffer::{Buffer, Stats};
 pub use config::{Dims, EaConfig, MatchMode, Norm, MAX_AGENTS, MAX_MATCH_DIM};
 pub use error::{BufferError, Result};
-pub use persist::FORMAT_VERSION;
+pub use persist::{FORMAT_VERSION, OLDEST_FORMAT_VERSION};
 pub use store::{Layout, Row, SampleOut, Transitions};
 pub use tracking_task::{RewardFn, RewardKind};

@@ -5,8 +5,8 @@
 //!
 //! ```text
 //! payload:
-//!   magic "MASACEAB" | version u32 (= 1) | storage layout u32 (0 columns, 1 rows)
-//!   dims: num_agents, obs_dim, ref_dim, dyn_dim, act_dim (u64 each)
+//!   magic "MASACEAB" | version u32 (= 2) | storage layout u32 (0 columns, 1 rows)
+//!   dims: num_agents, obs_dim, ref_dim, dyn_dim, act_dim, achieved_dim (u64 each)
 //!   capacity, capacity_real, seed (u64)
 //!   config: enabled u8, tolerance f64, norm u8, match_mode u8, matches_per_trajectory u64,
 //!           max_segment_len u64 (u64::MAX = none), min_segment_len u64, max_assembled_share f64,
@@ -19,7 +19,10 @@
 //! footer (24 bytes): payload length u64 | XXH64(payload, seed 0) u64 | "MEAB_END"
 //! ```
 //!
-//! A row record is its fields in storage precision in the order of [`Row`]. `save` writes to
+//! A row record is its fields in storage precision in the order of [`Row`] (`achieved` and
+//! `next_achieved` with `num_agents * achieved_dim` values). Version 1 files (before
+//! `achieved_dim` existed) are read too: they have no `achieved_dim` field, which is then
+//! `ref_dim`, and are otherwise identical. `save` writes to
 //! a temporary file in the same directory, syncs it, renames it over `path` and syncs the
 //! directory, so a crash at any point leaves either the old file or the new one.
 
@@ -34,8 +37,10 @@ use tracking_task::{RewardFn, RewardKind};
 
 const MAGIC: &[u8; 8] = b"MASACEAB";
 const END: &[u8; 8] = b"MEAB_END";
-/// The current format version.
-pub const FORMAT_VERSION: u32 = 1;
+/// The current format version (2: `achieved_dim` in the header).
+pub const FORMAT_VERSION: u32 = 2;
+/// The oldest version `load` reads (1: no `achieved_dim`, which is `ref_dim`).
+pub const OLDEST_FORMAT_VERSION: u32 = 1;
 const FOOTER: usize = 24;
 
 /// XXH64 (Yann Collet's xxHash, 64-bit), one shot.
@@ -298,6 +303,7 @@ impl Buffer {
             d.ref_dim,
             d.dyn_dim,
             d.act_dim,
+            d.achieved_dim,
             sh.capacity,
             sh.real_cap,
         ] {
@@ -407,9 +413,9 @@ impl Buffer {
             return Err(corrupt(format!("truncated ({} bytes)", b.len())));
         }
         let version = u32::from_le_bytes(b[8..12].try_into().unwrap());
-        if version != FORMAT_VERSION {
+        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&version) {
             return Err(corrupt(format!(
-                "format version {version} is not supported (this build reads version {FORMAT_VERSION})"
+                "format version {version} is not supported (this build reads versions {OLDEST_FORMAT_VERSION} to {FORMAT_VERSION})"
             )));
         }
         let foot = &b[b.len() - FOOTER..];
@@ -443,12 +449,23 @@ impl Buffer {
             path,
         };
         let big = 1u64 << 32;
+        let num_agents = r.usize("num_agents", big)?;
+        let obs_dim = r.usize("obs_dim", big)?;
+        let ref_dim = r.usize("ref_dim", big)?;
+        let dyn_dim = r.usize("dyn_dim", big)?;
+        let act_dim = r.usize("act_dim", big)?;
+        let achieved_dim = if version >= 2 {
+            r.usize("achieved_dim", big)?
+        } else {
+            ref_dim
+        };
         let d = Dims {
-            num_agents: r.usize("num_agents", big)?,
-            obs_dim: r.usize("obs_dim", big)?,
-            ref_dim: r.usize("ref_dim", big)?,
-            dyn_dim: r.usize("dyn_dim", big)?,
-            act_dim: r.usize("act_dim", big)?,
+            num_agents,
+            obs_dim,
+            ref_dim,
+            achieved_dim,
+            dyn_dim,
+            act_dim,
         };
         let capacity = r.usize("capacity", big)?;
         let real_cap = r.usize("capacity_real", big)?;

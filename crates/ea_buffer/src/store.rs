@@ -25,7 +25,8 @@ pub(crate) const RELABEL_SHIFT: u32 = 8;
 pub struct Transitions<'a> {
     /// `(n, num_agents, obs_dim)`
     pub obs: &'a [f64],
-    /// `(n, num_agents, ref_dim)`: the part of o_i a reference describes.
+    /// `(n, num_agents, achieved_dim)`: the part of o_i a reference describes (compared with
+    /// the first `achieved_dim` components of a reference).
     pub achieved: &'a [f64],
     /// `(n, num_agents, ref_dim)`: s_ref_i.
     pub reference: &'a [f64],
@@ -65,14 +66,20 @@ impl Transitions<'_> {
         let n = self.len();
         let (na, ro, rr, ra) = (
             d.num_agents * d.obs_dim,
-            d.joint_ref(),
+            d.joint_achieved(),
             d.joint_ref(),
             d.num_agents * d.act_dim,
         );
         let per_agent = |dim: usize| format!("({n}, {}, {dim})", d.num_agents);
         let floats: [(&'static str, &[f64], usize, String, bool); 10] = [
             ("obs", self.obs, na, per_agent(d.obs_dim), true),
-            ("achieved", self.achieved, ro, per_agent(d.ref_dim), false),
+            (
+                "achieved",
+                self.achieved,
+                ro,
+                per_agent(d.achieved_dim),
+                false,
+            ),
             ("reference", self.reference, rr, per_agent(d.ref_dim), false),
             (
                 "dyn_state",
@@ -87,7 +94,7 @@ impl Transitions<'_> {
                 "next_achieved",
                 self.next_achieved,
                 ro,
-                per_agent(d.ref_dim),
+                per_agent(d.achieved_dim),
                 false,
             ),
             (
@@ -183,13 +190,17 @@ fn check_finite(field: &'static str, data: &[f64], width: usize, is_f32: bool) -
 #[derive(Debug, Clone, PartialEq)]
 pub struct Row {
     pub obs: Vec<f32>,
+    /// `num_agents * achieved_dim`
     pub achieved: Vec<f64>,
+    /// `num_agents * ref_dim`
     pub reference: Vec<f64>,
     pub dyn_state: Vec<f32>,
     pub action: Vec<f32>,
     pub reward: Vec<f32>,
     pub next_obs: Vec<f32>,
+    /// `num_agents * achieved_dim`
     pub next_achieved: Vec<f64>,
+    /// `num_agents * ref_dim`
     pub next_reference: Vec<f64>,
     pub next_dyn_state: Vec<f32>,
     /// Bit 0 terminated, bit 1 truncated, bit 2 assembled, bits `8 + k` agent k relabelled.
@@ -208,13 +219,13 @@ impl Row {
         let n = d.num_agents;
         Self {
             obs: vec![0.0; n * d.obs_dim],
-            achieved: vec![0.0; n * d.ref_dim],
+            achieved: vec![0.0; n * d.achieved_dim],
             reference: vec![0.0; n * d.ref_dim],
             dyn_state: vec![0.0; d.dyn_dim],
             action: vec![0.0; n * d.act_dim],
             reward: vec![0.0; n],
             next_obs: vec![0.0; n * d.obs_dim],
-            next_achieved: vec![0.0; n * d.ref_dim],
+            next_achieved: vec![0.0; n * d.achieved_dim],
             next_reference: vec![0.0; n * d.ref_dim],
             next_dyn_state: vec![0.0; d.dyn_dim],
             flags: 0,
@@ -240,7 +251,9 @@ impl Row {
 }
 
 /// Where sampled rows go: each field is optional (only the requested ones are gathered);
-/// lengths are `batch * width` with the widths of [`Dims`]. Floats come out as `f32`.
+/// lengths are `batch * width` with the widths of [`Dims`] (`achieved`, `next_achieved`:
+/// `num_agents * achieved_dim`; `reference`, `next_reference`: `num_agents * ref_dim`). Floats
+/// come out as `f32`.
 #[derive(Debug, Default)]
 pub struct SampleOut<'a> {
     pub obs: Option<&'a mut [f32]>,
@@ -367,13 +380,13 @@ impl Store {
         let n = d.num_agents;
         [
             (n * d.obs_dim, Ty::F32),
-            (n * d.ref_dim, Ty::F64),
+            (n * d.achieved_dim, Ty::F64),
             (n * d.ref_dim, Ty::F64),
             (d.dyn_dim, Ty::F32),
             (n * d.act_dim, Ty::F32),
             (n, Ty::F32),
             (n * d.obs_dim, Ty::F32),
-            (n * d.ref_dim, Ty::F64),
+            (n * d.achieved_dim, Ty::F64),
             (n * d.ref_dim, Ty::F64),
             (d.dyn_dim, Ty::F32),
             (1, Ty::U32),
@@ -513,14 +526,15 @@ impl Store {
         let d = &self.d;
         let n = d.num_agents;
         let (wo, wr, wa, wd) = (n * d.obs_dim, n * d.ref_dim, n * d.act_dim, d.dyn_dim);
+        let wh = n * d.achieved_dim;
         self.put_f32(OBS, slot, f32s(t.obs, i, wo));
-        self.put_f64(ACH, slot, &t.achieved[i * wr..(i + 1) * wr]);
+        self.put_f64(ACH, slot, &t.achieved[i * wh..(i + 1) * wh]);
         self.put_f64(REF, slot, &t.reference[i * wr..(i + 1) * wr]);
         self.put_f32(DYN, slot, f32s(t.dyn_state, i, wd));
         self.put_f32(ACT, slot, f32s(t.action, i, wa));
         self.put_f32(REW, slot, reward.iter().map(|&x| x as f32));
         self.put_f32(NOBS, slot, f32s(t.next_obs, i, wo));
-        self.put_f64(NACH, slot, &t.next_achieved[i * wr..(i + 1) * wr]);
+        self.put_f64(NACH, slot, &t.next_achieved[i * wh..(i + 1) * wh]);
         self.put_f64(NREF, slot, &t.next_reference[i * wr..(i + 1) * wr]);
         self.put_f32(NDYN, slot, f32s(t.next_dyn_state, i, wd));
         let flags =
@@ -570,8 +584,8 @@ impl Store {
         r.ref_step = self.get_u32(REFSTEP, slot);
     }
 
-    /// Copies what the index needs of `slot`: episode, step, flags, next_achieved,
-    /// next_reference.
+    /// Copies what the index needs of `slot`: episode, step, flags, next_achieved
+    /// (`num_agents * achieved_dim`), next_reference (`num_agents * ref_dim`).
     pub fn read_key(
         &self,
         slot: usize,
@@ -781,7 +795,8 @@ pub(crate) fn prefetch_range<T>(items: &[T]) {
     let _ = items;
 }
 
-/// Computes the `num_agents` rewards of input row `i` with the task's reward function.
+/// Computes the `num_agents` rewards of input row `i` with the task's reward function: agent
+/// `k`'s `next_achieved` against the first `achieved_dim` components of its `next_reference`.
 pub(crate) fn input_rewards(
     f: &RewardFn,
     d: &Dims,
@@ -789,10 +804,12 @@ pub(crate) fn input_rewards(
     i: usize,
     out: &mut [f64],
 ) {
-    let w = d.ref_dim;
-    let base = i * d.joint_ref();
+    let (ad, rd) = (d.achieved_dim, d.ref_dim);
+    let (ba, br) = (i * d.joint_achieved(), i * d.joint_ref());
     for (k, o) in out.iter_mut().enumerate() {
-        let s = base + k * w..base + (k + 1) * w;
-        *o = f.reward(&t.next_achieved[s.clone()], &t.next_reference[s]);
+        *o = f.reward(
+            &t.next_achieved[ba + k * ad..ba + (k + 1) * ad],
+            &t.next_reference[br + k * rd..br + k * rd + ad],
+        );
     }
 }

@@ -12,19 +12,20 @@ fn dims(n: usize, rd: usize) -> Dims {
         num_agents: n,
         obs_dim: 2,
         ref_dim: rd,
+        achieved_dim: rd,
         dyn_dim: 3,
         act_dim: 1,
     }
 }
 
 fn rv_simple(d: &Dims, ep: u64, step: u64) -> RefVals {
-    let w = d.joint_ref();
-    let f = |field: u64| (0..w).map(|k| val(ep, step, field, k)).collect::<Vec<_>>();
+    let f = |field: u64, w: usize| (0..w).map(|k| val(ep, step, field, k)).collect::<Vec<_>>();
+    let (wa, wr) = (d.joint_achieved(), d.joint_ref());
     RefVals {
-        achieved: f(10),
-        reference: f(11),
-        next_achieved: f(12),
-        next_reference: f(13),
+        achieved: f(10, wa),
+        reference: f(11, wr),
+        next_achieved: f(12, wa),
+        next_reference: f(13, wr),
     }
 }
 
@@ -210,7 +211,11 @@ fn invalid_configuration_is_rejected() {
     );
     let d0 = Dims { num_agents: 0, ..d };
     assert!(Buffer::new(10, d0, EaConfig::disabled(), 0).is_err());
-    let big = Dims { ref_dim: 3, ..d };
+    let big = Dims {
+        ref_dim: 3,
+        achieved_dim: 3,
+        ..d
+    };
     assert!(
         Buffer::new(10, big, EaConfig::default(), 0).is_err(),
         "joint key of 9 dims"
@@ -648,6 +653,280 @@ fn a_capacity_beyond_memory_is_an_error_not_an_abort() {
             what: "capacity",
             message,
         }) => assert!(message.contains("GiB"), "{message}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+/// References with a preview: `ref_dim = 3 > achieved_dim = 1`. Per agent, a reference is
+/// `(target, preview 1, preview 2)`; the achieved value is compared with `target` only.
+/// A (id 1) achieves 0.1(u+1) * (1, -1) at the end of step u and is asked for
+/// (5 + t, 100 + t, 200 + t); B (id 2) asks for the targets (2, 2), (0.25, -0.3), (0.4, -0.4),
+/// (3, 3) after its steps 0..3, with previews (30 + t, 40 + t) that match nothing; C (id 3) is a
+/// trap: its targets (70 + t) match nothing but its previews equal A's achieved values, so a
+/// buffer that matched on anything but the first component would relabel A with C.
+fn preview_episodes(d: &Dims, rf: &RewardFn) -> Batch {
+    assert_eq!((d.num_agents, d.ref_dim, d.achieved_dim), (2, 3, 1));
+    let mut x = Batch::new(false); // rewards computed by the buffer
+    let a = |t: u64| vec![0.1 * t as f64, -0.1 * t as f64];
+    for u in 0..5u64 {
+        let r = |t: u64| {
+            let t = t as f64;
+            vec![5.0 + t, 100.0 + t, 200.0 + t, 5.0 + t, 100.0 + t, 200.0 + t]
+        };
+        let rv = RefVals {
+            achieved: a(u),
+            reference: r(u),
+            next_achieved: a(u + 1),
+            next_reference: r(u + 1),
+        };
+        x.push(d, 1, u, &rv, false, false, rf);
+    }
+    let targets = [
+        [1.5, 1.5],
+        [2.0, 2.0],
+        [0.25, -0.3],
+        [0.4, -0.4],
+        [3.0, 3.0],
+    ];
+    let rb = |t: usize| {
+        let [x0, x1] = targets[t];
+        let p = t as f64;
+        vec![x0, 30.0 + p, 40.0 + p, x1, 30.5 + p, 40.5 + p]
+    };
+    for u in 0..4u64 {
+        let b = |t: u64| vec![10.0 + t as f64, 10.0 + t as f64];
+        let rv = RefVals {
+            achieved: b(u),
+            reference: rb(u as usize),
+            next_achieved: b(u + 1),
+            next_reference: rb(u as usize + 1),
+        };
+        x.push(d, 2, u, &rv, false, u == 3, rf);
+    }
+    for u in 0..5u64 {
+        let c = |t: u64| vec![-50.0 - t as f64, -50.0 - t as f64];
+        let rc = |t: u64| {
+            let (p, q) = (a(t)[0], a(t)[1]);
+            vec![70.0 + t as f64, p, p, 70.0 + t as f64, q, q]
+        };
+        let rv = RefVals {
+            achieved: c(u),
+            reference: rc(u),
+            next_achieved: c(u + 1),
+            next_reference: rc(u + 1),
+        };
+        x.push(d, 3, u, &rv, false, u == 4, rf);
+    }
+    x
+}
+
+#[test]
+fn references_with_a_preview_match_and_reward_on_their_first_components() {
+    let d = dims(2, 3).with_achieved_dim(1);
+    assert_eq!((d.joint_achieved(), d.joint_ref()), (2, 6));
+    let rf = RewardFn::default();
+    for layout in [ea_buffer::Layout::Columns, ea_buffer::Layout::Rows] {
+        let b = Buffer::with_layout(60, d, ea(4, None, MatchMode::Joint), 9, layout).unwrap();
+        b.add(&preview_episodes(&d, &rf).t()).unwrap();
+        // real rows: the buffer's reward compares next_achieved with the target only
+        let real = real_rows(&b);
+        assert_eq!(real.len(), 14);
+        for (_, r) in &real {
+            assert_eq!((r.achieved.len(), r.reference.len()), (2, 6));
+            for k in 0..2 {
+                let want = -(r.next_achieved[k] - r.next_reference[3 * k]).abs();
+                assert_eq!(r.reward[k], want as f32, "real row reward");
+            }
+        }
+        let row = |ep: u64, step: u32| {
+            real.iter()
+                .find(|r| r.1.episode == ep && r.1.step == step)
+                .unwrap()
+                .1
+                .clone()
+        };
+        assert_eq!(row(1, 0).reward, vec![-(5.9f64) as f32, -(6.1f64) as f32]);
+        // B and C ended (truncated rows); A ends now. Only A's step 3 matches B's step 2.
+        b.end_episode(&[1]);
+        let rep = b.assemble();
+        assert_eq!((rep.episodes, rep.matches, rep.rows_assembled), (3, 1, 3));
+        let asm = assembled_rows(&b);
+        assert_eq!(asm.len(), 3);
+        for (t, (_, r)) in asm.iter().enumerate() {
+            let src = row(1, 1 + t as u32);
+            let rrow = row(2, t as u32);
+            assert_eq!(
+                (r.episode, r.step, r.ref_episode, r.ref_step),
+                (1, 1 + t as u32, 2, t as u32)
+            );
+            assert!(r.assembled() && r.relabelled(0) && r.relabelled(1));
+            assert_eq!(r.achieved, src.achieved);
+            assert_eq!(r.next_achieved, src.next_achieved);
+            assert_eq!(r.obs, src.obs);
+            // the whole reference, preview included, is B's
+            assert_eq!(r.reference, rrow.reference);
+            assert_eq!(r.next_reference, rrow.next_reference);
+            assert_eq!(r.next_reference, {
+                let [x0, x1] = [[2.0, 2.0], [0.25, -0.3], [0.4, -0.4]][t];
+                let p = t as f64 + 1.0;
+                vec![x0, 30.0 + p, 40.0 + p, x1, 30.5 + p, 40.5 + p]
+            });
+        }
+        // hand-computed rewards: -|next_achieved - target|, the previews play no part
+        let rw: Vec<Vec<f32>> = asm.iter().map(|r| r.1.reward.clone()).collect();
+        let e = |achieved: f64, target: f64| -(achieved - target).abs() as f32;
+        assert_eq!(
+            rw,
+            vec![
+                vec![e(0.1 * 2.0, 2.0), e(-0.1 * 2.0, 2.0)],
+                vec![e(0.1 * 3.0, 0.25), e(-0.1 * 3.0, -0.3)],
+                vec![0.0, 0.0],
+            ]
+        );
+        assert_eq!((rw[0][0], rw[0][1], rw[1][0]), (-1.8, -2.2, -0.05));
+        assert!(rw[1][1].abs() < 1e-15 && rw[2][0] == 0.0);
+        // the index query: the achieved vector against the targets
+        let mut found = [false; 3];
+        let (mut ep, mut st, mut dist) = ([0i64; 3], [0i64; 3], [0f64; 3]);
+        b.find_matches(
+            &[0.4, -0.4, 0.1, 0.1, 2.0, 2.0],
+            None,
+            &mut found,
+            &mut ep,
+            &mut st,
+            &mut dist,
+        )
+        .unwrap();
+        assert_eq!(
+            found,
+            [true, false, true],
+            "C's previews (0.1, 0.1) are not targets"
+        );
+        assert_eq!((ep[0], st[0], dist[0]), (2, 2, 0.0));
+        assert_eq!((ep[2], st[2]), (2, 0));
+        // queries have achieved_dim values per agent, not ref_dim
+        assert!(matches!(
+            b.find_matches(
+                &[0.0; 6],
+                None,
+                &mut [false],
+                &mut [0],
+                &mut [0],
+                &mut [0.0]
+            ),
+            Err(BufferError::Shape { .. })
+        ));
+        b.check_index().unwrap();
+    }
+    // per agent: agent 0: A3 ~ B2 (m = 3); agent 1: A2 ~ B1 (m = 2) and A3 ~ B2 (m = 3)
+    let b = Buffer::new(80, d, ea(10, None, MatchMode::PerAgent), 3).unwrap();
+    b.add(&preview_episodes(&d, &rf).t()).unwrap();
+    b.end_episode(&[1]);
+    let rep = b.assemble();
+    assert_eq!((rep.matches, rep.rows_assembled), (3, 8));
+    let real = real_rows(&b);
+    let row = |ep: u64, step: u32| {
+        real.iter()
+            .find(|r| r.1.episode == ep && r.1.step == step)
+            .unwrap()
+            .1
+            .clone()
+    };
+    let mut seen = vec![];
+    for (_, r) in assembled_rows(&b) {
+        assert_eq!(r.ref_episode, 2);
+        let k = (0..2).find(|&k| r.relabelled(k)).unwrap();
+        let (src, rrow) = (row(1, r.step), row(2, r.ref_step));
+        let (mine, other) = (3 * k..3 * k + 3, 3 * (1 - k)..3 * (1 - k) + 3);
+        assert_eq!(r.reference[mine.clone()], rrow.reference[mine.clone()]);
+        assert_eq!(r.next_reference[mine.clone()], rrow.next_reference[mine]);
+        assert_eq!(r.reference[other.clone()], src.reference[other.clone()]);
+        assert_eq!(r.next_reference[other.clone()], src.next_reference[other]);
+        let want = -(src.next_achieved[k] - rrow.next_reference[3 * k]).abs();
+        assert_eq!(r.reward[k], want as f32);
+        assert_eq!(r.reward[1 - k], src.reward[1 - k]);
+        seen.push((k, r.step, r.ref_step));
+    }
+    seen.sort_unstable();
+    assert_eq!(
+        seen,
+        vec![
+            (0, 1, 0),
+            (0, 2, 1),
+            (0, 3, 2),
+            (1, 1, 0),
+            (1, 1, 0),
+            (1, 2, 1),
+            (1, 2, 1),
+            (1, 3, 2)
+        ]
+    );
+    let mut found = [false; 2];
+    let (mut ep, mut st, mut dist) = ([0i64; 2], [0i64; 2], [0f64; 2]);
+    b.find_matches(
+        &[-0.3, -0.1],
+        Some(1),
+        &mut found,
+        &mut ep,
+        &mut st,
+        &mut dist,
+    )
+    .unwrap();
+    assert_eq!(found, [true, false]);
+    assert_eq!((ep[0], st[0]), (2, 1));
+}
+
+#[test]
+fn achieved_dim_is_validated() {
+    let d = dims(3, 2);
+    for bad in [0, 3] {
+        match Buffer::new(10, d.with_achieved_dim(bad), EaConfig::disabled(), 0) {
+            Err(BufferError::InvalidValue {
+                what: "achieved_dim",
+                message,
+            }) => assert!(message.contains("ref_dim = 2"), "{message}"),
+            other => panic!("achieved_dim = {bad}: {other:?}"),
+        }
+    }
+    assert_eq!(Dims::new(3, 2, 2, 3, 1), d);
+    assert_eq!(d.achieved_dim, d.ref_dim);
+    // the matching limit applies to the achieved vector: a joint key of 3 x 3 = 9 dimensions is
+    // refused, 3 x 1 (ref_dim 3) or 3 x 2 (ref_dim 8) is fine
+    let big = dims(3, 3);
+    match Buffer::new(10, big, EaConfig::default(), 0) {
+        Err(BufferError::InvalidValue {
+            what: "ref_dim", ..
+        }) => {}
+        other => panic!("{other:?}"),
+    }
+    assert!(Buffer::new(10, big.with_achieved_dim(1), EaConfig::default(), 0).is_ok());
+    assert!(Buffer::new(10, dims(3, 8).with_achieved_dim(2), EaConfig::default(), 0).is_ok());
+    match Buffer::new(10, dims(3, 8).with_achieved_dim(3), EaConfig::default(), 0) {
+        Err(BufferError::InvalidValue {
+            what: "achieved_dim",
+            ..
+        }) => {}
+        other => panic!("{other:?}"),
+    }
+    let per_agent = EaConfig {
+        match_mode: MatchMode::PerAgent,
+        ..Default::default()
+    };
+    assert!(Buffer::new(10, dims(3, 12).with_achieved_dim(8), per_agent, 0).is_ok());
+    assert!(Buffer::new(10, dims(3, 12).with_achieved_dim(9), per_agent, 0).is_err());
+    // input shapes follow achieved_dim
+    let d = dims(2, 3).with_achieved_dim(1);
+    let b = Buffer::new(20, d, EaConfig::disabled(), 0).unwrap();
+    let rf = RewardFn::default();
+    let mut x = preview_episodes(&d, &rf);
+    b.add(&x.t()).unwrap();
+    x.achieved.push(0.0);
+    match b.add(&x.t()) {
+        Err(BufferError::Shape {
+            field: "achieved",
+            expected,
+            ..
+        }) => assert_eq!(expected, "(14, 2, 1)"),
         other => panic!("{other:?}"),
     }
 }

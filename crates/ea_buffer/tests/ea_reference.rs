@@ -1,7 +1,9 @@
 //! Experience Assembling against a brute-force reference implementation on random data: the
 //! same assembled rows, in the same order, bit for bit. The reference scans every stored row
 //! for every query (no index), follows the definition in the crate docs literally, and shares
-//! with the buffer only the seeded order in which a source's rows are tried.
+//! with the buffer only the seeded order in which a source's rows are tried. Achieved vectors
+//! may be shorter than references (`achieved_dim < ref_dim`): they are compared with the first
+//! `achieved_dim` components of each agent's reference, and relabelling copies whole references.
 
 mod common;
 use common::*;
@@ -36,7 +38,14 @@ fn reference_assembly(
         }
         i - k + 1
     };
-    let (n, rd, jr) = (d.num_agents, d.ref_dim, d.joint_ref());
+    let (n, rd, ad) = (d.num_agents, d.ref_dim, d.achieved_dim);
+    // the matched part of a reference: each agent's first `achieved_dim` components
+    let prefix = |v: &[f64], agents: &[usize]| -> Vec<f64> {
+        agents
+            .iter()
+            .flat_map(|&k| v[k * rd..k * rd + ad].iter().copied())
+            .collect()
+    };
     let cap = cfg.max_segment_len.unwrap_or(usize::MAX);
     let mut out = vec![];
     for &ep in sources {
@@ -52,18 +61,21 @@ fn reference_assembly(
                 if found >= cfg.matches_per_trajectory {
                     break 'outer;
                 }
-                let r = match agent {
-                    None => 0..jr,
-                    Some(k) => k * rd..(k + 1) * rd,
+                let ks: Vec<usize> = match agent {
+                    None => (0..n).collect(),
+                    Some(k) => vec![k],
                 };
-                let key = &a.next_achieved[r.clone()];
+                let key: Vec<f64> = ks
+                    .iter()
+                    .flat_map(|&k| a.next_achieved[k * ad..(k + 1) * ad].iter().copied())
+                    .collect();
                 let mut best: Option<(f64, u64, u32, usize, usize)> = None;
                 for (&ej, rows_j) in &eps {
                     if ej == ep {
                         continue;
                     }
                     for (pb, b) in rows_j.iter().enumerate() {
-                        let dist = cfg.norm.dist(key, &b.next_reference[r.clone()]);
+                        let dist = cfg.norm.dist(&key, &prefix(&b.next_reference, &ks));
                         if dist > cfg.tolerance {
                             continue;
                         }
@@ -85,20 +97,15 @@ fn reference_assembly(
                     let src = rows_i[pos + 1 - m + t];
                     let rf = rows_j[pb + 1 - m + t];
                     let mut row = src.clone();
-                    let ks: Vec<usize> = match agent {
-                        None => (0..n).collect(),
-                        Some(k) => vec![k],
-                    };
                     let mut mask = 0;
-                    for k in ks {
+                    for &k in &ks {
                         let s = k * rd..(k + 1) * rd;
                         row.reference[s.clone()].copy_from_slice(&rf.reference[s.clone()]);
-                        row.next_reference[s.clone()]
-                            .copy_from_slice(&rf.next_reference[s.clone()]);
-                        row.reward[k] = cfg
-                            .reward
-                            .reward(&src.next_achieved[s.clone()], &rf.next_reference[s])
-                            as f32;
+                        row.next_reference[s.clone()].copy_from_slice(&rf.next_reference[s]);
+                        row.reward[k] = cfg.reward.reward(
+                            &src.next_achieved[k * ad..(k + 1) * ad],
+                            &rf.next_reference[k * rd..k * rd + ad],
+                        ) as f32;
                         mask |= 1 << k;
                     }
                     row.flags = (src.flags & 3) | 4 | (mask << 8);
@@ -121,11 +128,11 @@ fn quantized(rng: &mut ChaCha8Rng, w: usize) -> Vec<f64> {
 
 fn add_episode(b: &Buffer, d: &Dims, rng: &mut ChaCha8Rng, ep: u64, len: u64, rf: &RewardFn) {
     let mut x = Batch::new(true);
-    let jr = d.joint_ref();
-    let mut ach = quantized(rng, jr);
+    let (ja, jr) = (d.joint_achieved(), d.joint_ref());
+    let mut ach = quantized(rng, ja);
     let mut rf_v = quantized(rng, jr);
     for step in 0..len {
-        let na = quantized(rng, jr);
+        let na = quantized(rng, ja);
         let nr = quantized(rng, jr);
         let rv = RefVals {
             achieved: ach.clone(),
@@ -152,13 +159,13 @@ fn slice(x: &Batch, d: &Dims, i: usize, k: usize) -> Batch {
     let s = |v: &Vec<f64>, w: usize| v[i * w..(i + k) * w].to_vec();
     Batch {
         obs: s(&x.obs, n * d.obs_dim),
-        achieved: s(&x.achieved, d.joint_ref()),
+        achieved: s(&x.achieved, d.joint_achieved()),
         reference: s(&x.reference, d.joint_ref()),
         dyn_state: s(&x.dyn_state, d.dyn_dim),
         action: s(&x.action, n * d.act_dim),
         reward: s(&x.reward, n),
         next_obs: s(&x.next_obs, n * d.obs_dim),
-        next_achieved: s(&x.next_achieved, d.joint_ref()),
+        next_achieved: s(&x.next_achieved, d.joint_achieved()),
         next_reference: s(&x.next_reference, d.joint_ref()),
         next_dyn_state: s(&x.next_dyn_state, d.dyn_dim),
         terminated: x.terminated[i..i + k].to_vec(),
@@ -186,12 +193,16 @@ fn assembled(b: &Buffer) -> Vec<Row> {
 #[test]
 fn assembly_equals_brute_force_on_random_data() {
     let mut total_rows = 0;
+    let mut preview_rows = 0;
     for case in 0..60u64 {
         let mut rng = ChaCha8Rng::seed_from_u64(case);
+        // achieved_dim < ref_dim in most cases (a reference with a preview), = in the rest
+        let ref_dim = rng.random_range(1..=3);
         let d = Dims {
             num_agents: rng.random_range(1..=3),
             obs_dim: 2,
-            ref_dim: rng.random_range(1..=2),
+            ref_dim,
+            achieved_dim: rng.random_range(1..=ref_dim.min(2)),
             dyn_dim: rng.random_range(0..=2),
             act_dim: 1,
         };
@@ -273,7 +284,14 @@ fn assembly_equals_brute_force_on_random_data() {
             assert_eq!(g, e, "case {case}, assembled row {i}");
         }
         total_rows += got.len();
+        if d.achieved_dim < d.ref_dim {
+            preview_rows += got.len();
+        }
     }
+    assert!(
+        preview_rows > 200,
+        "the random cases must exercise achieved_dim < ref_dim (got {preview_rows} rows)"
+    );
     assert!(
         total_rows > 500,
         "the random cases must exercise assembly (got {total_rows} rows)"

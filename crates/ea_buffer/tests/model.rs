@@ -43,18 +43,18 @@ fn op() -> impl Strategy<Value = Op> {
 }
 
 fn rv(d: &Dims, ep: u64, step: u64) -> RefVals {
-    let w = d.joint_ref();
     // coarse values so that assembly finds matches too
-    let f = |field: u64| {
+    let f = |field: u64, w: usize| {
         (0..w)
             .map(|k| (val(ep, step, field, k).abs() * 64.0).round() % 5.0 * 0.1)
             .collect::<Vec<_>>()
     };
+    let (wa, wr) = (d.joint_achieved(), d.joint_ref());
     RefVals {
-        achieved: f(10),
-        reference: f(11),
-        next_achieved: f(12),
-        next_reference: f(13),
+        achieved: f(10, wa),
+        reference: f(11, wr),
+        next_achieved: f(12, wa),
+        next_reference: f(13, wr),
     }
 }
 
@@ -66,6 +66,7 @@ fn run(ops: Vec<Op>, cap: usize, per_agent: bool, rows: bool) -> Result<(), Test
         num_agents: 2,
         obs_dim: 2,
         ref_dim: 1,
+        achieved_dim: 1,
         dyn_dim: 1,
         act_dim: 1,
     };

@@ -17,6 +17,7 @@ const D: Dims = Dims {
     num_agents: 3,
     obs_dim: 2,
     ref_dim: 1,
+    achieved_dim: 1,
     dyn_dim: 2,
     act_dim: 1,
 };

@@ -50,7 +50,8 @@ fn key_spec(d: &Dims, key: &str) -> Option<(Vec<usize>, Kind)> {
     let n = d.num_agents;
     Some(match key {
         "obs" | "next_obs" => (vec![n, d.obs_dim], Kind::F32),
-        "achieved" | "ref" | "next_achieved" | "next_ref" => (vec![n, d.ref_dim], Kind::F32),
+        "achieved" | "next_achieved" => (vec![n, d.achieved_dim], Kind::F32),
+        "ref" | "next_ref" => (vec![n, d.ref_dim], Kind::F32),
         "dyn" | "next_dyn" => (vec![d.dyn_dim], Kind::F32),
         "action" => (vec![n, d.act_dim], Kind::F32),
         "reward" => (vec![n], Kind::F32),
@@ -247,7 +248,7 @@ impl PyEABuffer {
         tolerance = 0.01, norm = "l2", match_mode = "joint", matches_per_trajectory = 4,
         max_segment_len = None, min_segment_len = 1, max_assembled_share = 0.5,
         batch_assembled_fraction = None, reward = "l1", reward_scale = 1.0, seed = 0,
-        layout = "columns"))]
+        layout = "columns", achieved_dim = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -270,6 +271,7 @@ impl PyEABuffer {
         reward_scale: f64,
         seed: u64,
         layout: &str,
+        achieved_dim: Option<usize>,
     ) -> PyResult<Self> {
         let layout = Layout::parse(layout).map_err(NativeError::from)?;
         let cfg = config_from(
@@ -289,6 +291,7 @@ impl PyEABuffer {
             num_agents,
             obs_dim,
             ref_dim,
+            achieved_dim: achieved_dim.unwrap_or(ref_dim),
             dyn_dim,
             act_dim,
         };
@@ -340,13 +343,13 @@ impl PyEABuffer {
         };
         let t = Transitions {
             obs: field("obs", &obs, b, &[n, d.obs_dim])?,
-            achieved: field("achieved", &achieved, b, &[n, d.ref_dim])?,
+            achieved: field("achieved", &achieved, b, &[n, d.achieved_dim])?,
             reference: field("ref", &reference, b, &[n, d.ref_dim])?,
             dyn_state: field("dyn", &dyn_state, b, &[d.dyn_dim])?,
             action: field("action", &action, b, &[n, d.act_dim])?,
             reward: reward_s,
             next_obs: field("next_obs", &next_obs, b, &[n, d.obs_dim])?,
-            next_achieved: field("next_achieved", &next_achieved, b, &[n, d.ref_dim])?,
+            next_achieved: field("next_achieved", &next_achieved, b, &[n, d.achieved_dim])?,
             next_reference: field("next_ref", &next_reference, b, &[n, d.ref_dim])?,
             next_dyn_state: field("next_dyn", &next_dyn_state, b, &[d.dyn_dim])?,
             terminated: field("terminated", &terminated, b, &[])?,
@@ -528,7 +531,8 @@ impl PyEABuffer {
 
     /// For each query, the stored reference nearest within the tolerance: a dict of `found`
     /// (Q,) bool, `episode`, `step` (Q,) int64 and `distance` (Q,) float64. `achieved` is
-    /// (Q, num_agents, ref_dim) in joint mode, (Q, ref_dim) with `agent` in per-agent mode.
+    /// (Q, num_agents, achieved_dim) in joint mode, (Q, achieved_dim) with `agent` in per-agent
+    /// mode; it is compared with the first `achieved_dim` components of each reference.
     #[pyo3(signature = (achieved, agent = None))]
     fn find_matches<'py>(
         &self,
@@ -538,9 +542,9 @@ impl PyEABuffer {
     ) -> PyResult<Bound<'py, PyDict>> {
         let d = self.dims();
         let trailing: Vec<usize> = if agent.is_some() {
-            vec![d.ref_dim]
+            vec![d.achieved_dim]
         } else {
-            vec![d.num_agents, d.ref_dim]
+            vec![d.num_agents, d.achieved_dim]
         };
         let q = achieved.shape().first().copied().unwrap_or(0);
         let data = field("achieved", &achieved, q, &trailing)?;
@@ -586,6 +590,7 @@ impl PyEABuffer {
         d.set_item("assembly_seconds", s.asm.seconds_total)?;
         d.set_item("last_pass_seconds", s.asm.last_pass_seconds)?;
         d.set_item("assembler_running", s.assembler_running)?;
+        d.set_item("achieved_dim", self.dims().achieved_dim)?;
         Ok(d)
     }
 
@@ -598,6 +603,7 @@ impl PyEABuffer {
         out.set_item("num_agents", d.num_agents)?;
         out.set_item("obs_dim", d.obs_dim)?;
         out.set_item("ref_dim", d.ref_dim)?;
+        out.set_item("achieved_dim", d.achieved_dim)?;
         out.set_item("dyn_dim", d.dyn_dim)?;
         out.set_item("act_dim", d.act_dim)?;
         out.set_item("seed", self.inner.seed())?;

@@ -58,7 +58,8 @@ impl Batch {
     }
 
     /// Adds a row whose non-reference fields are `val(ep, step, ..)` and whose reference-space
-    /// fields are given. The reward (if kept) is `rf` of next_achieved / next_reference.
+    /// fields are given. The reward (if kept) is `rf` of next_achieved / the first
+    /// `achieved_dim` components of next_reference.
     pub fn push(
         &mut self,
         d: &Dims,
@@ -80,10 +81,15 @@ impl Batch {
         self.reference.extend_from_slice(&rv.reference);
         self.next_achieved.extend_from_slice(&rv.next_achieved);
         self.next_reference.extend_from_slice(&rv.next_reference);
+        assert_eq!(rv.achieved.len(), n * d.achieved_dim);
+        assert_eq!(rv.reference.len(), n * d.ref_dim);
+        let (ad, rd) = (d.achieved_dim, d.ref_dim);
         for k in 0..n {
-            let r = k * d.ref_dim..(k + 1) * d.ref_dim;
-            self.reward
-                .push(rf.reward(&rv.next_achieved[r.clone()], &rv.next_reference[r]));
+            // the achieved vector against the first `achieved_dim` components of the reference
+            self.reward.push(rf.reward(
+                &rv.next_achieved[k * ad..(k + 1) * ad],
+                &rv.next_reference[k * rd..k * rd + ad],
+            ));
         }
         self.terminated.push(term);
         self.truncated.push(trunc);
