@@ -461,3 +461,144 @@ def test_absurd_batch_size_is_refused():
         buf.sample(1 << 40)
     with pytest.raises(errors.InvalidValueError):
         buf.sample(-1)
+
+
+# -- references with a preview: achieved_dim < ref_dim -------------------------------------------
+def make_preview(capacity=200, ea=None, seed=0, achieved_dim=1, ref=3):
+    return EABuffer(capacity, N, OBS, ref, DYN, ACT, ea, seed, achieved_dim=achieved_dim,
+                    layout=LAYOUT[0])
+
+
+def preview_batch(b, ep=0, rng=None, ach=1, ref=3):
+    d = batch(b, ep=ep, rng=rng, ref=ref, reward=False)
+    rng = rng or np.random.default_rng(ep + 100)
+    d["achieved"] = rng.uniform(-1, 1, (b, N, ach))
+    d["next_achieved"] = rng.uniform(-1, 1, (b, N, ach))
+    return d
+
+
+def test_achieved_dim_keyword_shapes_and_rewards():
+    assert make(100).config["achieved_dim"] == REF  # default: ref_dim
+    assert make(100).achieved_dim == REF
+    buf = make_preview(200, ea=EAConfig(reward="l2", reward_scale=2.0))
+    c = buf.config
+    assert (c["ref_dim"], c["achieved_dim"]) == (3, 1)
+    assert buf.achieved_dim == 1 and buf.stats()["achieved_dim"] == 1
+    assert "achieved_dim=1" in repr(buf)
+    d = preview_batch(40)
+    buf.add(**d)
+    s = buf.sample(64)
+    for k, shp in dict(achieved=(64, N, 1), next_achieved=(64, N, 1), ref=(64, N, 3),
+                       next_ref=(64, N, 3), obs=(64, N, OBS), reward=(64, N)).items():
+        assert s[k].shape == shp, k
+    # reward=None: the task's reward of next_achieved against the first component of next_ref
+    target = np.ascontiguousarray(d["next_ref"][..., :1])
+    want = _native.reward(d["next_achieved"], target, "l2", 2.0).astype(np.float32)
+    np.testing.assert_array_equal(s["reward"], want[s["step"]])
+    np.testing.assert_array_equal(s["next_ref"], d["next_ref"][s["step"]].astype(np.float32))
+    # achieved has achieved_dim values per agent, ref has ref_dim
+    with pytest.raises(errors.ShapeError, match=r"achieved: expected shape \(40, 3, 1\)"):
+        buf.add(**dict(d, achieved=np.zeros((40, N, 3))))
+    with pytest.raises(errors.ShapeError, match=r"next_ref: expected shape \(40, 3, 3\)"):
+        buf.add(**dict(d, next_ref=np.zeros((40, N, 1))))
+    # queries have achieved_dim values per agent
+    assert buf.find_matches(np.zeros((2, N, 1)))["found"].shape == (2,)
+    with pytest.raises(errors.ShapeError):
+        buf.find_matches(np.zeros((2, N, 3)))
+
+
+@pytest.mark.parametrize("bad", [0, 4, 10])
+def test_achieved_dim_is_validated(bad):
+    with pytest.raises(errors.InvalidValueError, match="achieved_dim"):
+        make_preview(100, achieved_dim=bad)
+    with pytest.raises(errors.InvalidValueError, match="achieved_dim"):
+        make_preview(100, achieved_dim=bad, ea=False)
+
+
+def test_achieved_dim_rejects_non_integers_and_bounds_the_matching_key():
+    with pytest.raises(errors.InvalidValueError, match="achieved_dim"):
+        make_preview(100, achieved_dim=1.0)
+    with pytest.raises(errors.InvalidValueError, match="achieved_dim"):
+        make_preview(100, achieved_dim=-1)
+    # the joint key is num_agents x achieved_dim (at most 8): 3 x 3 is refused, 3 x 2 is fine
+    with pytest.raises(errors.InvalidValueError, match="achieved_dim"):
+        make_preview(100, achieved_dim=3, ref=4)
+    make_preview(100, achieved_dim=2, ref=9)
+    make_preview(100, achieved_dim=3, ref=4, ea=EAConfig(match_mode="per_agent"))
+
+
+def test_preview_relabelling_keeps_whole_references():
+    """A (episode 1) reaches 0.1 (u+1) per agent; B (episode 2) asks for 0.4 after its step 2
+    (target, then a preview 7, 8 that A never reaches); a trap C (episode 3) has previews equal
+    to A's values and far targets. Only A3 ~ B2 matches; relabelled rows carry B's 3 components."""
+    buf = make_preview(200, ea=EAConfig(tolerance=0.01), seed=1)
+    z = lambda *s: np.zeros(s)
+    def rows(ep, nach, nref, trunc_last):
+        b = len(nach)
+        buf.add(obs=np.stack([np.full((N, OBS), u) for u in range(b)]), achieved=nach - 0.1,
+                ref=nref, dyn=z(b, DYN), action=z(b, N, ACT), reward=None, next_obs=z(b, N, OBS),
+                next_achieved=nach, next_ref=nref, next_dyn=z(b, DYN),
+                terminated=np.zeros(b, bool), truncated=np.arange(b) == b - 1 if trunc_last
+                else np.zeros(b, bool), episode=np.full(b, ep), step=np.arange(b))
+    a = np.array([np.full((N, 1), 0.1 * (u + 1)) for u in range(5)])
+    ref_a = np.concatenate([a + 5.0, a + 100.0, a + 200.0], axis=-1)
+    rows(1, a, ref_a, False)
+    tb = np.array([2.0, 2.0, 0.4, 3.0])
+    ref_b = np.stack([np.tile([t, 7.0 + u, 8.0 + u], (N, 1)) for u, t in enumerate(tb)])
+    rows(2, np.full((4, N, 1), 10.0), ref_b, True)
+    ref_c = np.concatenate([a + 70.0, a, a], axis=-1)
+    rows(3, np.full((5, N, 1), -50.0), ref_c, True)
+    buf.end_episode(1)
+    rep = buf.assemble()
+    assert (rep["matches"], rep["rows_assembled"]) == (1, 3)
+    s = buf.sample(3, assembled_fraction=1.0, replace=False,
+                   keys=["step", "ref_step", "ref_episode", "ref", "next_ref", "reward",
+                         "next_achieved"])
+    o = np.argsort(s["step"])
+    np.testing.assert_array_equal(s["step"][o], [1, 2, 3])
+    np.testing.assert_array_equal(s["ref_step"][o], [0, 1, 2])
+    assert (s["ref_episode"] == 2).all()
+    np.testing.assert_array_equal(s["next_ref"][o], ref_b[:3].astype(np.float32))
+    np.testing.assert_array_equal(s["ref"][o], ref_b[:3].astype(np.float32))
+    want = _native.reward(a[1:4], np.ascontiguousarray(ref_b[:3, :, :1])).astype(np.float32)
+    np.testing.assert_array_equal(s["reward"][o], want)
+    np.testing.assert_array_equal(s["reward"][o][-1], 0.0)
+    m = buf.find_matches(np.stack([np.full((N, 1), 0.4), np.full((N, 1), 0.2)]))
+    np.testing.assert_array_equal(m["found"], [True, False])  # 0.2 is only a preview of C
+    assert (m["episode"][0], m["step"][0]) == (2, 2)
+    buf.check_index()
+
+
+def test_save_load_round_trip_with_achieved_dim(tmp_path):
+    buf = make_preview(300, ea=EAConfig(tolerance=0.3, match_mode="per_agent"), seed=5)
+    rng = np.random.default_rng(3)
+    for ep in range(6):
+        d = preview_batch(10, ep=ep, rng=rng)
+        d["truncated"][-1] = True
+        buf.add(**d)
+    buf.assemble()
+    assert buf.stats()["rows_assembled"] > 0
+    p = tmp_path / "preview.eab"
+    buf.save(p)
+    back = EABuffer.load(p)
+    assert back.config == buf.config and back.achieved_dim == 1 and back.layout == buf.layout
+    a, b = contents(buf), contents(back)
+    assert a["achieved"].shape[-1] == 1 and a["ref"].shape[-1] == 3
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    np.testing.assert_array_equal(buf.sample(32)["step"], back.sample(32)["step"])
+    back.check_index()
+
+
+def test_version_1_files_load_with_achieved_dim_equal_to_ref_dim():
+    path = os.path.join(os.path.dirname(__file__), os.pardir, "crates", "ea_buffer", "tests",
+                        "data", "format_v1.eab")
+    with open(path, "rb") as f:
+        assert int.from_bytes(f.read(12)[8:], "little") == 1
+    buf = EABuffer.load(path)
+    c = buf.config
+    assert (c["num_agents"], c["ref_dim"], c["achieved_dim"], c["layout"]) == (2, 2, 2, "rows")
+    s = buf.sample(8, keys=["achieved", "ref"])
+    assert s["achieved"].shape == (8, 2, 2) and s["ref"].shape == (8, 2, 2)
+    assert buf.stats()["rows_assembled"] > 0
+    buf.check_index()

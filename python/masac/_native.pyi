@@ -1,5 +1,8 @@
 """Type stubs of masac._native (the Rust core). Use the wrappers in masac.* instead."""
 
+import os
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -18,3 +21,155 @@ def reward(
     achieved: NDArray[np.float64], reference: NDArray[np.float64], kind: str = "l1", scale: float = 1.0
 ) -> NDArray[np.float64]: ...
 def rmse_per_joint(achieved: NDArray[np.float64], reference: NDArray[np.float64]) -> NDArray[np.float64]: ...
+
+class AgileEyeSimBatch:
+    """A batch of Agile Eyes in rapier worlds (see masac.sim.AgileEyeSim)."""
+
+    def __init__(
+        self,
+        robot_toml: str | None = None,
+        num_envs: int = 1,
+        control_mode: str = "torque",
+        bed: bool = True,
+        reference: bool = True,
+        seed: int = 0,
+        physics_dt: float | None = None,
+        control_period: float | None = None,
+        substeps: int | None = None,
+        projection: bool | None = None,
+        pgs_iterations: int | None = None,
+        num_threads: int = 1,
+        closure_threshold: float | None = None,
+    ) -> None: ...
+    def reset(
+        self,
+        seed: int | None = None,
+        seeds: list[int] | None = None,
+        env_ids: list[int] | None = None,
+        theta: NDArray[np.float64] | None = None,
+        thetadot: NDArray[np.float64] | None = None,
+        references: list[NDArray[np.float64]] | None = None,
+        reference_kind: str = "euler",
+    ) -> None: ...
+    def step(self, command: NDArray[np.float64]) -> None: ...
+    def rollout(
+        self, commands: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def physics_dt(self) -> float: ...
+    @property
+    def control_period(self) -> float: ...
+    @property
+    def steps_per_control(self) -> int: ...
+    @property
+    def substeps(self) -> int: ...
+    @property
+    def projection(self) -> bool: ...
+    @property
+    def control_mode(self) -> str: ...
+    @property
+    def bed(self) -> bool: ...
+    @property
+    def robot_toml(self) -> str: ...
+    @property
+    def theta(self) -> NDArray[np.float64]: ...
+    @property
+    def thetadot(self) -> NDArray[np.float64]: ...
+    @property
+    def platform_r(self) -> NDArray[np.float64]: ...
+    @property
+    def bed_euler(self) -> NDArray[np.float64]: ...
+    @property
+    def bed_rates(self) -> NDArray[np.float64]: ...
+    @property
+    def time(self) -> NDArray[np.float64]: ...
+    @property
+    def closure_error(self) -> NDArray[np.float64]: ...
+    @property
+    def max_drift(self) -> NDArray[np.float64]: ...
+    @property
+    def failed(self) -> list[bool]: ...
+    @property
+    def failure_reasons(self) -> list[str]: ...
+    @property
+    def beyond_position_limit(self) -> list[bool]: ...
+    def reference_window(self, offsets: list[int], clean: bool = False) -> NDArray[np.float64]: ...
+    def bed_signal(self, env: int, times: list[float]) -> NDArray[np.float64]: ...
+    @property
+    def kinetic_energy(self) -> NDArray[np.float64]: ...
+    @property
+    def limits(self) -> dict[str, float | int]: ...
+
+class EABuffer:
+    """The Experience-Assembling replay buffer (see masac.buffer.EABuffer)."""
+
+    def __init__(
+        self,
+        capacity: int,
+        num_agents: int,
+        obs_dim: int,
+        ref_dim: int,
+        dyn_dim: int,
+        act_dim: int,
+        *,
+        enabled: bool = True,
+        tolerance: float = 0.01,
+        norm: str = "l2",
+        match_mode: str = "joint",
+        matches_per_trajectory: int = 4,
+        max_segment_len: int | None = None,
+        min_segment_len: int = 1,
+        max_assembled_share: float = 0.5,
+        batch_assembled_fraction: float | None = None,
+        reward: str = "l1",
+        reward_scale: float = 1.0,
+        seed: int = 0,
+        layout: str = "columns",
+        achieved_dim: int | None = None,
+    ) -> None: ...
+    def add(
+        self,
+        obs: NDArray[np.float64],
+        achieved: NDArray[np.float64],
+        reference: NDArray[np.float64],
+        dyn_state: NDArray[np.float64],
+        action: NDArray[np.float64],
+        reward: NDArray[np.float64] | None,
+        next_obs: NDArray[np.float64],
+        next_achieved: NDArray[np.float64],
+        next_reference: NDArray[np.float64],
+        next_dyn_state: NDArray[np.float64],
+        terminated: NDArray[np.bool_],
+        truncated: NDArray[np.bool_],
+        episode: NDArray[np.int64],
+        step: NDArray[np.int64],
+    ) -> int: ...
+    def end_episode(self, episodes: list[int]) -> None: ...
+    def assemble(self) -> dict[str, int | float]: ...
+    def start_assembler(self, interval: float = 0.01) -> None: ...
+    def stop_assembler(self) -> bool: ...
+    def sample(
+        self,
+        batch_size: int,
+        assembled_fraction: float | None = None,
+        replace: bool = True,
+        keys: list[str] | None = None,
+    ) -> dict[str, NDArray[Any]]: ...
+    def sample_into(
+        self,
+        out: dict[str, NDArray[Any]],
+        assembled_fraction: float | None = None,
+        replace: bool = True,
+    ) -> int: ...
+    def find_matches(
+        self, achieved: NDArray[np.float64], agent: int | None = None
+    ) -> dict[str, NDArray[Any]]: ...
+    def __len__(self) -> int: ...
+    def stats(self) -> dict[str, Any]: ...
+    def config(self) -> dict[str, Any]: ...
+    def save(self, path: str | os.PathLike[str]) -> None: ...
+    @staticmethod
+    def load(path: str | os.PathLike[str]) -> EABuffer: ...
+    def check_index(self) -> None: ...

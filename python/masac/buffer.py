@@ -1,9 +1,11 @@
 """The Experience-Assembling replay buffer (issue 4), implemented in Rust (``ea_buffer``).
 
 A transition of ``num_agents`` agents holds, per agent, the observation ``obs``
-``(num_agents, obs_dim)``, the *achieved* vector ``achieved`` (the part of the observation a
-reference describes; for the Agile Eye the motor angle) and the reference ``ref``
-``(num_agents, ref_dim)``, the action ``(num_agents, act_dim)`` and the reward
+``(num_agents, obs_dim)``, the *achieved* vector ``achieved`` ``(num_agents, achieved_dim)``
+(the part of the observation a reference describes; for the Agile Eye the motor angle), the
+reference ``ref`` ``(num_agents, ref_dim)`` (``ref_dim >= achieved_dim``: its first
+``achieved_dim`` components are compared with ``achieved``, the rest, e.g. a preview of later
+reference values, is carried along), the action ``(num_agents, act_dim)`` and the reward
 ``(num_agents,)``; the shared dynamic state ``dyn`` ``(dyn_dim,)``; the same state parts at
 the next time (``next_obs``, ``next_achieved``, ``next_ref``, ``next_dyn``); ``terminated``,
 ``truncated``; the ``episode`` id and the ``step`` within it.
@@ -144,10 +146,18 @@ class EABuffer:
         capacity: rows in total (real plus assembled; with EA enabled,
             ``floor(capacity * ea.max_assembled_share)`` of them hold assembled rows).
         num_agents, obs_dim, ref_dim, dyn_dim, act_dim: the transition's dimensions
-            (Agile Eye: 3, 2, 1, 6, 1). ``dyn_dim`` may be 0.
+            (Agile Eye: 3, 2, 1, 6, 1; with the two-step preview of ``AgileEyeBatchEnv``,
+            ``ref_dim = 3``). ``dyn_dim`` may be 0.
         ea: an :class:`EAConfig` (default ``EAConfig()``); ``False`` disables assembly.
         seed: seeds sampling and the order in which assembly tries a source's rows
             (None: 0). Same seed, same calls, same draws.
+        achieved_dim: the per-agent length of ``achieved``/``next_achieved``, in
+            ``1..ref_dim`` (None: ``ref_dim``). Matching and recomputed rewards compare the
+            achieved vector with the first ``achieved_dim`` components of each agent's
+            reference; relabelling replaces whole references (all ``ref_dim`` components), so
+            a preview stored after the target is relabelled consistently. The matching key
+            (``num_agents * achieved_dim`` jointly, ``achieved_dim`` per agent) has at most 8
+            dimensions.
         layout: ``"columns"`` (one contiguous array per field, the default) or ``"rows"``
             (one array of 64-byte-padded row records). Same behaviour and file format; ``rows``
             samples large buffers several times faster (BENCHMARKS.md), ``columns`` is the
@@ -161,8 +171,8 @@ class EABuffer:
 
     def __init__(self, capacity: int, num_agents: int, obs_dim: int, ref_dim: int,
                  dyn_dim: int, act_dim: int, ea: Union[EAConfig, bool, None] = None,
-                 seed: Optional[int] = None, *, layout: str = "columns",
-                 _native_buffer: Any = None) -> None:
+                 seed: Optional[int] = None, *, achieved_dim: Optional[int] = None,
+                 layout: str = "columns", _native_buffer: Any = None) -> None:
         if _native_buffer is not None:
             self._b = _native_buffer
             cfg = self._b.config()
@@ -183,11 +193,13 @@ class EABuffer:
                 _int("capacity", capacity), _int("num_agents", num_agents),
                 _int("obs_dim", obs_dim), _int("ref_dim", ref_dim), _int("dyn_dim", dyn_dim),
                 _int("act_dim", act_dim), seed=0 if seed is None else _int("seed", seed),
-                layout=str(layout), **kw)
+                layout=str(layout),
+                achieved_dim=None if achieved_dim is None else _int("achieved_dim", achieved_dim),
+                **kw)
             self._ea = ea
         c = self._b.config()
         self._n, self._obs, self._ref = c["num_agents"], c["obs_dim"], c["ref_dim"]
-        self._dyn, self._act = c["dyn_dim"], c["act_dim"]
+        self._dyn, self._act, self._ach = c["dyn_dim"], c["act_dim"], c["achieved_dim"]
 
     # -- properties -------------------------------------------------------------------------
     @property
@@ -197,8 +209,13 @@ class EABuffer:
 
     @property
     def config(self) -> Dict[str, Any]:
-        """Dimensions, capacity, seed and EA configuration as a dict."""
+        """Dimensions (``achieved_dim`` included), capacity, seed and EA configuration."""
         return self._b.config()
+
+    @property
+    def achieved_dim(self) -> int:
+        """The per-agent length of the achieved vectors (``<= ref_dim``)."""
+        return self._ach
 
     @property
     def layout(self) -> str:
@@ -217,16 +234,17 @@ class EABuffer:
         c = self._b.config()
         return (f"EABuffer(capacity={c['capacity']}, num_agents={self._n}, obs_dim={self._obs}, "
                 f"ref_dim={self._ref}, dyn_dim={self._dyn}, act_dim={self._act}, "
-                f"layout={c['layout']!r}, len={len(self)})")
+                f"achieved_dim={self._ach}, layout={c['layout']!r}, len={len(self)})")
 
     # -- writing ----------------------------------------------------------------------------
     def add(self, obs, achieved, ref, dyn, action, reward, next_obs, next_achieved, next_ref,
             next_dyn, terminated, truncated, episode, step) -> int:
         """Stores one transition, or a batch with a leading batch axis on every argument.
 
-        One transition: ``obs`` ``(N, obs_dim)``, ``achieved``/``ref`` ``(N, ref_dim)``,
-        ``dyn`` ``(dyn_dim,)``, ``action`` ``(N, act_dim)``, ``reward`` ``(N,)`` or None
-        (then computed by the task's reward function from ``next_achieved``/``next_ref``),
+        One transition: ``obs`` ``(N, obs_dim)``, ``achieved`` ``(N, achieved_dim)``, ``ref``
+        ``(N, ref_dim)``, ``dyn`` ``(dyn_dim,)``, ``action`` ``(N, act_dim)``, ``reward``
+        ``(N,)`` or None (then computed by the task's reward function from ``next_achieved``
+        and the first ``achieved_dim`` components of ``next_ref``),
         the ``next_*`` alike, ``terminated``/``truncated`` bools, ``episode``/``step``
         non-negative ints. A batch: the same with a leading ``B`` axis (``(B,)`` for the
         flags and ids). The whole batch is checked before anything is written: a wrong shape
@@ -287,8 +305,8 @@ class EABuffer:
                out: Optional[Mapping[str, np.ndarray]] = None) -> Dict[str, np.ndarray]:
         """A batch of ``batch_size`` rows as a dict of fresh arrays.
 
-        Shapes: ``obs``/``next_obs`` ``(B, N, obs_dim)``; ``achieved``, ``ref``,
-        ``next_achieved``, ``next_ref`` ``(B, N, ref_dim)``; ``dyn``/``next_dyn``
+        Shapes: ``obs``/``next_obs`` ``(B, N, obs_dim)``; ``achieved``/``next_achieved``
+        ``(B, N, achieved_dim)``; ``ref``/``next_ref`` ``(B, N, ref_dim)``; ``dyn``/``next_dyn``
         ``(B, dyn_dim)``; ``action`` ``(B, N, act_dim)``; ``reward`` ``(B, N)`` (all
         float32); ``terminated``, ``truncated``, ``assembled`` ``(B,)`` bool; ``episode``,
         ``step`` ``(B,)`` int64. ``keys`` selects a subset (or adds ``relabelled``,
@@ -316,8 +334,9 @@ class EABuffer:
         """For each query, the stored reference nearest within ``ea.tolerance`` (the index
         query of Experience Assembling, from any episode): ``found`` ``(Q,)`` bool,
         ``episode``, ``step`` ``(Q,)`` int64 (-1 if none) and ``distance`` ``(Q,)`` float64.
-        ``achieved`` is ``(Q, num_agents, ref_dim)`` (joint mode) or ``(Q, ref_dim)`` with
-        ``agent`` (per-agent mode). The matched value is that row's ``next_ref``."""
+        ``achieved`` is ``(Q, num_agents, achieved_dim)`` (joint mode) or ``(Q, achieved_dim)``
+        with ``agent`` (per-agent mode). The matched value is that row's ``next_ref``, its
+        first ``achieved_dim`` components per agent."""
         a = as_f64("achieved", achieved)
         return self._b.find_matches(a, None if agent is None else _int("agent", agent))
 
@@ -326,7 +345,7 @@ class EABuffer:
         capacities, ``rows_indexed``, ``episodes_indexed``, ``episodes_assembled``,
         ``matches_found``, ``segments_aborted``, ``rows_assembled_total``,
         ``assembly_passes``, ``assembly_seconds`` (total), ``last_pass_seconds``,
-        ``assembler_running``."""
+        ``assembler_running``; and ``achieved_dim``."""
         return self._b.stats()
 
     # -- files ------------------------------------------------------------------------------
@@ -340,6 +359,8 @@ class EABuffer:
         """A new buffer read from a file written by :meth:`save` (rows, episode state,
         configuration, seed and sampling position; the background assembler is not running).
         A truncated, corrupted or foreign file raises :class:`~masac.errors.CorruptFileError`.
+        Files of format version 1 (before ``achieved_dim``) are read with
+        ``achieved_dim = ref_dim``.
         """
         return cls(0, 0, 0, 0, 0, 0, _native_buffer=_native.EABuffer.load(os.fspath(path)))
 

@@ -290,12 +290,9 @@ class AgileEyeBatchEnv:
 
         ea = EAConfig(enabled=False) if ea is None else ea
         ea = replace(ea, reward=self.reward_kind, reward_scale=self.reward_scale)
-        kw = {}
-        if self.achieved_dim != self.ref_dim:
-            kw["achieved_dim"] = self.achieved_dim
         return EABuffer(capacity, num_agents=self.num_agents, obs_dim=self.own_obs_dim,
                         ref_dim=self.ref_dim, dyn_dim=self.dyn_dim, act_dim=self.agent_act_dim,
-                        ea=ea, seed=seed, **kw)
+                        ea=ea, seed=seed, achieved_dim=self.achieved_dim, layout="rows")
 
     def store(self, buffer, actions, rewards, terminated, truncated, info) -> None:
         """Adds the transitions of the last :meth:`step` to ``buffer`` (one batched call)."""
