@@ -93,9 +93,8 @@ impl From<NativeError> for PyErr {
         }
         let (class, msg) = class_and_message(&e);
         Python::attach(|py| {
-            let module = ERRORS_MODULE.get_or_try_init(py, || {
-                py.import("masac.errors").map(|m| m.unbind())
-            });
+            let module =
+                ERRORS_MODULE.get_or_try_init(py, || py.import("masac.errors").map(|m| m.unbind()));
             let cls = module.and_then(|m| {
                 m.bind(py)
                     .getattr(class)

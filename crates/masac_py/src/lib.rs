@@ -15,14 +15,14 @@ use pyo3::prelude::*;
 #[pymodule]
 mod _native {
     #[pymodule_export]
+    use super::buffer::PyEABuffer;
+    #[pymodule_export]
     use super::kinematics::{
         cam_matrix, closure_residual, euler_to_r, fk, ik, jacobian, joint_axes, r_to_euler,
         singularity_index,
     };
     #[pymodule_export]
     use super::sim::PySimBatch;
-    #[pymodule_export]
-    use super::buffer::PyEABuffer;
     #[pymodule_export]
     use super::task::{reward, rmse_per_joint};
 

@@ -35,7 +35,9 @@ pub fn reward<'py>(
     let mut out = vec![0.0; if dim == 0 { 0 } else { a.len() / dim }];
     f.rewards_into(a, r, dim, &mut out)
         .map_err(NativeError::from)?;
-    Ok(out.into_pyarray(py).reshape(shape[..shape.len() - 1].to_vec())?)
+    Ok(out
+        .into_pyarray(py)
+        .reshape(shape[..shape.len() - 1].to_vec())?)
 }
 
 /// Per-joint RMSE (joints,) between achieved and reference of shape (steps, joints).
