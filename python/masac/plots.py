@@ -33,16 +33,17 @@ def _save(fig, path: str | Path) -> Path:
 
 
 def plot_training(curves: dict[str, list[dict]], path: str | Path, per_step: bool = True) -> Path:
-    """``curves[name]`` is a learner's ``logs`` (``timesteps``, ``episode_return``)."""
+    """``curves[name]`` is a learner's ``logs`` (``timesteps``, ``reward_per_step``): the mean
+    reward per robot step over each logging interval, summed over agents (exploration included)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, logs in curves.items():
         t = np.array([e["timesteps"] for e in logs])
-        r = np.array([e["episode_return"] for e in logs])
+        r = np.array([e["reward_per_step"] for e in logs])
         ok = np.isfinite(r)
         ax.plot(t[ok], r[ok], marker="o", ms=3, label=name)
     ax.set_xlabel("environment steps")
-    ax.set_ylabel("mean episode reward (sum over agents)")
+    ax.set_ylabel("reward per step (sum over agents)")
     ax.set_title("Training reward")
     ax.grid(alpha=0.3)
     ax.legend()

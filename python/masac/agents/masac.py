@@ -153,6 +153,7 @@ class MASAC:
         next_log = log_every
         ep_returns = np.zeros(env.num_envs)
         finished: list[float] = []
+        interval_reward, interval_steps = 0.0, 0
         t0 = time.perf_counter()
         while self.num_timesteps < total_timesteps:
             # Lines 8-11: every agent acts on its own input.
@@ -164,6 +165,8 @@ class MASAC:
             obs, rewards, terminated, truncated, info = env.step(actions)
             env.store(self.buffer, actions, rewards, terminated, truncated, info)
             ep_returns += rewards.sum(axis=1)
+            interval_reward += float(rewards.sum())
+            interval_steps += env.num_envs
             done = terminated | truncated
             finished += ep_returns[done].tolist()
             ep_returns[done] = 0.0
@@ -179,14 +182,19 @@ class MASAC:
                     stats = self.train_step()
             if self.num_timesteps >= next_log:
                 next_log += log_every
+                # reward per robot step over the interval (summed over agents): a tracking measure
+                # that does not depend on how long episodes last
                 entry = {"timesteps": self.num_timesteps, "updates": self.num_updates,
                          "time": time.perf_counter() - t0,
-                         "episode_return": float(np.mean(finished)) if finished else float("nan")}
+                         "reward_per_step": interval_reward / max(interval_steps, 1),
+                         "episode_return": float(np.mean(finished)) if finished else float("nan"),
+                         "episodes": len(finished)}
+                interval_reward, interval_steps = 0.0, 0
                 if self.num_updates:
                     entry.update(stats)
                 self.logs.append(entry)
                 finished = []
-                bar.set_postfix(ret=f"{entry['episode_return']:.2f}")
+                bar.set_postfix(reward_per_step=f"{entry['reward_per_step']:.4f}")
                 if callback is not None:
                     callback(self)
         bar.close()
