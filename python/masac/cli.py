@@ -125,7 +125,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         models[algo] = m
     results = _evaluate(models, args.episodes, args.eval_seed, None, baselines=not args.no_baselines)
     _print_results(results)
-    _write_report(results, Path(args.out))
+    curves = {m.name: m.logs for m in models.values() if m.logs}
+    _write_report(results, Path(args.out), curves or None)
     return 0
 
 

@@ -32,7 +32,7 @@ def _save(fig, path: str | Path) -> Path:
     return path
 
 
-def plot_training(curves: dict[str, list[dict]], path: str | Path, per_step: bool = True) -> Path:
+def plot_training(curves: dict[str, list[dict]], path: str | Path) -> Path:
     """``curves[name]`` is a learner's ``logs`` (``timesteps``, ``reward_per_step``): the mean
     reward per robot step over each logging interval, summed over agents (exploration included)."""
     plt = _plt()
