@@ -32,10 +32,9 @@ import argparse
 import json
 import platform
 import time
-from typing import Callable, Dict
+from collections.abc import Callable
 
 import numpy as np
-
 from masac.buffer import EABuffer, EAConfig
 
 N, OBS, REF, DYN, ACT = 3, 2, 1, 6, 1
@@ -46,7 +45,7 @@ FIELDS = {  # name -> trailing shape
 }
 
 
-def data(b: int, rng: np.random.Generator, step0: int = 0) -> Dict[str, np.ndarray]:
+def data(b: int, rng: np.random.Generator, step0: int = 0) -> dict[str, np.ndarray]:
     d = {k: rng.uniform(-1, 1, (b, *s)) for k, s in FIELDS.items()}
     d["terminated"] = np.zeros(b, bool)
     d["truncated"] = np.zeros(b, bool)
@@ -130,7 +129,7 @@ def sb3_pack(d, i=None):
         np.array([bool(sel(d["terminated"]))])
 
 
-def bench_add_sample(cap: int, seconds: float, repeat: int) -> Dict[str, Dict[str, float]]:
+def bench_add_sample(cap: int, seconds: float, repeat: int) -> dict[str, dict[str, float]]:
     """All contenders are built and filled first; each measurement then visits them in turn,
     ``repeat`` rounds, keeping each one's best: on a shared machine the background load hits
     all of them alike."""
@@ -141,7 +140,7 @@ def bench_add_sample(cap: int, seconds: float, repeat: int) -> Dict[str, Dict[st
     fill = data(10_000, rng)
     learner = ["obs", "ref", "dyn", "action", "reward", "next_obs", "next_ref", "next_dyn",
                "terminated"]
-    ops: Dict[str, Dict[str, Callable[[], None]]] = {}
+    ops: dict[str, dict[str, Callable[[], None]]] = {}
     for layout in ("columns", "rows"):
         # EA enabled: the real region holds `cap` rows
         buf = EABuffer(2 * cap, N, OBS, REF, DYN, ACT, ea=EAConfig(), seed=0, layout=layout)
@@ -178,7 +177,7 @@ def bench_add_sample(cap: int, seconds: float, repeat: int) -> Dict[str, Dict[st
             sb.add(*p, [{}])
     ops["SB3 ReplayBuffer"] = {"add1": lambda: sb.add(*packed, [{}]), "add1000": sb_add_1000,
                                "sample256": lambda: sb.sample(256)}
-    out: Dict[str, Dict[str, float]] = {k: {} for k in ops}
+    out: dict[str, dict[str, float]] = {k: {} for k in ops}
     for _ in range(repeat):
         for name, d in ops.items():
             for op, fn in d.items():
@@ -203,7 +202,7 @@ def bench_matching(sizes, seconds: float, repeat: int, tol: float = 0.01):
         t0 = time.perf_counter()
         buf.find_matches(queries[:1])  # brings the index up to date: n insertions
         t_index = time.perf_counter() - t0
-        q_rate = rate(lambda: buf.find_matches(queries), seconds, repeat) * len(queries)
+        q_rate = rate(lambda: buf.find_matches(queries), seconds, repeat) * len(queries)  # noqa: F821 (buf is deleted later in the loop)
         flat = np.ascontiguousarray(refs.reshape(n, -1))
         nb = max(4, min(len(queries), int(2e7 // n)))
         bq = queries[:nb].reshape(nb, -1)
@@ -286,8 +285,9 @@ def main() -> None:
     n_ep, T = 100, 2000
     if a.quick:
         a.capacity, a.seconds, a.repeat, sizes, n_ep = 100_000, 0.2, 1, [10_000, 100_000], 10
-    import cpprb, stable_baselines3  # noqa: E401
     from importlib.metadata import version
+
+    import stable_baselines3
     info = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
             "numpy": np.__version__, "cpprb": version("cpprb"),
             "stable_baselines3": stable_baselines3.__version__, "capacity": a.capacity}
@@ -295,7 +295,7 @@ def main() -> None:
     res = {"info": info}
     res["add_sample"] = ab = bench_add_sample(a.capacity, a.seconds, a.repeat)
     print(f"\nadd / sample, capacity {a.capacity:,} rows (best of {a.repeat})")
-    print(f"| buffer | add, 1 row/call (rows/s) | add, 1,000 rows/call (rows/s) | sample(256) (batches/s) |")
+    print("| buffer | add, 1 row/call (rows/s) | add, 1,000 rows/call (rows/s) | sample(256) (batches/s) |")
     print("|---|---:|---:|---:|")
     for k, v in ab.items():
         extra = (f" ({v['sample256_into']:,.0f} into caller arrays; "

@@ -58,14 +58,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import gymnasium as gym  # noqa: E402
+import masac.envs  # noqa: E402,F401  (registers masac/AgileEye-v0)
 import mujoco  # noqa: E402
 from gymnasium.vector import AutoresetMode, SyncVectorEnv  # noqa: E402
-from mujoco_agile_eye import CAM, AgileEyeMujoco, _smooth_signal  # noqa: E402
-
-import masac.envs  # noqa: E402,F401  (registers masac/AgileEye-v0)
 from masac import kinematics as kin  # noqa: E402
 from masac.envs import AgileEyeBatchEnv, AgileEyeParallelEnv  # noqa: E402
 from masac.envs.spaces import action_box, observation_box  # noqa: E402
+from mujoco_agile_eye import CAM, AgileEyeMujoco, _smooth_signal  # noqa: E402
 
 KP, KD = 5.0, 0.2
 REASONS = {0: "", 1: "time_limit", 2: "position_limit", 3: "numerical_failure"}
@@ -298,12 +297,12 @@ def configurations(quick: bool):
 def run(cfgs, rounds: int, seconds: float, min_steps: int):
     envs = [c["make"]() for c in cfgs]
     # warm-up: a few steps of each (imports, allocations, first calls)
-    for c, e in zip(cfgs, envs):
+    for c, e in zip(cfgs, envs, strict=False):
         c["drive"](e, 0.0, 3, 0)
     for c in cfgs:
         c.update(runs=[], resets=0, early=0, steps=0)
     for r in range(rounds):
-        for c, e in zip(cfgs, envs):
+        for c, e in zip(cfgs, envs, strict=False):
             el, steps, cnt, err = c["drive"](e, seconds, min_steps, 100 + r)
             c["runs"].append(steps / el)
             c["resets"] += cnt.resets
@@ -338,7 +337,7 @@ def profile_vector(n: int = 16, steps: int = 300, threads: int = 1) -> dict:
     total = sum(v[2] for v in st.stats.values())  # tottime over all functions
     rows = []
     native = 0.0
-    for (fname, line, func), (cc, nc, tt, ct, _callers) in st.stats.items():
+    for (fname, line, func), (_cc, nc, tt, _ct, _callers) in st.stats.items():
         rows.append((tt, nc, f"{Path(fname).name}:{line}({func})" if line else func))
         if "AgileEyeSimBatch" in func and "'step'" in func:
             native = tt

@@ -32,10 +32,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import mujoco  # noqa: E402
+from masac.sim import AgileEyeSim, load_robot, robot_toml_text  # noqa: E402
 from mujoco import rollout as mj_rollout  # noqa: E402
 from mujoco_agile_eye import AgileEyeMujoco  # noqa: E402
-
-from masac.sim import AgileEyeSim, load_robot, robot_toml_text  # noqa: E402
 
 
 def workload(n_envs: int, steps: int, seed: int = 0) -> np.ndarray:
@@ -189,7 +188,8 @@ def agreement(seconds: float = 1.0, seed: int = 3) -> dict:
     steps = int(round(seconds / 0.01))
     noise = rng.uniform(-0.3, 0.3, (steps, 3))
     th0 = np.array([0.2, -0.1, 0.3])
-    law = lambda th, thd, k: np.clip(2.0 * (th0 - th) - 0.1 * thd + noise[k], -1, 1)
+    def law(th, thd, k):
+        return np.clip(2.0 * (th0 - th) - 0.1 * thd + noise[k], -1, 1)
     out = {}
     trajs = {}
     sim = AgileEyeSim(num_envs=1, bed=False, seed=0)

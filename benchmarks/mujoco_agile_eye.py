@@ -37,12 +37,12 @@ Self-check: ``python benchmarks/mujoco_agile_eye.py``. Kinematics come from :mod
 from __future__ import annotations
 
 import time
+import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
 import mujoco
 import numpy as np
-import tomllib
 from masac import kinematics as kin
 from mujoco import rollout as mj_rollout
 
@@ -296,8 +296,10 @@ class AgileEyeMujoco:
         self.data = mujoco.MjData(self.model)
         self.bed = bed
         m = self.model
-        jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
-        bid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)
+        def jid(n):
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+        def bid(n):
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)
         names = [f"motor{i}" for i in (1, 2, 3)] + [f"elbow{i}" for i in (1, 2, 3)] + ["plat1"]
         self._q = np.array([m.jnt_qposadr[jid(n)] for n in names])
         self._dq = np.array([m.jnt_dofadr[jid(n)] for n in names])
@@ -479,7 +481,8 @@ class AgileEyeMujoco:
         g_B = RWB.T @ np.array([0.0, 0.0, -self.gravity])
         th, R = self.theta, self.platform_R
         J = kin.jacobian(th, R)
-        mom = lambda b: np.cross(RWB.T @ (d.xipos[b] - O), self.model.body_mass[b] * g_B)
+        def mom(b):
+            return np.cross(RWB.T @ (d.xipos[b] - O), self.model.body_mass[b] * g_B)
         tau = J.T @ mom(self._platform)
         M_tot = mom(self._platform).copy()
         for i in range(3):
@@ -617,7 +620,7 @@ def _bed_episode(sim: AgileEyeMujoco, mocap: bool = False, seconds: float = 1.0)
     n = round(sim.control_period / sim.physics_dt)
     rng = np.random.default_rng(2)
     out, err = [], 0.0
-    for k in range(round(seconds / sim.control_period)):
+    for _k in range(round(seconds / sim.control_period)):
         tau = np.clip(5 * (0 - sim.theta) - 0.2 * sim.thetadot + rng.uniform(-0.1, 0.1, 3), -1, 1)
         tt = (sim.time + np.arange(n) * sim.physics_dt)[:, None]
         bt = np.concatenate(

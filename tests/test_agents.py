@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from masac.agents import MASAC, SAC, TorquePID, VelocityPID
 from masac.buffer import EAConfig
 from masac.envs import AgileEyeBatchEnv
@@ -43,7 +42,7 @@ def test_same_seed_same_training_bit_for_bit():
         m.learn(600, progress_bar=False)
         return [p.detach().clone() for p in m.actor.parameters()]
 
-    for a, b in zip(run(), run()):
+    for a, b in zip(run(), run(), strict=False):
         assert torch.equal(a, b)
 
 

@@ -7,7 +7,6 @@ import threading
 
 import numpy as np
 import pytest
-
 from masac import _native, errors
 from masac.buffer import EXTRA_SAMPLE_KEYS, SAMPLE_KEYS, EABuffer, EAConfig
 
@@ -34,7 +33,8 @@ def batch(b, ep=0, step0=0, rng=None, n=N, ref=REF, reward=True):
     """A batch of b transitions whose fields are random but whose obs[..., 0, 0] encodes the
     step (so rows can be identified after sampling)."""
     rng = rng or np.random.default_rng(ep)
-    f = lambda *s: rng.uniform(-1, 1, (b, *s))
+    def f(*s):
+        return rng.uniform(-1, 1, (b, *s))
     d = dict(obs=f(n, OBS), achieved=f(n, ref), ref=f(n, ref), dyn=f(DYN), action=f(n, ACT),
              next_obs=f(n, OBS), next_achieved=f(n, ref), next_ref=f(n, ref), next_dyn=f(DYN),
              terminated=np.zeros(b, bool), truncated=np.zeros(b, bool),
@@ -532,7 +532,8 @@ def test_preview_relabelling_keeps_whole_references():
     (target, then a preview 7, 8 that A never reaches); a trap C (episode 3) has previews equal
     to A's values and far targets. Only A3 ~ B2 matches; relabelled rows carry B's 3 components."""
     buf = make_preview(200, ea=EAConfig(tolerance=0.01), seed=1)
-    z = lambda *s: np.zeros(s)
+    def z(*s):
+        return np.zeros(s)
     def rows(ep, nach, nref, trunc_last):
         b = len(nach)
         buf.add(obs=np.stack([np.full((N, OBS), u) for u in range(b)]), achieved=nach - 0.1,

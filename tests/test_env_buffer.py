@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from masac import _native
 from masac.buffer import EAConfig
 from masac.envs import AgileEyeBatchEnv
@@ -90,7 +89,7 @@ def test_assembled_rows_reward_their_new_target(filled):
     # from; the others keep their own
     real = buf.sample(800, assembled_fraction=0.0, replace=False,
                       keys=["episode", "step", "ref", "next_ref"])
-    table = {(e, t): i for i, (e, t) in enumerate(zip(real["episode"], real["step"]))}
+    table = {(e, t): i for i, (e, t) in enumerate(zip(real["episode"], real["step"], strict=False))}
     for i in np.flatnonzero(asm)[:200]:
         j = table[(s["ref_episode"][i], s["ref_step"][i])]
         own = table[(s["episode"][i], s["step"][i])]

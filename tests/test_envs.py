@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import gymnasium
+import masac.envs  # noqa: F401  (registers masac/AgileEye-v0)
 import numpy as np
 import pytest
+from masac import errors
+from masac.envs import AgileEyeBatchEnv, AgileEyeParallelEnv, AgileEyeVectorEnv
 from pettingzoo.test import api_test, parallel_api_test, render_test, seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
-
-import masac.envs  # noqa: F401  (registers masac/AgileEye-v0)
-from masac import errors
-from masac.envs import AgileEyeBatchEnv, AgileEyeEnv, AgileEyeParallelEnv, AgileEyeVectorEnv
 
 SHORT = dict(episode_steps=60)
 
@@ -57,10 +56,10 @@ def _rollout_parallel(seed: int, episodes: int = 2, policy_seed: int = 7):
 def test_whole_episodes_are_deterministic_given_the_seed():
     a, b = _rollout_parallel(3), _rollout_parallel(3)
     assert len(a) == len(b)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=False):
         np.testing.assert_array_equal(x, y)
     c = _rollout_parallel(4)
-    assert any(not np.array_equal(x, y) for x, y in zip(a, c))
+    assert any(not np.array_equal(x, y) for x, y in zip(a, c, strict=False))
 
 
 def test_state_is_the_joint_observation():
@@ -83,7 +82,7 @@ def test_infos_carry_clean_reference_and_camera_angles():
 def test_episode_truncates_at_episode_steps_with_reason():
     env = AgileEyeParallelEnv(episode_steps=5, bed=False)
     env.reset(seed=0)
-    for k in range(5):
+    for _k in range(5):
         # hold still: the PD-free robot is unstable, but 50 ms is too short to fall far
         _, _, _, trunc, infos = env.step({a: np.zeros(1) for a in env.agents})
     assert all(trunc.values()) and infos["limb_0"]["truncation_reason"] == "time_limit"
@@ -159,7 +158,7 @@ def test_gymnasium_make_vec_uses_the_batched_vector_env():
 def test_vector_env_same_step_autoreset_reports_final_obs():
     envs = AgileEyeVectorEnv(num_envs=3, episode_steps=4)
     envs.reset(seed=1)
-    for k in range(4):
+    for _k in range(4):
         obs, rew, term, trunc, info = envs.step(np.zeros((3, 3)))
     assert trunc.all() and info["_final_obs"].all()
     assert not np.array_equal(info["final_obs"], obs)   # obs is the first of the next episode

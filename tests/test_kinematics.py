@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from masac import errors
 from masac import kinematics as kin
 

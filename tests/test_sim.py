@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from masac import errors, kinematics as kin
+from masac import errors
+from masac import kinematics as kin
 from masac.sim import AgileEyeSim, default_robot_toml, load_robot
 
 
@@ -71,7 +71,7 @@ def test_closure_and_fk_over_a_long_run():
     rng = np.random.default_rng(0)
     target = sim.theta.copy()
     worst = 0.0
-    for k in range(500):
+    for _k in range(500):
         sim.step(pd(sim, target) + rng.uniform(-0.3, 0.3, (2, 3)))
         worst = max(worst, float(sim.closure_error.max()))
     assert not sim.failed.any()
@@ -277,9 +277,10 @@ def test_bed_dynamics_match_mujoco():
     th0 = np.array([0.2, -0.1, 0.3])
     sim.reset(theta=th0[None])
     steps = 100
-    law = lambda th, thd: np.clip(3.0 * (th0 - th) - 0.1 * thd, -1, 1)
+    def law(th, thd):
+        return np.clip(3.0 * (th0 - th) - 0.1 * thd, -1, 1)
     ours = []
-    for k in range(steps):
+    for _k in range(steps):
         sim.step(law(sim.theta[0], sim.thetadot[0])[None])
         ours.append(sim.theta[0].copy())
     ours = np.array(ours)

@@ -35,8 +35,9 @@ definition, and every choice the paper leaves open, is in ``docs/experience_asse
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Dict, Iterable, Mapping, Optional, Sequence, Union
+from typing import Any
 
 import numpy as np
 
@@ -88,10 +89,10 @@ class EAConfig:
     norm: str = "l2"
     match_mode: str = "joint"
     matches_per_trajectory: int = 4
-    max_segment_len: Optional[int] = None
+    max_segment_len: int | None = None
     min_segment_len: int = 1
     max_assembled_share: float = 0.5
-    batch_assembled_fraction: Optional[float] = None
+    batch_assembled_fraction: float | None = None
     reward: str = "l1"
     reward_scale: float = 1.0
 
@@ -170,8 +171,8 @@ class EABuffer:
     """
 
     def __init__(self, capacity: int, num_agents: int, obs_dim: int, ref_dim: int,
-                 dyn_dim: int, act_dim: int, ea: Union[EAConfig, bool, None] = None,
-                 seed: Optional[int] = None, *, achieved_dim: Optional[int] = None,
+                 dyn_dim: int, act_dim: int, ea: EAConfig | bool | None = None,
+                 seed: int | None = None, *, achieved_dim: int | None = None,
                  layout: str = "columns", _native_buffer: Any = None) -> None:
         if _native_buffer is not None:
             self._b = _native_buffer
@@ -208,7 +209,7 @@ class EABuffer:
         return self._ea
 
     @property
-    def config(self) -> Dict[str, Any]:
+    def config(self) -> dict[str, Any]:
         """Dimensions (``achieved_dim`` included), capacity, seed and EA configuration."""
         return self._b.config()
 
@@ -279,12 +280,12 @@ class EABuffer:
                            vals["action"], rew, vals["next_obs"], vals["next_achieved"],
                            vals["next_ref"], vals["next_dyn"], term, trunc, ep, st)
 
-    def end_episode(self, episode: Union[int, Iterable[int]]) -> None:
+    def end_episode(self, episode: int | Iterable[int]) -> None:
         """Marks one or more episodes as ended: they are assembled by the next pass."""
         self._b.end_episode(np.atleast_1d(_ids("episode", episode)).ravel().tolist())
 
     # -- assembly ---------------------------------------------------------------------------
-    def assemble(self) -> Dict[str, Any]:
+    def assemble(self) -> dict[str, Any]:
         """Runs one assembly pass now (indexing new rows first) and returns what it did:
         ``rows_indexed``, ``episodes``, ``matches``, ``rows_assembled``, ``segments_aborted``,
         ``seconds``."""
@@ -300,9 +301,9 @@ class EABuffer:
         return self._b.stop_assembler()
 
     # -- reading ----------------------------------------------------------------------------
-    def sample(self, batch_size: int, assembled_fraction: Optional[float] = None, *,
-               replace: bool = True, keys: Optional[Sequence[str]] = None,
-               out: Optional[Mapping[str, np.ndarray]] = None) -> Dict[str, np.ndarray]:
+    def sample(self, batch_size: int, assembled_fraction: float | None = None, *,
+               replace: bool = True, keys: Sequence[str] | None = None,
+               out: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """A batch of ``batch_size`` rows as a dict of fresh arrays.
 
         Shapes: ``obs``/``next_obs`` ``(B, N, obs_dim)``; ``achieved``/``next_achieved``
@@ -330,7 +331,7 @@ class EABuffer:
         return self._b.sample(_int("batch_size", batch_size), frac, bool(replace),
                               None if keys is None else list(keys))
 
-    def find_matches(self, achieved, agent: Optional[int] = None) -> Dict[str, np.ndarray]:
+    def find_matches(self, achieved, agent: int | None = None) -> dict[str, np.ndarray]:
         """For each query, the stored reference nearest within ``ea.tolerance`` (the index
         query of Experience Assembling, from any episode): ``found`` ``(Q,)`` bool,
         ``episode``, ``step`` ``(Q,)`` int64 (-1 if none) and ``distance`` ``(Q,)`` float64.
@@ -340,7 +341,7 @@ class EABuffer:
         a = as_f64("achieved", achieved)
         return self._b.find_matches(a, None if agent is None else _int("agent", agent))
 
-    def stats(self) -> Dict[str, Any]:
+    def stats(self) -> dict[str, Any]:
         """Counters: ``rows``, ``rows_real``, ``rows_assembled``, ``rows_added_total``,
         capacities, ``rows_indexed``, ``episodes_indexed``, ``episodes_assembled``,
         ``matches_found``, ``segments_aborted``, ``rows_assembled_total``,
@@ -349,13 +350,13 @@ class EABuffer:
         return self._b.stats()
 
     # -- files ------------------------------------------------------------------------------
-    def save(self, path: Union[str, os.PathLike]) -> None:
+    def save(self, path: str | os.PathLike) -> None:
         """Writes the buffer to ``path`` (versioned binary format with a checksum), atomically:
         a crash during the save leaves the previous file intact. Pauses assembly meanwhile."""
         self._b.save(os.fspath(path))
 
     @classmethod
-    def load(cls, path: Union[str, os.PathLike]) -> "EABuffer":
+    def load(cls, path: str | os.PathLike) -> EABuffer:
         """A new buffer read from a file written by :meth:`save` (rows, episode state,
         configuration, seed and sampling position; the background assembler is not running).
         A truncated, corrupted or foreign file raises :class:`~masac.errors.CorruptFileError`.
@@ -369,7 +370,7 @@ class EABuffer:
         no concurrent writers). Raises :class:`~masac.errors.InternalError` if inconsistent."""
         self._b.check_index()
 
-    def __enter__(self) -> "EABuffer":
+    def __enter__(self) -> EABuffer:
         return self
 
     def __exit__(self, *exc: Any) -> None:

@@ -18,7 +18,7 @@ True
 
 from __future__ import annotations
 
-from typing import Sequence, Union
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -44,7 +44,7 @@ __all__ = [
 CAM: np.ndarray = _native.cam_matrix()
 CAM.setflags(write=False)
 
-WorkingMode = Union[int, Sequence[int]]
+WorkingMode = int | Sequence[int]
 
 
 def _working_mode(mode: WorkingMode) -> int:

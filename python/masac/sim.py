@@ -23,8 +23,9 @@ Run ``python -m masac.sim --plot out.png`` for a picture of a simulated trajecto
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

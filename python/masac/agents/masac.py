@@ -27,9 +27,10 @@ import json
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -63,7 +64,7 @@ class MASACConfig:
     torch_threads: int = 1
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "MASACConfig":
+    def from_dict(cls, d: dict[str, Any]) -> MASACConfig:
         known = {f for f in cls.__dataclass_fields__}
         unknown = sorted(set(d) - known)
         if unknown:
@@ -140,7 +141,7 @@ class MASAC:
     # learning
     # ---------------------------------------------------------------------------------------
     def learn(self, total_timesteps: int, progress_bar: bool = True,
-              callback: Callable[["MASAC"], None] | None = None, log_every: int = 2_000) -> "MASAC":
+              callback: Callable[[MASAC], None] | None = None, log_every: int = 2_000) -> MASAC:
         """Collects ``total_timesteps`` environment steps (summed over the batch of robots) and
         trains on them. ``callback(self)`` runs every ``log_every`` steps."""
         from tqdm.auto import tqdm
@@ -249,7 +250,7 @@ class MASAC:
 
         # Line 32: Polyak averaging of the target critics.
         with torch.no_grad():
-            for p, pt in zip(self.critic.parameters(), self.critic_target.parameters()):
+            for p, pt in zip(self.critic.parameters(), self.critic_target.parameters(), strict=False):
                 pt.lerp_(p, c.tau)
         self.num_updates += 1
         return {"critic_loss": float(critic_loss.detach()), "actor_loss": float(actor_loss.detach()),
@@ -295,7 +296,7 @@ class MASAC:
         return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike, env=None) -> "MASAC":
+    def load(cls, path: str | os.PathLike, env=None) -> MASAC:
         """Loads a model saved by :meth:`save`; builds its environment (one robot) unless one
         is given."""
         from masac.buffer import EAConfig
@@ -315,7 +316,7 @@ class MASAC:
         model.critic_target.load_state_dict(state["critic_target"])
         with torch.no_grad():
             model.log_alpha.copy_(state["log_alpha"])
-        for o, s in zip((model.actor_opt, model.critic_opt, model.alpha_opt), state["optim"]):
+        for o, s in zip((model.actor_opt, model.critic_opt, model.alpha_opt), state["optim"], strict=False):
             o.load_state_dict(s)
         model.num_timesteps = state["num_timesteps"]
         model.num_updates = state["num_updates"]

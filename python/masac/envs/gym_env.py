@@ -5,14 +5,13 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
 from masac import kinematics as kin
+from masac._arrays import as_f64
 from masac.envs._render_mixin import HumanWindow, RenderingMixin
 from masac.envs.batch import AgileEyeBatchEnv
 from masac.envs.parallel import REASONS
 from masac.envs.spaces import action_box, observation_box
-from masac._arrays import as_f64
 from masac.errors import InvalidValueError, ShapeError
 
 

@@ -49,11 +49,11 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
         self._window = HumanWindow() if render_mode == "human" else None
         self._needs_reset = True
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache
     def observation_space(self, agent: str):
         return self._obs_space
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache
     def action_space(self, agent: str):
         return self._act_space
 

@@ -8,8 +8,8 @@ come from :func:`masac.kinematics.joint_axes`, so the drawing is the kinematics,
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 from PIL import Image, ImageDraw
