@@ -101,7 +101,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     model = _train("masac-ea", args.steps, args.envs, args.seed, out, args.episode_steps,
                    not args.no_progress, learning_starts=min(5000, args.steps // 4),
-                   gradient_steps=args.gradient_steps)
+                   gradient_steps=args.gradient_steps, target_entropy=args.target_entropy)
     results = _evaluate({"masac-ea": model}, args.episodes, args.eval_seed, None)
     print()
     _print_results(results)
@@ -111,7 +111,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     _train(args.algo, args.steps, args.envs, args.seed, Path(args.out), args.episode_steps,
-           not args.no_progress, gradient_steps=args.gradient_steps)
+           not args.no_progress, gradient_steps=args.gradient_steps,
+           target_entropy=args.target_entropy)
     return 0
 
 
@@ -136,7 +137,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     models, curves = {}, {}
     for algo in args.algos:
         m = _train(algo, args.steps, args.envs, args.seed, out, args.episode_steps,
-                   not args.no_progress, gradient_steps=args.gradient_steps)
+                   not args.no_progress, gradient_steps=args.gradient_steps,
+                   target_entropy=args.target_entropy)
         models[algo] = m
         curves[m.name] = m.logs
     results = _evaluate(models, args.episodes, args.eval_seed, None)
@@ -196,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
         p.add_argument("--episode-steps", type=int, default=None,
                        help="control steps per training episode (default: the robot file's 2000)")
+        p.add_argument("--target-entropy", type=float, default=None,
+                       help="entropy target of each agent (default: -action dimension)")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     def evaluation(p):
