@@ -201,3 +201,8 @@ def test_episode_gif_is_written(tmp_path):
         frames.append(env.render())
     path = save_episode(frames, tmp_path / "ep.gif")
     assert path.stat().st_size > 1000
+
+
+def test_batch_env_step_before_reset_is_a_clear_error():
+    with pytest.raises(errors.InvalidValueError, match="reset"):
+        AgileEyeBatchEnv(2).step(np.zeros((2, 3, 1)))

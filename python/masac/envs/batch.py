@@ -123,6 +123,7 @@ class AgileEyeBatchEnv:
         self.autoreset = bool(autoreset)
         self._seed = seed
         self._episode_counter = 0
+        self._current: dict[str, np.ndarray] | None = None
         self.episode_id = np.zeros(self.num_envs, dtype=np.int64)
         self.step_in_episode = np.zeros(self.num_envs, dtype=np.int64)
         self._feature = self._feature_matrix()
@@ -231,6 +232,8 @@ class AgileEyeBatchEnv:
         ``parts``/``next_parts`` of the transition for a replay buffer, and for finished robots
         ``final_obs``, the last observation of their episode.
         """
+        if self._current is None:
+            raise InvalidValueError("step: call reset() first")
         commands = self._commands(actions)
         shown = self._current["ref"]                       # the references shown at t_k
         # commands are checked above (shape, finite, float64, C order): step the native batch
