@@ -5,6 +5,7 @@
   masac train       train one learner (masac-ea, masac, sac-ea, sac) and save it
   masac evaluate    evaluate saved models and baselines on the paper's metric
   masac reproduce   the paper's comparison (Table I, Figs. 3-7) plus our torque-mode controllers
+  masac render      an episode of a saved model or a PID as a GIF or MP4
   masac kinematics  the kinematics of a sample pointing trajectory (table and plot)
 
 Run ``masac COMMAND --help`` for the options of each.
@@ -147,6 +148,38 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_render(args: argparse.Namespace) -> int:
+    """An episode of a saved model (or a PID) drawn frame by frame into a GIF or MP4."""
+    from masac.agents import MASAC
+    from masac.envs import save_episode
+    from masac.envs._render_mixin import frame_of
+    from masac.training import BASELINES, env_for, make_controller
+
+    if args.controller in BASELINES:
+        algo = args.controller
+        env = env_for(algo, 1, autoreset=False)
+        ctl = make_controller(algo, env)
+    else:
+        ctl = MASAC.load(args.controller)
+        algo = ctl.name.lower()
+        env = env_for(algo, 1, autoreset=False)
+    steps = int(round(args.seconds / env.sim.control_period))
+    every = max(1, int(round(1.0 / (args.fps * env.sim.control_period))))
+    obs = env.reset(seed=args.eval_seed)
+    if hasattr(ctl, "bind"):
+        ctl.bind(env)
+    frames = [frame_of(env)]
+    for k in range(steps):
+        obs, _, term, trunc, _ = env.step(ctl.predict(obs, deterministic=True))
+        if (k + 1) % every == 0:
+            frames.append(frame_of(env))
+        if term[0] or trunc[0]:
+            break
+    path = save_episode(frames, args.out, fps=args.fps)
+    print(f"wrote {path} ({len(frames)} frames)")
+    return 0
+
+
 def cmd_kinematics(args: argparse.Namespace) -> int:
     """Kinematics of a sample pointing trajectory: IK, the FK round trip, the singularity index."""
     from masac import kinematics as kin
@@ -231,6 +264,14 @@ def main(argv: list[str] | None = None) -> int:
     evaluation(p)
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("render", help="an episode of a model or a PID as a GIF/MP4")
+    p.add_argument("controller", help="a saved model (.pt) or pid-velocity / pid-torque")
+    p.add_argument("--out", default="out/episode.gif", help="output file (.gif or .mp4)")
+    p.add_argument("--seconds", type=float, default=5.0, help="simulated seconds (default 5)")
+    p.add_argument("--fps", type=int, default=20, help="frames per second (default 20)")
+    p.add_argument("--eval-seed", type=int, default=2024)
+    p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("kinematics", help="kinematics of a sample trajectory")
     p.add_argument("--out", default="out")
