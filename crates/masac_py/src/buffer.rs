@@ -112,6 +112,20 @@ enum SliceMut<'a> {
     I(&'a mut [i64]),
 }
 
+/// A fresh, uninitialised array of `shape` and its data as one mutable slice.
+///
+/// # Safety
+/// The caller must fill the slice completely before Python can see the array, and must not
+/// create a second slice of the same array.
+unsafe fn fresh_array<'py, T: numpy::Element>(
+    py: Python<'py>,
+    shape: Vec<usize>,
+) -> (Bound<'py, PyArrayDyn<T>>, &'py mut [T]) {
+    let a = PyArrayDyn::<T>::new(py, shape, false);
+    let slice = std::slice::from_raw_parts_mut(a.data(), a.len());
+    (a, slice)
+}
+
 /// Puts a slice into the field of `out` that `key` names (the kind matches `key_spec`).
 fn assign<'a>(out: &mut SampleOut<'a>, key: &str, s: SliceMut<'a>) {
     match (key, s) {
@@ -447,30 +461,18 @@ impl PyEABuffer {
             unsafe {
                 match kind {
                     Kind::F32 => {
-                        let a = PyArrayDyn::<f32>::new(py, shape, false);
-                        assign(
-                            &mut out,
-                            k,
-                            SliceMut::F(std::slice::from_raw_parts_mut(a.data(), a.len())),
-                        );
+                        let (a, slice) = fresh_array::<f32>(py, shape);
+                        assign(&mut out, k, SliceMut::F(slice));
                         dict.set_item(k, a)?;
                     }
                     Kind::Bool => {
-                        let a = PyArrayDyn::<bool>::new(py, shape, false);
-                        assign(
-                            &mut out,
-                            k,
-                            SliceMut::B(std::slice::from_raw_parts_mut(a.data(), a.len())),
-                        );
+                        let (a, slice) = fresh_array::<bool>(py, shape);
+                        assign(&mut out, k, SliceMut::B(slice));
                         dict.set_item(k, a)?;
                     }
                     Kind::I64 => {
-                        let a = PyArrayDyn::<i64>::new(py, shape, false);
-                        assign(
-                            &mut out,
-                            k,
-                            SliceMut::I(std::slice::from_raw_parts_mut(a.data(), a.len())),
-                        );
+                        let (a, slice) = fresh_array::<i64>(py, shape);
+                        assign(&mut out, k, SliceMut::I(slice));
                         dict.set_item(k, a)?;
                     }
                 }
