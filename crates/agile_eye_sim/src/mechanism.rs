@@ -162,6 +162,12 @@ pub struct Mechanism {
     r_last: M3,
     /// The closure error at the end of the last step, before any projection.
     last_drift: f64,
+    /// The seven bodies' states from the current coordinates (kept in sync by every write).
+    states: [BodyState; 7],
+    /// Whether rapier's rigid-body poses lag the coordinates (after a projection: rapier's own
+    /// forward kinematics at the start of the next step brings them up to date, so the step
+    /// does not pay for it twice; the `*_rapier` diagnostics sync on demand).
+    bodies_stale: bool,
 }
 
 /// Mass properties with a full inertia tensor.
@@ -334,12 +340,15 @@ impl Mechanism {
             projection: settings.projection,
             r_last: M3::identity(),
             last_drift: 0.0,
+            states: Self::body_states_of(&Coords::default()),
+            bodies_stale: false,
         })
     }
 
     /// The rapier world (for experiments and diagnostics; changing it voids the guarantees).
     #[doc(hidden)]
     pub fn world_mut(&mut self) -> &mut PhysicsWorld {
+        self.sync_rapier_bodies();
         &mut self.world
     }
 
@@ -379,7 +388,7 @@ impl Mechanism {
     /// order prox 1-3, dist 1-3, platform, computed from the generalized coordinates along the
     /// tree.
     pub fn body_states(&self) -> [BodyState; 7] {
-        Self::body_states_of(&self.coords())
+        self.states
     }
 
     /// [`Self::body_states`] of given coordinates.
@@ -425,34 +434,53 @@ impl Mechanism {
 
     /// The platform's orientation in B (from the tree, i.e. through leg 1).
     pub fn platform_r(&self) -> M3 {
-        self.body_states()[6].r
+        self.states[6].r
+    }
+
+    /// Brings rapier's rigid-body poses up to date with the coordinates (rapier does it itself
+    /// at the start of every step; only diagnostics need it in between).
+    pub fn sync_rapier_bodies(&mut self) {
+        if self.bodies_stale {
+            let PhysicsWorld {
+                bodies,
+                multibody_joints,
+                ..
+            } = &mut self.world;
+            let m = multibody_joints
+                .get_multibody_mut(self.mb)
+                .expect("multibody");
+            m.forward_kinematics(bodies, false);
+            m.update_rigid_bodies(bodies, true);
+            self.bodies_stale = false;
+        }
     }
 
     /// The platform's orientation as rapier holds it (for cross-checks).
-    pub fn platform_r_rapier(&self) -> M3 {
+    pub fn platform_r_rapier(&mut self) -> M3 {
+        self.sync_rapier_bodies();
         let q = self.world.bodies[self.platform].rotation();
         let m = Matrix::from_quat(*q);
         M3::from_fn(|r, c| m.col(c)[r])
     }
 
     /// Orientation of body `k` (prox 1-3, dist 1-3, platform) as rapier holds it.
-    pub fn body_r_rapier(&self, k: usize) -> M3 {
+    pub fn body_r_rapier(&mut self, k: usize) -> M3 {
+        self.sync_rapier_bodies();
         let q = self.world.bodies[self.handle(k)].rotation();
         let m = Matrix::from_quat(*q);
         M3::from_fn(|r, c| m.col(c)[r])
     }
 
     /// Position of body `k`'s origin as rapier holds it (stays at O in a healthy world).
-    pub fn body_origin_rapier(&self, k: usize) -> V3 {
+    pub fn body_origin_rapier(&mut self, k: usize) -> V3 {
+        self.sync_rapier_bodies();
         g2n(self.world.bodies[self.handle(k)].translation())
     }
 
     /// The closure error (rad): max over legs of `|w_i . v_i|` and the angle between the
     /// platform's orientation and FK of the motor angles.
     pub fn closure_error(&self) -> f64 {
-        let c = self.coords();
-        let states = Self::body_states_of(&c);
-        closure_error_of(&c.theta, &states[6].r)
+        closure_error_of(&self.coords().theta, &self.states[6].r)
     }
 
     /// The closure error reached by rapier in the last step, before the projection (NaN when
@@ -469,9 +497,8 @@ impl Mechanism {
     /// Kinetic energy (J) relative to B, rotor armature included.
     pub fn kinetic_energy(&self) -> f64 {
         let c = self.coords();
-        let states = Self::body_states_of(&c);
         let mut e = 0.0;
-        for (k, s) in states.iter().enumerate() {
+        for (k, s) in self.states.iter().enumerate() {
             let b = self.body_inertia(k);
             let i_o = s.r * b.i_o * s.r.transpose();
             e += 0.5 * s.omega.dot(&(i_o * s.omega));
@@ -499,7 +526,7 @@ impl Mechanism {
         let target = consistent_coords(theta, thetadot, &r).ok_or_else(|| {
             SimError::invalid("theta", format!("{theta:?} is at a singular configuration"))
         })?;
-        self.write_coords(&target);
+        self.write_coords(&target, true);
         self.r_last = r;
         // Forget the closure joints' accumulated impulses.
         for (_, j) in self.world.impulse_joints.iter_mut() {
@@ -508,14 +535,13 @@ impl Mechanism {
         Ok(())
     }
 
-    fn write_coords(&mut self, target: &Coords) {
+    /// Writes the coordinates into rapier and refreshes the cached body states; rapier's
+    /// rigid-body poses follow now (`sync_bodies`) or at the start of the next step.
+    fn write_coords(&mut self, target: &Coords, sync_bodies: bool) {
         let cur = self.coords();
-        let PhysicsWorld {
-            bodies,
-            multibody_joints,
-            ..
-        } = &mut self.world;
-        let m = multibody_joints
+        let m = self
+            .world
+            .multibody_joints
             .get_multibody_mut(self.mb)
             .expect("multibody");
         let mut set = |id: usize, from: f64, to: f64| {
@@ -535,8 +561,13 @@ impl Mechanism {
             }
             v[self.plat_dof] = target.psidot;
         }
-        m.forward_kinematics(bodies, false);
-        m.update_rigid_bodies(bodies, true);
+        // From the coordinates as rapier now holds them (`q + (to - q)` may differ from `to`
+        // in the last bit), so that the cache always equals a fresh computation.
+        self.states = Self::body_states_of(&self.coords());
+        self.bodies_stale = true;
+        if sync_bodies {
+            self.sync_rapier_bodies();
+        }
     }
 
     /// Projects the state onto the closure manifold: the passive coordinates from FK of the motor
@@ -546,7 +577,7 @@ impl Mechanism {
     /// inelastic closure impulse would produce: momentum consistent, never adding kinetic energy.
     pub fn project(&mut self) {
         let c = self.coords();
-        let r = fk(&c.theta, Some(&self.platform_r()));
+        let r = fk(&c.theta, Some(&self.states[6].r));
         let Some(mut target) = consistent_coords(&c.theta, &[0.0; 3], &r) else {
             return;
         };
@@ -576,7 +607,7 @@ impl Mechanism {
         target.thetadot = [rates[0], rates[1], rates[2]];
         target.phidot = [rates[3], rates[4], rates[5]];
         target.psidot = rates[6];
-        self.write_coords(&target);
+        self.write_coords(&target, false);
     }
 
     /// The 7x7 mass matrix of the tree in the order (theta 1-3, phi 1-3, psi), armature included.
@@ -645,6 +676,8 @@ impl Mechanism {
             }
         }
         self.world.step();
+        self.bodies_stale = false;
+        self.states = Self::body_states_of(&self.coords());
         if self.projection {
             self.last_drift = self.closure_error();
             self.project();

@@ -37,6 +37,35 @@ fn tree_coordinates_match_rapier_bodies() {
     }
 }
 
+/// The step keeps body states cached and leaves rapier's poses to its next step's forward
+/// kinematics: the cache must always equal a fresh computation, and rapier's poses (synced on
+/// demand) must agree with it, after projected and unprojected steps alike.
+#[test]
+fn cached_body_states_and_lazy_rapier_poses_stay_exact() {
+    let robot = Robot::default_robot();
+    for projection in [true, false] {
+        let s = SolverSettings {
+            projection,
+            ..SolverSettings::for_robot(&robot)
+        };
+        let mut m = Mechanism::new(&robot, &s).unwrap();
+        m.set_state(&[0.2, -0.1, 0.3], &[1.0, -2.0, 0.5]).unwrap();
+        for k in 0..300 {
+            let t = k as f64 * 1e-3;
+            let tau = [0.2 * (9.0 * t).sin(), -0.1, 0.15 * (5.0 * t).cos()];
+            m.step(&tau, &BaseMotion::at_rest(gravity_b(&robot)));
+            let fresh = Mechanism::body_states_of(&m.coords());
+            assert_eq!(m.body_states(), fresh, "step {k}, projection {projection}");
+            if k % 50 == 0 {
+                for (j, st) in fresh.iter().enumerate() {
+                    let d = rotation_angle(&st.r, &m.body_r_rapier(j));
+                    assert!(d < 1e-12, "step {k}, body {j}: {d}");
+                }
+            }
+        }
+    }
+}
+
 /// ISSUE 3 test 1: 20 s of random torques (held 10 ms, on top of a PD that keeps the robot in
 /// its workspace) at the default settings.
 #[test]
