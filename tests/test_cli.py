@@ -23,3 +23,28 @@ def test_render_writes_a_gif_of_a_pid_episode(tmp_path):
 def test_kinematics_command_writes_its_plot(tmp_path):
     assert main(["kinematics", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "kinematics_demo.png").stat().st_size > 1000
+
+
+def test_reproduce_with_several_seeds_reports_mean_and_spread_over_seeds(tmp_path, capsys):
+    import csv
+
+    import numpy as np
+
+    assert main(["reproduce", "--algos", "sac", "--seeds", "0", "1", "--steps", "600", "--envs", "2",
+                 "--episodes", "1", "--out", str(tmp_path), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "SAC (torque) seed 0" in out and "SAC (torque) seed 1" in out
+    for name in ["seed0/sac.pt", "seed1/sac.pt", "seeds.md", "seeds.png",
+                 "tracking_sac__torque__seed_1.png"]:
+        assert (tmp_path / name).stat().st_size > 0, name
+    rows = {r["controller"]: r for r in csv.DictReader(open(tmp_path / "rmse.csv"))}
+    seeds = {r["controller"]: r for r in csv.DictReader(open(tmp_path / "seeds.csv"))}
+    per_seed = [float(rows[f"SAC (torque) seed {s}"]["sum"]) for s in (0, 1)]
+    assert per_seed[0] != per_seed[1]  # two seeds, two different controllers
+    sac = seeds["SAC (torque)"]
+    assert int(sac["seeds"]) == 2
+    assert np.isclose(float(sac["sum_mean"]), np.mean(per_seed))
+    assert np.isclose(float(sac["sum_std_over_seeds"]), np.std(per_seed, ddof=1))
+    # the baselines have one "seed" each and no spread
+    assert int(seeds["PID (velocity)"]["seeds"]) == 1
+    assert float(seeds["PID (velocity)"]["sum_std_over_seeds"]) == 0.0

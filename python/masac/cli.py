@@ -63,14 +63,22 @@ def _train(algo: str, steps: int, envs: int, seed: int, out: Path, episode_steps
     return model
 
 
-def _evaluate(models: dict, episodes: int, seed: int, episode_steps: int | None, baselines=True):
+def _evaluate(models: list, episodes: int, seed: int, episode_steps: int | None, baselines=True):
+    """Evaluates trained learners (several training seeds of one learner are labelled by seed and
+    grouped) and, optionally, the PID baselines, all on the same episodes."""
+    from collections import Counter
+
     from masac.evaluation import evaluate
     from masac.training import BASELINES, env_for, make_controller
 
+    counts = Counter(m.name for m in models)
     results = []
-    for algo, model in models.items():
-        env = env_for(algo, episodes, autoreset=False, episode_steps=episode_steps)
-        results.append(evaluate(model, env, seed=seed, name=model.name + " (torque)"))
+    for model in models:
+        group = model.name + " (torque)"
+        name = group if counts[model.name] == 1 else f"{group} seed {model.config.seed}"
+        env = env_for(model.name.lower(), episodes, autoreset=False, episode_steps=episode_steps)
+        results.append(evaluate(model, env, seed=seed, name=name, group=group,
+                                training_seed=model.config.seed))
     if baselines:
         for algo in BASELINES:
             env = env_for(algo, episodes, autoreset=False, episode_steps=episode_steps)
@@ -82,19 +90,28 @@ def _evaluate(models: dict, episodes: int, seed: int, episode_steps: int | None,
 
 def _write_report(results, out: Path, curves: dict | None = None) -> None:
     from masac import plots
-    from masac.evaluation import format_table
+    from masac.evaluation import format_seed_table, format_table, summarize_seeds
     from masac.training import write_csv_atomic, write_text_atomic
 
     out.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(out / "rmse.csv", [r.row() for r in results])
     write_text_atomic(out / "rmse.md", format_table(results) + "\n")
     plots.plot_rmse(results, out / "rmse.png", paper=PAPER_TABLE)
+    summaries = summarize_seeds(results)
+    if any(len(s.sums) > 1 for s in summaries):
+        write_csv_atomic(out / "seeds.csv", [s.row() for s in summaries])
+        write_text_atomic(out / "seeds.md", format_seed_table(summaries) + "\n")
+        plots.plot_seeds(summaries, out / "seeds.png")
+        print()
+        print(format_seed_table(summaries))
     for r in results:
         slug = "".join(c if c.isalnum() else "_" for c in r.name).strip("_").lower()
         plots.plot_tracking(r, out / f"tracking_{slug}.png")
     if curves:
         plots.plot_training(curves, out / "training.png")
-    print(f"wrote {out}/rmse.md, rmse.csv, rmse.png, tracking_*.png" + (", training.png" if curves else ""))
+    extra = (", training.png" if curves else "") + (", seeds.md, seeds.csv, seeds.png"
+                                                     if (out / "seeds.md").exists() else "")
+    print(f"wrote {out}/rmse.md, rmse.csv, rmse.png, tracking_*.png{extra}")
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -103,7 +120,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     model = _train("masac-ea", args.steps, args.envs, args.seed, out, args.episode_steps,
                    not args.no_progress, learning_starts=min(5000, args.steps // 4),
                    gradient_steps=args.gradient_steps, target_entropy=args.target_entropy)
-    results = _evaluate({"masac-ea": model}, args.episodes, args.eval_seed, None)
+    results = _evaluate([model], args.episodes, args.eval_seed, None)
     print()
     _print_results(results)
     _write_report(results, out, {model.name: model.logs})
@@ -120,31 +137,39 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from masac.agents import MASAC
 
-    models = {}
-    for p in args.models:
-        m = MASAC.load(p)
-        algo = m.name.lower()
-        models[algo] = m
+    models = [MASAC.load(p) for p in args.models]
     results = _evaluate(models, args.episodes, args.eval_seed, None, baselines=not args.no_baselines)
     _print_results(results)
-    curves = {m.name: m.logs for m in models.values() if m.logs}
+    curves = _curves(models)
     _write_report(results, Path(args.out), curves or None)
     return 0
 
 
+def _curves(models: list) -> dict | None:
+    """Training curves by learner name (with the seed when a learner has several)."""
+    from collections import Counter
+
+    counts = Counter(m.name for m in models)
+    curves = {(m.name if counts[m.name] == 1 else f"{m.name} seed {m.config.seed}"): m.logs
+              for m in models if m.logs}
+    return curves or None
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    """Train every learner with the same budget and hyper-parameters, then evaluate all."""
+    """Train every learner with the same budget and hyper-parameters (for each training seed),
+    then evaluate all on the same episodes."""
     out = Path(args.out)
-    models, curves = {}, {}
-    for algo in args.algos:
-        m = _train(algo, args.steps, args.envs, args.seed, out, args.episode_steps,
-                   not args.no_progress, gradient_steps=args.gradient_steps,
-                   target_entropy=args.target_entropy)
-        models[algo] = m
-        curves[m.name] = m.logs
+    seeds = args.seeds if args.seeds else [args.seed]
+    models = []
+    for seed in seeds:
+        folder = out if len(seeds) == 1 else out / f"seed{seed}"
+        for algo in args.algos:
+            models.append(_train(algo, args.steps, args.envs, seed, folder, args.episode_steps,
+                                 not args.no_progress, gradient_steps=args.gradient_steps,
+                                 target_entropy=args.target_entropy))
     results = _evaluate(models, args.episodes, args.eval_seed, None)
     _print_results(results)
-    _write_report(results, out, curves)
+    _write_report(results, out, _curves(models))
     return 0
 
 
@@ -261,6 +286,9 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("reproduce", help="the paper's comparison")
     p.add_argument("--algos", nargs="+", default=list(LEARNERS), choices=LEARNERS)
     common(p, steps=200_000, envs=8)
+    p.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="several training seeds per learner (models in OUT/seed<N>/; the report adds "
+                        "mean ± std over seeds); default: --seed alone")
     evaluation(p)
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.set_defaults(func=cmd_reproduce)

@@ -4,6 +4,11 @@ For each evaluation episode, the RMSE of motor i is computed between ``theta_i(t
 noise-free ``theta_ref_i(t_k)`` over ``k = 1..N`` (same instant, ``t_0`` excluded: SPEC §7), by
 the task's RMSE in Rust; the table reports each motor and their sum, averaged over episodes run
 side by side in one batch of simulated robots.
+
+Several training seeds of one learner are summarised by :func:`summarize_seeds`: each seed's
+score is its RMSE sum averaged over the evaluation episodes, and the summary is the mean and
+standard deviation of those scores over seeds (the spread that decides whether one learner is
+better than another, which the episode spread of a single seed does not).
 """
 
 from __future__ import annotations
@@ -27,6 +32,12 @@ class EvalResult:
     theta_ref: np.ndarray = field(repr=False)    # (N, 3) clean references of episode 0
     euler: np.ndarray = field(repr=False)        # (N, 3) camera-frame (yaw, pitch, roll) of episode 0
     euler_ref: np.ndarray = field(repr=False)
+    group: str | None = None         # the learner (or baseline) the result belongs to
+    seed: int | None = None          # its training seed, when known
+
+    @property
+    def learner(self) -> str:
+        return self.group or self.name
 
     @property
     def rmse_mean(self) -> np.ndarray:
@@ -43,10 +54,12 @@ class EvalResult:
                 "completed": f"{int(self.completed.sum())}/{len(self.completed)}"}
 
 
-def evaluate(controller, env, seed: int = 2024, name: str | None = None) -> EvalResult:
+def evaluate(controller, env, seed: int = 2024, name: str | None = None, group: str | None = None,
+             training_seed: int | None = None) -> EvalResult:
     """Runs one episode on every robot of ``env`` (an :class:`~masac.envs.AgileEyeBatchEnv` built
     with ``autoreset=False``) under ``controller`` (anything with ``predict(obs)``: a learner or
-    a PID) and measures the tracking RMSE."""
+    a PID) and measures the tracking RMSE. ``group`` and ``training_seed`` label the result for
+    :func:`summarize_seeds`."""
     if hasattr(controller, "bind"):
         controller.bind(env)
     n, N = env.num_envs, env.episode_steps
@@ -75,7 +88,57 @@ def evaluate(controller, env, seed: int = 2024, name: str | None = None) -> Eval
     euler = kin.R_to_camera_euler(np.stack(R0[:s0]))
     euler_ref = kin.R_to_camera_euler(kin.fk(ref[:s0, 0]))
     return EvalResult(name or getattr(controller, "name", type(controller).__name__), rmse, completed,
-                      steps, t, theta[:s0, 0], ref[:s0, 0], euler, euler_ref)
+                      steps, t, theta[:s0, 0], ref[:s0, 0], euler, euler_ref, group=group,
+                      seed=training_seed)
+
+
+@dataclass
+class SeedSummary:
+    """One learner over its training seeds: ``sums[j]`` is seed ``seeds[j]``'s RMSE sum (rad)."""
+
+    name: str
+    seeds: list[int | None]
+    sums: np.ndarray
+    per_motor: np.ndarray            # (seeds, 3) per-motor RMSE, averaged over episodes
+
+    @property
+    def mean(self) -> float:
+        return float(self.sums.mean())
+
+    @property
+    def std(self) -> float:
+        """Sample standard deviation over seeds (0 for a single seed)."""
+        return float(self.sums.std(ddof=1)) if len(self.sums) > 1 else 0.0
+
+    def row(self) -> dict[str, float | int | str]:
+        m = self.per_motor.mean(axis=0)
+        return {"controller": self.name, "seeds": len(self.sums), "motor1": m[0], "motor2": m[1],
+                "motor3": m[2], "sum_mean": self.mean, "sum_std_over_seeds": self.std,
+                "sum_min": float(self.sums.min()), "sum_max": float(self.sums.max()),
+                "per_seed": " ".join(f"{v:.4f}" if s is None else f"{s}:{v:.4f}"
+                                     for s, v in zip(self.seeds, self.sums, strict=True))}
+
+
+def summarize_seeds(results: list[EvalResult]) -> list[SeedSummary]:
+    """Groups results by learner (first appearance order) into per-learner seed summaries."""
+    groups: dict[str, list[EvalResult]] = {}
+    for r in results:
+        groups.setdefault(r.learner, []).append(r)
+    return [SeedSummary(name, [r.seed for r in rs], np.array([r.rmse_sum for r in rs]),
+                        np.stack([r.rmse_mean for r in rs]))
+            for name, rs in groups.items()]
+
+
+def format_seed_table(summaries: list[SeedSummary]) -> str:
+    """A Markdown table of mean ± std over training seeds, with every seed's score."""
+    lines = ["| controller | seeds | motor 1 | motor 2 | motor 3 | sum: mean ± std over seeds | per seed |",
+             "|---|---|---|---|---|---|---|"]
+    for s in summaries:
+        d = s.row()
+        lines.append(f"| {d['controller']} | {d['seeds']} | {d['motor1']:.4f} | {d['motor2']:.4f} "
+                     f"| {d['motor3']:.4f} | {d['sum_mean']:.4f} ± {d['sum_std_over_seeds']:.4f} "
+                     f"| {d['per_seed']} |")
+    return "\n".join(lines)
 
 
 def format_table(results: list[EvalResult]) -> str:

@@ -3,7 +3,8 @@
 - :func:`plot_training`: training reward against environment steps for several learners (Fig. 3);
 - :func:`plot_tracking`: the platform's camera-frame Euler angles against their reference, one
   panel per angle (Figs. 4-6), and the motor angles against theirs;
-- :func:`plot_rmse`: the per-motor RMSE of several controllers as grouped bars (Table I).
+- :func:`plot_rmse`: the per-motor RMSE of several controllers as grouped bars (Table I);
+- :func:`plot_seeds`: each learner's RMSE sum over its training seeds (mean, spread, every seed).
 """
 
 from __future__ import annotations
@@ -95,5 +96,27 @@ def plot_rmse(results, path: str | Path, paper: dict[str, list[float]] | None = 
     ax.set_yscale("log")
     ax.grid(alpha=0.3, axis="y")
     ax.legend()
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_seeds(summaries, path: str | Path) -> Path:
+    """One column per controller: every training seed's RMSE sum as a dot, the mean as a bar and
+    the standard deviation over seeds as an error bar (baselines have a single 'seed')."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(summaries)), 4))
+    x = np.arange(len(summaries))
+    ax.bar(x, [s.mean for s in summaries], 0.6, yerr=[s.std for s in summaries], capsize=4,
+           color="#9ecae1", edgecolor="#3182bd", label="mean ± std over seeds")
+    for i, s in enumerate(summaries):
+        jitter = np.linspace(-0.12, 0.12, len(s.sums)) if len(s.sums) > 1 else np.zeros(1)
+        ax.plot(x[i] + jitter, s.sums, "o", color="#08306b", ms=4,
+                label="one training seed" if i == 0 else None)
+    ax.set_xticks(x, [s.name for s in summaries], rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel("RMSE sum over motors (rad)")
+    ax.grid(alpha=0.3, axis="y")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+    ax.set_title("Tracking error by controller, over training seeds (lower is better)")
     fig.tight_layout()
     return _save(fig, path)
