@@ -332,6 +332,30 @@ impl Indexer {
         }
     }
 
+    /// Calls `f(slot, distance)` for every indexed reference of grid `g` within tolerance of
+    /// `key` (the one place the grid is searched and distances are taken).
+    fn for_each_within(&self, g: usize, key: &[f64], mut f: impl FnMut(usize, f64)) {
+        let cfg = &self.cfg;
+        let off = if cfg.match_mode == MatchMode::PerAgent {
+            g * self.ad
+        } else {
+            0
+        };
+        let (ja, kd) = (self.ja, key.len());
+        let Some(grid) = self.grids.get(g) else {
+            return;
+        };
+        grid.for_each_near(key, |b| {
+            let bs = b as usize;
+            let dist = cfg
+                .norm
+                .dist(key, &self.keys_ref[bs * ja + off..bs * ja + off + kd]);
+            if dist <= cfg.tolerance {
+                f(bs, dist);
+            }
+        });
+    }
+
     /// The best reference row for query `key` in grid `g`: within tolerance, of another
     /// episode, giving a segment of at least `min_segment_len`; smallest `(distance, episode,
     /// step)` first.
@@ -342,37 +366,19 @@ impl Indexer {
         exclude: u64,
         p_avail: usize,
     ) -> Option<(u32, usize)> {
-        let cfg = &self.cfg;
-        let (ja, ad) = (self.ja, self.ad);
-        let off = if cfg.match_mode == MatchMode::PerAgent {
-            g * ad
-        } else {
-            0
-        };
-        let kd = key.len();
-        let cap = cfg.max_segment_len.unwrap_or(usize::MAX);
+        let cap = self.cfg.max_segment_len.unwrap_or(usize::MAX);
         let mut best: Option<(f64, u64, u32, u32, usize)> = None;
-        self.grids[g].for_each_near(key, |b| {
-            let bs = b as usize;
+        self.for_each_within(g, key, |bs, dist| {
             let ep = self.slot_episode[bs];
             if ep == exclude {
                 return;
             }
-            let kb = &self.keys_ref[bs * ja + off..bs * ja + off + kd];
-            let dist = cfg.norm.dist(key, kb);
-            if !(dist <= cfg.tolerance) {
-                return;
-            }
             let m = p_avail.min(self.run_len[bs] as usize).min(cap);
-            if m < cfg.min_segment_len {
+            if m < self.cfg.min_segment_len {
                 return;
             }
-            let cand = (dist, ep, self.slot_step[bs], b, m);
-            let better = match &best {
-                None => true,
-                Some(cur) => (cand.0, cand.1, cand.2) < (cur.0, cur.1, cur.2),
-            };
-            if better {
+            let cand = (dist, ep, self.slot_step[bs], bs as u32, m);
+            if best.is_none_or(|x| (cand.0, cand.1, cand.2) < (x.0, x.1, x.2)) {
                 best = Some(cand);
             }
         });
@@ -382,24 +388,9 @@ impl Indexer {
     /// The nearest indexed reference within tolerance of `key` in grid `g` (ties: smallest
     /// episode, then step), as `(slot, distance)`.
     pub fn nearest(&self, g: usize, key: &[f64]) -> Option<(u32, f64)> {
-        let cfg = &self.cfg;
-        let (ja, ad) = (self.ja, self.ad);
-        let off = if cfg.match_mode == MatchMode::PerAgent {
-            g * ad
-        } else {
-            0
-        };
-        let kd = key.len();
         let mut best: Option<(f64, u64, u32, u32)> = None;
-        self.grids.get(g)?.for_each_near(key, |b| {
-            let bs = b as usize;
-            let dist = cfg
-                .norm
-                .dist(key, &self.keys_ref[bs * ja + off..bs * ja + off + kd]);
-            if !(dist <= cfg.tolerance) {
-                return;
-            }
-            let c = (dist, self.slot_episode[bs], self.slot_step[bs], b);
+        self.for_each_within(g, key, |bs, dist| {
+            let c = (dist, self.slot_episode[bs], self.slot_step[bs], bs as u32);
             if best.is_none_or(|x| (c.0, c.1, c.2) < (x.0, x.1, x.2)) {
                 best = Some(c);
             }
