@@ -234,10 +234,16 @@ class MASAC:
         idx = torch.arange(self.n)
         joint[idx, idx] = a_new
         joint = joint.permute(0, 2, 1, 3).reshape(self.n, B, -1)  # agent i's joint action
-        q_pi = self.critic(x, joint).min(0).values               # (N, B)
-        actor_loss = (alpha[:, None] * logp - q_pi).mean(-1).sum()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        # the critics only pass gradients through to the actions here: their weights' gradients
+        # would be discarded, so autograd skips them (same actor gradients, a third less work)
+        self.critic.requires_grad_(False)
+        try:
+            q_pi = self.critic(x, joint).min(0).values           # (N, B)
+            actor_loss = (alpha[:, None] * logp - q_pi).mean(-1).sum()
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+        finally:
+            self.critic.requires_grad_(True)
         self.actor_opt.step()
 
         # Temperature of every agent towards the target entropy -|A_i|.
