@@ -48,3 +48,28 @@ def test_reproduce_with_several_seeds_reports_mean_and_spread_over_seeds(tmp_pat
     # the baselines have one "seed" each and no spread
     assert int(seeds["PID (velocity)"]["seeds"]) == 1
     assert float(seeds["PID (velocity)"]["sum_std_over_seeds"]) == 0.0
+
+
+def test_fig7_compares_controllers_on_one_trajectory(tmp_path):
+    """Fig. 7 overlays the controllers' Euler errors: that only means something if episode 0 is
+    the same reference for every controller, single- or multi-agent, torque or velocity."""
+    import numpy as np
+    from masac import plots
+    from masac.evaluation import evaluate
+    from masac.training import env_for, make_controller
+
+    results = []
+    for algo in ["pid-velocity", "pid-torque"]:
+        env = env_for(algo, 1, autoreset=False, episode_steps=200)
+        results.append(evaluate(make_controller(algo, env), env, seed=7, name=algo))
+    for algo in ["sac", "masac"]:
+        env = env_for(algo, 1, autoreset=False, episode_steps=200)
+        results.append(evaluate(make_controller(algo, env, seed=0), env, seed=7, name=algo))
+    for r in results[1:]:  # untrained learners may leave the workspace early: compare the prefix
+        k = len(r.euler_ref)
+        assert k > 5
+        np.testing.assert_array_equal(r.euler_ref, results[0].euler_ref[:k])
+    e = plots.euler_error(results[1])
+    assert e.shape == (200,)
+    np.testing.assert_allclose(e, np.abs(results[1].euler - results[1].euler_ref).sum(-1), atol=1e-12)
+    assert plots.plot_euler_error(results, tmp_path / "fig7.png").stat().st_size > 5000

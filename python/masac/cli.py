@@ -97,6 +97,7 @@ def _write_report(results, out: Path, curves: dict | None = None) -> None:
     write_csv_atomic(out / "rmse.csv", [r.row() for r in results])
     write_text_atomic(out / "rmse.md", format_table(results) + "\n")
     plots.plot_rmse(results, out / "rmse.png", paper=PAPER_TABLE)
+    plots.plot_euler_error(results, out / "euler_error.png")
     summaries = summarize_seeds(results)
     if any(len(s.sums) > 1 for s in summaries):
         write_csv_atomic(out / "seeds.csv", [s.row() for s in summaries])
@@ -111,7 +112,7 @@ def _write_report(results, out: Path, curves: dict | None = None) -> None:
         plots.plot_training(curves, out / "training.png")
     extra = (", training.png" if curves else "") + (", seeds.md, seeds.csv, seeds.png"
                                                      if (out / "seeds.md").exists() else "")
-    print(f"wrote {out}/rmse.md, rmse.csv, rmse.png, tracking_*.png{extra}")
+    print(f"wrote {out}/rmse.md, rmse.csv, rmse.png, euler_error.png, tracking_*.png{extra}")
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

@@ -3,6 +3,8 @@
 - :func:`plot_training`: training reward against environment steps for several learners (Fig. 3);
 - :func:`plot_tracking`: the platform's camera-frame Euler angles against their reference, one
   panel per angle (Figs. 4-6), and the motor angles against theirs;
+- :func:`plot_euler_error`: the summed Euler-angle error of several controllers along the same
+  evaluation trajectory, per step and accumulated (Fig. 7);
 - :func:`plot_rmse`: the per-motor RMSE of several controllers as grouped bars (Table I);
 - :func:`plot_seeds`: each learner's RMSE sum over its training seeds (mean, spread, every seed).
 """
@@ -118,5 +120,34 @@ def plot_seeds(summaries, path: str | Path) -> Path:
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=8)
     ax.set_title("Tracking error by controller, over training seeds (lower is better)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def euler_error(result) -> np.ndarray:
+    """``sum_j |euler_j - euler_ref_j|`` (rad) at each control step of episode 0 (wrapped)."""
+    d = np.asarray(result.euler) - np.asarray(result.euler_ref)
+    return np.abs((d + np.pi) % (2 * np.pi) - np.pi).sum(axis=-1)
+
+
+def plot_euler_error(results, path: str | Path) -> Path:
+    """The paper's Fig. 7: the error summed over the platform's three camera-frame Euler angles
+    at each step of the same evaluation trajectory (episode 0 of every controller), and its
+    running integral over time (rad*s)."""
+    plt = _plt()
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for r in results:
+        e = euler_error(r)
+        dt = float(r.t[1] - r.t[0]) if len(r.t) > 1 else 1.0
+        ax[0].plot(r.t, e, lw=0.8, label=r.name)
+        ax[1].plot(r.t, np.cumsum(e) * dt, lw=1.2, label=r.name)
+    ax[0].set_ylabel("sum |Euler error| (rad)")
+    ax[0].set_yscale("log")
+    ax[1].set_ylabel("accumulated (rad s)")
+    ax[1].set_xlabel("t (s)")
+    for a in ax:
+        a.grid(alpha=0.3)
+    ax[1].legend(fontsize=8, loc="upper left")
+    ax[0].set_title("Platform Euler-angle error along the same trajectory (lower is better)")
     fig.tight_layout()
     return _save(fig, path)
