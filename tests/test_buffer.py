@@ -410,8 +410,6 @@ def test_crash_during_save_leaves_the_previous_file(tmp_path, layout):
     import sys
     import time
 
-    if layout == "rows":
-        pytest.skip("the file format does not depend on the layout; one run is enough")
     p = tmp_path / "b.eab"
     small = make(100, ea=False)
     small.add(**batch(7))
