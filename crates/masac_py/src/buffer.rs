@@ -157,33 +157,6 @@ pub struct PyEABuffer {
     inner: Buffer,
 }
 
-fn config_from(
-    enabled: bool,
-    tolerance: f64,
-    norm: &str,
-    match_mode: &str,
-    matches_per_trajectory: usize,
-    max_segment_len: Option<usize>,
-    min_segment_len: usize,
-    max_assembled_share: f64,
-    batch_assembled_fraction: Option<f64>,
-    reward: &str,
-    reward_scale: f64,
-) -> NativeResult<EaConfig> {
-    Ok(EaConfig {
-        enabled,
-        tolerance,
-        norm: Norm::parse(norm)?,
-        match_mode: MatchMode::parse(match_mode)?,
-        matches_per_trajectory,
-        max_segment_len,
-        min_segment_len,
-        max_assembled_share,
-        batch_assembled_fraction,
-        reward: RewardFn::new(RewardKind::parse(reward)?, reward_scale)?,
-    })
-}
-
 impl PyEABuffer {
     fn dims(&self) -> Dims {
         self.inner.dims()
@@ -288,19 +261,21 @@ impl PyEABuffer {
         achieved_dim: Option<usize>,
     ) -> PyResult<Self> {
         let layout = Layout::parse(layout).map_err(NativeError::from)?;
-        let cfg = config_from(
-            enabled,
-            tolerance,
-            norm,
-            match_mode,
-            matches_per_trajectory,
-            max_segment_len,
-            min_segment_len,
-            max_assembled_share,
-            batch_assembled_fraction,
-            reward,
-            reward_scale,
-        )?;
+        let parse = || -> NativeResult<EaConfig> {
+            Ok(EaConfig {
+                enabled,
+                tolerance,
+                norm: Norm::parse(norm)?,
+                match_mode: MatchMode::parse(match_mode)?,
+                matches_per_trajectory,
+                max_segment_len,
+                min_segment_len,
+                max_assembled_share,
+                batch_assembled_fraction,
+                reward: RewardFn::new(RewardKind::parse(reward)?, reward_scale)?,
+            })
+        };
+        let cfg = parse()?;
         let dims = Dims {
             num_agents,
             obs_dim,
