@@ -145,23 +145,20 @@ def closure_episode(seconds: float, seed: int = 1) -> dict:
     steps = int(round(seconds / 0.01))
     noise = rng.uniform(-0.3, 0.3, (steps, 3))
     targets = rng.uniform(-0.6, 0.6, (steps // 50 + 1, 3))
-    res = {}
-    sim = AgileEyeSim(num_envs=1, bed=False, seed=0)
-    sim.reset(theta=np.zeros((1, 3)))
-    worst = 0.0
-    for k in range(steps):
-        tau = 2.0 * (targets[k // 50] - sim.theta[0]) - 0.1 * sim.thetadot[0] + noise[k]
-        sim.step(np.clip(tau, -1, 1)[None])
-        worst = max(worst, float(sim.closure_error[0]))
-    res["rapier (masac), projection"] = dict(closure=worst, drift=float(sim.max_drift[0]))
-    for sub in (1, 4, 8):
-        s2 = AgileEyeSim(num_envs=1, bed=False, seed=0, projection=False, substeps=sub)
-        s2.reset(theta=np.zeros((1, 3)))
+    def worst_closure(sim) -> float:
+        sim.reset(theta=np.zeros((1, 3)))
         worst = 0.0
         for k in range(steps):
-            tau = 2.0 * (targets[k // 50] - s2.theta[0]) - 0.1 * s2.thetadot[0] + noise[k]
-            s2.step(np.clip(tau, -1, 1)[None])
-            worst = max(worst, float(s2.closure_error[0]))
+            tau = 2.0 * (targets[k // 50] - sim.theta[0]) - 0.1 * sim.thetadot[0] + noise[k]
+            sim.step(np.clip(tau, -1, 1)[None])
+            worst = max(worst, float(sim.closure_error[0]))
+        return worst
+
+    res = {}
+    sim = AgileEyeSim(num_envs=1, bed=False, seed=0)
+    res["rapier (masac), projection"] = dict(closure=worst_closure(sim), drift=float(sim.max_drift[0]))
+    for sub in (1, 4, 8):
+        worst = worst_closure(AgileEyeSim(num_envs=1, bed=False, seed=0, projection=False, substeps=sub))
         res[f"rapier (masac), no projection, {sub} substep(s)"] = dict(closure=worst, drift=worst)
     for dt, solref in MUJOCO_VARIANTS:
         mj = AgileEyeMujoco(physics_dt=dt, solref=solref)

@@ -10,6 +10,12 @@ from masac.buffer import EAConfig
 from masac.envs import AgileEyeBatchEnv
 
 
+def small_actions(steps: int, num_envs: int = 4):
+    """The same small random actions for every test: ``steps`` arrays ``(num_envs, 3, 1)``."""
+    rng = np.random.default_rng(0)
+    return [rng.uniform(-0.05, 0.05, (num_envs, 3, 1)) for _ in range(steps)]
+
+
 def recomputed(s, scale=1.0):
     """The buffer's reward from a sample: -scale |next_achieved - next_ref[..., :1]| (float64
     from the float32 sample)."""
@@ -28,9 +34,7 @@ def filled(request):
     # achieved vector and the first component of the stored reference)
     ref_buf = env.make_buffer(10_000, ea=EAConfig(tolerance=tol, match_mode=mode), seed=0)
     env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    for _ in range(200):
-        a = rng.uniform(-0.05, 0.05, (4, 3, 1))
+    for a in small_actions(200):
         obs, r, te, tr, info = env.step(a)
         env.store(buf, a, r, te, tr, info)
         p, q = info["parts"], info["next_parts"]
@@ -103,9 +107,7 @@ def test_the_snippet_of_the_issue():
     env = AgileEyeBatchEnv(4, seed=0, episode_steps=50)
     buf = env.make_buffer(10_000, ea=EAConfig(tolerance=0.05, match_mode="per_agent"), seed=0)
     env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    for _ in range(200):
-        a = rng.uniform(-0.05, 0.05, (4, 3, 1))
+    for a in small_actions(200):
         obs, r, te, tr, info = env.step(a)
         env.store(buf, a, r, te, tr, info)
     stats = buf.assemble()
