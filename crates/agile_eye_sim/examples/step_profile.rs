@@ -52,11 +52,9 @@ fn main() {
     time_it("  closure_error (FK + residuals)", n, |_| {
         std::hint::black_box(m.closure_error());
     });
-    time_it(
-        "  project (FK, 7x7 mass matrix, write coords, rapier FK)",
-        n,
-        |_| m.project(),
-    );
+    time_it("  project (FK, 7x7 mass matrix, write coords)", n, |_| {
+        m.project()
+    });
     let base = BaseMotion {
         omega: Vector3::new(0.3, -0.2, 0.1),
         omega_dot: Vector3::new(1.0, 2.0, -1.0),
