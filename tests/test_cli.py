@@ -30,11 +30,11 @@ def test_reproduce_with_several_seeds_reports_mean_and_spread_over_seeds(tmp_pat
 
     import numpy as np
 
-    assert main(["reproduce", "--algos", "sac", "--seeds", "0", "1", "--steps", "600", "--envs", "2",
+    assert main(["reproduce", "--algos", "sac", "sac-ea", "--seeds", "0", "1", "--steps", "600", "--envs", "2",
                  "--episodes", "1", "--out", str(tmp_path), "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "SAC (torque) seed 0" in out and "SAC (torque) seed 1" in out
-    for name in ["seed0/sac.pt", "seed1/sac.pt", "seeds.md", "seeds.png",
+    for name in ["seed0/sac.pt", "seed1/sac.pt", "seeds.md", "seeds.png", "paired.csv",
                  "tracking_sac__torque__seed_1.png"]:
         assert (tmp_path / name).stat().st_size > 0, name
     rows = {r["controller"]: r for r in csv.DictReader(open(tmp_path / "rmse.csv"))}
@@ -48,6 +48,11 @@ def test_reproduce_with_several_seeds_reports_mean_and_spread_over_seeds(tmp_pat
     # the baselines have one "seed" each and no spread
     assert int(seeds["PID (velocity)"]["seeds"]) == 1
     assert float(seeds["PID (velocity)"]["sum_std_over_seeds"]) == 0.0
+    # one paired comparison: the two learners over their two shared seeds
+    (pair,) = list(csv.DictReader(open(tmp_path / "paired.csv")))
+    assert (pair["a"], pair["b"], pair["seeds"]) == ("SAC (torque)", "SAC-EA (torque)", "2")
+    ea = [float(rows[f"SAC-EA (torque) seed {s}"]["sum"]) for s in (0, 1)]
+    assert np.isclose(float(pair["mean_diff"]), np.mean(np.subtract(ea, per_seed)))
 
 
 def test_fig7_compares_controllers_on_one_trajectory(tmp_path):

@@ -90,7 +90,13 @@ def _evaluate(models: list, episodes: int, seed: int, episode_steps: int | None,
 
 def _write_report(results, out: Path, curves: dict | None = None) -> None:
     from masac import plots
-    from masac.evaluation import format_seed_table, format_table, summarize_seeds
+    from masac.evaluation import (
+        format_paired_table,
+        format_seed_table,
+        format_table,
+        paired_comparisons,
+        summarize_seeds,
+    )
     from masac.training import write_csv_atomic, write_text_atomic
 
     out.mkdir(parents=True, exist_ok=True)
@@ -100,11 +106,17 @@ def _write_report(results, out: Path, curves: dict | None = None) -> None:
     plots.plot_euler_error(results, out / "euler_error.png")
     summaries = summarize_seeds(results)
     if any(len(s.sums) > 1 for s in summaries):
+        pairs = paired_comparisons(summaries)
+        text = format_seed_table(summaries)
+        if pairs:
+            write_csv_atomic(out / "paired.csv", [c.row() for c in pairs])
+            text += ("\n\nPaired by training seed (B - A > 0: A tracks better; a paired t-test):\n\n"
+                     + format_paired_table(pairs))
         write_csv_atomic(out / "seeds.csv", [s.row() for s in summaries])
-        write_text_atomic(out / "seeds.md", format_seed_table(summaries) + "\n")
+        write_text_atomic(out / "seeds.md", text + "\n")
         plots.plot_seeds(summaries, out / "seeds.png")
         print()
-        print(format_seed_table(summaries))
+        print(text)
     for r in results:
         slug = "".join(c if c.isalnum() else "_" for c in r.name).strip("_").lower()
         plots.plot_tracking(r, out / f"tracking_{slug}.png")

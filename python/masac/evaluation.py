@@ -13,6 +13,7 @@ better than another, which the episode spread of a single seed does not).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -138,6 +139,92 @@ def format_seed_table(summaries: list[SeedSummary]) -> str:
         lines.append(f"| {d['controller']} | {d['seeds']} | {d['motor1']:.4f} | {d['motor2']:.4f} "
                      f"| {d['motor3']:.4f} | {d['sum_mean']:.4f} ± {d['sum_std_over_seeds']:.4f} "
                      f"| {d['per_seed']} |")
+    return "\n".join(lines)
+
+
+def _betainc(a: float, b: float, x: float) -> float:
+    """Regularised incomplete beta function ``I_x(a, b)`` (continued fraction, modified Lentz)."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    if x > (a + 1.0) / (a + b + 2.0):
+        return 1.0 - _betainc(b, a, 1.0 - x)
+    tiny = 1e-300
+    front = math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b)
+                     + a * math.log(x) + b * math.log1p(-x)) / a
+    c, d, f = 1.0, 1.0 - (a + b) * x / (a + 1.0), 0.0
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    f = d
+    for m in range(1, 300):
+        for num in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+                    -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+            d = 1.0 + num * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + num / c
+            c = c if abs(c) > tiny else tiny
+            f *= c * d
+        if abs(c * d - 1.0) < 1e-15:
+            break
+    return front * f
+
+
+def student_t_p_two_sided(t: float, df: int) -> float:
+    """Two-sided p-value of Student's t statistic ``t`` with ``df`` degrees of freedom."""
+    if not math.isfinite(t):
+        return 0.0
+    return _betainc(df / 2.0, 0.5, df / (df + t * t))
+
+
+@dataclass
+class PairedComparison:
+    """Learner ``a`` against learner ``b`` over the training seeds both have (paired by seed):
+    ``diff = sum_b - sum_a`` (positive: ``a`` tracks better)."""
+
+    a: str
+    b: str
+    seeds: list[int]
+    diffs: np.ndarray
+
+    @property
+    def t(self) -> float:
+        n, sd = len(self.diffs), float(self.diffs.std(ddof=1))
+        return float(self.diffs.mean()) / (sd / math.sqrt(n)) if sd > 0 else math.copysign(math.inf, self.diffs.mean())
+
+    @property
+    def p(self) -> float:
+        return student_t_p_two_sided(self.t, len(self.diffs) - 1)
+
+    def row(self) -> dict[str, float | int | str]:
+        return {"a": self.a, "b": self.b, "seeds": len(self.diffs),
+                "a_better_on": int((self.diffs > 0).sum()), "mean_diff": float(self.diffs.mean()),
+                "std_diff": float(self.diffs.std(ddof=1)), "t": self.t, "p_two_sided": self.p}
+
+
+def paired_comparisons(summaries: list[SeedSummary]) -> list[PairedComparison]:
+    """Every pair of learners with at least two training seeds in common, paired by seed (a
+    paired t-test: seeds share nothing but the evaluation episodes, which all learners share)."""
+    out = []
+    learners = [s for s in summaries if len(s.sums) > 1 and None not in s.seeds]
+    for i, sa in enumerate(learners):
+        for sb in learners[i + 1:]:
+            common = [x for x in sa.seeds if x in sb.seeds]
+            if len(common) < 2:
+                continue
+            va = np.array([sa.sums[sa.seeds.index(x)] for x in common])
+            vb = np.array([sb.sums[sb.seeds.index(x)] for x in common])
+            out.append(PairedComparison(sa.name, sb.name, common, vb - va))
+    return out
+
+
+def format_paired_table(comparisons: list[PairedComparison]) -> str:
+    """A Markdown table of the paired comparisons (RMSE sums in rad)."""
+    lines = ["| A | B | seeds | A better on | mean (B - A) | std | t | p (two-sided) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for c in comparisons:
+        d = c.row()
+        lines.append(f"| {d['a']} | {d['b']} | {d['seeds']} | {d['a_better_on']} of {d['seeds']} "
+                     f"| {d['mean_diff']:+.4f} | {d['std_diff']:.4f} | {d['t']:.2f} | {d['p_two_sided']:.3f} |")
     return "\n".join(lines)
 
 

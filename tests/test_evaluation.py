@@ -1,0 +1,45 @@
+"""The statistics of the seed summaries: Student-t p-values and paired comparisons by seed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from masac.evaluation import SeedSummary, paired_comparisons, student_t_p_two_sided
+
+
+@pytest.mark.parametrize("t", [0.0, 0.3, 1.165, 3.9555, 11.96, 40.0])
+def test_t_p_values_match_the_closed_forms_for_one_and_two_degrees_of_freedom(t):
+    assert student_t_p_two_sided(t, 1) == pytest.approx(1 - 2 / math.pi * math.atan(t), abs=1e-13)
+    assert student_t_p_two_sided(t, 2) == pytest.approx(1 - t / math.sqrt(t * t + 2), abs=1e-13)
+
+
+def test_t_p_values_at_tabulated_quantiles():
+    # t_{0.975} for 4 and 30 degrees of freedom, and the normal limit
+    assert student_t_p_two_sided(2.776445, 4) == pytest.approx(0.05, abs=1e-6)
+    assert student_t_p_two_sided(2.042272, 30) == pytest.approx(0.05, abs=1e-6)
+    assert student_t_p_two_sided(1.959964, 10**7) == pytest.approx(0.05, abs=1e-6)
+    assert student_t_p_two_sided(-2.776445, 4) == pytest.approx(0.05, abs=1e-6)
+
+
+def summary(name, seeds, sums):
+    sums = np.asarray(sums, float)
+    return SeedSummary(name, list(seeds), sums, np.repeat(sums[:, None] / 3, 3, axis=1))
+
+
+def test_paired_comparisons_pair_by_seed_and_skip_baselines():
+    a = summary("A", [0, 1, 2, 3], [0.020, 0.018, 0.025, 0.030])
+    b = summary("B", [3, 0, 1, 2], [0.031, 0.026, 0.029, 0.024])   # other order, same seeds
+    c = summary("C", [0, 9], [0.05, 0.06])                         # one seed in common with A, B
+    pid = summary("PID", [None], [0.029])
+    comps = paired_comparisons([a, b, c, pid])
+    assert [(x.a, x.b) for x in comps] == [("A", "B")]
+    ab = comps[0]
+    d = np.array([0.026 - 0.020, 0.029 - 0.018, 0.024 - 0.025, 0.031 - 0.030])
+    np.testing.assert_allclose(ab.diffs, d)
+    assert ab.row()["a_better_on"] == 3
+    t = d.mean() / (d.std(ddof=1) / 2)
+    assert ab.t == pytest.approx(t)
+    assert ab.p == pytest.approx(student_t_p_two_sided(t, 3))
+    assert 0 < ab.p < 1
