@@ -290,7 +290,9 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate saved models and the baselines")
-    p.add_argument("models", nargs="*", help="saved model files (.pt)")
+    p.add_argument("models", nargs="*",
+                   help="saved model files (.pt); several training seeds of one learner are grouped "
+                        "(seeds.md/csv/png: mean ± std over seeds; paired.csv: paired t-tests)")
     evaluation(p)
     p.add_argument("--no-baselines", action="store_true")
     p.add_argument("--out", default="out", help="output folder (default: out)")
