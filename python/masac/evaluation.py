@@ -132,14 +132,13 @@ def summarize_seeds(results: list[EvalResult]) -> list[SeedSummary]:
 
 def format_seed_table(summaries: list[SeedSummary]) -> str:
     """A Markdown table of mean ± std over training seeds, with every seed's score."""
-    lines = ["| controller | seeds | motor 1 | motor 2 | motor 3 | sum: mean ± std over seeds | per seed |",
-             "|---|---|---|---|---|---|---|"]
+    rows = []
     for s in summaries:
         d = s.row()
-        lines.append(f"| {d['controller']} | {d['seeds']} | {d['motor1']:.4f} | {d['motor2']:.4f} "
-                     f"| {d['motor3']:.4f} | {d['sum_mean']:.4f} ± {d['sum_std_over_seeds']:.4f} "
-                     f"| {d['per_seed']} |")
-    return "\n".join(lines)
+        rows.append([d["controller"], d["seeds"], *(f"{d[f'motor{i}']:.4f}" for i in (1, 2, 3)),
+                     f"{d['sum_mean']:.4f} ± {d['sum_std_over_seeds']:.4f}", d["per_seed"]])
+    return markdown_table(["controller", "seeds", "motor 1", "motor 2", "motor 3",
+                           "sum: mean ± std over seeds", "per seed"], rows)
 
 
 def _betainc(a: float, b: float, x: float) -> float:
@@ -219,21 +218,28 @@ def paired_comparisons(summaries: list[SeedSummary]) -> list[PairedComparison]:
 
 def format_paired_table(comparisons: list[PairedComparison]) -> str:
     """A Markdown table of the paired comparisons (RMSE sums in rad)."""
-    lines = ["| A | B | seeds | A better on | mean (B - A) | std | t | p (two-sided) |",
-             "|---|---|---|---|---|---|---|---|"]
+    rows = []
     for c in comparisons:
         d = c.row()
-        lines.append(f"| {d['a']} | {d['b']} | {d['seeds']} | {d['a_better_on']} of {d['seeds']} "
-                     f"| {d['mean_diff']:+.4f} | {d['std_diff']:.4f} | {d['t']:.2f} | {d['p_two_sided']:.3f} |")
+        rows.append([d["a"], d["b"], d["seeds"], f"{d['a_better_on']} of {d['seeds']}",
+                     f"{d['mean_diff']:+.4f}", f"{d['std_diff']:.4f}", f"{d['t']:.2f}",
+                     f"{d['p_two_sided']:.3f}"])
+    return markdown_table(["A", "B", "seeds", "A better on", "mean (B - A)", "std", "t",
+                           "p (two-sided)"], rows)
+
+
+def markdown_table(headers: list[str], rows: list[list]) -> str:
+    """A Markdown table of ``rows`` (cells formatted by the caller) under ``headers``."""
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     return "\n".join(lines)
 
 
 def format_table(results: list[EvalResult]) -> str:
     """A Markdown table in the layout of the paper's Table I (RMSE in rad)."""
-    lines = ["| controller | motor 1 | motor 2 | motor 3 | sum | completed |",
-             "|---|---|---|---|---|---|"]
+    rows = []
     for r in results:
         d = r.row()
-        lines.append(f"| {d['controller']} | {d['motor1']:.4f} | {d['motor2']:.4f} | {d['motor3']:.4f} "
-                     f"| {d['sum']:.4f} ± {d['sum_std']:.4f} | {d['completed']} |")
-    return "\n".join(lines)
+        rows.append([d["controller"], *(f"{d[f'motor{i}']:.4f}" for i in (1, 2, 3)),
+                     f"{d['sum']:.4f} ± {d['sum_std']:.4f}", d["completed"]])
+    return markdown_table(["controller", "motor 1", "motor 2", "motor 3", "sum", "completed"], rows)
