@@ -223,7 +223,7 @@ def format_paired_table(comparisons: list[PairedComparison]) -> str:
         d = c.row()
         rows.append([d["a"], d["b"], d["seeds"], f"{d['a_better_on']} of {d['seeds']}",
                      f"{d['mean_diff']:+.4f}", f"{d['std_diff']:.4f}", f"{d['t']:.2f}",
-                     f"{d['p_two_sided']:.3f}"])
+                     "< 0.001" if d["p_two_sided"] < 0.001 else f"{d['p_two_sided']:.3f}"])
     return markdown_table(["A", "B", "seeds", "A better on", "mean (B - A)", "std", "t",
                            "p (two-sided)"], rows)
 
