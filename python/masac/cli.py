@@ -103,7 +103,11 @@ def _write_report(results, out: Path, curves: dict | None = None) -> None:
     write_csv_atomic(out / "rmse.csv", [r.row() for r in results])
     write_text_atomic(out / "rmse.md", format_table(results) + "\n")
     plots.plot_rmse(results, out / "rmse.png", paper=PAPER_TABLE)
-    plots.plot_euler_error(results, out / "euler_error.png")
+    # Fig. 7 overlays one trajectory per controller: the first training seed of each learner
+    first = {}
+    for r in results:
+        first.setdefault(r.learner, r)
+    plots.plot_euler_error(list(first.values()), out / "euler_error.png")
     summaries = summarize_seeds(results)
     if any(len(s.sums) > 1 for s in summaries):
         pairs = paired_comparisons(summaries)
