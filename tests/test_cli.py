@@ -78,3 +78,23 @@ def test_fig7_compares_controllers_on_one_trajectory(tmp_path):
     assert e.shape == (200,)
     np.testing.assert_allclose(e, np.abs(results[1].euler - results[1].euler_ref).sum(-1), atol=1e-12)
     assert plots.plot_euler_error(results, tmp_path / "fig7.png").stat().st_size > 5000
+
+
+def test_models_are_grouped_as_seeds_only_at_one_budget_and_with_distinct_seeds():
+    """Evaluating a 100k and a 300k model of one learner, or the same file twice, must not be
+    reported as two training seeds of one learner."""
+    from types import SimpleNamespace as NS
+
+    from masac.cli import _labels
+
+    def model(name, steps, seed):
+        return NS(name=name, num_timesteps=steps, config=NS(seed=seed))
+
+    assert _labels([model("MASAC-EA", 100_000, 0)]) == [("MASAC-EA (torque)",) * 2]
+    seeds = _labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 100_000, 1), model("SAC", 100_000, 0)])
+    assert seeds == [("MASAC-EA (torque)", "MASAC-EA (torque) seed 0"),
+                     ("MASAC-EA (torque)", "MASAC-EA (torque) seed 1"), ("SAC (torque)",) * 2]
+    budgets = _labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 300_000, 0)])
+    assert budgets == [("MASAC-EA (torque, 100,000 steps)",) * 2, ("MASAC-EA (torque, 300,000 steps)",) * 2]
+    twice = _labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 100_000, 0)])
+    assert twice == [("MASAC-EA (torque) #1",) * 2, ("MASAC-EA (torque) #2",) * 2]

@@ -63,19 +63,41 @@ def _train(algo: str, steps: int, envs: int, seed: int, out: Path, episode_steps
     return model
 
 
+def _labels(models: list) -> list[tuple[str, str]]:
+    """``(group, name)`` of every trained model. A group is one learner at one training budget
+    (the budget joins the label when one learner comes with several); models of a group are named
+    by their training seed, and a group whose seeds repeat is not a set of seeds: each of its
+    models then stands alone, numbered."""
+    from collections import Counter, defaultdict
+
+    budgets = defaultdict(set)
+    for m in models:
+        budgets[m.name].add(m.num_timesteps)
+    groups = [f"{m.name} (torque" + (f", {m.num_timesteps:,} steps" if len(budgets[m.name]) > 1 else "") + ")"
+              for m in models]
+    size = Counter(groups)
+    pairs = Counter(zip(groups, (m.config.seed for m in models), strict=True))
+    repeated = {g for (g, _seed), k in pairs.items() if k > 1}
+    out, numbered = [], Counter()
+    for g, m in zip(groups, models, strict=True):
+        if g in repeated:
+            numbered[g] += 1
+            out.append((f"{g} #{numbered[g]}",) * 2)
+        elif size[g] == 1:
+            out.append((g, g))
+        else:
+            out.append((g, f"{g} seed {m.config.seed}"))
+    return out
+
+
 def _evaluate(models: list, episodes: int, seed: int, episode_steps: int | None, baselines=True):
     """Evaluates trained learners (several training seeds of one learner are labelled by seed and
-    grouped) and, optionally, the PID baselines, all on the same episodes."""
-    from collections import Counter
-
+    grouped, see :func:`_labels`) and, optionally, the PID baselines, all on the same episodes."""
     from masac.evaluation import evaluate
     from masac.training import BASELINES, env_for, make_controller
 
-    counts = Counter(m.name for m in models)
     results = []
-    for model in models:
-        group = model.name + " (torque)"
-        name = group if counts[model.name] == 1 else f"{group} seed {model.config.seed}"
+    for model, (group, name) in zip(models, _labels(models), strict=True):
         env = env_for(model.name.lower(), episodes, autoreset=False, episode_steps=episode_steps)
         results.append(evaluate(model, env, seed=seed, name=name, group=group,
                                 training_seed=model.config.seed))
@@ -163,12 +185,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _curves(models: list) -> dict | None:
-    """Training curves by learner name (with the seed when a learner has several)."""
-    from collections import Counter
-
-    counts = Counter(m.name for m in models)
-    curves = {(m.name if counts[m.name] == 1 else f"{m.name} seed {m.config.seed}"): m.logs
-              for m in models if m.logs}
+    """Training curves, labelled as in the evaluation (:func:`_labels`)."""
+    curves = {name: m.logs for m, (_, name) in zip(models, _labels(models), strict=True) if m.logs}
     return curves or None
 
 
