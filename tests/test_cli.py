@@ -98,3 +98,16 @@ def test_models_are_grouped_as_seeds_only_at_one_budget_and_with_distinct_seeds(
     assert budgets == [("MASAC-EA (torque, 100,000 steps)",) * 2, ("MASAC-EA (torque, 300,000 steps)",) * 2]
     twice = _labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 100_000, 0)])
     assert twice == [("MASAC-EA (torque) #1",) * 2, ("MASAC-EA (torque) #2",) * 2]
+
+
+def test_training_plot_draws_mean_and_spread_of_seeds(tmp_path):
+    import pytest
+    from masac import plots
+
+    def logs(scale, steps=(1000, 2000, 3000)):
+        return [{"timesteps": t, "reward_per_step": -scale / (1 + i)} for i, t in enumerate(steps)]
+
+    path = plots.plot_training({"MASAC-EA": [logs(1.0), logs(2.0)], "SAC": [logs(3.0)]}, tmp_path / "t.png")
+    assert path.stat().st_size > 5000
+    with pytest.raises(ValueError, match="different steps"):
+        plots.plot_training({"A": [logs(1.0), logs(1.0, steps=(1000, 2500, 3000))]}, tmp_path / "u.png")

@@ -162,7 +162,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     results = _evaluate([model], args.episodes, args.eval_seed, None)
     print()
     _print_results(results)
-    _write_report(results, out, {model.name: model.logs})
+    _write_report(results, out, {model.name: [model.logs]})
     return 0
 
 
@@ -185,8 +185,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _curves(models: list) -> dict | None:
-    """Training curves, labelled as in the evaluation (:func:`_labels`)."""
-    curves = {name: m.logs for m, (_, name) in zip(models, _labels(models), strict=True) if m.logs}
+    """Training curves by group (:func:`_labels`): one learner's training seeds together, so the
+    plot draws their mean and spread."""
+    curves: dict[str, list] = {}
+    for m, (group, _) in zip(models, _labels(models), strict=True):
+        if m.logs:
+            curves.setdefault(group.replace(" (torque)", "").replace("(torque, ", "("), []).append(m.logs)
     return curves or None
 
 

@@ -1,6 +1,7 @@
 """Plots in the manner of the paper's figures, written atomically as PNG.
 
-- :func:`plot_training`: training reward against environment steps for several learners (Fig. 3);
+- :func:`plot_training`: training reward against environment steps for several learners, mean and
+  spread over training seeds (Fig. 3);
 - :func:`plot_tracking`: the platform's camera-frame Euler angles against their reference, one
   panel per angle (Figs. 4-6), and the motor angles against theirs;
 - :func:`plot_euler_error`: the summed Euler-angle error of several controllers along the same
@@ -35,16 +36,33 @@ def _save(fig, path: str | Path) -> Path:
     return path
 
 
-def plot_training(curves: dict[str, list[dict]], path: str | Path) -> Path:
-    """``curves[name]`` is a learner's ``logs`` (``timesteps``, ``reward_per_step``): the mean
-    reward per robot step over each logging interval, summed over agents (exploration included)."""
+def plot_training(curves: dict[str, list[list[dict]]], path: str | Path) -> Path:
+    """``curves[name]`` holds the ``logs`` of one or more training seeds of a learner
+    (``timesteps``, ``reward_per_step``: the mean reward per robot step over each logging
+    interval, summed over agents, exploration included). One seed is drawn as a line; several as
+    their mean with the band between the best and the worst seed."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
-    for name, logs in curves.items():
-        t = np.array([e["timesteps"] for e in logs])
-        r = -np.array([e["reward_per_step"] for e in logs])
-        ok = np.isfinite(r) & (r > 0)
-        ax.plot(t[ok], r[ok], marker="o", ms=3, label=name)
+    for name, runs in curves.items():
+        series = []
+        for logs in runs:
+            t = np.array([e["timesteps"] for e in logs])
+            r = -np.array([e["reward_per_step"] for e in logs])
+            series.append((t, r))
+        if len(series) == 1:
+            t, r = series[0]
+            ok = np.isfinite(r) & (r > 0)
+            ax.plot(t[ok], r[ok], marker="o", ms=3, label=name)
+            continue
+        n = min(len(t) for t, _ in series)
+        t = series[0][0][:n]
+        if not all(np.array_equal(s[0][:n], t) for s in series):
+            raise ValueError(f"curves: the seeds of {name!r} were logged at different steps")
+        r = np.stack([s[1][:n] for s in series])
+        ok = np.isfinite(r).all(axis=0) & (r > 0).all(axis=0)
+        r = r[:, ok]
+        line = ax.plot(t[ok], r.mean(axis=0), marker="o", ms=3, label=f"{name} ({len(series)} seeds)")
+        ax.fill_between(t[ok], r.min(axis=0), r.max(axis=0), color=line[0].get_color(), alpha=0.2)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("- reward per step (rad, sum over agents)")
     ax.set_yscale("log")
