@@ -43,3 +43,12 @@ def test_paired_comparisons_pair_by_seed_and_skip_baselines():
     assert ab.t == pytest.approx(t)
     assert ab.p == pytest.approx(student_t_p_two_sided(t, 3))
     assert 0 < ab.p < 1
+
+
+def test_identical_learners_give_no_evidence_and_constant_gaps_give_certainty():
+    same = paired_comparisons([summary("A", [0, 1, 2], [0.02, 0.03, 0.04]),
+                               summary("B", [0, 1, 2], [0.02, 0.03, 0.04])])[0]
+    assert same.t == 0.0 and same.p == 1.0
+    gap = paired_comparisons([summary("A", [0, 1], [0.25, 0.5]),
+                              summary("B", [0, 1], [0.5, 0.75])])[0]  # exact in binary
+    assert gap.t == math.inf and gap.p == 0.0

@@ -131,7 +131,8 @@ def _write_report(results, out: Path, curves: dict | None = None) -> None:
         first.setdefault(r.learner, r)
     plots.plot_euler_error(list(first.values()), out / "euler_error.png")
     summaries = summarize_seeds(results)
-    if any(len(s.sums) > 1 for s in summaries):
+    several_seeds = any(len(s.sums) > 1 for s in summaries)
+    if several_seeds:
         pairs = paired_comparisons(summaries)
         text = format_seed_table(summaries)
         if pairs:
@@ -149,7 +150,7 @@ def _write_report(results, out: Path, curves: dict | None = None) -> None:
     if curves:
         plots.plot_training(curves, out / "training.png")
     extra = (", training.png" if curves else "") + (", seeds.md, seeds.csv, seeds.png"
-                                                     if (out / "seeds.md").exists() else "")
+                                                     if several_seeds else "")
     print(f"wrote {out}/rmse.md, rmse.csv, rmse.png, euler_error.png, tracking_*.png{extra}")
 
 
@@ -162,7 +163,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     results = _evaluate([model], args.episodes, args.eval_seed, None)
     print()
     _print_results(results)
-    _write_report(results, out, {model.name: [model.logs]})
+    _write_report(results, out, _curves([model]))
     return 0
 
 
@@ -190,7 +191,7 @@ def _curves(models: list) -> dict | None:
     curves: dict[str, list] = {}
     for m, (group, _) in zip(models, _labels(models), strict=True):
         if m.logs:
-            curves.setdefault(group.replace(" (torque)", "").replace("(torque, ", "("), []).append(m.logs)
+            curves.setdefault(group, []).append(m.logs)
     return curves or None
 
 

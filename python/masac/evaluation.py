@@ -187,8 +187,10 @@ class PairedComparison:
 
     @property
     def t(self) -> float:
-        n, sd = len(self.diffs), float(self.diffs.std(ddof=1))
-        return float(self.diffs.mean()) / (sd / math.sqrt(n)) if sd > 0 else math.copysign(math.inf, self.diffs.mean())
+        n, sd, mean = len(self.diffs), float(self.diffs.std(ddof=1)), float(self.diffs.mean())
+        if sd == 0.0:  # identical differences: no evidence when they are zero, certainty otherwise
+            return 0.0 if mean == 0.0 else math.copysign(math.inf, mean)
+        return mean / (sd / math.sqrt(n))
 
     @property
     def p(self) -> float:
@@ -202,7 +204,8 @@ class PairedComparison:
 
 def paired_comparisons(summaries: list[SeedSummary]) -> list[PairedComparison]:
     """Every pair of learners with at least two training seeds in common, paired by seed (a
-    paired t-test: seeds share nothing but the evaluation episodes, which all learners share)."""
+    paired t-test: the same seed number gives both learners the same training episodes, and all
+    are evaluated on the same episodes; different seeds are independent)."""
     out = []
     learners = [s for s in summaries if len(s.sums) > 1 and None not in s.seeds]
     for i, sa in enumerate(learners):

@@ -261,21 +261,20 @@ impl PyEABuffer {
         achieved_dim: Option<usize>,
     ) -> PyResult<Self> {
         let layout = Layout::parse(layout).map_err(NativeError::from)?;
-        let parse = || -> NativeResult<EaConfig> {
-            Ok(EaConfig {
-                enabled,
-                tolerance,
-                norm: Norm::parse(norm)?,
-                match_mode: MatchMode::parse(match_mode)?,
-                matches_per_trajectory,
-                max_segment_len,
-                min_segment_len,
-                max_assembled_share,
-                batch_assembled_fraction,
-                reward: RewardFn::new(RewardKind::parse(reward)?, reward_scale)?,
-            })
+        let cfg = EaConfig {
+            enabled,
+            tolerance,
+            norm: Norm::parse(norm).map_err(NativeError::from)?,
+            match_mode: MatchMode::parse(match_mode).map_err(NativeError::from)?,
+            matches_per_trajectory,
+            max_segment_len,
+            min_segment_len,
+            max_assembled_share,
+            batch_assembled_fraction,
+            reward: RewardKind::parse(reward)
+                .and_then(|k| RewardFn::new(k, reward_scale))
+                .map_err(NativeError::from)?,
         };
-        let cfg = parse()?;
         let dims = Dims {
             num_agents,
             obs_dim,
