@@ -206,3 +206,97 @@ def test_episode_gif_is_written(tmp_path):
 def test_batch_env_step_before_reset_is_a_clear_error():
     with pytest.raises(errors.InvalidValueError, match="reset"):
         AgileEyeBatchEnv(2).step(np.zeros((2, 3, 1)))
+
+
+# ---------------------------------------------------------------------------------------------
+# unseeded resets continue the seeded stream
+# ---------------------------------------------------------------------------------------------
+def _episode_parallel(env, seed=None, steps=5):
+    """The start of an episode: its first observations and infos, then a few still steps."""
+    obs, infos = env.reset(seed=seed)
+    trace = [np.stack([obs[a] for a in env.possible_agents]), infos["limb_0"]["camera_euler_ref"]]
+    for _ in range(steps):
+        obs, *_ = env.step({a: np.zeros(1) for a in env.agents})
+        trace.append(np.stack([obs[a] for a in env.possible_agents]))
+    return np.concatenate([x.ravel() for x in trace])
+
+
+def _episode_gym(env, seed=None, steps=5):
+    obs, info = env.reset(seed=seed)
+    trace = [obs, info["camera_euler_ref"]]
+    for _ in range(steps):
+        trace.append(env.step(np.zeros(3))[0])
+    return np.concatenate([x.ravel() for x in trace])
+
+
+def _episode_vector(env, seed=None, steps=5):
+    obs, _ = env.reset(seed=seed)
+    trace = [obs]
+    for _ in range(steps):
+        trace.append(env.step(np.zeros((env.num_envs, 3)))[0])
+    return np.concatenate([x.ravel() for x in trace])
+
+
+def _episode_batch(env, seed=None, steps=5):
+    trace = [env.reset(seed=seed)]
+    for _ in range(steps):
+        trace.append(env.step(np.zeros((env.num_envs, env.num_agents, env.agent_act_dim)))[0])
+    return np.concatenate([x.ravel() for x in trace])
+
+
+ENVS = {
+    "parallel": (lambda: AgileEyeParallelEnv(**SHORT), _episode_parallel),
+    "gym": (lambda: gymnasium.make("masac/AgileEye-v0", **SHORT).unwrapped, _episode_gym),
+    "vector": (lambda: AgileEyeVectorEnv(num_envs=2, **SHORT), _episode_vector),
+    "batch": (lambda: AgileEyeBatchEnv(2, **SHORT), _episode_batch),
+}
+
+
+@pytest.mark.parametrize("kind", list(ENVS))
+def test_unseeded_resets_start_new_episodes(kind):
+    make, episode = ENVS[kind]
+    env = make()
+    first = episode(env, seed=3)
+    later = [episode(env) for _ in range(5)]
+    runs = [first, *later]
+    for i in range(len(runs)):
+        for j in range(i):
+            assert not np.array_equal(runs[i], runs[j]), (i, j)
+
+
+@pytest.mark.parametrize("kind", list(ENVS))
+def test_a_seed_replays_its_episode_and_the_unseeded_ones_after_it(kind):
+    make, episode = ENVS[kind]
+    a, b = make(), make()
+    np.testing.assert_array_equal(episode(a, seed=3), episode(a, seed=3))
+    run_a = [episode(a, seed=5)] + [episode(a) for _ in range(3)]
+    run_b = [episode(b, seed=5)] + [episode(b) for _ in range(3)]
+    for x, y in zip(run_a, run_b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+SEEDED = {
+    "parallel": lambda **kw: AgileEyeParallelEnv(**kw, **SHORT),
+    "gym": lambda **kw: gymnasium.make("masac/AgileEye-v0", **kw, **SHORT).unwrapped,
+    "vector": lambda **kw: AgileEyeVectorEnv(num_envs=2, **kw, **SHORT),
+    "batch": lambda **kw: AgileEyeBatchEnv(2, **kw, **SHORT),
+}
+
+
+@pytest.mark.parametrize("kind", list(ENVS))
+def test_the_seed_given_at_construction_starts_the_stream(kind):
+    """``env(seed=s).reset()`` is ``env().reset(seed=s)``, and the stream goes on from there."""
+    a, b, episode = SEEDED[kind](seed=9), SEEDED[kind](), ENVS[kind][1]
+    np.testing.assert_array_equal(episode(a), episode(b, seed=9))
+    np.testing.assert_array_equal(episode(a), episode(b))
+
+
+def test_never_seeded_envs_differ():
+    assert not np.array_equal(_episode_parallel(AgileEyeParallelEnv(**SHORT)),
+                              _episode_parallel(AgileEyeParallelEnv(**SHORT)))
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "3", True])
+def test_a_bad_reset_seed_is_a_clear_error(seed):
+    with pytest.raises(errors.InvalidValueError, match="seed"):
+        AgileEyeBatchEnv(1, **SHORT).reset(seed=seed)

@@ -122,6 +122,8 @@ class AgileEyeBatchEnv:
         self.agent_act_dim = L
         self.autoreset = bool(autoreset)
         self._seed = seed
+        #: episodes started by each robot under the current seed (None: none yet)
+        self._episode_counter_of: np.ndarray | None = None
         self._episode_counter = 0
         self._current: dict[str, np.ndarray] | None = None
         self.episode_id = np.zeros(self.num_envs, dtype=np.int64)
@@ -190,9 +192,7 @@ class AgileEyeBatchEnv:
     # -----------------------------------------------------------------------------------------
     # the episode loop
     # -----------------------------------------------------------------------------------------
-    def _env_seeds(self, env_ids: np.ndarray) -> np.ndarray | None:
-        if self._seed is None:
-            return None
+    def _env_seeds(self, env_ids: np.ndarray) -> np.ndarray:
         # Episode e of env i gets a seed drawn from (seed, i, e): reproducible, independent of
         # how many envs run beside it.
         return np.array([np.random.SeedSequence([self._seed, int(i), int(self._episode_counter_of[i])])
@@ -200,10 +200,25 @@ class AgileEyeBatchEnv:
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         """Resets every robot (a new episode each); returns observations ``(num_envs, agents,
-        agent_obs_dim)``."""
+        agent_obs_dim)``.
+
+        ``seed`` restarts the episode stream: episode ``e`` of robot ``i`` is then seeded from
+        ``(seed, i, e)``. Without a seed the stream goes on: every robot starts its next episode
+        (new reference, bed motion and initial state), so ``reset(seed=s)`` followed by unseeded
+        resets is reproducible. The first reset of an env built without a seed draws one from
+        the operating system's entropy."""
         if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise InvalidValueError(f"seed: expected a non-negative int or None, got {seed!r}")
             self._seed = int(seed)
-        self._episode_counter_of = np.zeros(self.num_envs, dtype=np.int64)
+            self._episode_counter_of = np.zeros(self.num_envs, dtype=np.int64)
+        else:
+            if self._seed is None:
+                self._seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] % (2**63))
+            if self._episode_counter_of is None:
+                self._episode_counter_of = np.zeros(self.num_envs, dtype=np.int64)
+            else:
+                self._episode_counter_of += 1
         ids = np.arange(self.num_envs)
         self.sim.reset(seed=self._env_seeds(ids), env_ids=None)
         self.episode_id = np.arange(self._episode_counter, self._episode_counter + self.num_envs)

@@ -29,7 +29,8 @@ class AgileEyeEnv(RenderingMixin, gym.Env):
             raise InvalidValueError(f"render_mode: expected one of {self.metadata['render_modes']}, "
                                     f"got {render_mode!r}")
         self.render_mode = render_mode
-        kwargs.pop("seed", None)  # Gymnasium seeds through reset(seed=...)
+        # Gymnasium seeds through reset(seed=...): a seed given here seeds the first reset
+        self._initial_seed = kwargs.pop("seed", None)
         self._batch = AgileEyeBatchEnv(1, agents="single", autoreset=False, **kwargs)
         self.observation_space = observation_box(3, len(self._batch.preview))
         self.action_space = action_box(3)
@@ -47,6 +48,9 @@ class AgileEyeEnv(RenderingMixin, gym.Env):
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is None:
+            seed = self._initial_seed
+        self._initial_seed = None
         super().reset(seed=seed)
         episode_seed = int(self.np_random.integers(2**62))
         obs = self._batch.reset(seed=episode_seed)[0, 0]

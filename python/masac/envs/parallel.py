@@ -72,8 +72,8 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
         return out
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is None and self._batch._seed is None:
-            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        """Starts an episode. ``seed`` restarts the env's episode stream; without it the stream
+        goes on (the next episode: a new reference, bed motion and initial state)."""
         obs = self._batch.reset(seed=seed)[0]
         self.agents = list(self.possible_agents)
         self._needs_reset = False

@@ -27,7 +27,6 @@ class AgileEyeVectorEnv(VectorEnv):
                 "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any):
-        kwargs.pop("seed", None)
         self._batch = AgileEyeBatchEnv(num_envs, agents="single", autoreset=True, **kwargs)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
@@ -38,8 +37,6 @@ class AgileEyeVectorEnv(VectorEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self._np_random_seed = seed
-        if seed is None:
-            seed = int(np.random.SeedSequence().generate_state(1)[0])
         obs = self._batch.reset(seed=seed)[:, 0]
         return obs.copy(), {}
 
