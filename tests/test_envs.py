@@ -7,7 +7,7 @@ import masac.envs  # noqa: F401  (registers masac/AgileEye-v0)
 import numpy as np
 import pytest
 from masac import errors
-from masac.envs import AgileEyeBatchEnv, AgileEyeParallelEnv, AgileEyeVectorEnv
+from masac.envs import TRUNCATION_REASONS, AgileEyeBatchEnv, AgileEyeParallelEnv, AgileEyeVectorEnv
 from pettingzoo.test import api_test, parallel_api_test, render_test, seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
@@ -85,7 +85,7 @@ def test_episode_truncates_at_episode_steps_with_reason():
     for _k in range(5):
         # hold still: the PD-free robot is unstable, but 50 ms is too short to fall far
         _, _, _, trunc, infos = env.step({a: np.zeros(1) for a in env.agents})
-    assert all(trunc.values()) and infos["limb_0"]["truncation_reason"] == "time_limit"
+    assert all(trunc.values()) and TRUNCATION_REASONS[infos["limb_0"]["truncation_reason"]] == "time_limit"
     assert env.agents == []
 
 
@@ -96,7 +96,7 @@ def test_falling_robot_truncates_at_the_position_limit():
     for _ in range(500):
         _, _, _, trunc, infos = env.step({a: np.ones(1) for a in env.agents})
         if any(trunc.values()):
-            reason = infos["limb_0"]["truncation_reason"]
+            reason = TRUNCATION_REASONS[infos["limb_0"]["truncation_reason"]]
             break
     assert reason == "position_limit"
 

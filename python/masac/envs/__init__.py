@@ -7,21 +7,22 @@
   (``gymnasium.make_vec("masac/AgileEye-v0", num_envs=16)``);
 - :class:`AgileEyeBatchEnv`: the batched multi-agent env the learners use (arrays with an agent
   axis), on which the others are built;
-- :func:`render_frame`, :func:`save_episode`: pictures and GIF/MP4 episodes.
+- :func:`render_frame`, :func:`save_episode`: pictures and GIF/MP4 episodes;
+- :data:`TRUNCATION_REASONS`: the names of the integer ``truncation_reason`` codes of the infos.
 """
 
 from __future__ import annotations
 
 import gymnasium
 
-from masac.envs.batch import AgileEyeBatchEnv
+from masac.envs.batch import TRUNCATION_REASONS, AgileEyeBatchEnv
 from masac.envs.gym_env import AgileEyeEnv
 from masac.envs.parallel import AgileEyeParallelEnv
 from masac.envs.render import render_frame, save_episode
 from masac.envs.vector import AgileEyeVectorEnv
 
-__all__ = ["AgileEyeBatchEnv", "AgileEyeEnv", "AgileEyeParallelEnv", "AgileEyeVectorEnv",
-           "render_frame", "save_episode", "parallel_env"]
+__all__ = ["TRUNCATION_REASONS", "AgileEyeBatchEnv", "AgileEyeEnv", "AgileEyeParallelEnv",
+           "AgileEyeVectorEnv", "render_frame", "save_episode", "parallel_env"]
 
 if "masac/AgileEye-v0" not in gymnasium.registry:
     gymnasium.register(id="masac/AgileEye-v0", entry_point="masac.envs.gym_env:AgileEyeEnv",

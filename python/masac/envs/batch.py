@@ -32,6 +32,9 @@ from masac import task
 from masac._arrays import as_f64
 from masac.errors import InvalidValueError, NonFiniteError, ShapeError
 
+#: Why an episode was truncated, by the integer code that the environments report
+#: (``info["reason"]`` of the batch env, ``truncation_reason`` in the infos of the others).
+TRUNCATION_REASONS = {0: "none", 1: "time_limit", 2: "position_limit", 3: "numerical_failure"}
 OBSERVATION_MODES = ("tracking", "paper")
 AGENT_GROUPINGS = ("per_limb", "single")
 #: reference instants in an observation, relative to the current control step
@@ -242,8 +245,9 @@ class AgileEyeBatchEnv:
 
         Returns ``(obs, rewards, terminated, truncated, info)`` with ``rewards`` of shape
         ``(num_envs, agents)``, ``terminated`` (always False: the task has no terminal state)
-        and ``truncated`` of shape ``(num_envs,)``. ``info`` holds arrays: ``reason`` (0 none,
-        1 time limit, 2 position limit, 3 numerical failure), ``theta_ref_clean``, the
+        and ``truncated`` of shape ``(num_envs,)``. ``info`` holds arrays: ``reason`` (a code of
+        :data:`TRUNCATION_REASONS`: 0 none, 1 time limit, 2 position limit, 3 numerical
+        failure), ``theta_ref_clean``, the
         ``parts``/``next_parts`` of the transition for a replay buffer, and for finished robots
         ``final_obs``, the last observation of their episode.
         """

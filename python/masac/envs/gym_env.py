@@ -10,7 +10,6 @@ from masac import kinematics as kin
 from masac._arrays import as_f64
 from masac.envs._render_mixin import HumanWindow, RenderingMixin
 from masac.envs.batch import AgileEyeBatchEnv
-from masac.envs.parallel import REASONS
 from masac.envs.spaces import action_box, observation_box
 from masac.errors import InvalidValueError, ShapeError
 
@@ -20,6 +19,10 @@ class AgileEyeEnv(RenderingMixin, gym.Env):
     (``paper`` mode: without the references), action ``[-1, 1]^3``, reward the sum of the three
     motors' rewards. Registered as ``gymnasium.make("masac/AgileEye-v0", ...)``; every keyword of
     :class:`~masac.envs.AgileEyeBatchEnv` is accepted.
+
+    The info holds the same numeric fields on every step: ``theta_ref_clean`` ``(3,)``,
+    ``camera_euler`` and ``camera_euler_ref`` ``(3,)`` and ``truncation_reason`` (int: 0 while
+    the episode runs, else a code of :data:`masac.envs.TRUNCATION_REASONS`).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
@@ -42,9 +45,8 @@ class AgileEyeEnv(RenderingMixin, gym.Env):
         ref_clean = sim.theta_ref_clean[0].copy()
         info = {"theta_ref_clean": ref_clean,
                 "camera_euler": kin.R_to_camera_euler(sim.platform_R[0]),
-                "camera_euler_ref": kin.R_to_camera_euler(kin.fk(ref_clean))}
-        if reason:
-            info["truncation_reason"] = REASONS[reason]
+                "camera_euler_ref": kin.R_to_camera_euler(kin.fk(ref_clean)),
+                "truncation_reason": int(reason)}
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

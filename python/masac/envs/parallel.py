@@ -11,11 +11,9 @@ from pettingzoo import ParallelEnv
 from masac import kinematics as kin
 from masac._arrays import as_f64
 from masac.envs._render_mixin import HumanWindow, RenderingMixin
-from masac.envs.batch import AgileEyeBatchEnv
+from masac.envs.batch import TRUNCATION_REASONS, AgileEyeBatchEnv
 from masac.envs.spaces import action_box, observation_box
 from masac.errors import InvalidValueError, NonFiniteError, ShapeError
-
-REASONS = {0: "", 1: "time_limit", 2: "position_limit", 3: "numerical_failure"}
 
 
 class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
@@ -26,9 +24,12 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
     ``seed``, ``robot``, ``physics_dt``, ``control_period``). ``state()`` is the joint state for
     centralised critics (the single-agent observation of all three limbs).
 
-    Infos of every agent: ``theta_ref_clean`` (its noise-free reference at the current instant),
-    ``camera_euler`` and ``camera_euler_ref`` (the platform's camera-frame (yaw, pitch, roll) and
-    their clean reference) and, at the end, ``truncation_reason``.
+    Infos of every agent hold the same numeric fields on every step (a client can preallocate
+    them from the reset's infos): ``theta_ref_clean`` (float: its noise-free reference at the
+    current instant), ``camera_euler`` and ``camera_euler_ref`` (arrays ``(3,)``: the platform's
+    camera-frame (yaw, pitch, roll) and their clean reference) and ``truncation_reason`` (int:
+    0 while the episode runs, else why it was truncated: 1 time limit, 2 position limit,
+    3 numerical failure; names in :data:`masac.envs.TRUNCATION_REASONS`).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "name": "agile_eye_v0",
@@ -66,9 +67,7 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
         out = {}
         for i, a in enumerate(self.possible_agents):
             out[a] = {"theta_ref_clean": float(ref_clean[i]), "camera_euler": cam.copy(),
-                      "camera_euler_ref": cam_ref.copy()}
-            if reason:
-                out[a]["truncation_reason"] = REASONS[reason]
+                      "camera_euler_ref": cam_ref.copy(), "truncation_reason": int(reason)}
         return out
 
     def reset(self, seed: int | None = None, options: dict | None = None):

@@ -4,7 +4,8 @@ step for all of them (no Python loop over envs).
 Autoreset mode: ``SAME_STEP`` (``metadata["autoreset_mode"]``). When a robot's episode ends, the
 observation returned for it is the first of its next episode; the last observation of the ended
 episode is in ``infos["final_obs"]`` (with the mask ``infos["_final_obs"]``), which is what an
-off-policy learner stores as the next observation.
+off-policy learner stores as the next observation. ``infos["truncation_reason"]`` holds every
+robot's reason code on every step (0: running; see :data:`masac.envs.TRUNCATION_REASONS`).
 """
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ class AgileEyeVectorEnv(VectorEnv):
         a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 1, 3) \
             if np.shape(actions) == (self.num_envs, 3) else actions
         obs, rew, term, trunc, binfo = self._batch.step(a)
-        infos: dict[str, Any] = {"reason": binfo["reason"], "_reason": np.ones(self.num_envs, bool)}
+        infos: dict[str, Any] = {"truncation_reason": binfo["reason"].astype(np.int64),
+                                 "_truncation_reason": np.ones(self.num_envs, bool)}
         if "final_obs" in binfo:
             final = np.zeros((self.num_envs, self._batch.agent_obs_dim))
             final[binfo["done_ids"]] = binfo["final_obs"][:, 0]
