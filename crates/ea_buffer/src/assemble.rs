@@ -1,16 +1,21 @@
 //! The index of stored real rows and the Experience-Assembling pass.
 //!
-//! The [`Indexer`] is owned by whoever runs a pass (the background assembler thread or an
-//! explicit `assemble()` call) behind a mutex that writers and samplers never touch. It follows
-//! the real ring's tickets in order: each newly committed row is read once (seqlock-checked) and
-//! inserted into the grid(s) and into its episode's step table; the entry of the row it
-//! overwrote is removed first. So the index always describes exactly the rows up to
-//! `next_ticket` (property-tested against a brute-force model), without any quadratic scan.
+//! The `Indexer` reads the buffer's rows through `Storage` and nothing else: it does not
+//! know the buffer, its threads or its locks. Whoever runs a pass (the background assembler
+//! thread or an explicit `assemble()` call) holds the indexer behind a mutex that writers and
+//! samplers never touch, and hands it the episodes ended since the last pass.
+//!
+//! The indexer follows the real ring's tickets in order: each newly committed row is read once
+//! (seqlock-checked) and inserted into the grid(s) and into its episode's step table; the entry
+//! of the row it overwrote is removed first. So the index always describes exactly the rows up
+//! to `next_ticket` (property-tested against a brute-force model), without any quadratic scan.
+//! A pass then assembles every ended episode not yet used as a source and appends the segments
+//! to the assembled ring.
 
-use crate::buffer::Shared;
-use crate::config::{EaConfig, MatchMode};
+use crate::config::{Dims, EaConfig, MatchMode};
 use crate::index::Grid;
-use crate::ring::{committed_seq, SlotRing};
+use crate::ring::committed_seq;
+use crate::storage::Storage;
 use crate::store::{Row, FLAG_ASSEMBLED, FLAG_TERMINATED, FLAG_TRUNCATED, RELABEL_SHIFT};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -22,13 +27,25 @@ const NONE: u64 = u64::MAX;
 
 /// What the index knows of one episode.
 #[derive(Debug, Clone, Default)]
-pub(crate) struct Episode {
+struct Episode {
     /// `(step, slot)` of its indexed rows, sorted by step.
-    pub rows: VecDeque<(u32, u32)>,
+    rows: VecDeque<(u32, u32)>,
     /// The real-ring ticket from which on the episode counts as ended (`end_episode` records the
     /// head at the call; a terminated/truncated row its own ticket + 1).
-    pub ended_at: Option<u64>,
+    ended_at: Option<u64>,
     /// Whether it has been used as a source trajectory already.
+    assembled: bool,
+}
+
+/// One episode as the index knows it (for statistics and saved files).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub(crate) struct EpisodeState {
+    pub id: u64,
+    /// Its indexed rows.
+    pub rows: usize,
+    /// The real-ring ticket from which on it counts as ended, if it has ended.
+    pub ended_at: Option<u64>,
+    /// Whether it has been used as a source already.
     pub assembled: bool,
 }
 
@@ -91,7 +108,7 @@ pub(crate) struct Indexer {
     n_agents: usize,
     seed: u64,
     /// Next real-ring ticket to index.
-    pub next_ticket: u64,
+    next_ticket: u64,
     slot_ticket: Vec<u64>,
     slot_episode: Vec<u64>,
     slot_step: Vec<u32>,
@@ -101,9 +118,9 @@ pub(crate) struct Indexer {
     /// slot (the indexed keys), `ja` values a slot.
     keys_ref: Vec<f64>,
     grids: Vec<Grid>,
-    pub episodes: HashMap<u64, Episode>,
+    episodes: HashMap<u64, Episode>,
     run_len: Vec<u32>,
-    pub stats: AsmStats,
+    stats: AsmStats,
     scratch_ach: Vec<f64>,
     /// A whole `next_reference` (`num_agents * ref_dim`).
     scratch_ref: Vec<f64>,
@@ -112,7 +129,8 @@ pub(crate) struct Indexer {
 }
 
 impl Indexer {
-    pub fn new(cfg: EaConfig, d: &crate::config::Dims, real_cap: usize, seed: u64) -> Self {
+    /// An empty index for a real ring of `real_cap` slots.
+    pub fn new(cfg: EaConfig, d: &Dims, real_cap: usize, seed: u64) -> Self {
         let ja = d.joint_achieved();
         let grids = if cfg.enabled {
             match cfg.match_mode {
@@ -152,8 +170,8 @@ impl Indexer {
 
     /// Indexes every newly committed real row, in ticket order, up to the first one still being
     /// written. Returns the number of rows indexed.
-    pub fn catch_up(&mut self, sh: &Shared) -> u64 {
-        let ring = &sh.real;
+    pub fn catch_up(&mut self, storage: &Storage) -> u64 {
+        let ring = &storage.real;
         let head = ring.head();
         let mut indexed = 0;
         while self.next_ticket < head {
@@ -166,7 +184,8 @@ impl Indexer {
             self.evict(slot);
             if s == committed_seq(t) {
                 let (ep, step, flags) =
-                    sh.store
+                    storage
+                        .store
                         .read_key(slot, &mut self.scratch_ach, &mut self.scratch_ref);
                 if ring.read_validate(slot, s) {
                     self.insert(slot, t, ep, step, flags);
@@ -266,16 +285,71 @@ impl Indexer {
         e.ended_at = Some(e.ended_at.map_or(at, |x| x.min(at)));
     }
 
-    /// Indexes new rows, applies pending `end_episode` calls, and assembles every ended episode
-    /// not yet used as a source.
-    pub fn pass(&mut self, sh: &Shared) -> PassReport {
+    /// The cumulative statistics of the passes.
+    pub fn stats(&self) -> AsmStats {
+        self.stats
+    }
+
+    /// The real-ring tickets indexed so far (the next ticket to index).
+    pub fn rows_indexed(&self) -> u64 {
+        self.next_ticket
+    }
+
+    /// How many episodes the index knows.
+    pub fn episode_count(&self) -> usize {
+        self.episodes.len()
+    }
+
+    /// Every episode the index knows, sorted by id.
+    pub fn episode_states(&self) -> Vec<EpisodeState> {
+        let mut v: Vec<EpisodeState> = self
+            .episodes
+            .iter()
+            .map(|(&id, e)| EpisodeState {
+                id,
+                rows: e.rows.len(),
+                ended_at: e.ended_at,
+                assembled: e.assembled,
+            })
+            .collect();
+        v.sort_unstable();
+        v
+    }
+
+    /// Rebuilds the index of freshly restored storage (a loaded file): indexes the stored real
+    /// rows from the oldest ticket still held, then restores the statistics and each episode's
+    /// `ended_at` and `assembled` (`ended_at = None`: not ended; an episode without stored rows
+    /// is kept with its state).
+    pub fn restore(
+        &mut self,
+        storage: &Storage,
+        stats: AsmStats,
+        episodes: impl IntoIterator<Item = (u64, Option<u64>, bool)>,
+    ) {
+        self.next_ticket = storage.real.head().saturating_sub(storage.real_cap as u64);
+        self.catch_up(storage);
+        self.stats = stats;
+        for (id, ended_at, assembled) in episodes {
+            let e = self.episodes.entry(id).or_default();
+            e.ended_at = ended_at;
+            e.assembled = assembled;
+        }
+    }
+
+    /// Indexes new rows, then marks the episodes that `ended()` returns (`(episode, ticket)`
+    /// pairs, as [`Indexer::mark_ended`] takes them; called once, after indexing) as ended, and
+    /// assembles every ended episode not yet used as a source.
+    pub fn pass(
+        &mut self,
+        storage: &Storage,
+        ended: impl FnOnce() -> Vec<(u64, u64)>,
+    ) -> PassReport {
         let t0 = Instant::now();
         let mut rep = PassReport {
-            rows_indexed: self.catch_up(sh),
+            rows_indexed: self.catch_up(storage),
             ..Default::default()
         };
-        let pending: Vec<(u64, u64)> = std::mem::take(&mut *sh.lock_pending());
-        for (ep, at) in pending {
+        for (ep, at) in ended() {
             self.mark_ended(ep, at);
         }
         let ready: Vec<u64> = {
@@ -289,10 +363,10 @@ impl Indexer {
             v
         };
         if !ready.is_empty() {
-            if self.cfg.enabled && sh.asm.is_some() {
+            if self.cfg.enabled && storage.asm.is_some() {
                 self.compute_run_lengths();
                 for &ep in &ready {
-                    self.assemble_episode(sh, ep, &mut rep);
+                    self.assemble_episode(storage, ep, &mut rep);
                 }
             }
             for ep in &ready {
@@ -406,7 +480,7 @@ impl Indexer {
         )
     }
 
-    fn assemble_episode(&mut self, sh: &Shared, ep: u64, rep: &mut PassReport) {
+    fn assemble_episode(&mut self, storage: &Storage, ep: u64, rep: &mut PassReport) {
         let rows: Vec<(u32, u32)> = match self.episodes.get(&ep) {
             Some(e) if !e.rows.is_empty() => e.rows.iter().copied().collect(),
             _ => return,
@@ -437,7 +511,7 @@ impl Indexer {
                 let key: Vec<f64> = self.keys_ach[range].to_vec();
                 if let Some((b, m)) = self.best_match(g, &key, ep, p_avail) {
                     let mt = Match { b, m, agent };
-                    match self.emit(sh, &rows, pos, mt) {
+                    match self.emit(storage, &rows, pos, mt) {
                         Some(n) => {
                             found += 1;
                             rep.matches += 1;
@@ -450,29 +524,21 @@ impl Indexer {
         }
     }
 
-    /// Reads `slot` into `row` if it still holds the indexed ticket.
-    fn read_checked(&self, ring: &SlotRing, sh: &Shared, slot: usize, row: &mut Row) -> bool {
+    /// Reads real `slot` into `row` if it still holds the indexed ticket.
+    fn read_checked(&self, storage: &Storage, slot: usize, row: &mut Row) -> bool {
         let t = self.slot_ticket[slot];
-        if t == NONE {
-            return false;
-        }
-        let s = ring.seq(slot);
-        if s != committed_seq(t) {
-            return false;
-        }
-        sh.store.read_row(slot, row);
-        ring.read_validate(slot, s)
+        t != NONE && storage.read_real(slot, t, row)
     }
 
     /// Builds and stores the segment of a match; `None` if a row it needs was overwritten.
     fn emit(
         &mut self,
-        sh: &Shared,
+        storage: &Storage,
         rows_i: &[(u32, u32)],
         pos_a: usize,
         mt: Match,
     ) -> Option<usize> {
-        let asm = sh.asm.as_ref()?;
+        storage.asm.as_ref()?;
         let b = mt.b as usize;
         let ep_j = self.slot_episode[b];
         let rows_j: Vec<(u32, u32)> = {
@@ -482,7 +548,7 @@ impl Indexer {
         };
         let m = mt.m;
         let src_slots: Vec<u32> = rows_i[pos_a + 1 - m..=pos_a].iter().map(|r| r.1).collect();
-        let d = sh.store.d;
+        let d = storage.dims();
         while self.seg_src.len() < m {
             self.seg_src.push(Row::zeros(&d));
         }
@@ -494,8 +560,8 @@ impl Indexer {
         let mut ok = true;
         for t in 0..m {
             let (src, rf) = (src_slots[t] as usize, rows_j[t].1 as usize);
-            if !self.read_checked(&sh.real, sh, src, &mut seg_src[t])
-                || !self.read_checked(&sh.real, sh, rf, &mut seg_ref)
+            if !self.read_checked(storage, src, &mut seg_src[t])
+                || !self.read_checked(storage, rf, &mut seg_ref)
             {
                 ok = false;
                 break;
@@ -528,14 +594,7 @@ impl Indexer {
             row.ref_step = seg_ref.step;
         }
         if ok {
-            let first = asm.claim(m as u64);
-            for (t, row) in seg_src.iter().take(m).enumerate() {
-                let tk = first + t as u64;
-                let slot = asm.begin_write(tk);
-                sh.store.write_row(sh.real_cap + slot, row);
-                asm.end_write(slot, tk);
-            }
-            asm.add_committed(m as u64);
+            storage.append_assembled(&seg_src[..m]);
         }
         self.seg_src = seg_src;
         self.seg_ref = seg_ref;
@@ -544,8 +603,8 @@ impl Indexer {
 
     /// Checks that the index describes exactly the rows of tickets
     /// `[next_ticket - real_cap, next_ticket)` that are still stored (single-threaded use).
-    pub fn check_consistency(&self, sh: &Shared) -> Result<(), String> {
-        let ring = &sh.real;
+    pub fn check_consistency(&self, storage: &Storage) -> Result<(), String> {
+        let ring = &storage.real;
         let cap = ring.capacity() as u64;
         let lo = self.next_ticket.saturating_sub(cap);
         let mut expected = 0usize;
@@ -570,7 +629,7 @@ impl Indexer {
                     "slot {slot} indexed with ticket {t} but holds seq {s}"
                 ));
             }
-            let (ep, step, _) = sh.store.read_key(slot, &mut ach, &mut rf);
+            let (ep, step, _) = storage.store.read_key(slot, &mut ach, &mut rf);
             if ep != self.slot_episode[slot] || step != self.slot_step[slot] {
                 return Err(format!("slot {slot}: episode/step mismatch"));
             }

@@ -1,10 +1,16 @@
 //! The buffer: construction, `add`, `end_episode`, `sample`, assembly passes and the background
 //! assembler.
+//!
+//! The pieces it puts together depend on each other one way only: the rows live in
+//! `crate::storage` (two slot rings over one store), the index and the assembly pass in
+//! [`crate::assemble`] (which reads and appends rows through the storage), and this module owns
+//! both, the lock around the index, the list of episodes ended since the last pass and the
+//! background thread.
 
 use crate::assemble::{AsmStats, Indexer, PassReport};
-use crate::config::{check_fraction, Dims, EaConfig, MAX_MATCH_DIM};
+use crate::config::{check_fraction, Dims, EaConfig, MatchMode, MAX_MATCH_DIM};
 use crate::error::{BufferError, Result};
-use crate::ring::SlotRing;
+use crate::storage::Storage;
 use crate::store::{input_rewards, Layout, Row, SampleOut, Store, Transitions};
 use crate::sync::{fence, spin, Ordering};
 use rand::{Rng, SeedableRng};
@@ -17,21 +23,21 @@ use std::time::Duration;
 
 /// Everything the threads share.
 pub(crate) struct Shared {
-    pub d: Dims,
     pub cfg: EaConfig,
     pub seed: u64,
-    pub capacity: usize,
-    pub real_cap: usize,
-    pub real: SlotRing,
-    pub asm: Option<SlotRing>,
-    pub store: Store,
-    pub indexer: Mutex<Indexer>,
-    pending_end: Mutex<Vec<(u64, u64)>>,
+    /// The rows (lock-free).
+    pub storage: Storage,
+    /// The index of the real rows; only assembly passes, `find_matches`, statistics and `save`
+    /// take this lock.
+    indexer: Mutex<Indexer>,
+    /// `(episode, real-ring head)` of every `end_episode` call not yet handed to a pass.
+    ended: Mutex<Vec<(u64, u64)>>,
+    /// Wakes the background assembler (waiting on `ended`): an episode ended, or it must stop.
+    wake: Condvar,
     pub sample_calls: AtomicU64,
     pub rows_added: AtomicU64,
-    wake: (Mutex<bool>, Condvar),
     stop: AtomicBool,
-    pub assembler_error: Mutex<Option<String>>,
+    assembler_error: Mutex<Option<String>>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -40,18 +46,19 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 impl Shared {
-    pub(crate) fn lock_pending(&self) -> MutexGuard<'_, Vec<(u64, u64)>> {
-        lock(&self.pending_end)
-    }
     pub(crate) fn lock_indexer(&self) -> MutexGuard<'_, Indexer> {
         lock(&self.indexer)
     }
-    fn ring(&self, assembled: bool) -> &SlotRing {
-        if assembled {
-            self.asm.as_ref().expect("assembled ring")
-        } else {
-            &self.real
-        }
+
+    /// Takes the episodes ended since the last call.
+    pub(crate) fn take_ended(&self) -> Vec<(u64, u64)> {
+        std::mem::take(&mut *lock(&self.ended))
+    }
+
+    /// One assembly pass (waiting for a running one).
+    fn pass(&self) -> PassReport {
+        self.lock_indexer()
+            .pass(&self.storage, || self.take_ended())
     }
 }
 
@@ -86,8 +93,8 @@ pub struct Buffer {
 impl std::fmt::Debug for Buffer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Buffer")
-            .field("dims", &self.sh.d)
-            .field("capacity", &self.sh.capacity)
+            .field("dims", &self.dims())
+            .field("capacity", &self.capacity())
             .field("len", &self.len())
             .finish()
     }
@@ -150,7 +157,7 @@ impl Buffer {
                 format!(
                     "the grid index supports matching keys of at most {MAX_MATCH_DIM} dimensions, got {} ({}num_agents x achieved_dim; use match_mode=\"per_agent\" or fewer achieved dimensions)",
                     cfg.key_dim(&dims),
-                    if cfg.match_mode == crate::config::MatchMode::Joint { "" } else { "not " },
+                    if cfg.match_mode == MatchMode::Joint { "" } else { "not " },
                 ),
             ));
         }
@@ -193,7 +200,7 @@ impl Buffer {
     }
 
     pub fn dims(&self) -> Dims {
-        self.sh.d
+        self.sh.storage.dims()
     }
     pub fn config(&self) -> EaConfig {
         self.sh.cfg
@@ -202,18 +209,18 @@ impl Buffer {
         self.sh.seed
     }
     pub fn capacity(&self) -> usize {
-        self.sh.capacity
+        self.sh.storage.capacity
     }
     pub fn layout(&self) -> Layout {
-        self.sh.store.layout()
+        self.sh.storage.store.layout()
     }
     /// Slots for real rows.
     pub fn capacity_real(&self) -> usize {
-        self.sh.real_cap
+        self.sh.storage.real_cap
     }
     /// Slots for assembled rows.
     pub fn capacity_assembled(&self) -> usize {
-        self.sh.capacity - self.sh.real_cap
+        self.sh.storage.capacity - self.sh.storage.real_cap
     }
 
     /// Rows held now (real and assembled).
@@ -224,10 +231,10 @@ impl Buffer {
         self.len() == 0
     }
     pub fn len_real(&self) -> usize {
-        self.sh.real.len()
+        self.sh.storage.len(false)
     }
     pub fn len_assembled(&self) -> usize {
-        self.sh.asm.as_ref().map_or(0, |r| r.len())
+        self.sh.storage.len(true)
     }
 
     /// Adds a batch of transitions, validated as a whole first (on error nothing is stored).
@@ -235,24 +242,25 @@ impl Buffer {
     /// with one atomic add and writes each row under its slot's sequence number.
     pub fn add(&self, t: &Transitions<'_>) -> Result<u64> {
         let sh = &*self.sh;
-        let n = t.validate(&sh.d)?;
+        let (d, ring, store) = (sh.storage.dims(), &sh.storage.real, &sh.storage.store);
+        let n = t.validate(&d)?;
         if n == 0 {
-            return Ok(sh.real.head());
+            return Ok(ring.head());
         }
-        let first = sh.real.claim(n as u64);
-        let na = sh.d.num_agents;
+        let first = ring.claim(n as u64);
+        let na = d.num_agents;
         let mut rew = vec![0.0f64; na];
         for i in 0..n {
             match t.reward {
                 Some(r) => rew.copy_from_slice(&r[i * na..(i + 1) * na]),
-                None => input_rewards(&sh.cfg.reward, &sh.d, t, i, &mut rew),
+                None => input_rewards(&sh.cfg.reward, &d, t, i, &mut rew),
             }
             let tk = first + i as u64;
-            let slot = sh.real.begin_write(tk);
-            sh.store.write_input(slot, t, i, &rew);
-            sh.real.end_write(slot, tk);
+            let slot = ring.begin_write(tk);
+            store.write_input(slot, t, i, &rew);
+            ring.end_write(slot, tk);
         }
-        sh.real.add_committed(n as u64);
+        ring.add_committed(n as u64);
         sh.rows_added
             .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
         Ok(first)
@@ -261,22 +269,19 @@ impl Buffer {
     /// Marks episodes as ended: they become sources for the next assembly pass. (A row with
     /// `terminated` or `truncated` set ends its episode too.)
     pub fn end_episode(&self, episodes: &[u64]) {
-        let at = self.sh.real.head();
-        {
-            let mut p = self.sh.lock_pending();
-            p.extend(episodes.iter().map(|&e| (e, at)));
-        }
-        self.sh.wake.1.notify_all();
+        let at = self.sh.storage.real.head();
+        lock(&self.sh.ended).extend(episodes.iter().map(|&e| (e, at)));
+        self.sh.wake.notify_all();
     }
 
     /// Runs one assembly pass now (indexing new rows first). Waits for a running pass.
     pub fn assemble(&self) -> PassReport {
-        self.sh.lock_indexer().pass(&self.sh)
+        self.sh.pass()
     }
 
     /// Brings the index up to date without assembling.
     pub fn index_now(&self) -> u64 {
-        self.sh.lock_indexer().catch_up(&self.sh)
+        self.sh.lock_indexer().catch_up(&self.sh.storage)
     }
 
     /// Starts the background assembler: it indexes new rows and assembles newly ended episodes
@@ -300,15 +305,15 @@ impl Buffer {
                     if sh.stop.load(std::sync::atomic::Ordering::SeqCst) {
                         break;
                     }
-                    sh.lock_indexer().pass(&sh);
-                    let (m, cv) = &sh.wake;
-                    let g = lock(m);
+                    sh.pass();
+                    // `stop` and the ended list are checked under the lock that `end_episode`
+                    // and `stop_assembler` take before notifying: no wake-up is lost.
+                    let ended = lock(&sh.ended);
                     if sh.stop.load(std::sync::atomic::Ordering::SeqCst) {
                         break;
                     }
-                    let has_pending = !sh.lock_pending().is_empty();
-                    if !has_pending {
-                        let _ = cv.wait_timeout(g, interval);
+                    if ended.is_empty() {
+                        let _ = sh.wake.wait_timeout(ended, interval);
                     }
                 }));
                 if let Err(p) = run {
@@ -334,8 +339,8 @@ impl Buffer {
             .stop
             .store(true, std::sync::atomic::Ordering::SeqCst);
         {
-            let _g = lock(&self.sh.wake.0);
-            self.sh.wake.1.notify_all();
+            let _g = lock(&self.sh.ended);
+            self.sh.wake.notify_all();
         }
         let _ = h.join();
         if let Some(msg) = lock(&self.sh.assembler_error).take() {
@@ -356,15 +361,15 @@ impl Buffer {
         let sh = &*self.sh;
         let (asm, rows_indexed, episodes_indexed) = {
             let ix = sh.lock_indexer();
-            (ix.stats, ix.next_ticket, ix.episodes.len() as u64)
+            (ix.stats(), ix.rows_indexed(), ix.episode_count() as u64)
         };
         Stats {
             rows_real: self.len_real() as u64,
             rows_assembled: self.len_assembled() as u64,
             rows_added_total: sh.rows_added.load(std::sync::atomic::Ordering::Relaxed),
-            capacity: sh.capacity as u64,
-            capacity_real: sh.real_cap as u64,
-            capacity_assembled: (sh.capacity - sh.real_cap) as u64,
+            capacity: self.capacity() as u64,
+            capacity_real: self.capacity_real() as u64,
+            capacity_assembled: self.capacity_assembled() as u64,
             rows_indexed,
             episodes_indexed,
             asm,
@@ -390,7 +395,8 @@ impl Buffer {
         out: &mut SampleOut<'_>,
     ) -> Result<()> {
         let sh = &*self.sh;
-        check_out(&sh.d, batch, out)?;
+        let st = &sh.storage;
+        check_out(&st.dims(), batch, out)?;
         if let Some(f) = assembled_fraction {
             check_fraction("assembled_fraction", f)?;
         }
@@ -417,8 +423,8 @@ impl Buffer {
             None
         });
         // Which region each output row comes from, and its index there.
-        let fr = sh.real.filled_slots();
-        let fa = sh.asm.as_ref().map_or(0, |r| r.filled_slots());
+        let fr = st.real.filled_slots();
+        let fa = st.asm.as_ref().map_or(0, |r| r.filled_slots());
         let mut picks: Vec<(bool, usize)> = Vec::with_capacity(batch);
         match frac {
             Some(f) => {
@@ -475,9 +481,9 @@ impl Buffer {
             }
         }
         // Phase 0: prefetch the sequence numbers of every pick.
-        let mut slots: Vec<usize> = picks.iter().map(|&p| store_slot(sh, p)).collect();
+        let mut slots: Vec<usize> = picks.iter().map(|&(a, i)| st.store_slot(a, i)).collect();
         for &(a, i) in &picks {
-            sh.ring(a).prefetch_seq(i);
+            st.ring(a).prefetch_seq(i);
         }
         // Phase 1: a committed sequence number for every pick (redrawing in-flight slots when
         // sampling with replacement, waiting for them without).
@@ -485,7 +491,7 @@ impl Buffer {
         for (k, pick) in picks.iter_mut().enumerate() {
             let mut round = 0;
             loop {
-                if let Some(s) = sh.ring(pick.0).read_begin(pick.1) {
+                if let Some(s) = st.ring(pick.0).read_begin(pick.1) {
                     seqs[k] = s;
                     break;
                 }
@@ -495,24 +501,23 @@ impl Buffer {
                 }
                 spin(&mut round);
             }
-            slots[k] = store_slot(sh, *pick);
+            slots[k] = st.store_slot(pick.0, pick.1);
         }
         // Phase 2: gather row by row, prefetching ahead.
-        sh.store.gather(&slots, out, 0);
+        st.store.gather(&slots, out, 0);
         // Phase 3: validate all at once; redo the rows that changed under us, one by one.
         fence(Ordering::Acquire);
         for k in 0..batch {
             let (a, i) = picks[k];
-            if sh.ring(a).seq_relaxed(i) == seqs[k] {
+            if st.ring(a).seq_relaxed(i) == seqs[k] {
                 continue;
             }
             let mut round = 0;
             loop {
                 let (a, i) = picks[k];
-                if let Some(s) = sh.ring(a).read_begin(i) {
-                    let sl = store_slot(sh, (a, i));
-                    sh.store.gather(&[sl], out, k);
-                    if sh.ring(a).read_validate(i, s) {
+                if let Some(s) = st.ring(a).read_begin(i) {
+                    st.store.gather(&[st.store_slot(a, i)], out, k);
+                    if st.ring(a).read_validate(i, s) {
                         break;
                     }
                 }
@@ -542,17 +547,16 @@ impl Buffer {
         distance: &mut [f64],
     ) -> Result<()> {
         let sh = &*self.sh;
+        let d = sh.storage.dims();
         if !sh.cfg.enabled {
             return Err(BufferError::State(
                 "assembly is disabled: the buffer keeps no reference index".into(),
             ));
         }
         let (g, kd) = match (sh.cfg.match_mode, agent) {
-            (crate::config::MatchMode::Joint, None) => (0, sh.d.joint_achieved()),
-            (crate::config::MatchMode::PerAgent, Some(k)) if k < sh.d.num_agents => {
-                (k, sh.d.achieved_dim)
-            }
-            (crate::config::MatchMode::Joint, Some(_)) => {
+            (MatchMode::Joint, None) => (0, d.joint_achieved()),
+            (MatchMode::PerAgent, Some(k)) if k < d.num_agents => (k, d.achieved_dim),
+            (MatchMode::Joint, Some(_)) => {
                 return Err(BufferError::invalid(
                     "agent",
                     "must be None in joint match mode",
@@ -561,10 +565,7 @@ impl Buffer {
             _ => {
                 return Err(BufferError::invalid(
                     "agent",
-                    format!(
-                        "per-agent match mode needs an agent in 0..{}",
-                        sh.d.num_agents
-                    ),
+                    format!("per-agent match mode needs an agent in 0..{}", d.num_agents),
                 ))
             }
         };
@@ -585,7 +586,7 @@ impl Buffer {
             });
         }
         let mut ix = sh.lock_indexer();
-        ix.catch_up(sh);
+        ix.catch_up(&sh.storage);
         for i in 0..q {
             match ix.nearest(g, &queries[i * kd..(i + 1) * kd]) {
                 Some((slot, d)) => {
@@ -610,46 +611,18 @@ impl Buffer {
     /// rows being written). For tests and exports.
     pub fn snapshot(&self) -> Vec<(bool, u64, Row)> {
         let mut v = Vec::new();
-        let mut row = Row::zeros(&self.sh.d);
+        let mut row = Row::zeros(&self.dims());
         for assembled in [false, true] {
-            self.for_each_row(assembled, &mut row, |t, r| {
+            self.sh.storage.for_each_row(assembled, &mut row, |t, r| {
                 v.push((assembled, t, r.clone()))
             });
         }
         v
     }
 
-    /// Calls `f(ticket, row)` for every row of a region in slot order, each read whole (waiting
-    /// for rows being written).
-    pub(crate) fn for_each_row(
-        &self,
-        assembled: bool,
-        row: &mut Row,
-        mut f: impl FnMut(u64, &Row),
-    ) {
-        let sh = &*self.sh;
-        if assembled && sh.asm.is_none() {
-            return;
-        }
-        let ring = sh.ring(assembled);
-        for i in 0..ring.filled_slots() {
-            let mut round = 0;
-            let t = loop {
-                if let Some(s) = ring.read_begin(i) {
-                    sh.store.read_row(store_slot(sh, (assembled, i)), row);
-                    if ring.read_validate(i, s) {
-                        break SlotRing::ticket_of_seq(s);
-                    }
-                }
-                spin(&mut round);
-            };
-            f(t, row);
-        }
-    }
-
     /// Checks the index against the stored rows (single-threaded: no concurrent writers).
     pub fn check_index(&self) -> std::result::Result<(), String> {
-        self.sh.lock_indexer().check_consistency(&self.sh)
+        self.sh.lock_indexer().check_consistency(&self.sh.storage)
     }
 
     /// The indexed real rows `(slot, ticket, episode, step)` (tests).
@@ -659,14 +632,11 @@ impl Buffer {
 
     /// Episodes the index knows: `(id, number of rows, ended, assembled)` sorted by id.
     pub fn episodes(&self) -> Vec<(u64, usize, bool, bool)> {
-        let ix = self.sh.lock_indexer();
-        let mut v: Vec<_> = ix
-            .episodes
-            .iter()
-            .map(|(&id, e)| (id, e.rows.len(), e.ended_at.is_some(), e.assembled))
-            .collect();
-        v.sort_unstable();
-        v
+        let states = self.sh.lock_indexer().episode_states();
+        states
+            .into_iter()
+            .map(|e| (e.id, e.rows, e.ended_at.is_some(), e.assembled))
+            .collect()
     }
 }
 
@@ -676,14 +646,6 @@ fn available_memory() -> Option<u64> {
     let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
     let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib * 1024)
-}
-
-fn store_slot(sh: &Shared, (assembled, i): (bool, usize)) -> usize {
-    if assembled {
-        sh.real_cap + i
-    } else {
-        i
-    }
 }
 
 /// `k` distinct values of `0..n` (Floyd's algorithm), in random order.
@@ -796,21 +758,15 @@ impl Shared {
         real_cap: usize,
         layout: Layout,
     ) -> Self {
-        let asm_cap = capacity - real_cap;
         Shared {
-            d,
             cfg,
             seed,
-            capacity,
-            real_cap,
-            real: SlotRing::new(real_cap),
-            asm: (asm_cap > 0).then(|| SlotRing::new(asm_cap)),
-            store: Store::new(d, capacity, layout),
+            storage: Storage::new(d, capacity, real_cap, layout),
             indexer: Mutex::new(Indexer::new(cfg, &d, real_cap, seed)),
-            pending_end: Mutex::new(Vec::new()),
+            ended: Mutex::new(Vec::new()),
+            wake: Condvar::new(),
             sample_calls: AtomicU64::new(0),
             rows_added: AtomicU64::new(0),
-            wake: (Mutex::new(false), Condvar::new()),
             stop: AtomicBool::new(false),
             assembler_error: Mutex::new(None),
         }

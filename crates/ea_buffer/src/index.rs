@@ -52,7 +52,7 @@ pub(crate) struct Grid {
 impl Grid {
     /// A grid over keys of `dim <= MAX_MATCH_DIM` with cells of side `cell > 0`.
     pub fn new(dim: usize, cell: f64) -> Self {
-        assert!(dim >= 1 && dim <= MAX_MATCH_DIM && cell > 0.0);
+        assert!((1..=MAX_MATCH_DIM).contains(&dim) && cell > 0.0);
         Self {
             dim,
             inv_cell: 1.0 / cell,

@@ -71,6 +71,15 @@
 //! detected and retried rather than undefined. The assembler's index sits behind a mutex that
 //! only assembly passes (and `save`) take. The protocol is model-checked with loom
 //! (`tests/loom.rs`) and stress-tested with checksummed rows (`tests/stress.rs`).
+//!
+//! ## Modules
+//! Dependencies run one way, bottom to top (`tests/structure.rs` checks it):
+//! [`error`], `sync` (atomics, swapped for loom's) and [`config`]; [`index`] (the hash grid),
+//! [`store`] (the preallocated rows) and [`ring`] (the slot protocol); `storage` (the real and
+//! the assembled ring over one store); [`assemble`] (the index of the real rows and the
+//! assembly pass, reading and appending rows through the storage); [`buffer`] (the public
+//! [`Buffer`]: the storage, the index behind its lock, the ended episodes and the background
+//! assembler thread); [`persist`] (the file format).
 
 pub mod assemble;
 pub mod buffer;
@@ -79,6 +88,7 @@ pub mod error;
 pub mod index;
 pub mod persist;
 pub mod ring;
+mod storage;
 pub mod store;
 mod sync;
 

@@ -281,15 +281,16 @@ impl Buffer {
     /// The file contents `save` writes.
     pub fn encode(&self) -> Vec<u8> {
         let sh = self.shared();
+        let st = &sh.storage;
         let mut ix = sh.lock_indexer();
-        ix.catch_up(sh);
-        for (ep, at) in std::mem::take(&mut *sh.lock_pending()) {
+        ix.catch_up(st);
+        for (ep, at) in sh.take_ended() {
             ix.mark_ended(ep, at);
         }
-        let d = sh.d;
+        let d = st.dims();
         let cfg = sh.cfg;
         let mut w = W(Vec::with_capacity(
-            256 + sh.capacity * crate::store::Store::bytes_per_row(&d),
+            256 + st.capacity * crate::store::Store::bytes_per_row(&d),
         ));
         w.0.extend_from_slice(MAGIC);
         w.u32(FORMAT_VERSION);
@@ -304,8 +305,8 @@ impl Buffer {
             d.dyn_dim,
             d.act_dim,
             d.achieved_dim,
-            sh.capacity,
-            sh.real_cap,
+            st.capacity,
+            st.real_cap,
         ] {
             w.u64(v as u64);
         }
@@ -333,7 +334,7 @@ impl Buffer {
         w.f64(cfg.reward.scale);
         w.u64(sh.sample_calls.load(std::sync::atomic::Ordering::Relaxed));
         w.u64(sh.rows_added.load(std::sync::atomic::Ordering::Relaxed));
-        let s = ix.stats;
+        let s = ix.stats();
         for v in [
             s.passes,
             s.matches_found,
@@ -348,14 +349,14 @@ impl Buffer {
         let mut row = Row::zeros(&d);
         for assembled in [false, true] {
             let ring_cap = if assembled {
-                sh.capacity - sh.real_cap
+                st.capacity - st.real_cap
             } else {
-                sh.real_cap
+                st.real_cap
             };
             let mut part = W(Vec::new());
             let mut n = 0u64;
             let mut max_ticket = None::<u64>;
-            self.for_each_row(assembled, &mut row, |t, r| {
+            st.for_each_row(assembled, &mut row, |t, r| {
                 part.row(r);
                 n += 1;
                 max_ticket = Some(max_ticket.map_or(t, |m: u64| m.max(t)));
@@ -371,17 +372,12 @@ impl Buffer {
             w.u64(n);
             w.0.extend_from_slice(&part.0);
         }
-        let mut eps: Vec<_> = ix
-            .episodes
-            .iter()
-            .map(|(&id, e)| (id, e.ended_at, e.assembled))
-            .collect();
-        eps.sort_unstable_by_key(|e| e.0);
+        let eps = ix.episode_states();
         w.u64(eps.len() as u64);
-        for (id, ended, asm) in eps {
-            w.u64(id);
-            w.u64(ended.unwrap_or(u64::MAX));
-            w.u8(asm as u8);
+        for e in eps {
+            w.u64(e.id);
+            w.u64(e.ended_at.unwrap_or(u64::MAX));
+            w.u8(e.assembled as u8);
         }
         drop(ix);
         let len = w.0.len() as u64;
@@ -512,6 +508,7 @@ impl Buffer {
             return Err(r.corrupt("capacity split does not match the configuration"));
         }
         let sh = check.shared();
+        let st = &sh.storage;
         sh.sample_calls
             .store(r.u64()?, std::sync::atomic::Ordering::Relaxed);
         sh.rows_added
@@ -530,19 +527,18 @@ impl Buffer {
             let head = r.u64()?;
             let n = r.usize("rows", capacity as u64)?;
             let ring = if assembled {
-                sh.asm.as_ref()
+                st.asm.as_ref()
             } else {
-                Some(&sh.real)
+                Some(&st.real)
             };
             let ring_cap = ring.map_or(0, |x| x.capacity());
             if n != (head.min(ring_cap as u64)) as usize {
                 return Err(r.corrupt(format!("ring holds {n} rows but its head is {head}")));
             }
             let Some(ring) = ring else { continue };
-            let base = if assembled { real_cap } else { 0 };
             for slot in 0..n {
                 r.row(&mut row)?;
-                sh.store.write_row(base + slot, &row);
+                st.store.write_row(st.store_slot(assembled, slot), &row);
             }
             ring.restore(head);
         }
@@ -557,17 +553,12 @@ impl Buffer {
         if r.pos != payload.len() {
             return Err(r.corrupt(format!("{} trailing bytes", payload.len() - r.pos)));
         }
-        {
-            let mut ix = sh.lock_indexer();
-            ix.next_ticket = sh.real.head().saturating_sub(real_cap as u64);
-            ix.catch_up(sh);
-            ix.stats = stats;
-            for (id, ended, asm) in eps {
-                let e = ix.episodes.entry(id).or_default();
-                e.ended_at = (ended != u64::MAX).then_some(ended);
-                e.assembled = asm;
-            }
-        }
+        sh.lock_indexer().restore(
+            st,
+            stats,
+            eps.into_iter()
+                .map(|(id, ended, asm)| (id, (ended != u64::MAX).then_some(ended), asm)),
+        );
         Ok(check)
     }
 }

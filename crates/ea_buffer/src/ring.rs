@@ -26,7 +26,7 @@
 //! so a racing read is well defined and simply rejected, never undefined behaviour; relaxed
 //! atomic loads and stores compile to plain moves on x86-64 and AArch64.
 
-use crate::sync::{fence, spin, zeroed_col, AtomicU64, Col, Ordering, Padded};
+use crate::sync::{fence, prefetch_range, spin, zeroed_col, AtomicU64, Col, Ordering, Padded};
 
 /// The committed sequence number of ticket `t`.
 #[inline]
@@ -156,18 +156,10 @@ impl SlotRing {
         self.seq[slot].load(Ordering::Relaxed) == s
     }
 
-    /// Validates many reads at once (one fence): `ok[k]` is set for `slots[k]`, `seqs[k]`.
-    pub fn read_validate_many(&self, slots: &[usize], seqs: &[u64], ok: &mut [bool]) {
-        fence(Ordering::Acquire);
-        for ((&slot, &s), o) in slots.iter().zip(seqs).zip(ok.iter_mut()) {
-            *o = self.seq[slot].load(Ordering::Relaxed) == s;
-        }
-    }
-
     /// Prefetches the cache line of a slot's sequence number.
     #[inline]
     pub fn prefetch_seq(&self, slot: usize) {
-        crate::store::prefetch_range(&self.seq[slot..slot + 1]);
+        prefetch_range(&self.seq[slot..slot + 1]);
     }
 
     /// The raw sequence number of a slot, relaxed (after an Acquire fence: batched validation).
@@ -185,7 +177,7 @@ impl SlotRing {
     /// The ticket a committed sequence number stands for.
     #[inline]
     pub fn ticket_of_seq(s: u64) -> u64 {
-        debug_assert!(s >= 2 && s % 2 == 0);
+        debug_assert!(s >= 2 && s.is_multiple_of(2));
         s / 2 - 1
     }
 

@@ -9,7 +9,7 @@
 
 use crate::config::Dims;
 use crate::error::{BufferError, Result};
-use crate::sync::{zeroed_col, AtomicU32, Col, Ordering};
+use crate::sync::{prefetch_range, zeroed_col, AtomicU32, Col, Ordering};
 use tracking_task::RewardFn;
 
 pub(crate) const FLAG_TERMINATED: u32 = 1;
@@ -177,11 +177,15 @@ fn check_finite(field: &'static str, data: &[f64], width: usize, is_f32: bool) -
     if data.iter().all(|v| v.abs() <= limit) {
         return Ok(());
     }
-    let k = data.iter().position(|v| !(v.abs() <= limit)).unwrap_or(0);
+    let k = data
+        .iter()
+        .position(|v| v.is_nan() || v.abs() > limit)
+        .unwrap_or(0);
+    let width = width.max(1);
     Err(BufferError::NonFinite {
         field,
-        row: if width == 0 { 0 } else { k / width },
-        element: if width == 0 { 0 } else { k % width },
+        row: k / width,
+        element: k % width,
         value: data[k],
     })
 }
@@ -771,28 +775,6 @@ impl Store {
             }
         }
     }
-}
-
-/// Prefetches the cache lines of `items` (a no-op off x86-64).
-#[inline(always)]
-pub(crate) fn prefetch_range<T>(items: &[T]) {
-    #[cfg(all(target_arch = "x86_64", not(loom)))]
-    {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        if items.is_empty() {
-            return;
-        }
-        let first = items.as_ptr() as usize;
-        let last = first + std::mem::size_of_val(items) - 1;
-        let mut line = first & !63;
-        while line <= last {
-            // SAFETY: prefetching is a hint and never faults; the lines belong to `items`.
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(line as *const i8) };
-            line += 64;
-        }
-    }
-    #[cfg(not(all(target_arch = "x86_64", not(loom))))]
-    let _ = items;
 }
 
 /// Computes the `num_agents` rewards of input row `i` with the task's reward function: agent

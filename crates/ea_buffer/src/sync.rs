@@ -103,6 +103,10 @@ impl<T> Drop for Col<T> {
 }
 
 /// Marker for the atomic integer types whose all-zero bit pattern is a valid zero value.
+///
+/// # Safety
+/// Implement it only for types for which all-zero memory is a valid, initialised value
+/// ([`zeroed_col`] hands out such memory without writing it).
 #[cfg(not(loom))]
 pub(crate) unsafe trait ZeroValid {}
 #[cfg(not(loom))]
@@ -188,4 +192,26 @@ impl LoomNew for AtomicU64 {
     fn zero() -> Self {
         AtomicU64::new(0)
     }
+}
+
+/// Prefetches the cache lines of `items` (a no-op off x86-64).
+#[inline(always)]
+pub(crate) fn prefetch_range<T>(items: &[T]) {
+    #[cfg(all(target_arch = "x86_64", not(loom)))]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        if items.is_empty() {
+            return;
+        }
+        let first = items.as_ptr() as usize;
+        let last = first + std::mem::size_of_val(items) - 1;
+        let mut line = first & !63;
+        while line <= last {
+            // SAFETY: prefetching is a hint and never faults; the lines belong to `items`.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(line as *const i8) };
+            line += 64;
+        }
+    }
+    #[cfg(not(all(target_arch = "x86_64", not(loom))))]
+    let _ = items;
 }

@@ -60,6 +60,7 @@ impl Batch {
     /// Adds a row whose non-reference fields are `val(ep, step, ..)` and whose reference-space
     /// fields are given. The reward (if kept) is `rf` of next_achieved / the first
     /// `achieved_dim` components of next_reference.
+    #[allow(clippy::too_many_arguments)]
     pub fn push(
         &mut self,
         d: &Dims,
