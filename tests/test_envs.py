@@ -300,3 +300,8 @@ def test_never_seeded_envs_differ():
 def test_a_bad_reset_seed_is_a_clear_error(seed):
     with pytest.raises(errors.InvalidValueError, match="seed"):
         AgileEyeBatchEnv(1, **SHORT).reset(seed=seed)
+
+
+def test_state_before_reset_is_a_clear_error():
+    with pytest.raises(errors.InvalidValueError, match="reset"):
+        AgileEyeParallelEnv(**SHORT).state()

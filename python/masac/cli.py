@@ -216,8 +216,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_render(args: argparse.Namespace) -> int:
     """An episode of a saved model (or a PID) drawn frame by frame into a GIF or MP4."""
     from masac.agents import MASAC
-    from masac.envs import save_episode
-    from masac.envs._render_mixin import frame_of
+    from masac.envs import frame_of, save_episode
     from masac.training import BASELINES, env_for, make_controller
 
     if args.controller in BASELINES:
@@ -248,7 +247,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 def cmd_kinematics(args: argparse.Namespace) -> int:
     """Kinematics of a sample pointing trajectory: IK, the FK round trip, the singularity index."""
     from masac import kinematics as kin
-    from masac.plots import _plt, _save
+    from masac.plots import save_figure, subplots
 
     t = np.linspace(0.0, 20.0, 2001)
     euler = np.stack([0.35 * np.sin(2 * np.pi * 0.1 * t),
@@ -263,8 +262,7 @@ def cmd_kinematics(args: argparse.Namespace) -> int:
     print(_table(["", "min theta (rad)", "max theta (rad)"], rows))
     print(f"\nFK(IK(R)) max error {fk_err:.1e}; singularity index s2 in [{s2.min():.3f}, {s2.max():.3f}];"
           f" cond(J) <= {cond.max():.2f}")
-    plt = _plt()
-    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    fig, ax = subplots(2, 1, figsize=(8, 5), sharex=True)
     for i, name in enumerate(["yaw", "pitch", "roll"]):
         ax[0].plot(t, euler[:, i], label=name)
         ax[1].plot(t, theta[:, i], label=f"theta{i + 1}")
@@ -276,7 +274,7 @@ def cmd_kinematics(args: argparse.Namespace) -> int:
         a.grid(alpha=0.3)
     fig.suptitle("Agile Eye: a pointing trajectory and its motor angles (IK)")
     fig.tight_layout()
-    path = _save(fig, Path(args.out) / "kinematics_demo.png")
+    path = save_figure(fig, Path(args.out) / "kinematics_demo.png")
     print(f"wrote {path}")
     return 0
 

@@ -7,7 +7,9 @@
 - :func:`plot_euler_error`: the summed Euler-angle error of several controllers along the same
   evaluation trajectory, per step and accumulated (Fig. 7);
 - :func:`plot_rmse`: the per-motor RMSE of several controllers as grouped bars (Table I);
-- :func:`plot_seeds`: each learner's RMSE sum over its training seeds (mean, spread, every seed).
+- :func:`plot_seeds`: each learner's RMSE sum over its training seeds (mean, spread, every seed);
+- :func:`subplots`, :func:`save_figure`: a figure of one's own (no pyplot state, no backend
+  set) and its atomic write.
 """
 
 from __future__ import annotations
@@ -17,22 +19,23 @@ from pathlib import Path
 import numpy as np
 
 
-def _plt():
-    import matplotlib
+def subplots(*args, figsize: tuple[float, float] | None = None, **kwargs):
+    """``(figure, axes)`` as ``matplotlib.pyplot.subplots`` returns them, on a figure of its own:
+    no pyplot state, no backend chosen for the caller (write it with :func:`save_figure`)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kwargs)
 
 
-def _save(fig, path: str | Path) -> Path:
+def save_figure(fig, path: str | Path) -> Path:
+    """Writes ``fig`` to the PNG ``path`` atomically (a temporary file, then a rename; folders
+    are created)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".partial.png")
     fig.savefig(tmp, dpi=110)
     tmp.replace(path)
-    _plt().close(fig)
     return path
 
 
@@ -41,8 +44,7 @@ def plot_training(curves: dict[str, list[list[dict]]], path: str | Path) -> Path
     (``timesteps``, ``reward_per_step``: the mean reward per robot step over each logging
     interval, summed over agents, exploration included). One seed is drawn as a line; several as
     their mean with the band between the best and the worst seed."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = subplots(figsize=(7, 4))
     for name, runs in curves.items():
         series = []
         for logs in runs:
@@ -70,13 +72,12 @@ def plot_training(curves: dict[str, list[list[dict]]], path: str | Path) -> Path
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_tracking(result, path: str | Path) -> Path:
     """Camera-frame Euler angles and motor angles of episode 0 of an evaluation, with references."""
-    plt = _plt()
-    fig, axes = plt.subplots(3, 2, figsize=(11, 7), sharex=True)
+    fig, axes = subplots(3, 2, figsize=(11, 7), sharex=True)
     names = ["yaw", "pitch", "roll"]
     for i in range(3):
         ax = axes[i, 0]
@@ -97,16 +98,15 @@ def plot_tracking(result, path: str | Path) -> Path:
     m = result.rmse_mean
     fig.suptitle(f"{result.name}: RMSE {m[0]:.4f} / {m[1]:.4f} / {m[2]:.4f}, sum {result.rmse_sum:.4f} rad")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_rmse(results, path: str | Path, paper: dict[str, list[float]] | None = None) -> Path:
     """Grouped bars of per-motor RMSE; ``paper`` adds the paper's Table I rows for reference."""
-    plt = _plt()
     rows = [(r.name, r.rmse_mean) for r in results]
     if paper:
         rows += [(f"paper: {k}", np.asarray(v)) for k, v in paper.items()]
-    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(rows)), 4))
+    fig, ax = subplots(figsize=(max(6, 1.2 * len(rows)), 4))
     x = np.arange(len(rows))
     w = 0.25
     for i in range(3):
@@ -117,14 +117,13 @@ def plot_rmse(results, path: str | Path, paper: dict[str, list[float]] | None = 
     ax.grid(alpha=0.3, axis="y")
     ax.legend()
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_seeds(summaries, path: str | Path) -> Path:
     """One column per controller: every training seed's RMSE sum as a dot, the mean as a bar and
     the standard deviation over seeds as an error bar (baselines have a single 'seed')."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(summaries)), 4))
+    fig, ax = subplots(figsize=(max(6, 1.3 * len(summaries)), 4))
     x = np.arange(len(summaries))
     ax.bar(x, [s.mean for s in summaries], 0.6, yerr=[s.std for s in summaries], capsize=4,
            color="#9ecae1", edgecolor="#3182bd", label="mean ± std over seeds")
@@ -139,7 +138,7 @@ def plot_seeds(summaries, path: str | Path) -> Path:
     ax.legend(fontsize=8)
     ax.set_title("Tracking error by controller, over training seeds (lower is better)")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def euler_error(result) -> np.ndarray:
@@ -152,8 +151,7 @@ def plot_euler_error(results, path: str | Path) -> Path:
     """The paper's Fig. 7: the error summed over the platform's three camera-frame Euler angles
     at each step of the same evaluation trajectory (episode 0 of every controller), and its
     running integral over time (rad*s)."""
-    plt = _plt()
-    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, ax = subplots(2, 1, figsize=(9, 6), sharex=True)
     for r in results:
         e = euler_error(r)
         dt = float(r.t[1] - r.t[0]) if len(r.t) > 1 else 1.0
@@ -168,4 +166,4 @@ def plot_euler_error(results, path: str | Path) -> Path:
     ax[1].legend(fontsize=8, loc="upper left")
     ax[0].set_title("Platform Euler-angle error along the same trajectory (lower is better)")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)

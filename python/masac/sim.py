@@ -233,11 +233,16 @@ class AgileEyeSim:
         """Advances every env one control period under ``command`` ``(num_envs, 3)`` (N*m in
         torque mode, rad/s in velocity mode); returns the observations. Non-finite commands
         raise ``NonFiniteError`` before anything moves. Failed envs stay frozen."""
+        self.advance(command)
+        return self.observation()
+
+    def advance(self, command) -> None:
+        """:meth:`step` without building the observations (for a caller that reads back only
+        the state it needs, as the environments do)."""
         c = as_f64("command", command)
         if c.shape != (self._num_envs, 3):
             raise ShapeError(f"command: expected shape ({self._num_envs}, 3), got {c.shape}")
         self._native.step(c)
-        return self.observation()
 
     def rollout(self, commands) -> tuple[np.ndarray, np.ndarray]:
         """All ``T`` control steps of ``commands`` ``(T, num_envs, 3)`` in one call; returns

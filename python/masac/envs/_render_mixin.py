@@ -1,21 +1,11 @@
-"""Rendering shared by the environments: a frame of robot 0 of a batch env."""
+"""Rendering shared by the single-robot environments: ``render``/``close`` and the window of
+``render_mode="human"``."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from masac import kinematics as kin
-from masac.envs.render import render_frame
-
-
-def frame_of(batch, env_index: int = 0) -> np.ndarray:
-    sim = batch.sim
-    roll, pitch, yaw = sim.bed_euler[env_index]
-    R_WB = kin.euler_zyx_to_R([yaw, pitch, roll]) @ kin.CAM.T
-    geom = sim.limits
-    return render_frame(sim.theta[env_index], sim.platform_R[env_index], R_WB,
-                        proximal_radius=geom["proximal_radius"], distal_radius=geom["distal_radius"],
-                        text=f"t = {sim.time[env_index]:.2f} s")
+from masac.envs.render import frame_of
 
 
 class HumanWindow:

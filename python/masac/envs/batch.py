@@ -146,6 +146,12 @@ class AgileEyeBatchEnv:
         dyn = np.concatenate([self.sim.bed_euler, self.sim.bed_rates], axis=-1)  # (n, 6)
         return {"obs": o, "achieved": theta.reshape(n, A, L).copy(), "ref": ref_a, "dyn": dyn}
 
+    @property
+    def parts(self) -> dict[str, np.ndarray] | None:
+        """The current state split as the replay buffer stores it (``obs``, ``achieved``,
+        ``ref``, ``dyn``: see :meth:`compose`); ``None`` before the first :meth:`reset`."""
+        return self._current
+
     def compose(self, parts: dict[str, np.ndarray], next: bool = False) -> np.ndarray:
         """Agent observations ``(batch, agents, agent_obs_dim)`` from stored parts (the env's own
         or a buffer sample's; ``next=True`` reads the ``next_*`` fields). The one place where an
@@ -255,9 +261,8 @@ class AgileEyeBatchEnv:
             raise InvalidValueError("step: call reset() first")
         commands = self._commands(actions)
         shown = self._current["ref"]                       # the references shown at t_k
-        # commands are checked above (shape, finite, float64, C order): step the native batch
-        # directly; AgileEyeSim.step would also read back an observation that _parts reads anew
-        self.sim._native.step(commands)
+        # AgileEyeSim.step would also build an observation that _parts reads anew
+        self.sim.advance(commands)
         nxt = self._parts()
         n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
         target = shown[..., L:2 * L] if self.preview else nxt["ref"][..., :L]

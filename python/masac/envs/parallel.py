@@ -118,8 +118,9 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        b = self._batch
-        p = b._current
+        p = self._batch.parts
+        if p is None:
+            raise InvalidValueError("state: call reset() first")
         o = p["obs"][0]                      # (3, 2): theta_i, thetadot_i
         preview = p["ref"][0][:, 1:]         # (3, P)
         parts = [o[:, 0], o[:, 1]] + [preview[:, k] for k in range(preview.shape[1])] + [p["dyn"][0]]

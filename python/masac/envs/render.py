@@ -15,6 +15,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from masac import kinematics as kin
+from masac.errors import InvalidValueError
 
 LEG_COLOURS = [(214, 69, 65), (46, 134, 193), (39, 174, 96)]
 
@@ -85,6 +86,20 @@ def render_frame(
     return np.asarray(img, dtype=np.uint8).copy()
 
 
+def frame_of(env, env_index: int = 0, **kwargs) -> np.ndarray:
+    """:func:`render_frame` of robot ``env_index`` of a batch env (or an
+    :class:`~masac.sim.AgileEyeSim`) in its current state: its motor angles, platform and bed,
+    with the simulated time written in a corner. ``kwargs`` go to :func:`render_frame`."""
+    sim = getattr(env, "sim", env)
+    roll, pitch, yaw = sim.bed_euler[env_index]
+    R_WB = kin.euler_zyx_to_R([yaw, pitch, roll]) @ kin.CAM.T
+    geom = sim.limits
+    kwargs.setdefault("text", f"t = {sim.time[env_index]:.2f} s")
+    return render_frame(sim.theta[env_index], sim.platform_R[env_index], R_WB,
+                        proximal_radius=geom["proximal_radius"], distal_radius=geom["distal_radius"],
+                        **kwargs)
+
+
 def save_episode(frames: Iterable[np.ndarray], path: str | Path, fps: int = 25) -> Path:
     """Writes frames to a GIF (always available) or an MP4 (needs ``imageio-ffmpeg``),
     atomically: the file appears complete or not at all."""
@@ -93,7 +108,7 @@ def save_episode(frames: Iterable[np.ndarray], path: str | Path, fps: int = 25) 
     path = Path(path)
     frames = [np.asarray(f, dtype=np.uint8) for f in frames]
     if not frames:
-        raise ValueError("frames: no frame to write")
+        raise InvalidValueError("frames: no frame to write")
     suffix = path.suffix.lower()
     tmp = path.with_name(path.stem + ".partial" + path.suffix)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -103,8 +118,9 @@ def save_episode(frames: Iterable[np.ndarray], path: str | Path, fps: int = 25) 
         try:
             imageio.mimsave(tmp, frames, fps=fps)
         except Exception as exc:  # no ffmpeg plugin
-            raise RuntimeError(f"path: writing MP4 needs imageio-ffmpeg ({exc}); use a .gif path") from None
+            raise InvalidValueError(f"path: writing MP4 needs imageio-ffmpeg ({exc}); use a .gif "
+                                    "path") from None
     else:
-        raise ValueError(f"path: expected a .gif or .mp4 file, got {path.name!r}")
+        raise InvalidValueError(f"path: expected a .gif or .mp4 file, got {path.name!r}")
     tmp.replace(path)
     return path

@@ -16,8 +16,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from masac.envs._render_mixin import frame_of
 from masac.envs.batch import AgileEyeBatchEnv
+from masac.envs.render import frame_of
 from masac.envs.spaces import action_box, observation_box
 
 
