@@ -18,9 +18,10 @@ same spaces, ``tau = a * torque_limit``, ``mj_step(m, d, nstep=10)`` per step, r
 ``-sum_i |theta_i(t_k+1) - ref_i(t_k+1)|``, truncation at ``episode_steps`` or the position limit,
 the same infos (``theta_ref_clean``, ``camera_euler``, ``camera_euler_ref``, and at the end
 ``truncation_reason``). Its reference: per episode, camera-frame Euler angles drawn with NumPy as
-the SPEC's random smooth signal (three sines per angle, the robot file's amplitudes and band),
-mapped by ``masac.kinematics.ik`` for the whole episode at reset, plus the robot file's Gaussian
-IK noise; the robot starts at rest at the clean reference of t = 0 (as masac's envs do).
+the random smooth signal of docs/robot_and_task.md §6 (three sines per angle, the robot file's
+amplitudes and band), mapped by ``masac.kinematics.ik`` for the whole episode at reset, plus the
+robot file's Gaussian IK noise; the robot starts at rest at the clean reference of t = 0 (as
+masac's envs do).
 
 **Bed off on both sides.** MuJoCo's bed is prescribed per physics step from Python (10
 ``set_bed`` + ``mj_step`` calls per control step), which would make the peer measure that wrapper;

@@ -1,12 +1,13 @@
-"""The Agile Eye in MuJoCo, built from the project's robot file (SPEC.md), for benchmarks and
-cross-checks of the rapier simulator.
+"""The Agile Eye in MuJoCo, built from the project's robot file and docs/robot_and_task.md, for
+benchmarks and cross-checks of the rapier simulator.
 
-Model (SPEC §1-§5):
+Model (docs/robot_and_task.md §1-§5):
 
 * Every body is built at home with its frame equal to the world frame W; the base frame B sits at
   ``R_WB = CAM^T`` (camera up, gravity ``(0, 0, -g)`` in W), the centre of rotation O at the world
-  origin. Hinge axes ``u_i, w_i0, v_i0``, centres of mass and inertia tensors are the SPEC's B-frame
-  values rotated into W (``x_W = CAM^T x_B``, ``I_W = CAM^T I_B CAM``), written as ``fullinertia``.
+  origin. Hinge axes ``u_i, w_i0, v_i0``, centres of mass and inertia tensors are the B-frame
+  values of docs/robot_and_task.md §2 and §4 rotated into W (``x_W = CAM^T x_B``,
+  ``I_W = CAM^T I_B CAM``), written as ``fullinertia``.
 * Tree ``base -> prox_i -> dist_i`` and ``dist_1 -> platform``; legs 2 and 3 are closed with one
   ``<connect>`` each at the off-centre point ``r_distal * v_i0`` on the v_i axis (all bodies only
   rotate about O, so pinning one point of the axis is a revolute closure; the connect's radial
@@ -14,14 +15,15 @@ Model (SPEC §1-§5):
 * Motor joints carry ``armature = rotor_inertia`` and ``damping = motor_damping``; passive joints
   ``damping = passive_damping``. No collisions. Torque-mode ``<motor>`` actuators with
   ``ctrlrange = +-torque_limit`` (MuJoCo clamps the control).
-* ``bed=True`` inserts the disturbance bed (SPEC §6) between the world and the base: three hinges
-  about the pivot ``P = O - pivot_depth z_W`` (yaw about z_W, then pitch, then roll, giving
-  ``R_bed = Rz(yaw) Ry(pitch) Rx(roll)``). The bed is driven kinematically: every physics step its
-  joint positions and rates are overwritten with the prescribed signal and its acceleration is
-  imposed through a motor on a joint with a huge armature (``BED_ARMATURE``), so the robot's
-  reaction moment (< 1 N m) changes it by < 1e-6 rad/s^2. A mocap base is *not* used: MuJoCo gives mocap bodies
-  no velocity, so the robot would be teleported with the base and feel neither the bed's
-  rotation rate nor its acceleration (no inertial loads), against SPEC §6.
+* ``bed=True`` inserts the disturbance bed (docs/robot_and_task.md §6) between the world and the
+  base: three hinges about the pivot ``P = O - pivot_depth z_W`` (yaw about z_W, then pitch, then
+  roll, giving ``R_bed = Rz(yaw) Ry(pitch) Rx(roll)``). The bed is driven kinematically: every
+  physics step its joint positions and rates are overwritten with the prescribed signal and its
+  acceleration is imposed through a motor on a joint with a huge armature (``BED_ARMATURE``), so the
+  robot's reaction moment (< 1 N m) changes it by < 1e-6 rad/s^2. A mocap base is *not* used: MuJoCo
+  gives mocap bodies no velocity, so the robot would be teleported with the base and feel neither
+  the bed's rotation rate nor its acceleration (no inertial loads), against
+  docs/robot_and_task.md §6.
 
 Usage::
 
@@ -68,7 +70,7 @@ INERTIA_EPS = 1.0e-9
 
 CAM = np.asarray(kin.CAM, dtype=float)
 _E = np.eye(3)
-#: SPEC §2 axes in B, leg i = column i: u_i, w_i0, v_i0.
+#: The axes in B (docs/robot_and_task.md §2), leg i = column i: u_i, w_i0, v_i0.
 U_B = _E.copy()
 W0_B = -np.stack([_E[1], _E[2], _E[0]], axis=1)
 V0_B = -np.stack([_E[2], _E[0], _E[1]], axis=1)
@@ -85,7 +87,8 @@ def load_robot(robot_toml_path: str | Path | None = None) -> dict:
 
 
 def _rod(m: float, r: float, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centre of mass and inertia about it of a thin quarter-circle rod from axis a to b (SPEC §4)."""
+    """Centre of mass and inertia about it of a thin quarter-circle rod from axis a to b
+    (docs/robot_and_task.md §4.1)."""
     com = r * (2.0 / np.pi) * (a + b)
     I_O = (
         m
@@ -97,7 +100,7 @@ def _rod(m: float, r: float, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, 
 
 
 def body_inertias(robot: dict) -> dict[str, tuple[float, np.ndarray, np.ndarray]]:
-    """``{body: (mass, com_B, I_com_B)}`` at home, in the base frame B, per SPEC §4."""
+    """``{body: (mass, com_B, I_com_B)}`` at home, in the base frame B (docs/robot_and_task.md §4)."""
     g, ine = robot["geometry"], robot["inertia"]
     out = {}
     for i in range(3):
@@ -141,7 +144,7 @@ def build_mjcf(
     closure_points: int = 1,
     integrator: str = "Euler",
 ) -> str:
-    """MJCF text of the Agile Eye per SPEC (see the module docstring for the layout).
+    """MJCF text of the Agile Eye (see the module docstring for the layout).
 
     Joints: ``motor{i}``, ``elbow{i}``, ``plat1`` (and ``bed_yaw``, ``bed_pitch``, ``bed_roll``
     with ``bed=True``); actuators ``tau1..3`` (then ``bed_roll``, ``bed_pitch``, ``bed_yaw``);
@@ -243,7 +246,8 @@ def build_mjcf(
 
 
 def bed_transform(rpy: Sequence[float], pivot_depth: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(R_WB, O_W)`` of the base for bed angles ``(roll, pitch, yaw)`` (SPEC §6), O at home = 0."""
+    """``(R_WB, O_W)`` of the base for bed angles ``(roll, pitch, yaw)``, O at home = 0
+    (docs/robot_and_task.md §6)."""
     roll, pitch, yaw = rpy
     R_bed = kin.euler_zyx_to_R([yaw, pitch, roll])
     P = np.array([0.0, 0.0, -pivot_depth])
@@ -367,8 +371,9 @@ class AgileEyeMujoco:
         self._stale = False
 
     def set_bed(self, rpy, rates=(0.0, 0.0, 0.0), accelerations=(0.0, 0.0, 0.0)) -> None:
-        """Bed angles ``(roll, pitch, yaw)`` (SPEC §6), their rates, and the acceleration imposed
-        during the next physics step. The robot's joint coordinates are relative and unchanged."""
+        """Bed angles ``(roll, pitch, yaw)`` (docs/robot_and_task.md §6), their rates, and the
+        acceleration imposed during the next physics step. The robot's joint coordinates are
+        relative and unchanged."""
         if not self.bed:
             raise ValueError("set_bed: the model was built with bed=False")
         self.data.qpos[self._bq], self.data.qvel[self._bdq] = rpy, rates
@@ -408,7 +413,7 @@ class AgileEyeMujoco:
 
     @property
     def bed_state(self) -> np.ndarray:
-        """``(roll, pitch, yaw, rates)`` of the bed, the SPEC's ``s_d`` (6,)."""
+        """``(roll, pitch, yaw, rates)`` of the bed, the dynamic state ``s_d`` (6,)."""
         return np.r_[self.data.qpos[self._bq], self.data.qvel[self._bdq]]
 
     @property
@@ -532,7 +537,7 @@ class AgileEyeMujoco:
 def _smooth_signal(
     rng: np.random.Generator, t: np.ndarray, amp: float, band: Sequence[float]
 ) -> np.ndarray:
-    """SPEC §6 random smooth signal: sum of three sines, |x| <= amp."""
+    """The random smooth signal of docs/robot_and_task.md §6: sum of three sines, |x| <= amp."""
     f = rng.uniform(band[0], band[1], 3)
     ph = rng.uniform(0, 2 * np.pi, 3)
     w = rng.uniform(0.5, 1.0, 3)
@@ -547,8 +552,9 @@ def _random_poses(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def _pd_episode(sim: AgileEyeMujoco, seconds: float, seed: int, kp=5.0, kd=0.2, noise=0.1):
-    """PD on the motor angles towards IK of a random smooth reference (SPEC §7 bounds), plus
-    uniform noise; control held ``control_period``. Returns (theta (K,3), max closure errors)."""
+    """PD on the motor angles towards IK of a random smooth reference (the bounds of
+    docs/robot_and_task.md §7.1), plus uniform noise; control held ``control_period``. Returns
+    (theta (K,3), max closure errors)."""
     rng = np.random.default_rng(seed)
     ref = sim.robot["reference"]
     K = round(seconds / sim.control_period)
@@ -654,8 +660,8 @@ def self_check() -> None:
         f"dt={m.opt.timestep}"
     )
 
-    # --- inertia / com vs the SPEC table (compiled model, read back, rotated to B)
-    table = {  # SPEC §4: com, I diag, I off-diag (xy, xz, yz)
+    # --- inertia / com vs docs/robot_and_task.md §4.4 (compiled model, read back, rotated to B)
+    table = {  # docs/robot_and_task.md §4.4: com, I diag, I off-diag (xy, xz, yz)
         "prox1": ((0.063662, -0.063662, 0), (7.6e-5, 7.6e-5, 1.52e-4), (-7.0e-5, 0, 0)),
         "dist1": ((0, -0.054113, -0.054113), (8.2e-5, 4.1e-5, 4.1e-5), (0, 0, 3.8e-5)),
         "platform": (
@@ -665,7 +671,7 @@ def self_check() -> None:
         ),
     }
     P = np.stack([_E[1], _E[2], _E[0]], axis=1)  # x -> y -> z -> x
-    print("[inertia] compiled model vs SPEC §4 table (legs 2, 3 by cyclic permutation), in B:")
+    print("[inertia] compiled model vs robot_and_task.md §4.4 (legs 2, 3 by cyclic permutation), in B:")
     worst_c, worst_I = 0.0, 0.0
     for name in ["prox1", "prox2", "prox3", "dist1", "dist2", "dist3", "platform"]:
         b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
@@ -702,7 +708,7 @@ def self_check() -> None:
         ).max()
         for n in exact
     )
-    print(f"  compiled com vs SPEC formulas: max diff {e_f:.1e} m")
+    print(f"  compiled com vs the §4 formulas: max diff {e_f:.1e} m")
 
     # --- FK consistency after reset
     Rs = _random_poses(rng, 10)
@@ -719,7 +725,7 @@ def self_check() -> None:
         f"efc_pos {eqv:.1e} m"
     )
 
-    # --- falls under zero torque (SPEC §5: limit in ~0.2-0.3 s)
+    # --- falls under zero torque (docs/robot_and_task.md §5: limit in ~0.2-0.3 s)
     sim.reset()
     t_fall = None
     for k in range(100):
@@ -806,8 +812,8 @@ def self_check() -> None:
         tau_mod = sb.gravity_torque_model()[0]
         e_tilt = max(e_tilt, np.abs(tau_sim - tau_mod).max() / np.abs(tau_mod).max())
     print(
-        f"[bed] set_bed vs SPEC §6 (R_WB, O): {e_bed:.1e}; holding torque on the tilted bed vs model: "
-        f"max rel. error {e_tilt:.1e}"
+        f"[bed] set_bed vs robot_and_task.md §6 (R_WB, O): {e_bed:.1e}; holding torque on the tilted "
+        f"bed vs model: max rel. error {e_tilt:.1e}"
     )
     th_joint, err_sig, ce = _bed_episode(sb)
     th_fixed = _bed_episode(AgileEyeMujoco())[0]

@@ -103,7 +103,7 @@ def test_assembled_rows_reward_their_new_target(filled):
             np.testing.assert_array_equal(s["next_ref"][i, k], real["next_ref"][src, k])
 
 
-def test_the_snippet_of_the_issue():
+def test_env_rows_assemble_per_agent_and_sample_by_fraction_with_their_rewards():
     env = AgileEyeBatchEnv(4, seed=0, episode_steps=50)
     buf = env.make_buffer(10_000, ea=EAConfig(tolerance=0.05, match_mode="per_agent"), seed=0)
     env.reset(seed=0)

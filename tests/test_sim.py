@@ -1,4 +1,4 @@
-"""masac.sim.AgileEyeSim: the Python API of the simulator (ISSUE 3). The physics itself is
+"""masac.sim.AgileEyeSim: the Python API of the simulator. The physics itself is
 tested in Rust (crates/agile_eye_sim/tests); here: shapes, semantics, determinism, errors."""
 
 from __future__ import annotations

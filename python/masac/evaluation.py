@@ -1,9 +1,9 @@
 """Evaluation on the paper's metric: per-motor RMSE against the noise-free reference.
 
 For each evaluation episode, the RMSE of motor i is computed between ``theta_i(t_k)`` and the
-noise-free ``theta_ref_i(t_k)`` over ``k = 1..N`` (same instant, ``t_0`` excluded: SPEC §7), by
-the task's RMSE in Rust; the table reports each motor and their sum, averaged over episodes run
-side by side in one batch of simulated robots.
+noise-free ``theta_ref_i(t_k)`` over ``k = 1..N`` (same instant, ``t_0`` excluded:
+docs/robot_and_task.md §7.6), by the task's RMSE in Rust; the table reports each motor and their
+sum, averaged over episodes run side by side in one batch of simulated robots.
 
 Several training seeds of one learner are summarised by :func:`summarize_seeds`: each seed's
 score is its RMSE sum averaged over the evaluation episodes, and the summary is the mean and

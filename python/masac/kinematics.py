@@ -1,4 +1,4 @@
-"""Kinematics of the Agile Eye (SPEC §1, §3 and §7), computed by the Rust core.
+"""Kinematics of the Agile Eye (docs/robot_and_task.md §1, §3, §7.1), computed by the Rust core.
 
 All functions accept a single item or a batch: ``R`` of shape ``(3, 3)`` or ``(..., 3, 3)``,
 ``theta`` of shape ``(3,)`` or ``(..., 3)``, Euler angles of shape ``(3,)`` or ``(..., 3)``
@@ -113,7 +113,8 @@ def R_to_euler_zyx(R) -> np.ndarray:
 
 
 def camera_euler_to_R(euler) -> np.ndarray:
-    """Platform orientation in B from camera-frame ``(yaw, pitch, roll)`` (SPEC §7)."""
+    """Platform orientation in B from camera-frame ``(yaw, pitch, roll)``
+    (docs/robot_and_task.md §7.1)."""
     return _native.euler_to_r(as_f64("euler", euler), True)
 
 

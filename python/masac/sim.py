@@ -1,14 +1,15 @@
 """The Agile Eye simulator: rapier multibody with loop closures, batched, in Rust.
 
 :class:`AgileEyeSim` steps ``num_envs`` independent robots per call with the GIL released
-(SPEC §5-§7 of the project: torque or velocity actuators, the disturbance bed, the reference).
+(docs/robot_and_task.md §5-§7: torque or velocity actuators, the disturbance bed, the reference).
 
-Time alignment (SPEC §7): control step ``k`` runs from ``t_k`` to ``t_{k+1}``. After a reset or
-a step the simulator is at instant ``k = time / control_period``; ``theta_ref`` and
-``theta_ref_clean`` are the references *of that instant* (so the reward of the step that just
-ended is ``-|theta - theta_ref|``, and the metric compares ``theta`` with ``theta_ref_clean``),
-``theta_ref_next`` the reference of ``t_{k+1}``, the one to show the agent before it acts.
-The IK noise of an instant is drawn once: the same value whichever property reads it.
+Time alignment (docs/robot_and_task.md §7.4): control step ``k`` runs from ``t_k`` to
+``t_{k+1}``. After a reset or a step the simulator is at instant ``k = time / control_period``;
+``theta_ref`` and ``theta_ref_clean`` are the references *of that instant* (so the reward of the
+step that just ended is ``-|theta - theta_ref|``, and the metric compares ``theta`` with
+``theta_ref_clean``), ``theta_ref_next`` the reference of ``t_{k+1}``, the one to show the agent
+before it acts. The IK noise of an instant is drawn once: the same value whichever property
+reads it.
 
 >>> import numpy as np
 >>> from masac.sim import AgileEyeSim
