@@ -39,9 +39,9 @@ def bench_masac(agents: str, steps: int, warmup: int, num_envs: int = 1) -> dict
     env = AgileEyeBatchEnv(num_envs, agents=agents, seed=0)
     model = MASAC(env, seed=0, hidden=(128, 128), batch_size=256, learning_starts=warmup,
                   gradient_steps=num_envs)
-    model.learn(warmup + 10 * num_envs, progress_bar=False)
+    model.learn(warmup + 10 * num_envs)                 # fill the buffer, warm up
     u0, t0 = model.num_updates, time.perf_counter()
-    model.learn(warmup + 10 * num_envs + steps, progress_bar=False)
+    model.learn(steps, reset_num_timesteps=False)
     dt = time.perf_counter() - t0
     name = ("masac SAC (1 agent, 3 motors)" if agents == "single" else "masac MASAC (3 agents)")
     return {"learner": name + (f", {num_envs} envs" if num_envs > 1 else ""),

@@ -24,7 +24,7 @@ def layout(request):
     LAYOUT[0] = "columns"
 
 
-def make(capacity=1000, ea=None, seed=0, n=N, ref=REF):
+def make(capacity=1000, ea=True, seed=0, n=N, ref=REF):
     return EABuffer(capacity, num_agents=n, obs_dim=OBS, ref_dim=ref, dyn_dim=DYN, act_dim=ACT,
                     ea=ea, seed=seed, layout=LAYOUT[0])
 
@@ -462,7 +462,7 @@ def test_absurd_batch_size_is_refused():
 
 
 # -- references with a preview: achieved_dim < ref_dim -------------------------------------------
-def make_preview(capacity=200, ea=None, seed=0, achieved_dim=1, ref=3):
+def make_preview(capacity=200, ea=True, seed=0, achieved_dim=1, ref=3):
     return EABuffer(capacity, N, OBS, ref, DYN, ACT, ea, seed, achieved_dim=achieved_dim,
                     layout=LAYOUT[0])
 

@@ -1,4 +1,4 @@
-"""The Experience-Assembling replay buffer (issue 4), implemented in Rust (``ea_buffer``).
+"""The Experience-Assembling replay buffer, implemented in Rust (``ea_buffer``).
 
 A transition of ``num_agents`` agents holds, per agent, the observation ``obs``
 ``(num_agents, obs_dim)``, the *achieved* vector ``achieved`` ``(num_agents, achieved_dim)``
@@ -149,7 +149,10 @@ class EABuffer:
         num_agents, obs_dim, ref_dim, dyn_dim, act_dim: the transition's dimensions
             (Agile Eye: 3, 2, 1, 6, 1; with the two-step preview of ``AgileEyeBatchEnv``,
             ``ref_dim = 3``). ``dyn_dim`` may be 0.
-        ea: an :class:`EAConfig` (default ``EAConfig()``); ``False`` disables assembly.
+        ea: an :class:`EAConfig` (default ``EAConfig()``; ``True`` is the same);
+            ``None``, ``False`` or ``EAConfig(enabled=False)``: no assembly, the whole
+            capacity holds real rows (``None`` means off here as everywhere in masac:
+            ``MASAC(ea=None)``, ``AgileEyeBatchEnv.make_buffer(ea=None)``).
         seed: seeds sampling and the order in which assembly tries a source's rows
             (None: 0). Same seed, same calls, same draws.
         achieved_dim: the per-agent length of ``achieved``/``next_achieved``, in
@@ -161,8 +164,7 @@ class EABuffer:
             dimensions.
         layout: ``"columns"`` (one contiguous array per field, the default) or ``"rows"``
             (one array of 64-byte-padded row records). Same behaviour and file format; ``rows``
-            samples large buffers several times faster (BENCHMARKS.md), ``columns`` is the
-            layout issue 4 specifies.
+            samples large buffers several times faster (BENCHMARKS.md).
 
     All methods are thread-safe; ``add`` and ``sample`` release the GIL and take no lock.
     Stored precision: observations, dynamic states, actions and rewards are float32; achieved
@@ -171,7 +173,7 @@ class EABuffer:
     """
 
     def __init__(self, capacity: int, num_agents: int, obs_dim: int, ref_dim: int,
-                 dyn_dim: int, act_dim: int, ea: EAConfig | bool | None = None,
+                 dyn_dim: int, act_dim: int, ea: EAConfig | bool | None = EAConfig(),
                  seed: int | None = None, *, achieved_dim: int | None = None,
                  layout: str = "columns", _native_buffer: Any = None) -> None:
         if _native_buffer is not None:
@@ -179,9 +181,9 @@ class EABuffer:
             cfg = self._b.config()
             self._ea = EAConfig(**{k: cfg[k] for k in EAConfig.__dataclass_fields__})
         else:
-            if ea is None or ea is True:
+            if ea is True:
                 ea = EAConfig()
-            elif ea is False:
+            elif ea is None or ea is False:
                 ea = EAConfig(enabled=False)
             elif not isinstance(ea, EAConfig):
                 raise InvalidValueError(f"ea: expected an EAConfig, got {type(ea).__name__}")

@@ -45,8 +45,10 @@ def env_for(algo: str, num_envs: int, seed: int | None = None, autoreset: bool =
 
 def make_controller(algo: str, env, seed: int | None = None, ea_kwargs: dict | None = None,
                     **learner_kwargs: Any):
-    """A learner (not yet trained) or a PID baseline for ``env``."""
-    from masac.agents import MASAC, TorquePID, VelocityPID
+    """A learner (not yet trained; :class:`~masac.agents.MASAC` or :class:`~masac.agents.SAC`
+    with the :class:`~masac.agents.MASACConfig` defaults unless ``learner_kwargs`` say
+    otherwise) or a PID baseline for ``env``."""
+    from masac.agents import MASAC, SAC, TorquePID, VelocityPID
     from masac.buffer import EAConfig
 
     if algo == "pid-velocity":
@@ -56,8 +58,8 @@ def make_controller(algo: str, env, seed: int | None = None, ea_kwargs: dict | N
     if algo not in LEARNERS:
         raise InvalidValueError(f"algo: expected one of {ALGORITHMS}, got {algo!r}")
     ea = EAConfig(**(ea_kwargs or {})) if algo.endswith("-ea") else None
-    model = MASAC(env, ea=ea, seed=seed, **learner_kwargs)
-    return model
+    learner = SAC if algo.startswith("sac") else MASAC
+    return learner(env, ea=ea, seed=seed, **learner_kwargs)
 
 
 def write_csv_atomic(path: str | Path, rows: list[dict[str, Any]]) -> Path:

@@ -16,8 +16,14 @@ This file follows the paper's Algorithm 1 from top to bottom:
     target critics by Polyak averaging.
 
 With ``agents="single"`` the same code is single-agent SAC (one agent commands the three motors:
-the paper's SAC and SAC-EA baselines); with ``ea=None`` it is vanilla (MA)SAC.
-The API follows Stable-Baselines3: ``learn``, ``predict``, ``save``, ``load``.
+the paper's SAC and SAC-EA baselines, class :class:`SAC`); with ``ea=None`` it is vanilla
+(MA)SAC.
+
+The API follows Stable-Baselines3: ``learn(total_timesteps, callback, log_interval,
+reset_num_timesteps, progress_bar)``, ``predict(observation, state, episode_start,
+deterministic) -> (actions, state)``, ``save(path)`` and ``MASAC.load(path)``. A checkpoint
+holds everything training needs to go on: ``MASAC.load(path).learn(n, reset_num_timesteps=False)``
+continues bit for bit as if training had not stopped (see :meth:`MASAC.save`).
 """
 
 from __future__ import annotations
@@ -25,54 +31,101 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import pickle
 import tempfile
 import time
+import warnings
+import zipfile
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from masac.agents.config import MASACConfig
 from masac.agents.networks import SquashedGaussianActors, TwinCritics
-from masac.errors import ConfigError, InvalidValueError
+from masac.errors import CorruptFileError, InvalidValueError, MasacIOError
+
+__all__ = ["MASAC", "SAC", "MASACConfig"]
+
+#: The checkpoint format :meth:`MASAC.save` writes (``masac-model-v1`` files, which hold no
+#: random-generator or episode state, load too).
+FORMAT = "masac-model-v2"
+_FORMATS = ("masac-model-v1", FORMAT)
 
 
-@dataclass
-class MASACConfig:
-    """Hyper-parameters (defaults: CleanRL/SB3 SAC, scaled to a laptop)."""
+def _ea_config(ea: Any):
+    """``ea`` as an enabled :class:`~masac.buffer.EAConfig`, or None when assembly is off
+    (``None``, ``False`` or ``EAConfig(enabled=False)``; ``True`` is ``EAConfig()``)."""
+    from masac.buffer import EAConfig
 
-    learning_rate: float = 3e-4
-    buffer_size: int = 1_000_000
-    batch_size: int = 256
-    gamma: float = 0.99
-    tau: float = 0.005
-    #: initial entropy temperature of every agent; tuned towards ``-act_dim`` (per agent)
-    init_alpha: float = 0.1
-    autotune_alpha: bool = True
-    #: environment steps (over all envs) collected with uniform random actions first
-    learning_starts: int = 5_000
-    #: gradient steps per vector-env step (update-to-data ratio x num_envs)
-    gradient_steps: int = 1
-    hidden: tuple[int, ...] = (128, 128)
-    #: entropy target of each agent; None: ``-act_dim`` (SAC's default)
-    target_entropy: float | None = None
-    #: run Experience Assembling every this many env steps (when ``ea`` is set)
-    assemble_every: int = 2_000
-    seed: int | None = None
-    torch_threads: int = 1
+    if ea is None or ea is False:
+        return None
+    if ea is True:
+        return EAConfig()
+    if not isinstance(ea, EAConfig):
+        raise InvalidValueError(f"ea: expected an EAConfig, True, False or None, got "
+                                f"{type(ea).__name__}")
+    return ea if ea.enabled else None
+
+
+def _crossed(before: int, after: int, every: int) -> bool:
+    """Whether a multiple of ``every`` lies in ``(before, after]``: schedules keyed to the
+    step counter, so they neither restart nor burst when training resumes."""
+    return after // every > before // every
+
+
+def _count(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise InvalidValueError(f"{name}: expected an integer, got {value!r}")
+    if value < minimum:
+        raise InvalidValueError(f"{name}: must be at least {minimum}, got {value}")
+    return int(value)
+
+
+class _Rollout:
+    """What the learning loop carries from one step to the next: the observation, every
+    robot's actions since its episode began (what :meth:`AgileEyeBatchEnv.restore_episode_state`
+    replays on resuming), the returns of the episodes in progress and the log interval's sums."""
+
+    def __init__(self, env, obs: np.ndarray):
+        self.obs = obs
+        self.actions = np.zeros((env.num_envs, env.episode_steps, env.num_agents,
+                                 env.agent_act_dim))
+        self.ep_returns = np.zeros(env.num_envs)
+        self.finished: list[float] = []
+        self.interval_reward = 0.0
+        self.interval_steps = 0
+        self.mark(env)
+
+    def mark(self, env) -> None:
+        """Remembers where the env's episodes stand, to notice if it was used in between."""
+        self.where = (env.episode_id.copy(), env.step_in_episode.copy())
+
+    def matches(self, env) -> bool:
+        ids, steps = self.where
+        return (env.num_envs == len(ids) and np.array_equal(env.episode_id, ids)
+                and np.array_equal(env.step_in_episode, steps))
+
+    def to_state(self, env) -> dict[str, Any]:
+        k = int(env.step_in_episode.max(initial=0))
+        return {"env": env.episode_state(),
+                "actions": torch.from_numpy(self.actions[:, :k].copy()),
+                "ep_returns": self.ep_returns.tolist(), "finished": list(self.finished),
+                "interval_reward": self.interval_reward, "interval_steps": self.interval_steps}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> MASACConfig:
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"unknown MASAC option(s) {unknown}; known: {sorted(known)}")
-        d = dict(d)
-        if "hidden" in d:
-            d["hidden"] = tuple(d["hidden"])
-        return cls(**d)
+    def from_state(cls, env, s: dict[str, Any]) -> _Rollout:
+        actions = s["actions"].numpy()
+        obs = env.restore_episode_state(s["env"], actions)
+        ro = cls(env, obs)
+        ro.actions[:, :actions.shape[1]] = actions
+        ro.ep_returns[:] = s["ep_returns"]
+        ro.finished = list(s["finished"])
+        ro.interval_reward, ro.interval_steps = s["interval_reward"], s["interval_steps"]
+        return ro
 
 
 class MASAC:
@@ -80,28 +133,41 @@ class MASAC:
 
     Args:
         env: a :class:`masac.envs.AgileEyeBatchEnv` (batched simulator with an agent axis).
-        ea: an :class:`masac.buffer.EAConfig` to enable Experience Assembling, or ``None``.
-        **kwargs: fields of :class:`MASACConfig`.
+        ea: an :class:`masac.buffer.EAConfig` to enable Experience Assembling (``True``:
+            ``EAConfig()``); ``None``, ``False`` or ``EAConfig(enabled=False)``: no assembly.
+        **kwargs: fields of :class:`MASACConfig` (its defaults are the published ones).
+
+    Random state: the learner draws from its own generators only (a NumPy ``Generator`` for
+    the warm-up actions and the env's episode seeds, a ``torch.Generator`` for the initial
+    weights and the policies' noise during training, another for :meth:`predict`, and the
+    buffer's seeded sampler), all seeded from ``seed``. It never seeds or draws from torch's or
+    NumPy's global generators and leaves torch's thread count as it found it, so the same seed
+    gives bit-identical training whatever the caller does around it.
+
+    The settings of the env a saved model was trained in: :meth:`load_env_settings`.
     """
 
     def __init__(self, env, ea=None, **kwargs):
         self.config = MASACConfig.from_dict(kwargs)
         self.env = env
-        self.ea = ea
+        self.ea = _ea_config(ea)
         c = self.config
-        torch.set_num_threads(c.torch_threads)
         self.rng = np.random.default_rng(c.seed)
-        self.torch_gen = torch.Generator().manual_seed(int(self.rng.integers(2**62)))
-        torch.manual_seed(int(self.rng.integers(2**62)))
+        # Three seeds, drawn in this order: the generator of predict(), the one of the initial
+        # weights and of the noise of training, and the buffer's sampler.
+        self._predict_gen = torch.Generator().manual_seed(int(self.rng.integers(2**62)))
+        self._gen = torch.Generator().manual_seed(int(self.rng.integers(2**62)))
+        g = self._gen
         self.n = env.num_agents
         self.obs_dim = env.agent_obs_dim
         self.act_dim = env.agent_act_dim
         joint_obs = self.n * self.obs_dim
         joint_act = self.n * self.act_dim
-        # Line 2-5: per-agent actor, twin critics and their targets.
-        self.actor = SquashedGaussianActors(self.n, self.obs_dim, self.act_dim, c.hidden)
-        self.critic = TwinCritics(self.n, joint_obs, joint_act, c.hidden)
-        self.critic_target = TwinCritics(self.n, joint_obs, joint_act, c.hidden)
+        # Line 2-5: per-agent actor, twin critics and their targets (which draw initial weights
+        # of their own before taking the critics').
+        self.actor = SquashedGaussianActors(self.n, self.obs_dim, self.act_dim, c.hidden, g)
+        self.critic = TwinCritics(self.n, joint_obs, joint_act, c.hidden, g)
+        self.critic_target = TwinCritics(self.n, joint_obs, joint_act, c.hidden, g)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.full((self.n,), float(np.log(c.init_alpha)), requires_grad=True)
@@ -111,11 +177,23 @@ class MASAC:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.learning_rate)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=c.learning_rate)
         # Line 1: the replay buffer D.
-        self.buffer = env.make_buffer(capacity=c.buffer_size, ea=ea,
+        self.buffer = env.make_buffer(capacity=c.buffer_size, ea=self.ea,
                                       seed=int(self.rng.integers(2**62)))
+        #: environment steps (summed over the robots) of training so far
         self.num_timesteps = 0
+        #: gradient steps so far
         self.num_updates = 0
+        #: one entry per log interval (see :meth:`learn`)
         self.logs: list[dict[str, float]] = []
+        #: environment steps stored in the current replay buffer (the warm-up counts these)
+        self._buffer_steps = 0
+        self._train_seconds = 0.0
+        self._last_stats: dict[str, float] = {}
+        self._rollout: _Rollout | None = None
+        # set by load(): the episodes in progress when the model was saved, and what a resume
+        # cannot restore
+        self._saved_rollout: dict[str, Any] | None = None
+        self._resume_losses: list[str] = []
 
     # ---------------------------------------------------------------------------------------
     # acting
@@ -125,81 +203,168 @@ class MASAC:
         x = torch.as_tensor(obs, dtype=torch.float32)
         return self.env.normalize(x).transpose(0, 1)
 
+    def _observations(self, observation: Any) -> tuple[np.ndarray, bool]:
+        obs = np.asarray(observation, dtype=np.float32)
+        shape = (self.n, self.obs_dim)
+        if obs.ndim not in (2, 3) or obs.shape[-2:] != shape:
+            raise InvalidValueError(f"observation: expected shape {shape} or (batch, {shape[0]}, "
+                                    f"{shape[1]}), got {obs.shape}")
+        return (obs[None], True) if obs.ndim == 2 else (obs, False)
+
     @torch.no_grad()
-    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        """Actions ``(batch, agents, act_dim)`` in ``[-1, 1]`` for observations
-        ``(batch, agents, obs_dim)`` (a single ``(agents, obs_dim)`` works too)."""
-        obs = np.asarray(obs, dtype=np.float32)
-        single = obs.ndim == 2
-        if single:
-            obs = obs[None]
-        a, _ = self.actor(self._inputs(obs), deterministic=deterministic)
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = False) -> tuple[np.ndarray, Any]:
+        """Stable-Baselines3's ``predict``: ``(actions, state)``.
+
+        ``actions`` ``(batch, agents, act_dim)`` in ``[-1, 1]`` for observations
+        ``(batch, agents, obs_dim)`` (a single ``(agents, obs_dim)`` gives ``(agents,
+        act_dim)``). ``deterministic=False`` (SB3's default) samples the policies, with noise
+        from the learner's own ``predict`` generator (training's stream is not touched);
+        ``deterministic=True`` gives the policies' means, as the evaluation uses. The policies
+        have no recurrent state: ``state`` is returned as given and ``episode_start`` is
+        ignored."""
+        obs, single = self._observations(observation)
+        a, _ = self.actor(self._inputs(obs), deterministic=deterministic,
+                          generator=self._predict_gen)
         a = a.transpose(0, 1).numpy().astype(np.float64)
-        return a[0] if single else a
+        return (a[0] if single else a), state
+
+    @torch.no_grad()
+    def _explore(self, obs: np.ndarray) -> np.ndarray:
+        """Training's actions: the policies sampled with the training generator."""
+        obs = np.asarray(obs, dtype=np.float32)
+        a, _ = self.actor(self._inputs(obs), generator=self._gen)
+        return a.transpose(0, 1).numpy().astype(np.float64)
 
     # ---------------------------------------------------------------------------------------
     # learning
     # ---------------------------------------------------------------------------------------
-    def learn(self, total_timesteps: int, progress_bar: bool = True,
-              callback: Callable[[MASAC], None] | None = None, log_every: int = 2_000) -> MASAC:
-        """Collects ``total_timesteps`` environment steps (summed over the batch of robots) and
-        trains on them. ``callback(self)`` runs every ``log_every`` steps."""
+    def learn(self, total_timesteps: int, callback: Callable[[MASAC], bool | None] | None = None,
+              log_interval: int = 2_000, reset_num_timesteps: bool = True,
+              progress_bar: bool = False) -> MASAC:
+        """Collects ``total_timesteps`` environment steps (summed over the batch of robots, in
+        whole batch steps) and trains on them; returns ``self``.
+
+        ``reset_num_timesteps=True`` (SB3's default) starts a new run: the step counter and its
+        schedules restart at 0 and every robot starts a new episode (the replay buffer, the
+        networks and the number of updates are kept). ``False`` goes on: ``total_timesteps``
+        more steps, the counter, the log and assembly schedules and the episodes in progress
+        continue where the last ``learn`` stopped, or where the loaded checkpoint was saved
+        (bit for bit, when it was saved with its buffer: see :meth:`save`).
+
+        The first ``learning_starts`` steps stored in an empty replay buffer are collected
+        with uniform random actions and no gradient steps (the warm-up). Every
+        ``log_interval`` steps (multiples of it) an entry is appended to :attr:`logs`
+        (``timesteps``, ``updates``, ``time`` in seconds of training, ``reward_per_step`` of
+        the interval, mean ``episode_return`` and number of ``episodes`` finished in it, and
+        the last update's losses) and then ``callback(self)`` runs; if it returns ``False``,
+        training stops there. With ``torch_threads`` set (default 1), torch runs on that many
+        threads during the call and gets its previous setting back on return.
+        """
         from tqdm.auto import tqdm
 
+        total = _count("total_timesteps", total_timesteps, 0)
+        log_interval = _count("log_interval", log_interval, 1)
         c = self.config
         env = self.env
-        obs = env.reset(seed=int(self.rng.integers(2**31)))
-        bar = tqdm(total=total_timesteps, disable=not progress_bar, desc=self.name, unit="step")
-        next_assembly = c.assemble_every
-        next_log = log_every
-        ep_returns = np.zeros(env.num_envs)
-        finished: list[float] = []
-        interval_reward, interval_steps = 0.0, 0
-        t0 = time.perf_counter()
-        while self.num_timesteps < total_timesteps:
-            # Lines 8-11: every agent acts on its own input.
-            if self.num_timesteps < c.learning_starts:
-                actions = self.rng.uniform(-1, 1, size=(env.num_envs, self.n, self.act_dim))
-            else:
-                actions = self.predict(obs, deterministic=False)
-            # Lines 12-13: step the robots and store the transitions.
-            obs, rewards, terminated, truncated, info = env.step(actions)
-            env.store(self.buffer, actions, rewards, terminated, truncated, info)
-            ep_returns += rewards.sum(axis=1)
-            interval_reward += float(rewards.sum())
-            interval_steps += env.num_envs
-            done = terminated | truncated
-            finished += ep_returns[done].tolist()
-            ep_returns[done] = 0.0
-            self.num_timesteps += env.num_envs
-            bar.update(env.num_envs)
-            # Lines 15-25: Experience Assembling over the stored trajectories.
-            if self.ea is not None and self.num_timesteps >= next_assembly:
-                self.buffer.assemble()
-                next_assembly += c.assemble_every
-            # Lines 26-34: gradient steps.
-            if self.num_timesteps >= c.learning_starts and len(self.buffer) >= c.batch_size:
-                for _ in range(c.gradient_steps):
-                    stats = self.train_step()
-            if self.num_timesteps >= next_log:
-                next_log += log_every
-                # reward per robot step over the interval (summed over agents): a tracking measure
-                # that does not depend on how long episodes last
-                entry = {"timesteps": self.num_timesteps, "updates": self.num_updates,
-                         "time": time.perf_counter() - t0,
-                         "reward_per_step": interval_reward / max(interval_steps, 1),
-                         "episode_return": float(np.mean(finished)) if finished else float("nan"),
-                         "episodes": len(finished)}
-                interval_reward, interval_steps = 0.0, 0
-                if self.num_updates:
-                    entry.update(stats)
-                self.logs.append(entry)
-                finished = []
-                bar.set_postfix(reward_per_step=f"{entry['reward_per_step']:.4f}")
-                if callback is not None:
-                    callback(self)
-        bar.close()
+        if not env.autoreset:
+            raise InvalidValueError("env: learn() needs an env with autoreset=True")
+        if reset_num_timesteps:
+            self.num_timesteps = 0
+            self._train_seconds = 0.0
+            self._rollout = None
+            self._saved_rollout = None
+            self._resume_losses = []
+        else:
+            self._resume(env)
+        target = self.num_timesteps + total
+        threads = torch.get_num_threads()
+        if c.torch_threads is not None:
+            torch.set_num_threads(c.torch_threads)
+        bar = tqdm(total=total, disable=not progress_bar, desc=self.name, unit="step")
+        t0 = time.perf_counter() - self._train_seconds
+        try:
+            if self._rollout is None:
+                self._rollout = _Rollout(env, env.reset(seed=int(self.rng.integers(2**31))))
+            ro = self._rollout
+            robots = np.arange(env.num_envs)
+            while self.num_timesteps < target:
+                # Lines 8-11: every agent acts on its own input (uniformly at random while the
+                # buffer warms up).
+                warm_up = self._buffer_steps < c.learning_starts
+                if warm_up:
+                    actions = self.rng.uniform(-1, 1, size=(env.num_envs, self.n, self.act_dim))
+                else:
+                    actions = self._explore(ro.obs)
+                ro.actions[robots, env.step_in_episode] = actions
+                # Lines 12-13: step the robots and store the transitions.
+                ro.obs, rewards, terminated, truncated, info = env.step(actions)
+                env.store(self.buffer, actions, rewards, terminated, truncated, info)
+                self._buffer_steps += env.num_envs
+                ro.ep_returns += rewards.sum(axis=1)
+                ro.interval_reward += float(rewards.sum())
+                ro.interval_steps += env.num_envs
+                done = terminated | truncated
+                ro.finished += ro.ep_returns[done].tolist()
+                ro.ep_returns[done] = 0.0
+                before = self.num_timesteps
+                self.num_timesteps += env.num_envs
+                bar.update(env.num_envs)
+                # Lines 15-25: Experience Assembling over the stored trajectories.
+                if self.ea is not None and _crossed(before, self.num_timesteps, c.assemble_every):
+                    self.buffer.assemble()
+                # Lines 26-34: gradient steps.
+                if self._buffer_steps >= c.learning_starts and len(self.buffer) >= c.batch_size:
+                    for _ in range(c.gradient_steps):
+                        self._last_stats = self.train_step()
+                if _crossed(before, self.num_timesteps, log_interval):
+                    ro.mark(env)
+                    entry = self._log_entry(ro, time.perf_counter() - t0)
+                    bar.set_postfix(reward_per_step=f"{entry['reward_per_step']:.4f}")
+                    if callback is not None and callback(self) is False:
+                        break
+            ro.mark(env)
+        finally:
+            self._train_seconds = time.perf_counter() - t0
+            bar.close()
+            if c.torch_threads is not None:
+                torch.set_num_threads(threads)
         return self
+
+    def _log_entry(self, ro: _Rollout, seconds: float) -> dict[str, float]:
+        # reward per robot step over the interval (summed over agents): a tracking measure
+        # that does not depend on how long episodes last
+        entry = {"timesteps": self.num_timesteps, "updates": self.num_updates, "time": seconds,
+                 "reward_per_step": ro.interval_reward / max(ro.interval_steps, 1),
+                 "episode_return": float(np.mean(ro.finished)) if ro.finished else float("nan"),
+                 "episodes": len(ro.finished), **self._last_stats}
+        ro.interval_reward, ro.interval_steps, ro.finished = 0.0, 0, []
+        self.logs.append(entry)
+        return entry
+
+    def _resume(self, env) -> None:
+        """Prepares ``learn(..., reset_num_timesteps=False)``: the episodes in progress of the
+        last call, or of the loaded checkpoint; warns about whatever cannot be restored."""
+        losses = self._resume_losses
+        self._resume_losses = []
+        if self._rollout is not None and not self._rollout.matches(env):
+            losses.append("the env was reset or stepped since the last learn(): every robot "
+                          "starts a new episode")
+            self._rollout = None
+        saved, self._saved_rollout = self._saved_rollout, None
+        if saved is not None:
+            ours = {k: v for k, v in env.spec_dict().items() if k != "num_threads"}
+            theirs = {k: v for k, v in saved["spec"].items() if k != "num_threads"}
+            if env.num_envs != saved["state"]["env"]["num_envs"] or ours != theirs:
+                losses.append(f"the env differs from the one the model was saved in "
+                              f"({env.num_envs} robots {ours}, saved: "
+                              f"{saved['state']['env']['num_envs']} robots {theirs}): every "
+                              "robot starts a new episode")
+            else:
+                self._rollout = _Rollout.from_state(env, saved["state"])
+        if losses:
+            warnings.warn("resuming training without " + "; ".join(losses) + ".",
+                          stacklevel=3)
 
     def train_step(self) -> dict[str, float]:
         """One gradient step for every agent (Algorithm 1, lines 27-33)."""
@@ -217,7 +382,7 @@ class MASAC:
 
         # Eq. 8: soft target with the target critics and the next actions of every agent.
         with torch.no_grad():
-            a2, logp2 = self.actor(s2)                          # (N, B, act), (N, B)
+            a2, logp2 = self.actor(s2, generator=self._gen)      # (N, B, act), (N, B)
             q2 = self.critic_target(x2, a2.transpose(0, 1).reshape(B, -1)).min(0).values
             y = r + c.gamma * not_done * (q2 - alpha[:, None] * logp2)
         # Eqs. 4-6: soft Bellman residual of both critics of every agent.
@@ -229,7 +394,7 @@ class MASAC:
 
         # Eq. 11: each actor against its own centralised critic, the other agents' actions
         # fresh from their current policies but held fixed.
-        a_new, logp = self.actor(s)                              # (N, B, act), (N, B)
+        a_new, logp = self.actor(s, generator=self._gen)         # (N, B, act), (N, B)
         joint = a_new.detach().unsqueeze(0).expand(self.n, -1, -1, -1).clone()  # (N, N, B, act)
         idx = torch.arange(self.n)
         joint[idx, idx] = a_new
@@ -267,20 +432,58 @@ class MASAC:
     # ---------------------------------------------------------------------------------------
     @property
     def name(self) -> str:
+        """``MASAC``, ``MASAC-EA``, ``SAC`` or ``SAC-EA`` (``-EA``: assembly enabled)."""
         base = "MASAC" if self.n > 1 else "SAC"
         return base + ("-EA" if self.ea is not None else "")
 
-    def save(self, path: str | os.PathLike) -> Path:
-        """Saves the networks, optimisers, temperatures and settings (not the buffer: use
-        ``model.buffer.save``), atomically."""
+    @staticmethod
+    def buffer_path(path: str | os.PathLike) -> Path:
+        """Where ``save(path, include_buffer=True)`` writes the replay buffer: beside the
+        model, ``<path>.buffer.eab``."""
+        path = Path(path)
+        return path.with_name(path.name + ".buffer.eab")
+
+    @staticmethod
+    def _fingerprint(buffer) -> dict[str, int]:
+        """What ties a buffer file to the model file saved with it."""
+        s = buffer.stats()
+        return {"seed": int(buffer.config["seed"]), "rows_added_total": int(s["rows_added_total"]),
+                "assembly_passes": int(s["assembly_passes"])}
+
+    def save(self, path: str | os.PathLike, include_buffer: bool = False) -> Path:
+        """Writes the model to ``path`` atomically and returns the path.
+
+        The file holds the networks, the optimisers' states, the temperatures, the settings
+        (learner, Experience Assembling, env: :meth:`load_env_settings`), the counters and
+        logs, the state of every random generator, and the episodes in progress (each robot's
+        episode seed and actions so far, from which they are replayed exactly). Only tensors
+        and plain data: :meth:`load` reads it with ``torch.load(weights_only=True)``.
+
+        ``include_buffer=True`` also writes the replay buffer, atomically, to
+        :meth:`buffer_path` (``<path>.buffer.eab``; written first, and recognised by the model
+        file, so a crash between the two writes is detected on loading). With it,
+        ``MASAC.load(path).learn(n, reset_num_timesteps=False)`` gives bit for bit what
+        training on without stopping would have. Without it a resumed run starts from an
+        empty buffer (warm-up again) and says so.
+        """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        cfg = asdict(self.config)
+        spec = {k: (os.fspath(v) if isinstance(v, os.PathLike) else v)
+                for k, v in self.env.spec_dict().items()}
+        buffer = None
+        if include_buffer:
+            bpath = self.buffer_path(path)
+            self.buffer.save(bpath)
+            buffer = {"file": bpath.name, "fingerprint": self._fingerprint(self.buffer)}
+        rollout = None
+        if self._rollout is not None and self._rollout.matches(self.env):
+            rollout = self._rollout.to_state(self.env)
         state = {
-            "format": "masac-model-v1",
+            "format": FORMAT,
             "name": self.name,
-            "config": cfg,
-            "env": self.env.spec_dict(),
+            "config": asdict(self.config),
+            "env": spec,
+            "dims": {"num_agents": self.n, "obs_dim": self.obs_dim, "act_dim": self.act_dim},
             "ea": None if self.ea is None else dataclasses.asdict(self.ea),
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
@@ -290,6 +493,14 @@ class MASAC:
             "num_timesteps": self.num_timesteps,
             "num_updates": self.num_updates,
             "logs": json.dumps(self.logs),
+            "train_seconds": self._train_seconds,
+            "buffer_steps": self._buffer_steps,
+            "last_stats": dict(self._last_stats),
+            "rng": json.dumps(self.rng.bit_generator.state),
+            "torch_rng": self._gen.get_state(),
+            "predict_rng": self._predict_gen.get_state(),
+            "rollout": rollout,
+            "buffer": buffer,
         }
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
         os.close(fd)
@@ -301,41 +512,133 @@ class MASAC:
                 os.unlink(tmp)
         return path
 
+    @staticmethod
+    def _read(path: str | os.PathLike) -> dict[str, Any]:
+        """The checkpoint's dict, read with ``weights_only=True`` (no code runs)."""
+        p = Path(path)
+        if not p.exists():
+            raise MasacIOError(f"path: {path}: no such file")
+        if p.is_dir():
+            raise MasacIOError(f"path: {path} is a directory, not a model file")
+        if not zipfile.is_zipfile(p):        # what torch.save writes
+            raise CorruptFileError(f"path: {path} is not a masac model file")
+        try:
+            state = torch.load(p, map_location="cpu", weights_only=True)
+        except pickle.UnpicklingError as exc:
+            if "Weights only load failed" not in str(exc):
+                raise CorruptFileError(f"path: {path} is not a masac model file ({exc})") from None
+            why = [line for line in str(exc).splitlines() if "GLOBAL" in line or "global" in line]
+            raise CorruptFileError(
+                f"path: {path} holds objects other than tensors and plain data, which masac "
+                "refuses to load (loading them could run code from the file)"
+                + (f": {why[0].strip()}" if why else "")) from None
+        except (RuntimeError, EOFError, ValueError, zipfile.BadZipFile, OSError) as exc:
+            raise CorruptFileError(f"path: {path} is not a masac model file ({exc})") from None
+        if not isinstance(state, dict) or state.get("format") not in _FORMATS:
+            raise CorruptFileError(f"path: {path} is not a masac model file")
+        return state
+
     @classmethod
-    def load(cls, path: str | os.PathLike, env=None) -> MASAC:
-        """Loads a model saved by :meth:`save`; builds its environment (one robot) unless one
-        is given."""
-        from masac.buffer import EAConfig
+    def load_env_settings(cls, path: str | os.PathLike) -> dict[str, Any]:
+        """The settings of the env the model at ``path`` was trained in, without building the
+        model: the keyword arguments of :class:`~masac.envs.AgileEyeBatchEnv` (``agents``,
+        ``observation``, ``control_mode``, ``bed``, ``episode_steps``, ``reward``, ...) that
+        ``AgileEyeBatchEnv.from_spec_dict`` takes."""
+        return dict(cls._read(path)["env"])
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, env=None, *, buffer: bool = True) -> MASAC:
+        """Loads a model saved by :meth:`save`.
+
+        ``env``: the env to act and train in; None builds one from the saved settings, with as
+        many robots as training used (one for files without that record). It must have the
+        saved agents and observation and action sizes. ``MASAC.load`` of a single-agent model
+        gives a :class:`SAC`; ``SAC.load`` refuses a multi-agent one.
+
+        ``buffer``: read the replay buffer saved beside the model (``include_buffer=True``),
+        if there is one; with ``False`` a resumed run starts from an empty buffer. Whatever a
+        resume cannot restore (no buffer, an env of other settings, a file of format v1) is
+        named in a warning when ``learn(..., reset_num_timesteps=False)`` starts.
+        """
+        from masac.buffer import EABuffer, EAConfig
         from masac.envs import AgileEyeBatchEnv
 
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        if not isinstance(state, dict) or state.get("format") != "masac-model-v1":
-            raise InvalidValueError(f"path: {path} is not a masac model file")
+        state = cls._read(path)
+        rollout = state.get("rollout")
         if env is None:
-            env = AgileEyeBatchEnv.from_spec_dict(state["env"], num_envs=1)
+            num_envs = rollout["env"]["num_envs"] if rollout is not None else 1
+            env = AgileEyeBatchEnv.from_spec_dict(state["env"], num_envs=num_envs)
+        dims = state.get("dims")
+        if dims is not None:
+            have = {"num_agents": env.num_agents, "obs_dim": env.agent_obs_dim,
+                    "act_dim": env.agent_act_dim}
+            if have != dims:
+                raise InvalidValueError(f"env: the model at {path} acts for {dims}, the env has "
+                                        f"{have}")
+        model_cls = SAC if cls is MASAC and env.num_agents == 1 else cls
         ea = None if state["ea"] is None else EAConfig(**state["ea"])
-        cfg = dict(state["config"])
-        cfg["buffer_size"] = min(cfg["buffer_size"], 10_000)  # a loaded policy needs no big buffer
-        model = cls(env, ea=ea, **cfg)
-        model.actor.load_state_dict(state["actor"])
-        model.critic.load_state_dict(state["critic"])
-        model.critic_target.load_state_dict(state["critic_target"])
+        model = model_cls(env, ea=ea, **state["config"])
+        try:
+            model.actor.load_state_dict(state["actor"])
+            model.critic.load_state_dict(state["critic"])
+            model.critic_target.load_state_dict(state["critic_target"])
+        except RuntimeError as exc:
+            raise InvalidValueError(f"env: the networks at {path} do not fit this env: "
+                                    f"{str(exc).splitlines()[0]}") from None
         with torch.no_grad():
             model.log_alpha.copy_(state["log_alpha"])
-        for o, s in zip((model.actor_opt, model.critic_opt, model.alpha_opt), state["optim"], strict=False):
+        for o, s in zip((model.actor_opt, model.critic_opt, model.alpha_opt), state["optim"],
+                        strict=True):
             o.load_state_dict(s)
         model.num_timesteps = state["num_timesteps"]
         model.num_updates = state["num_updates"]
         model.logs = json.loads(state["logs"])
+        if state["format"] == "masac-model-v1":
+            model._resume_losses.append("the random generators' states and the episodes in "
+                                        f"progress ({path} is of format v1)")
+            return model
+        model._train_seconds = state["train_seconds"]
+        model._last_stats = dict(state["last_stats"])
+        model.rng.bit_generator.state = json.loads(state["rng"])
+        model._gen.set_state(state["torch_rng"])
+        model._predict_gen.set_state(state["predict_rng"])
+        if rollout is not None:
+            model._saved_rollout = {"state": rollout, "spec": state["env"]}
+        elif model.num_timesteps > 0:
+            model._resume_losses.append("the episodes in progress (the env was reset or stepped "
+                                        "between learn() and save()): every robot starts a new "
+                                        "episode")
+        saved = state["buffer"]
+        problem = None
+        if saved is None:
+            problem = "saved without include_buffer=True"
+        elif not buffer:
+            problem = "loaded with buffer=False"
+        else:
+            bpath = Path(path).with_name(saved["file"])
+            if not bpath.exists():
+                problem = f"{bpath} is missing"
+            else:
+                loaded = EABuffer.load(bpath)
+                if cls._fingerprint(loaded) != saved["fingerprint"]:
+                    problem = f"{bpath} was written by another save"
+                else:
+                    model.buffer = loaded
+                    model._buffer_steps = state["buffer_steps"]
+        if problem is not None and state["buffer_steps"] > 0:
+            model._resume_losses.append(f"the replay buffer ({problem}): it starts empty, so "
+                                        "the first learning_starts steps are warm-up again")
         return model
 
 
-def SAC(env, ea=None, **kwargs) -> MASAC:
-    """Single-agent SAC (``ea=None``) or SAC-EA: the same algorithm with one agent commanding all
-    three motors. ``env`` must be an :class:`~masac.envs.AgileEyeBatchEnv` with
-    ``agents="single"``."""
-    if env.num_agents != 1:
-        raise InvalidValueError("env: SAC needs an AgileEyeBatchEnv(agents='single')")
-    return MASAC(env, ea=ea, **kwargs)
+class SAC(MASAC):
+    """Single-agent SAC (``ea=None``) or SAC-EA: the same algorithm with one agent commanding
+    all three motors (the paper's baselines). ``env`` must be an
+    :class:`~masac.envs.AgileEyeBatchEnv` with ``agents="single"``; ``SAC.load`` refuses a
+    multi-agent model, and ``MASAC.load`` of a single-agent model gives a ``SAC``."""
 
-
+    def __init__(self, env, ea=None, **kwargs):
+        if env.num_agents != 1:
+            raise InvalidValueError(f"env: SAC needs an AgileEyeBatchEnv(agents='single'), got "
+                                    f"one with {env.num_agents} agents (agents={env.agents!r})")
+        super().__init__(env, ea=ea, **kwargs)

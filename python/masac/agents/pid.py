@@ -46,16 +46,25 @@ class _PIDBase:
         o = obs[:, 0, :12].reshape(n, 4, 3)
         return o[:, 0], o[:, 1], o[:, 2], o[:, 3]
 
-    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        theta, thetadot, ref1, _ = self._split(np.asarray(obs))
+    def predict(self, observation: np.ndarray, state=None, episode_start=None,
+                deterministic: bool = True):
+        """The learners' (Stable-Baselines3's) ``predict``: ``(actions, state)``, actions
+        ``(batch, agents, act_dim)`` for the bound env's observations. The controller is
+        deterministic whatever ``deterministic`` says; its integrators are its own state
+        (``state`` is returned as given). They restart for robots that started a new episode
+        (read from the env's episode ids) and where ``episode_start`` ``(batch,)`` is true."""
+        obs = np.asarray(observation)
+        theta, thetadot, ref1, _ = self._split(obs)
         new = self.env.episode_id != self._episode          # a robot started a new episode
+        if episode_start is not None:
+            new = new | np.asarray(episode_start, dtype=bool)
         self.integral[new] = 0.0
         self._episode = self.env.episode_id.copy()
         e = ref1 - theta
         self.integral = np.clip(self.integral + e * self.dt, -self.integral_limit, self.integral_limit)
         u = self.kp * e + self.ki * self.integral - self.kd * thetadot
         a = u / self.env.action_scale
-        return np.clip(a, -1.0, 1.0).reshape(obs.shape[0], self.env.num_agents, -1)
+        return np.clip(a, -1.0, 1.0).reshape(obs.shape[0], self.env.num_agents, -1), state
 
 
 class VelocityPID(_PIDBase):

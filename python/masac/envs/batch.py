@@ -30,7 +30,7 @@ import numpy as np
 
 from masac import task
 from masac._arrays import as_f64
-from masac.errors import InvalidValueError, NonFiniteError, ShapeError
+from masac.errors import ConfigError, InvalidValueError, NonFiniteError, ShapeError
 
 #: Why an episode was truncated, by the integer code that the environments report
 #: (``info["reason"]`` of the batch env, ``truncation_reason`` in the infos of the others).
@@ -331,10 +331,78 @@ class AgileEyeBatchEnv:
                    episode=info["episode_id"], step=info["step"])
 
     # -----------------------------------------------------------------------------------------
+    # resuming (a learner's checkpoint)
+    # -----------------------------------------------------------------------------------------
+    def episode_state(self) -> dict[str, Any]:
+        """Where the batch is in its stream of episodes, as plain ints and lists: the seed,
+        the episodes each robot has started, the episode ids and every robot's step in its
+        episode. With the actions each robot was given since its episode began,
+        :meth:`restore_episode_state` puts an env of the same settings in exactly this state."""
+        if self._current is None:
+            raise InvalidValueError("episode_state: call reset() first")
+        return {"num_envs": self.num_envs, "seed": int(self._seed),
+                "episode_counter": int(self._episode_counter),
+                "episode_counter_of": [int(v) for v in self._episode_counter_of],
+                "episode_id": [int(v) for v in self.episode_id],
+                "step_in_episode": [int(v) for v in self.step_in_episode]}
+
+    def restore_episode_state(self, state: dict[str, Any], actions) -> np.ndarray:
+        """Rebuilds the state :meth:`episode_state` described and returns the observations.
+
+        ``actions`` ``(num_envs, K, agents, agent_act_dim)``: row ``i`` holds, in its first
+        ``state["step_in_episode"][i]`` entries, the actions robot ``i`` was given since its
+        episode began. A robot's trajectory depends only on its episode's seed and its
+        commands, so every robot is reset with its episode's seed and replayed, all in one
+        batch: robot ``i`` is reset ``K_max - k_i`` steps into the replay and then given its
+        ``k_i`` actions (before that it is stepped with zero commands, which its reset
+        discards). The result is bit for bit the state the actions first led to."""
+        if int(state["num_envs"]) != self.num_envs:
+            raise InvalidValueError(f"state: saved for {state['num_envs']} robots, the env has "
+                                    f"{self.num_envs}")
+        k = np.asarray(state["step_in_episode"], dtype=np.int64)
+        acts = np.asarray(actions, dtype=np.float64)
+        n, A, L = self.num_envs, self.num_agents, self.agent_act_dim
+        if acts.ndim != 4 or acts.shape[0] != n or acts.shape[2:] != (A, L) or acts.shape[1] < k.max(initial=0):
+            raise ShapeError(f"actions: expected shape ({n}, >= {k.max(initial=0)}, {A}, {L}), "
+                             f"got {acts.shape}")
+        self._seed = int(state["seed"])
+        self._episode_counter = int(state["episode_counter"])
+        self._episode_counter_of = np.asarray(state["episode_counter_of"], dtype=np.int64).copy()
+        self.episode_id = np.asarray(state["episode_id"], dtype=np.int64).copy()
+        seeds = self._env_seeds(np.arange(n))
+        T = int(k.max(initial=0))
+        start = T - k                                     # replay step at which robot i resets
+        for t in range(T + 1):
+            ids = np.flatnonzero(start == t)
+            if ids.size:
+                self.sim.reset(seed=seeds[ids], env_ids=ids)
+            if t == T:
+                break
+            a = np.zeros((n, A, L))
+            on = start <= t
+            a[on] = acts[np.flatnonzero(on), t - start[on]]
+            self.sim.advance(self._commands(a))
+        self.step_in_episode = k.copy()
+        self._current = self._parts()
+        return self.compose(self._current)
+
+    # -----------------------------------------------------------------------------------------
     def spec_dict(self) -> dict[str, Any]:
         """The settings that rebuild this env (for saved models)."""
         return dict(self._settings)
 
     @classmethod
-    def from_spec_dict(cls, d: dict[str, Any], num_envs: int = 1, seed: int | None = None):
-        return cls(num_envs=num_envs, seed=seed, **d)
+    def from_spec_dict(cls, d: dict[str, Any], num_envs: int = 1, seed: int | None = None,
+                       **overrides: Any):
+        """An env of the settings ``d`` (:meth:`spec_dict`'s, a saved model's) with
+        ``overrides`` (keywords of the constructor) on top. Settings the constructor does not
+        take (from a file of another version) raise a ``ConfigError`` naming them."""
+        import inspect
+
+        settings = {**d, **overrides}
+        known = set(inspect.signature(cls.__init__).parameters) - {"self", "num_envs", "seed"}
+        unknown = sorted(set(settings) - known)
+        if unknown:
+            raise ConfigError(f"env settings: unknown setting(s) {unknown}; this version of masac "
+                              f"knows {sorted(known)}")
+        return cls(num_envs=num_envs, seed=seed, **settings)

@@ -1,0 +1,76 @@
+"""The learners' hyper-parameters, defined once.
+
+:class:`MASACConfig` holds every default of :class:`masac.agents.MASAC` (and so of ``SAC``).
+The command line (``masac train``), the README's example and ``docs/learners.md`` all use these
+values; this module imports no torch, so the command line can read the defaults for its help
+text without loading it.
+
+>>> from masac.agents.config import MASACConfig
+>>> MASACConfig().gradient_steps
+4
+>>> MASACConfig.from_dict({"batch_size": 64}).batch_size
+64
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from masac.errors import ConfigError
+
+__all__ = ["MASACConfig"]
+
+
+@dataclass
+class MASACConfig:
+    """Hyper-parameters of MASAC / SAC (the values behind the published results).
+
+    The network, optimiser and target settings are CleanRL's and SB3's SAC defaults, with
+    128-wide networks (see ``docs/learners.md`` for why).
+    """
+
+    #: Adam's learning rate for the actors, the critics and the temperatures
+    learning_rate: float = 3e-4
+    #: rows of the replay buffer (real plus, with Experience Assembling, assembled rows)
+    buffer_size: int = 1_000_000
+    #: rows per gradient step
+    batch_size: int = 256
+    gamma: float = 0.99
+    #: Polyak averaging rate of the target critics
+    tau: float = 0.005
+    #: initial entropy temperature of every agent; tuned towards ``target_entropy``
+    init_alpha: float = 0.1
+    autotune_alpha: bool = True
+    #: environment steps (summed over the batch of robots) stored in an empty replay buffer
+    #: with uniform random actions before the first gradient step
+    learning_starts: int = 5_000
+    #: gradient steps per batch step of the robots (with 8 robots: an update-to-data ratio
+    #: of 0.5)
+    gradient_steps: int = 4
+    #: hidden layer widths of every actor and critic
+    hidden: tuple[int, ...] = (128, 128)
+    #: entropy target of each agent; None: ``-act_dim`` (SAC's default)
+    target_entropy: float | None = None
+    #: run Experience Assembling every this many environment steps (when it is enabled)
+    assemble_every: int = 2_000
+    #: seeds the learner's generators (None: fresh entropy)
+    seed: int | None = None
+    #: threads torch uses while :meth:`~masac.agents.MASAC.learn` runs (set on entry and
+    #: restored on return: the caller's setting is unchanged afterwards); None: torch's own
+    #: setting. One thread is the fastest for these small networks (on a busy 2-core machine
+    #: an update of the default networks took 14-24 ms on one thread, 120-190 ms on two).
+    torch_threads: int | None = 1
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> MASACConfig:
+        """A config from keyword values; an unknown key raises :class:`~masac.errors.ConfigError`
+        naming it."""
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"unknown MASAC option(s) {unknown}; known: {sorted(known)}")
+        d = dict(d)
+        if "hidden" in d:
+            d["hidden"] = tuple(d["hidden"])
+        return cls(**d)
