@@ -1,4 +1,4 @@
-"""The masac command line.
+"""The ``masac`` command line.
 
   masac demo        the main job on a small default: a short MASAC-EA training, then an
                     evaluation against the PID baselines; prints a table, writes plots
@@ -8,8 +8,7 @@
   masac render      an episode of a saved model or a PID as a GIF or MP4
   masac kinematics  the kinematics of a sample pointing trajectory (table and plot)
 
-Run "masac COMMAND --help" for the options of each. A mistake in the command line is
-answered by one line on stderr naming the argument, and exit code 2.
+Run ``masac COMMAND --help`` for the options of each.
 """
 
 from __future__ import annotations
@@ -21,111 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from masac.errors import InternalError, MasacError
-
 #: The paper's Table I (rad), for side-by-side printing.
 PAPER_TABLE = {
     "MASAC-EA (torque)": [0.0208, 0.0173, 0.0171],
     "SAC-EA (torque)": [0.0669, 0.0245, 0.0191],
     "PID (velocity)": [0.0095, 0.0090, 0.0090],
 }
-
-
-class UsageError(Exception):
-    """A mistake in the command line found while running a command: ``argument`` names the
-    option or positional argument (as ``--help`` shows it), the message says what is wrong."""
-
-    def __init__(self, argument: str, message: str):
-        super().__init__(message)
-        self.argument = argument
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    """argparse's parser answering a mistake with one line on stderr (and exit code 2)."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())} "
-                     f"(see: {self.prog} --help)\n")
-
-
-def _integer(minimum: int):
-    what = f"an integer >= {minimum}"
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
-        return value
-
-    return parse
-
-
-#: argument types checked at parse time (argparse names the argument in its message)
-count = _integer(1)
-seed = _integer(0)
-
-
-def seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not np.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text}")
-    return value
-
-
-def finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not np.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
-    return value
-
-
-def model_file(text: str) -> str:
-    path = Path(text)
-    if not path.exists():
-        raise argparse.ArgumentTypeError(f"{text}: no such file")
-    if not path.is_file():
-        raise argparse.ArgumentTypeError(f"{text} is not a file")
-    return text
-
-
-def controller(text: str) -> str:
-    from masac.training import BASELINES
-
-    if text in BASELINES:
-        return text
-    if not Path(text).exists():
-        raise argparse.ArgumentTypeError(f"expected a model file or one of {', '.join(BASELINES)}; "
-                                         f"{text}: no such file")
-    return model_file(text)
-
-
-def video_file(text: str) -> str:
-    if Path(text).suffix.lower() not in (".gif", ".mp4"):
-        raise argparse.ArgumentTypeError(f"expected a .gif or .mp4 file name, got {text!r}")
-    if Path(text).is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a folder, not a file name")
-    return text
-
-
-def folder(text: str) -> str:
-    if Path(text).exists() and not Path(text).is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
-    return text
-
-
-def _message(exc: BaseException) -> str:
-    """An exception's message without the Python argument name masac puts first."""
-    text = str(exc)
-    return text[len("path: "):] if text.startswith("path: ") else text
 
 
 def _table(headers: list[str], rows: list[list[str]]) -> str:
@@ -173,8 +73,7 @@ def _labels(models: list) -> list[tuple[str, str]]:
     budgets = defaultdict(set)
     for m in models:
         budgets[m.name].add(m.num_timesteps)
-    groups = [f"{m.name} ({m.env.control_mode}"
-              + (f", {m.num_timesteps:,} steps" if len(budgets[m.name]) > 1 else "") + ")"
+    groups = [f"{m.name} (torque" + (f", {m.num_timesteps:,} steps" if len(budgets[m.name]) > 1 else "") + ")"
               for m in models]
     size = Counter(groups)
     pairs = Counter(zip(groups, (m.config.seed for m in models), strict=True))
@@ -191,51 +90,24 @@ def _labels(models: list) -> list[tuple[str, str]]:
     return out
 
 
-def _load(path: str, scenario, argument: str):
-    """A saved model and its env in ``scenario`` (the model's own settings with the scenario's
-    on top); a file that is no model, or a model that cannot run in the scenario, is a
-    :class:`UsageError` of ``argument``."""
-    from masac.agents import MASAC
-
-    try:
-        settings = MASAC.load_env_settings(path)
-    except (MasacError, OSError) as exc:
-        raise UsageError(argument, _message(exc)) from None
-    try:
-        env = scenario.env(settings)
-        return MASAC.load(path, env=env, buffer=False), env
-    except MasacError as exc:
-        raise UsageError(argument, f"{path}: the model cannot run in this evaluation scenario "
-                                   f"({_message(exc)})") from None
-
-
-def _evaluate(models: list, scenario, envs: list | None = None, baselines: bool = True):
+def _evaluate(models: list, episodes: int, seed: int, episode_steps: int | None, baselines=True):
     """Evaluates trained learners (several training seeds of one learner are labelled by seed and
-    grouped, see :func:`_labels`) and, optionally, the PID baselines, all in ``scenario`` (a
-    :class:`masac.evaluation.Scenario`): each learner in its own env settings, or in
-    ``envs[i]`` when given, with the scenario's on top."""
+    grouped, see :func:`_labels`) and, optionally, the PID baselines, all on the same episodes."""
     from masac.evaluation import evaluate
     from masac.training import BASELINES, env_for, make_controller
 
-    envs = envs or [scenario.env(m.env.spec_dict()) for m in models]
     results = []
-    for model, env, (group, name) in zip(models, envs, _labels(models), strict=True):
-        results.append(evaluate(model, env, seed=scenario.seed, name=name, group=group,
+    for model, (group, name) in zip(models, _labels(models), strict=True):
+        env = env_for(model.name.lower(), episodes, autoreset=False, episode_steps=episode_steps)
+        results.append(evaluate(model, env, seed=seed, name=name, group=group,
                                 training_seed=model.config.seed))
     if baselines:
         for algo in BASELINES:
-            env = scenario.env(env_for(algo, 1).spec_dict())
+            env = env_for(algo, episodes, autoreset=False, episode_steps=episode_steps)
             ctl = make_controller(algo, env)
             label = "PID (velocity)" if algo == "pid-velocity" else "PID (torque, ours)"
-            results.append(evaluate(ctl, env, seed=scenario.seed, name=label))
+            results.append(evaluate(ctl, env, seed=seed, name=label))
     return results
-
-
-def _scenario(args: argparse.Namespace, episodes: int | None = None):
-    from masac.evaluation import Scenario
-
-    return Scenario(episodes=args.episodes if episodes is None else episodes, seed=args.eval_seed,
-                    bed=not args.no_bed)
 
 
 def _write_report(results, out: Path, curves: dict | None = None) -> None:
@@ -288,7 +160,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     model = _train("masac-ea", args.steps, args.envs, args.seed, out, args.episode_steps,
                    not args.no_progress, learning_starts=min(5000, args.steps // 4),
                    gradient_steps=args.gradient_steps, target_entropy=args.target_entropy)
-    results = _evaluate([model], _scenario(args))
+    results = _evaluate([model], args.episodes, args.eval_seed, None)
     print()
     _print_results(results)
     _write_report(results, out, _curves([model]))
@@ -303,13 +175,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    """Saved models (each in its own env settings) and the baselines in one scenario."""
-    if not args.models and args.no_baselines:
-        raise UsageError("models", "nothing to evaluate: give model files or drop --no-baselines")
-    scenario = _scenario(args)
-    loaded = [_load(p, scenario, "models") for p in args.models]
-    models = [m for m, _ in loaded]
-    results = _evaluate(models, scenario, [e for _, e in loaded], baselines=not args.no_baselines)
+    from masac.agents import MASAC
+
+    models = [MASAC.load(p) for p in args.models]
+    results = _evaluate(models, args.episodes, args.eval_seed, None, baselines=not args.no_baselines)
     _print_results(results)
     curves = _curves(models)
     _write_report(results, Path(args.out), curves or None)
@@ -338,24 +207,26 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             models.append(_train(algo, args.steps, args.envs, seed, folder, args.episode_steps,
                                  not args.no_progress, gradient_steps=args.gradient_steps,
                                  target_entropy=args.target_entropy))
-    results = _evaluate(models, _scenario(args))
+    results = _evaluate(models, args.episodes, args.eval_seed, None)
     _print_results(results)
     _write_report(results, out, _curves(models))
     return 0
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    """An episode of a saved model (in its own env settings, the scenario's bed on top) or of a
-    PID, drawn frame by frame into a GIF or MP4."""
+    """An episode of a saved model (or a PID) drawn frame by frame into a GIF or MP4."""
+    from masac.agents import MASAC
     from masac.envs import frame_of, save_episode
     from masac.training import BASELINES, env_for, make_controller
 
-    scenario = _scenario(args, episodes=1)
     if args.controller in BASELINES:
-        env = scenario.env(env_for(args.controller, 1).spec_dict())
-        ctl = make_controller(args.controller, env)
+        algo = args.controller
+        env = env_for(algo, 1, autoreset=False)
+        ctl = make_controller(algo, env)
     else:
-        ctl, env = _load(args.controller, scenario, "controller")
+        ctl = MASAC.load(args.controller)
+        algo = ctl.name.lower()
+        env = env_for(algo, 1, autoreset=False)
     steps = int(round(args.seconds / env.sim.control_period))
     every = max(1, int(round(1.0 / (args.fps * env.sim.control_period))))
     obs = env.reset(seed=args.eval_seed)
@@ -368,10 +239,7 @@ def cmd_render(args: argparse.Namespace) -> int:
             frames.append(frame_of(env))
         if term[0] or trunc[0]:
             break
-    try:
-        path = save_episode(frames, args.out, fps=args.fps)
-    except (MasacError, OSError) as exc:
-        raise UsageError("--out", _message(exc)) from None
+    path = save_episode(frames, args.out, fps=args.fps)
     print(f"wrote {path} ({len(frames)} frames)")
     return 0
 

@@ -5,11 +5,6 @@ noise-free ``theta_ref_i(t_k)`` over ``k = 1..N`` (same instant, ``t_0`` exclude
 docs/robot_and_task.md §7.6), by the task's RMSE in Rust; the table reports each motor and their
 sum, averaged over episodes run side by side in one batch of simulated robots.
 
-Every controller of a comparison runs in the same :class:`Scenario` (its episodes, their seed,
-the bed on or off, the episode length and random references) and, beyond it, in the env
-settings it was trained in: a model's observation mode, agent grouping, control mode, robot and
-periods come from its file (:meth:`Scenario.env`).
-
 Several training seeds of one learner are summarised by :func:`summarize_seeds`: each seed's
 score is its RMSE sum averaged over the evaluation episodes, and the summary is the mean and
 standard deviation of those scores over seeds (the spread that decides whether one learner is
@@ -25,42 +20,6 @@ import numpy as np
 
 from masac import kinematics as kin
 from masac import task
-from masac.errors import InvalidValueError
-
-#: env settings that a :class:`Scenario` decides, whatever a controller was trained with
-SCENARIO_SETTINGS = ("bed", "episode_steps")
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """What the controllers of a comparison are evaluated on: ``episodes`` robots side by side,
-    one episode each, seeded by ``seed``; the bed moving (``bed=True``, as in the paper) or at
-    rest; episodes of ``episode_steps`` control steps (None: the robot file's length) with
-    random references."""
-
-    episodes: int = 4
-    seed: int = 2024
-    bed: bool = True
-    episode_steps: int | None = None
-
-    def __post_init__(self):
-        for name, low in (("episodes", 1), ("seed", 0), ("episode_steps", 1)):
-            v = getattr(self, name)
-            if v is None and name == "episode_steps":
-                continue
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise InvalidValueError(f"{name}: expected an int >= {low}, got {v!r}")
-
-    def env(self, settings: dict):
-        """The batch env (no autoreset, one robot per episode) of a controller trained in
-        ``settings`` (:meth:`~masac.envs.AgileEyeBatchEnv.spec_dict`, as a model file keeps
-        them) in this scenario: the controller's own settings with the scenario's
-        :data:`SCENARIO_SETTINGS` on top. Settings this version does not know raise a
-        ``ConfigError``; invalid ones the env's own error."""
-        from masac.envs import AgileEyeBatchEnv
-
-        return AgileEyeBatchEnv.from_spec_dict(settings, num_envs=self.episodes, autoreset=False,
-                                               bed=self.bed, episode_steps=self.episode_steps)
 
 
 @dataclass

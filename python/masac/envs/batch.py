@@ -30,7 +30,7 @@ import numpy as np
 
 from masac import task
 from masac._arrays import as_f64
-from masac.errors import ConfigError, InvalidValueError, NonFiniteError, ShapeError
+from masac.errors import InvalidValueError, NonFiniteError, ShapeError
 
 #: Why an episode was truncated, by the integer code that the environments report
 #: (``info["reason"]`` of the batch env, ``truncation_reason`` in the infos of the others).
@@ -392,17 +392,5 @@ class AgileEyeBatchEnv:
         return dict(self._settings)
 
     @classmethod
-    def from_spec_dict(cls, d: dict[str, Any], num_envs: int = 1, seed: int | None = None,
-                       **overrides: Any):
-        """An env of the settings ``d`` (:meth:`spec_dict`'s, a saved model's) with
-        ``overrides`` (keywords of the constructor) on top. Settings the constructor does not
-        take (from a file of another version) raise a ``ConfigError`` naming them."""
-        import inspect
-
-        settings = {**d, **overrides}
-        known = set(inspect.signature(cls.__init__).parameters) - {"self", "num_envs", "seed"}
-        unknown = sorted(set(settings) - known)
-        if unknown:
-            raise ConfigError(f"env settings: unknown setting(s) {unknown}; this version of masac "
-                              f"knows {sorted(known)}")
-        return cls(num_envs=num_envs, seed=seed, **settings)
+    def from_spec_dict(cls, d: dict[str, Any], num_envs: int = 1, seed: int | None = None):
+        return cls(num_envs=num_envs, seed=seed, **d)
