@@ -132,3 +132,20 @@ def test_stepping_the_env_between_learn_calls_is_noticed():
     m.env.reset(seed=1)
     with pytest.warns(UserWarning, match="env was reset or stepped"):
         m.learn(10, reset_num_timesteps=False)
+
+
+def test_a_file_of_the_first_format_loads_and_resumes_with_a_warning(tmp_path):
+    m = _model(ea=False).learn(N, log_interval=LOG)
+    path = m.save(tmp_path / "m.pt")
+    state = torch.load(path, weights_only=True)
+    v1 = {k: state[k] for k in ("name", "config", "env", "ea", "actor", "critic", "critic_target",
+                                "log_alpha", "optim", "num_timesteps", "num_updates", "logs")}
+    v1["format"] = "masac-model-v1"
+    torch.save(v1, tmp_path / "v1.pt")
+    old = MASAC.load(tmp_path / "v1.pt")
+    obs = m.env.reset(seed=2)
+    np.testing.assert_array_equal(old.predict(obs, deterministic=True)[0],
+                                  m.predict(obs, deterministic=True)[0])
+    with pytest.warns(UserWarning, match="format v1"):
+        old.learn(10, reset_num_timesteps=False)
+    assert old.num_timesteps == N + 10
