@@ -6,9 +6,15 @@
 //! - [`kinematics`]: closed-form inverse and forward kinematics, velocity kinematics, the
 //!   singularity index and the Euler/camera-frame conversions. This is the one implementation
 //!   of the robot's kinematics; the simulator, the environments and the Python package call it.
+//! - [`mechanism`]: one robot as a rapier world (multibody tree plus two loop closures), and the
+//!   loads a moving base puts on its bodies.
+//! - [`dynamics`]: the equations of motion in the motor coordinates in closed form (mass matrix,
+//!   bias and gravity torques, inverse and forward dynamics), for model-based controllers.
+//! - [`sim`]: the simulated task around the mechanism: actuators, bed, reference, batches.
 //!
 //! The crate is pure Rust (no Python); `masac._native` wraps it.
 
+pub mod dynamics;
 pub mod error;
 pub mod kinematics;
 pub mod mechanism;

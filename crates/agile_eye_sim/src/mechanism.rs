@@ -32,7 +32,8 @@
 
 use crate::error::{SimError, SimResult};
 use crate::kinematics::{
-    elbow_axis_home, fk, jacobian, motor_axis, platform_axis_home, rotation_angle, wrap_angle,
+    cam, elbow_axis_home, fk, jacobian, motor_axis, platform_axis_home, rot_x, rot_y, rot_z,
+    rotation_angle, wrap_angle,
 };
 use crate::robot::{BodyInertia, BodyInertias, Robot};
 use ::nalgebra::{Matrix3, Rotation3, Unit, Vector3};
@@ -121,6 +122,71 @@ impl BaseMotion {
             gravity,
         }
     }
+
+    /// The base motion of a robot on the disturbance bed, from the bed's `(roll, pitch, yaw)`,
+    /// their rates and their accelerations (`bed`, nine values in that order), the magnitude of
+    /// gravity and the bed's `pivot_depth` (docs/robot_and_task.md §6). The bed at zero is the
+    /// base at rest, camera up.
+    pub fn of_bed(gravity: f64, pivot_depth: f64, bed: &[f64; 9]) -> Self {
+        let x = [bed[0], bed[1], bed[2]];
+        let xd = [bed[3], bed[4], bed[5]];
+        let xdd = [bed[6], bed[7], bed[8]];
+        let g_w = V3::new(0.0, 0.0, -gravity);
+        let (r_bed, om, omd) = bed_kinematics(&x, &xd, &xdd);
+        let r_bw = cam() * r_bed.transpose();
+        let n = r_bed * V3::z();
+        let a_o = pivot_depth * (omd.cross(&n) + om.cross(&om.cross(&n)));
+        BaseMotion {
+            omega: r_bw * om,
+            omega_dot: r_bw * omd,
+            accel_o: r_bw * a_o,
+            gravity: r_bw * g_w,
+        }
+    }
+
+    /// Whether the base rotates (then the Euler, centrifugal and Coriolis loads are non-zero).
+    pub fn rotates(&self) -> bool {
+        self.omega != V3::zeros() || self.omega_dot != V3::zeros()
+    }
+}
+
+/// `R_bed = Rz(yaw) Ry(pitch) Rx(roll)`, its angular velocity and acceleration in W, from
+/// (roll, pitch, yaw) and their first two derivatives.
+pub fn bed_kinematics(x: &[f64; 3], xd: &[f64; 3], xdd: &[f64; 3]) -> (M3, V3, V3) {
+    let [r, p, y] = *x;
+    let [rd, pd, yd] = *xd;
+    let [rdd, pdd, ydd] = *xdd;
+    let rz = rot_z(y);
+    let rzy = rz * rot_y(p);
+    let ez = V3::z();
+    let ay = rz * V3::y();
+    let ax = rzy * V3::x();
+    let omega = yd * ez + pd * ay + rd * ax;
+    let ay_dot = (yd * ez).cross(&ay);
+    let ax_dot = (yd * ez + pd * ay).cross(&ax);
+    let omega_dot = ydd * ez + pdd * ay + pd * ay_dot + rdd * ax + rd * ax_dot;
+    (rzy * rot_x(r), omega, omega_dot)
+}
+
+/// The loads the base's motion puts on one body, as a force at its centre of mass and a torque
+/// (both in B): gravity and the acceleration of O as a uniform field, and, when the base
+/// rotates, the Euler, centrifugal and Coriolis forces and torques. `s` is the body's state
+/// relative to B. The simulator applies exactly these to rapier's bodies and the closed-form
+/// dynamics ([`crate::dynamics`]) takes their generalized forces, so the two model the bed alike.
+pub fn base_loads(b: &BodyInertia, s: &BodyState, base: &BaseMotion) -> (V3, V3) {
+    let c = s.r * b.com;
+    let vc = s.omega.cross(&c);
+    let mut force = b.mass * (base.gravity - base.accel_o);
+    let mut torque = V3::zeros();
+    if base.rotates() {
+        let (om, omd) = (&base.omega, &base.omega_dot);
+        force -= b.mass * (omd.cross(&c) + om.cross(&om.cross(&c)) + 2.0 * om.cross(&vc));
+        let i_w = s.r * b.i_com * s.r.transpose();
+        let w = &s.omega;
+        torque -= i_w * omd + w.cross(&(i_w * om)) + om.cross(&(i_w * w)) + om.cross(&(i_w * om))
+            - i_w * w.cross(om);
+    }
+    (force, torque)
 }
 
 /// Orientation and angular velocity (relative to B) of one body.
@@ -638,22 +704,8 @@ impl Mechanism {
     /// and the base motion `base`.
     pub fn step(&mut self, tau: &[f64; 3], base: &BaseMotion) {
         let states = self.body_states();
-        let moving = base.omega != V3::zeros() || base.omega_dot != V3::zeros();
         for (k, s) in states.iter().enumerate() {
-            let b = *self.body_inertia(k);
-            let c = s.r * b.com;
-            let vc = s.omega.cross(&c);
-            let mut force = b.mass * (base.gravity - base.accel_o);
-            let mut torque = V3::zeros();
-            if moving {
-                let (om, omd) = (&base.omega, &base.omega_dot);
-                force -= b.mass * (omd.cross(&c) + om.cross(&om.cross(&c)) + 2.0 * om.cross(&vc));
-                let i_w = s.r * b.i_com * s.r.transpose();
-                let w = &s.omega;
-                torque -=
-                    i_w * omd + w.cross(&(i_w * om)) + om.cross(&(i_w * w)) + om.cross(&(i_w * om))
-                        - i_w * w.cross(om);
-            }
+            let (force, mut torque) = base_loads(self.body_inertia(k), s, base);
             if k < 3 {
                 torque += tau[k] * motor_axis(k);
             }

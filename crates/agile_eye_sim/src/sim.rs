@@ -13,7 +13,8 @@
 //! `num_envs` or the thread count.
 
 use crate::error::{check_finite, SimError, SimResult};
-use crate::kinematics::{cam, camera_euler_to_r, ik, rot_x, rot_y, rot_z};
+use crate::kinematics::{cam, camera_euler_to_r, ik};
+pub use crate::mechanism::bed_kinematics;
 use crate::mechanism::{BaseMotion, Mechanism, SolverSettings};
 use crate::robot::Robot;
 use crate::signal::SmoothSignal;
@@ -163,24 +164,6 @@ fn bed_eval(sig: &[SmoothSignal; 3], t: f64) -> ([f64; 3], [f64; 3], [f64; 3]) {
     )
 }
 
-/// `R_bed = Rz(yaw) Ry(pitch) Rx(roll)`, its angular velocity and acceleration in W, from
-/// (roll, pitch, yaw) and their first two derivatives.
-pub fn bed_kinematics(x: &[f64; 3], xd: &[f64; 3], xdd: &[f64; 3]) -> (M3, V3, V3) {
-    let [r, p, y] = *x;
-    let [rd, pd, yd] = *xd;
-    let [rdd, pdd, ydd] = *xdd;
-    let rz = rot_z(y);
-    let rzy = rz * rot_y(p);
-    let ez = V3::z();
-    let ay = rz * V3::y();
-    let ax = rzy * V3::x();
-    let omega = yd * ez + pd * ay + rd * ax;
-    let ay_dot = (yd * ez).cross(&ay);
-    let ax_dot = (yd * ez + pd * ay).cross(&ax);
-    let omega_dot = ydd * ez + pdd * ay + pd * ay_dot + rdd * ax + rd * ax_dot;
-    (rzy * rot_x(r), omega, omega_dot)
-}
-
 /// One simulated robot with its task.
 pub struct Env {
     mech: Mechanism,
@@ -321,22 +304,11 @@ impl Env {
 
     /// The base motion at time `t` (everything in B).
     pub fn base_motion(&self, cfg: &SimConfig, t: f64) -> BaseMotion {
-        let g_w = V3::new(0.0, 0.0, -cfg.robot.simulation.gravity);
+        let g = cfg.robot.simulation.gravity;
         if !cfg.bed {
-            return BaseMotion::at_rest(cam() * g_w);
+            return BaseMotion::at_rest(cam() * V3::new(0.0, 0.0, -g));
         }
-        let (x, xd, xdd) = bed_eval(&self.bed, t);
-        let (r_bed, om, omd) = bed_kinematics(&x, &xd, &xdd);
-        let r_bw = cam() * r_bed.transpose();
-        let d = cfg.robot.bed.pivot_depth;
-        let n = r_bed * V3::z();
-        let a_o = d * (omd.cross(&n) + om.cross(&om.cross(&n)));
-        BaseMotion {
-            omega: r_bw * om,
-            omega_dot: r_bw * omd,
-            accel_o: r_bw * a_o,
-            gravity: r_bw * g_w,
-        }
+        BaseMotion::of_bed(g, cfg.robot.bed.pivot_depth, &self.bed_signal(cfg, t))
     }
 
     /// Advances one control period under `command` (torques or speeds, validated finite by the
