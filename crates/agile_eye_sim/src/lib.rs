@@ -10,6 +10,8 @@
 //!   loads a moving base puts on its bodies.
 //! - [`dynamics`]: the equations of motion in the motor coordinates in closed form (mass matrix,
 //!   bias and gravity torques, inverse and forward dynamics), for model-based controllers.
+//! - [`perturbation`]: model error (payload, mass and friction mismatch, torque-constant error,
+//!   actuation delay, encoder noise) as named presets, and per-episode domain randomization.
 //! - [`sim`]: the simulated task around the mechanism: actuators, bed, reference, batches.
 //!
 //! The crate is pure Rust (no Python); `masac._native` wraps it.
@@ -18,10 +20,12 @@ pub mod dynamics;
 pub mod error;
 pub mod kinematics;
 pub mod mechanism;
+pub mod perturbation;
 pub mod robot;
 pub mod signal;
 pub mod sim;
 
 pub use error::{SimError, SimResult};
+pub use perturbation::{Perturbation, Randomization};
 pub use robot::Robot;
 pub use sim::{Batch, ControlMode, Env, Seeds, SimConfig};

@@ -47,6 +47,40 @@ pub struct Actuators {
     pub velocity_limit: f64,
     pub velocity_servo_gain: f64,
     pub position_limit: f64,
+    /// The torque the motor delivers per unit of commanded torque (1: the nominal torque
+    /// constant; 0.9: a motor 10 % weaker than the controller believes). Applied after the
+    /// command is clipped to `torque_limit`, so the true limit scales with it. Optional.
+    #[serde(default = "one")]
+    pub torque_constant_scale: f64,
+    /// Control periods between a command and the moment the motor applies it (0: none; 1:
+    /// the command of step k acts during step k + 1). Optional.
+    #[serde(default)]
+    pub actuation_delay: usize,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// `[payload]` (optional): a point mass fixed to the platform, e.g. a camera's lens.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Payload {
+    /// kg (0: none).
+    pub mass: f64,
+    /// Its position in the platform's frame, which is B at home (m from O).
+    pub offset: [f64; 3],
+}
+
+/// `[sensors]` (optional): what the motor encoders add to the true state. Controllers and
+/// observations see the measured values; rewards and the metric use the true ones.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Sensors {
+    /// Standard deviation of Gaussian noise on each measured motor angle (rad).
+    pub encoder_noise_std: f64,
+    /// Standard deviation of Gaussian noise on each measured motor speed (rad/s).
+    pub velocity_noise_std: f64,
 }
 
 /// `[simulation]`: time steps and gravity.
@@ -92,6 +126,10 @@ pub struct Robot {
     pub simulation: Simulation,
     pub bed: Bed,
     pub reference: Reference,
+    #[serde(default)]
+    pub payload: Payload,
+    #[serde(default)]
+    pub sensors: Sensors,
 }
 
 /// Mass properties of one body at home, in B (origin O).
@@ -133,6 +171,26 @@ pub fn quarter_arc(m: f64, r: f64, a: &Vector3<f64>, b: &Vector3<f64>) -> BodyIn
         i_o,
     }
 }
+
+/// `b` with a point mass `m` at `p` (in B) added.
+pub fn with_point_mass(b: &BodyInertia, m: f64, p: &Vector3<f64>) -> BodyInertia {
+    if m == 0.0 {
+        return *b;
+    }
+    let parallel = |c: &Vector3<f64>| c.norm_squared() * Matrix3::identity() - c * c.transpose();
+    let mass = b.mass + m;
+    let com = (b.mass * b.com + m * p) / mass;
+    let i_o = b.i_o + m * parallel(p);
+    BodyInertia {
+        mass,
+        com,
+        i_com: i_o - mass * parallel(&com),
+        i_o,
+    }
+}
+
+/// The largest [`Actuators::actuation_delay`] accepted, in control periods.
+pub const MAX_ACTUATION_DELAY: usize = 10;
 
 /// The pointing axis at home, `d0 = z_C = -(1, 1, 1)/sqrt(3)`.
 pub fn pointing_axis_home() -> Vector3<f64> {
@@ -176,7 +234,15 @@ fn parse_error_key(text: &str, err: &toml::de::Error) -> (String, String) {
 fn text_is_table(_text: &str, name: &str) -> bool {
     matches!(
         name,
-        "name" | "geometry" | "inertia" | "actuators" | "simulation" | "bed" | "reference"
+        "name"
+            | "geometry"
+            | "inertia"
+            | "actuators"
+            | "simulation"
+            | "bed"
+            | "reference"
+            | "payload"
+            | "sensors"
     )
 }
 
@@ -257,6 +323,9 @@ impl Robot {
             ("reference.amplitude_pitch", self.reference.amplitude_pitch),
             ("reference.amplitude_roll", self.reference.amplitude_roll),
             ("reference.ik_noise_std", self.reference.ik_noise_std),
+            ("payload.mass", self.payload.mass),
+            ("sensors.encoder_noise_std", self.sensors.encoder_noise_std),
+            ("sensors.velocity_noise_std", self.sensors.velocity_noise_std),
         ];
         for (key, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -265,6 +334,28 @@ impl Robot {
                     msg: format!("must be finite and >= 0, got {v}"),
                 });
             }
+        }
+        let scale = self.actuators.torque_constant_scale;
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(SimError::Config {
+                key: "actuators.torque_constant_scale".into(),
+                msg: format!("must be finite and > 0, got {scale}"),
+            });
+        }
+        if self.actuators.actuation_delay > MAX_ACTUATION_DELAY {
+            return Err(SimError::Config {
+                key: "actuators.actuation_delay".into(),
+                msg: format!(
+                    "must be at most {MAX_ACTUATION_DELAY} control periods, got {}",
+                    self.actuators.actuation_delay
+                ),
+            });
+        }
+        if let Some(v) = self.payload.offset.iter().find(|v| !v.is_finite()) {
+            return Err(SimError::Config {
+                key: "payload.offset".into(),
+                msg: format!("must be finite, got {v}"),
+            });
         }
         for (key, band) in [
             ("bed.frequency_band", self.bed.frequency_band),
@@ -322,15 +413,16 @@ impl Robot {
         let i_com = it * Matrix3::identity() + (ia - it) * d0 * d0.transpose();
         let com = m.platform_com_offset * d0;
         let i_o = i_com + mp * (com.norm_squared() * Matrix3::identity() - com * com.transpose());
+        let platform = BodyInertia {
+            mass: mp,
+            com,
+            i_com,
+            i_o,
+        };
         BodyInertias {
             proximal,
             distal,
-            platform: BodyInertia {
-                mass: mp,
-                com,
-                i_com,
-                i_o,
-            },
+            platform: with_point_mass(&platform, self.payload.mass, &self.payload.offset.into()),
         }
     }
 

@@ -16,7 +16,9 @@ use crate::error::{check_finite, SimError, SimResult};
 use crate::kinematics::{cam, camera_euler_to_r, ik};
 pub use crate::mechanism::bed_kinematics;
 use crate::mechanism::{BaseMotion, Mechanism, SolverSettings};
+use crate::perturbation::{Perturbation, Randomization};
 use crate::robot::Robot;
+use std::collections::VecDeque;
 use crate::signal::SmoothSignal;
 use ::nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -86,6 +88,9 @@ pub struct SimConfig {
     pub steps_per_control: usize,
     /// An env whose closure error (before projection) exceeds this is failed.
     pub closure_threshold: f64,
+    /// Draw a perturbed robot every episode (domain randomization); `robot` is the nominal
+    /// one the draws perturb.
+    pub randomization: Option<Randomization>,
 }
 
 /// Default failure threshold on the closure error (rad).
@@ -137,6 +142,7 @@ impl SimConfig {
             bed,
             reference,
             closure_threshold: DEFAULT_CLOSURE_THRESHOLD,
+            randomization: None,
         })
     }
 
@@ -164,6 +170,17 @@ fn bed_eval(sig: &[SmoothSignal; 3], t: f64) -> ([f64; 3], [f64; 3], [f64; 3]) {
     )
 }
 
+/// Salts of the side generators of an env (randomized robots, sensor noise).
+const RANDOMIZATION_SALT: u64 = 0x9e37_79b9_7f4a_7c15;
+const SENSOR_SALT: u64 = 0xbf58_476d_1ce4_e5b9;
+
+/// A generator of its own for env `stream` of seed `seed`, independent of the task's.
+fn side_rng(seed: u64, stream: u64, salt: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed ^ salt);
+    r.set_stream(stream);
+    r
+}
+
 /// One simulated robot with its task.
 pub struct Env {
     mech: Mechanism,
@@ -183,6 +200,19 @@ pub struct Env {
     theta: [f64; 3],
     thetadot: [f64; 3],
     r: M3,
+    /// The robot this episode simulates: `cfg.robot`, or a draw of `cfg.randomization`.
+    robot: Robot,
+    /// The draw that made `robot` (the identity without randomization).
+    perturbation: Perturbation,
+    /// Commands waiting out the actuation delay (oldest first).
+    pending: VecDeque<[f64; 3]>,
+    /// Draws the randomized robots (its own stream, so randomization leaves the task's
+    /// draws as they are).
+    randomization_rng: ChaCha8Rng,
+    /// Draws the sensor noise (its own stream, for the same reason).
+    sensor_rng: ChaCha8Rng,
+    measured_theta: [f64; 3],
+    measured_thetadot: [f64; 3],
 }
 
 impl Env {
@@ -191,6 +221,8 @@ impl Env {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(stream);
         Ok(Self {
+            randomization_rng: side_rng(seed, stream, RANDOMIZATION_SALT),
+            sensor_rng: side_rng(seed, stream, SENSOR_SALT),
             mech: Mechanism::new(&cfg.robot, &cfg.solver)?,
             rng,
             noise_rng: ChaCha8Rng::seed_from_u64(0),
@@ -208,6 +240,11 @@ impl Env {
             theta: [0.0; 3],
             thetadot: [0.0; 3],
             r: M3::identity(),
+            robot: cfg.robot.clone(),
+            perturbation: Perturbation::default(),
+            pending: VecDeque::new(),
+            measured_theta: [0.0; 3],
+            measured_thetadot: [0.0; 3],
         })
     }
 
@@ -224,6 +261,8 @@ impl Env {
         if let Some((s, stream)) = seed {
             self.rng = ChaCha8Rng::seed_from_u64(s);
             self.rng.set_stream(stream);
+            self.randomization_rng = side_rng(s, stream, RANDOMIZATION_SALT);
+            self.sensor_rng = side_rng(s, stream, SENSOR_SALT);
         }
         let b = &cfg.robot.bed;
         let amps = [b.amplitude_roll, b.amplitude_pitch, b.amplitude_yaw];
@@ -237,9 +276,18 @@ impl Env {
         self.noise_rng = ChaCha8Rng::seed_from_u64(self.rng.random());
         self.noise.clear();
         self.user_ref = user_ref;
+        if let Some(rand) = &cfg.randomization {
+            self.perturbation = rand.sample(&mut self.randomization_rng);
+            self.robot = self.perturbation.apply(&cfg.robot);
+        } else if self.robot != cfg.robot {
+            self.robot = cfg.robot.clone();
+        }
+        self.pending.clear();
+        self.pending
+            .extend(std::iter::repeat_n([0.0; 3], self.robot.actuators.actuation_delay));
         // A fresh rapier world every episode: an episode then depends on its seed (and given
         // state) only, bit for bit, and a failed world's non-finite internals are gone.
-        self.mech = Mechanism::new(&cfg.robot, &cfg.solver)?;
+        self.mech = Mechanism::new(&self.robot, &cfg.solver)?;
         let (theta, thetadot) = match state {
             Some(s) => s,
             None => (self.theta_ref_clean_at(cfg, 0), [0.0; 3]),
@@ -251,7 +299,31 @@ impl Env {
         self.max_closure = 0.0;
         self.max_drift = 0.0;
         self.read_state(cfg);
+        self.measure();
         Ok(())
+    }
+
+    /// The encoders' reading of the current state (the true state without sensor noise).
+    fn measure(&mut self) {
+        let s = &self.robot.sensors;
+        let (sa, sv) = (s.encoder_noise_std, s.velocity_noise_std);
+        self.measured_theta = self.theta;
+        self.measured_thetadot = self.thetadot;
+        if sa > 0.0 || sv > 0.0 {
+            let mut n = |std: f64| {
+                if std > 0.0 {
+                    Normal::new(0.0, std).expect("validated").sample(&mut self.sensor_rng)
+                } else {
+                    0.0
+                }
+            };
+            for i in 0..3 {
+                self.measured_theta[i] += n(sa);
+            }
+            for i in 0..3 {
+                self.measured_thetadot[i] += n(sv);
+            }
+        }
     }
 
     fn read_state(&mut self, cfg: &SimConfig) {
@@ -317,18 +389,27 @@ impl Env {
         if self.failure.is_some() {
             return;
         }
-        let a = &cfg.robot.actuators;
+        // Actuation delay: the motors act on the command of `actuation_delay` periods ago.
+        let command = if self.robot.actuators.actuation_delay > 0 {
+            self.pending.push_back(*command);
+            self.pending.pop_front().expect("the queue holds the delay's commands")
+        } else {
+            *command
+        };
+        let a = self.robot.actuators.clone();
+        let kt = a.torque_constant_scale;
         let dt = cfg.physics_dt();
         for _ in 0..cfg.steps_per_control {
             let tau: [f64; 3] = match cfg.control_mode {
-                ControlMode::Torque => {
-                    std::array::from_fn(|i| command[i].clamp(-a.torque_limit, a.torque_limit))
-                }
+                ControlMode::Torque => std::array::from_fn(|i| {
+                    kt * command[i].clamp(-a.torque_limit, a.torque_limit)
+                }),
                 ControlMode::Velocity => {
                     let qd = self.mech.thetadot();
                     std::array::from_fn(|i| {
                         let w = command[i].clamp(-a.velocity_limit, a.velocity_limit);
-                        (a.velocity_servo_gain * (w - qd[i])).clamp(-a.torque_limit, a.torque_limit)
+                        kt * (a.velocity_servo_gain * (w - qd[i]))
+                            .clamp(-a.torque_limit, a.torque_limit)
                     })
                 }
             };
@@ -337,11 +418,13 @@ impl Env {
             self.n_phys += 1;
             if let Some(f) = self.check(cfg) {
                 self.failure = Some(f);
+                self.measure();
                 return; // keep the last good observations
             }
             self.read_state(cfg);
         }
         self.k_ctrl += 1;
+        self.measure();
     }
 
     fn check(&mut self, cfg: &SimConfig) -> Option<Failure> {
@@ -379,6 +462,23 @@ impl Env {
     }
     pub fn thetadot(&self) -> [f64; 3] {
         self.thetadot
+    }
+    /// Motor angles as the encoders read them (the true ones plus sensor noise, drawn once
+    /// per control instant).
+    pub fn measured_theta(&self) -> [f64; 3] {
+        self.measured_theta
+    }
+    /// Motor speeds as measured.
+    pub fn measured_thetadot(&self) -> [f64; 3] {
+        self.measured_thetadot
+    }
+    /// The robot this episode simulates.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+    /// The perturbation drawn for this episode (the identity without randomization).
+    pub fn perturbation(&self) -> &Perturbation {
+        &self.perturbation
     }
     /// Platform orientation in B.
     pub fn platform_r(&self) -> M3 {
@@ -702,6 +802,24 @@ impl Batch {
     }
     pub fn thetadot(&self) -> Vec<f64> {
         self.gather3(Env::thetadot)
+    }
+    /// Flat `(num_envs, 3)`: the motor angles as measured (sensor noise included).
+    pub fn measured_theta(&self) -> Vec<f64> {
+        self.gather3(Env::measured_theta)
+    }
+    /// Flat `(num_envs, 3)`: the motor speeds as measured.
+    pub fn measured_thetadot(&self) -> Vec<f64> {
+        self.gather3(Env::measured_thetadot)
+    }
+    /// Each env's drawn perturbation: the field names and a flat `(num_envs, fields)` array.
+    pub fn perturbations(&self) -> (Vec<&'static str>, Vec<f64>) {
+        let names = Perturbation::default().values().iter().map(|(k, _)| *k).collect();
+        let values = self
+            .envs
+            .iter()
+            .flat_map(|e| e.perturbation().values().into_iter().map(|(_, v)| v))
+            .collect();
+        (names, values)
     }
     /// Flat `(num_envs, 3, 3)`, row-major.
     pub fn platform_r(&self) -> Vec<f64> {
