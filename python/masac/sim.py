@@ -33,7 +33,7 @@ from masac import _native
 from masac._arrays import as_f64, as_finite_f64
 from masac.errors import InvalidValueError, MasacIOError, ShapeError
 
-__all__ = ["AgileEyeSim", "robot_toml_text", "default_robot_toml"]
+__all__ = ["AgileEyeSim", "robot_toml_text", "default_robot_toml", "PERTURBATION_PRESETS"]
 
 ROBOT_FILE = Path(__file__).with_name("robot.toml")
 
@@ -89,6 +89,26 @@ def load_robot(robot: Any = None) -> dict:
     return tomllib.loads(sim.robot_toml)
 
 
+#: The named model-error presets, in the order evaluations report them.
+PERTURBATION_PRESETS = ("nominal", "payload", "mismatch", "delay", "noise", "all")
+
+
+def _options_text(name: str, value: Any) -> str | None:
+    """A preset name or a dict of fields as the core reads them (a name, or TOML lines)."""
+    if value is None or value is False:
+        return None
+    if isinstance(value, str):
+        if "=" in value or "\n" in value:
+            raise InvalidValueError(f"{name}: expected a preset name or a dict, got {value!r}")
+        return value
+    if isinstance(value, dict):
+        bad = [k for k in value if not isinstance(k, str) or not k.isidentifier()]
+        if bad:
+            raise InvalidValueError(f"{name}: keys must be field names, got {bad}")
+        return "\n".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "\n"
+    raise InvalidValueError(f"{name}: expected a preset name or a dict, got {type(value).__name__}")
+
+
 def _seed_u64(seed: Any) -> int:
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
         raise InvalidValueError(f"seed: expected an int, got {seed!r}")
@@ -119,6 +139,15 @@ class AgileEyeSim:
         projection: project onto the closure manifold after every physics step (default True).
         num_threads: threads spreading the envs (1: the calling thread; 0: all cores).
         closure_threshold: closure error (rad, before projection) that fails an env.
+        perturb: model error of the simulated robot (``docs/model_error.md``): a preset name
+            (one of :data:`PERTURBATION_PRESETS`: ``"nominal"``, ``"payload"``,
+            ``"mismatch"``, ``"delay"``, ``"noise"``, ``"all"``) or a dict of perturbation
+            fields (``{"payload_mass": 0.05, "torque_constant_scale": 0.9}``). A model-based
+            controller keeps the nominal model; ``robot_toml`` is the perturbed robot.
+        randomize: domain randomization, a new perturbed robot every episode: ``"default"``
+            (or ``True``: ranges spanning every preset), or a dict of ``[low, high]`` ranges per
+            field. Drawn from the env's seed on a stream of its own (the bed and references of
+            a seed stay the same); this episode's draws are in :attr:`perturbations`.
     """
 
     def __init__(
@@ -136,6 +165,8 @@ class AgileEyeSim:
         projection: bool | None = None,
         num_threads: int = 1,
         closure_threshold: float | None = None,
+        perturb: Any = None,
+        randomize: Any = None,
     ):
         if control_mode not in ("torque", "velocity"):
             raise InvalidValueError(
@@ -150,7 +181,8 @@ class AgileEyeSim:
         self._native = _native.AgileEyeSimBatch(
             robot_toml_text(robot), self._num_envs, control_mode, bool(bed), random_ref,
             self._seed, physics_dt, control_period, substeps, projection, None,
-            int(num_threads), closure_threshold)
+            int(num_threads), closure_threshold, _options_text("perturb", perturb),
+            _options_text("randomize", "default" if randomize is True else randomize))
         self.reset(seed=self._seed)
 
     # ------------------------------------------------------------------------------------------
@@ -285,6 +317,24 @@ class AgileEyeSim:
     def thetadot(self) -> np.ndarray:
         """Motor speeds ``(n, 3)`` (rad/s)."""
         return self._native.thetadot
+
+    @property
+    def measured_theta(self) -> np.ndarray:
+        """Motor angles ``(n, 3)`` as the encoders read them: :attr:`theta` plus the sensor
+        noise of the robot (``perturb``/``randomize``), drawn once per control instant."""
+        return self._native.measured_theta
+
+    @property
+    def measured_thetadot(self) -> np.ndarray:
+        """Motor speeds ``(n, 3)`` as measured."""
+        return self._native.measured_thetadot
+
+    @property
+    def perturbations(self) -> dict[str, np.ndarray]:
+        """This episode's randomized robot of every env: field name -> ``(n,)`` values (the
+        identity, e.g. scales of 1, without ``randomize``)."""
+        names, values = self._native.perturbations()
+        return {k: values[:, j].copy() for j, k in enumerate(names)}
 
     @property
     def platform_R(self) -> np.ndarray:

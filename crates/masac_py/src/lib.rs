@@ -5,6 +5,7 @@
 //! `From<NativeError> for PyErr` conversion, which raise classes of `masac.errors`.
 
 mod buffer;
+mod dynamics;
 mod errors;
 mod kinematics;
 mod sim;
@@ -16,6 +17,8 @@ use pyo3::prelude::*;
 mod _native {
     #[pymodule_export]
     use super::buffer::PyEABuffer;
+    #[pymodule_export]
+    use super::dynamics::PyRobotDynamics;
     #[pymodule_export]
     use super::kinematics::{
         cam_matrix, closure_residual, euler_to_r, fk, ik, jacobian, joint_axes, r_to_euler,

@@ -5,7 +5,7 @@
 
 use crate::errors::{enter_native, leading_shape, NativeError};
 use agile_eye_sim::sim::{reference_from_euler, reference_from_rotations};
-use agile_eye_sim::{Batch, ControlMode, Robot, Seeds, SimConfig};
+use agile_eye_sim::{Batch, ControlMode, Perturbation, Randomization, Robot, Seeds, SimConfig};
 use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -46,7 +46,8 @@ impl PySimBatch {
     #[new]
     #[pyo3(signature = (robot_toml = None, num_envs = 1, control_mode = "torque", bed = true,
         reference = true, seed = 0, physics_dt = None, control_period = None, substeps = None,
-        projection = None, pgs_iterations = None, num_threads = 1, closure_threshold = None))]
+        projection = None, pgs_iterations = None, num_threads = 1, closure_threshold = None,
+        perturb = None, randomize = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -63,14 +64,32 @@ impl PySimBatch {
         pgs_iterations: Option<usize>,
         num_threads: usize,
         closure_threshold: Option<f64>,
+        perturb: Option<String>,
+        randomize: Option<String>,
     ) -> PyResult<Self> {
         let mode: ControlMode = control_mode.parse().map_err(NativeError::from)?;
         let inner = enter_native(py, move || {
-            let robot = match &robot_toml {
+            let mut robot = match &robot_toml {
                 Some(text) => Robot::from_toml_str(text)?,
                 None => Robot::default_robot(),
             };
+            // A preset's name, or TOML text of the fields (`key = value` lines).
+            let is_toml = |t: &str| t.contains('=');
+            if let Some(p) = &perturb {
+                let p = if is_toml(p) {
+                    Perturbation::from_toml_str(p)?
+                } else {
+                    Perturbation::preset(p)?
+                };
+                robot = p.apply(&robot);
+            }
+            let randomization = match &randomize {
+                Some(r) if is_toml(r) => Some(Randomization::from_toml_str(r)?),
+                Some(r) => Some(Randomization::preset(r)?),
+                None => None,
+            };
             let mut cfg = SimConfig::new(robot, mode, bed, reference, physics_dt, control_period)?;
+            cfg.randomization = randomization;
             if let Some(s) = substeps {
                 cfg.solver.substeps = s;
             }
@@ -246,6 +265,25 @@ impl PySimBatch {
     #[getter]
     fn thetadot<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         to_out(py, self.inner.thetadot(), vec![self.inner.num_envs(), 3])
+    }
+    /// Motor angles as measured (encoder noise included).
+    #[getter]
+    fn measured_theta<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        to_out(py, self.inner.measured_theta(), vec![self.inner.num_envs(), 3])
+    }
+    /// Motor speeds as measured.
+    #[getter]
+    fn measured_thetadot<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        to_out(py, self.inner.measured_thetadot(), vec![self.inner.num_envs(), 3])
+    }
+    /// Each env's randomized perturbation of this episode: (field names, (num_envs, fields)).
+    fn perturbations<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Vec<&'static str>, Bound<'py, PyArrayDyn<f64>>)> {
+        let (names, values) = self.inner.perturbations();
+        let k = names.len();
+        Ok((names, to_out(py, values, vec![self.inner.num_envs(), k])?))
     }
     #[getter]
     fn platform_r<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
