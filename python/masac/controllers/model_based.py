@@ -1,0 +1,160 @@
+"""Model-based torque controllers: PD with gravity compensation, and computed torque.
+
+These are the controllers a parallel-robot lab would run, and the baselines a learned torque
+controller has to beat. Both use the robot's closed-form dynamics (:mod:`masac.dynamics`) of
+a *model* robot: the nominal one unless told otherwise. When the simulated robot is perturbed
+(``perturb=`` on the envs, ``masac evaluate --perturb``) they keep their model, which is how
+model error reaches them.
+
+- :class:`PDGravity`: ``tau = Kp e - Kd thetadot + g(theta, bed)``, ``e = theta_ref(t_{k+1}) -
+  theta(t_k)`` against the reference the controller is shown (IK noise included), and the
+  holding torques ``g`` in the bed's current orientation (from the observed bed angles).
+- :class:`ComputedTorque`: ``tau = M(theta) (a_ff + Kp e + Kd edot) + h(theta, thetadot, bed)``:
+  the model cancels the robot's dynamics and imposes ``edd + Kd edot + Kp e = 0`` on the error.
+  The reference's position, velocity and acceleration come from a
+  :class:`~masac.controllers.reference_filter.ReferenceFilter` of the samples shown so far (a
+  quadratic fit over the last ``window`` samples shown, up to the preview's ``t_{k+2}``,
+  evaluated at ``t_k``, the instant of the measured state it is compared with), and the bed's
+  accelerations from the step-to-step change of its observed rates.
+
+Both read only the tracking observation (motor angles and speeds as measured, the reference
+preview, the bed state) and follow the learners' ``predict`` interface, so the evaluation treats
+them like any other controller. Their default gains were tuned on training seeds with
+``scripts/tune_controllers.py`` (search ranges and results in ``results/model_based/``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from masac.controllers.reference_filter import ReferenceFilter
+from masac.dynamics import RobotModel
+from masac.errors import InvalidValueError
+
+
+def observed_signals(env, obs: np.ndarray) -> dict[str, np.ndarray]:
+    """The tracking observation of a batch env, split per robot: ``theta``, ``thetadot``, the
+    reference of ``t_{k+1}`` (``ref_next``) and of ``t_{k+2}`` (``ref_after``), each ``(n, 3)``,
+    and the bed's angles and rates ``bed`` ``(n, 6)``."""
+    obs = np.asarray(obs, dtype=np.float64)
+    n = obs.shape[0]
+    if env.num_agents == 3:
+        o = obs[:, :, :4]
+        theta, thetadot, ref_next, ref_after = o[..., 0], o[..., 1], o[..., 2], o[..., 3]
+        bed = obs[:, 0, 4:10]
+    else:
+        o = obs[:, 0, :12].reshape(n, 4, 3)
+        theta, thetadot, ref_next, ref_after = o[:, 0], o[:, 1], o[:, 2], o[:, 3]
+        bed = obs[:, 0, 12:18]
+    return {"theta": theta, "thetadot": thetadot, "ref_next": ref_next, "ref_after": ref_after,
+            "bed": np.ascontiguousarray(bed)}
+
+
+class _ModelBased:
+    """Binding to an env, episode bookkeeping and the ``predict`` interface."""
+
+    control_mode = "torque"
+
+    def __init__(self, env, robot: Any = None):
+        self.model = RobotModel(robot)
+        self.bind(env)
+
+    def bind(self, env) -> None:
+        """Attaches the controller to a batch env (its period, limits and episode counters)."""
+        if env.observation != "tracking":
+            raise InvalidValueError(
+                f"env: {type(self).__name__} needs the reference: use observation='tracking'")
+        if env.control_mode != "torque":
+            raise InvalidValueError(
+                f"env: {type(self).__name__} runs in torque mode, the env is in {env.control_mode} mode")
+        self.env = env
+        self.dt = env.sim.control_period
+        self._episode = np.full(env.num_envs, -1, dtype=np.int64)
+        self._restart(np.ones(env.num_envs, dtype=bool))
+
+    def _restart(self, mask: np.ndarray) -> None:
+        """Forgets what robots in ``mask`` remembered of their last episode."""
+
+    def predict(self, observation: np.ndarray, state=None, episode_start=None,
+                deterministic: bool = True):
+        """The learners' (Stable-Baselines3's) ``predict``: ``(actions, state)``, actions
+        ``(batch, agents, act_dim)`` in ``[-1, 1]`` (torques over ``torque_limit``) for the
+        bound env's observations. Deterministic whatever ``deterministic`` says; ``state`` is
+        returned as given; the controller's own memory restarts for robots that started a new
+        episode (from the env's episode ids) and where ``episode_start`` is true."""
+        obs = np.asarray(observation, dtype=np.float64)
+        new = self.env.episode_id != self._episode
+        if episode_start is not None:
+            new = new | np.asarray(episode_start, dtype=bool)
+        if new.any():
+            self._restart(new)
+        self._episode = self.env.episode_id.copy()
+        tau = self.torques(observed_signals(self.env, obs), new)
+        a = tau / self.env.action_scale
+        return np.clip(a, -1.0, 1.0).reshape(obs.shape[0], self.env.num_agents, -1), state
+
+    def torques(self, s: dict[str, np.ndarray], new: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class PDGravity(_ModelBased):
+    """PD on each motor angle plus the model's gravity compensation (N m).
+
+    Args:
+        env: a tracking-observation, torque-mode :class:`~masac.envs.AgileEyeBatchEnv`.
+        kp: proportional gain (N m / rad).
+        kd: derivative gain on the measured motor speed (N m s / rad).
+        robot: the model's robot description (``None``: the nominal robot).
+    """
+
+    def __init__(self, env, kp: float = 10.0, kd: float = 0.1, robot: Any = None):
+        self.kp, self.kd = float(kp), float(kd)
+        self.name = f"PD+gravity(kp={kp:g}, kd={kd:g})"
+        super().__init__(env, robot)
+
+    def torques(self, s, new):
+        g = self.model.gravity(s["theta"], s["bed"])
+        return self.kp * (s["ref_next"] - s["theta"]) - self.kd * s["thetadot"] + g
+
+
+class ComputedTorque(_ModelBased):
+    """Computed torque (inverse dynamics) with a filtered reference feed-forward (N m).
+
+    Args:
+        env: a tracking-observation, torque-mode :class:`~masac.envs.AgileEyeBatchEnv`.
+        kp, kd: the error dynamics' gains (1/s^2, 1/s): ``edd + kd edot + kp e = 0``.
+        window: samples of the reference fitted by the feed-forward's filter.
+        robot: the model's robot description (``None``: the nominal robot).
+    """
+
+    def __init__(self, env, kp: float = 2500.0, kd: float = 100.0, window: int = 20,
+                 robot: Any = None):
+        self.kp, self.kd, self.window = float(kp), float(kd), int(window)
+        self.name = f"computed torque(kp={kp:g}, kd={kd:g}, window={window})"
+        super().__init__(env, robot)
+
+    def bind(self, env) -> None:
+        dt = env.sim.control_period
+        # the reference at t_k, the instant of the measured state it is compared with
+        self.filter = ReferenceFilter(env.num_envs, dt, self.window, at=-dt)
+        self._last_bed = np.zeros((env.num_envs, 6))
+        super().bind(env)
+
+    def _restart(self, mask):
+        self.filter.restart(mask)
+        self._bed_fresh = mask.copy()
+
+    def torques(self, s, new):
+        pos, vel, acc = self.filter.update(s["ref_next"], s["ref_after"])
+        bed = s["bed"]
+        # The bed's accelerations from its observed rates (zero on a robot's first step).
+        bed_acc = (bed[:, 3:] - self._last_bed[:, 3:]) / self.dt
+        bed_acc[self._bed_fresh] = 0.0
+        self._bed_fresh[:] = False
+        self._last_bed = bed.copy()
+        bed9 = np.concatenate([bed, bed_acc], axis=1)
+        theta, thetadot = s["theta"], s["thetadot"]
+        a_des = acc + self.kp * (pos - theta) + self.kd * (vel - thetadot)
+        return self.model.inverse_dynamics(theta, thetadot, a_des, bed9)
