@@ -32,6 +32,9 @@ from masac import task
 from masac._arrays import as_f64
 from masac.errors import InvalidValueError, NonFiniteError, ShapeError
 
+#: Why an episode was truncated, by the integer code that the environments report
+#: (``info["reason"]`` of the batch env, ``truncation_reason`` in the infos of the others).
+TRUNCATION_REASONS = {0: "none", 1: "time_limit", 2: "position_limit", 3: "numerical_failure"}
 OBSERVATION_MODES = ("tracking", "paper")
 AGENT_GROUPINGS = ("per_limb", "single")
 #: reference instants in an observation, relative to the current control step
@@ -122,6 +125,8 @@ class AgileEyeBatchEnv:
         self.agent_act_dim = L
         self.autoreset = bool(autoreset)
         self._seed = seed
+        #: episodes started by each robot under the current seed (None: none yet)
+        self._episode_counter_of: np.ndarray | None = None
         self._episode_counter = 0
         self._current: dict[str, np.ndarray] | None = None
         self.episode_id = np.zeros(self.num_envs, dtype=np.int64)
@@ -140,6 +145,12 @@ class AgileEyeBatchEnv:
         ref_a = ref.reshape(n, -1, A, L).transpose(0, 2, 1, 3).reshape(n, A, -1)
         dyn = np.concatenate([self.sim.bed_euler, self.sim.bed_rates], axis=-1)  # (n, 6)
         return {"obs": o, "achieved": theta.reshape(n, A, L).copy(), "ref": ref_a, "dyn": dyn}
+
+    @property
+    def parts(self) -> dict[str, np.ndarray] | None:
+        """The current state split as the replay buffer stores it (``obs``, ``achieved``,
+        ``ref``, ``dyn``: see :meth:`compose`); ``None`` before the first :meth:`reset`."""
+        return self._current
 
     def compose(self, parts: dict[str, np.ndarray], next: bool = False) -> np.ndarray:
         """Agent observations ``(batch, agents, agent_obs_dim)`` from stored parts (the env's own
@@ -190,9 +201,7 @@ class AgileEyeBatchEnv:
     # -----------------------------------------------------------------------------------------
     # the episode loop
     # -----------------------------------------------------------------------------------------
-    def _env_seeds(self, env_ids: np.ndarray) -> np.ndarray | None:
-        if self._seed is None:
-            return None
+    def _env_seeds(self, env_ids: np.ndarray) -> np.ndarray:
         # Episode e of env i gets a seed drawn from (seed, i, e): reproducible, independent of
         # how many envs run beside it.
         return np.array([np.random.SeedSequence([self._seed, int(i), int(self._episode_counter_of[i])])
@@ -200,10 +209,25 @@ class AgileEyeBatchEnv:
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         """Resets every robot (a new episode each); returns observations ``(num_envs, agents,
-        agent_obs_dim)``."""
+        agent_obs_dim)``.
+
+        ``seed`` restarts the episode stream: episode ``e`` of robot ``i`` is then seeded from
+        ``(seed, i, e)``. Without a seed the stream goes on: every robot starts its next episode
+        (new reference, bed motion and initial state), so ``reset(seed=s)`` followed by unseeded
+        resets is reproducible. The first reset of an env built without a seed draws one from
+        the operating system's entropy."""
         if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise InvalidValueError(f"seed: expected a non-negative int or None, got {seed!r}")
             self._seed = int(seed)
-        self._episode_counter_of = np.zeros(self.num_envs, dtype=np.int64)
+            self._episode_counter_of = np.zeros(self.num_envs, dtype=np.int64)
+        else:
+            if self._seed is None:
+                self._seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] % (2**63))
+            if self._episode_counter_of is None:
+                self._episode_counter_of = np.zeros(self.num_envs, dtype=np.int64)
+            else:
+                self._episode_counter_of += 1
         ids = np.arange(self.num_envs)
         self.sim.reset(seed=self._env_seeds(ids), env_ids=None)
         self.episode_id = np.arange(self._episode_counter, self._episode_counter + self.num_envs)
@@ -227,8 +251,9 @@ class AgileEyeBatchEnv:
 
         Returns ``(obs, rewards, terminated, truncated, info)`` with ``rewards`` of shape
         ``(num_envs, agents)``, ``terminated`` (always False: the task has no terminal state)
-        and ``truncated`` of shape ``(num_envs,)``. ``info`` holds arrays: ``reason`` (0 none,
-        1 time limit, 2 position limit, 3 numerical failure), ``theta_ref_clean``, the
+        and ``truncated`` of shape ``(num_envs,)``. ``info`` holds arrays: ``reason`` (a code of
+        :data:`TRUNCATION_REASONS`: 0 none, 1 time limit, 2 position limit, 3 numerical
+        failure), ``theta_ref_clean``, the
         ``parts``/``next_parts`` of the transition for a replay buffer, and for finished robots
         ``final_obs``, the last observation of their episode.
         """
@@ -236,9 +261,8 @@ class AgileEyeBatchEnv:
             raise InvalidValueError("step: call reset() first")
         commands = self._commands(actions)
         shown = self._current["ref"]                       # the references shown at t_k
-        # commands are checked above (shape, finite, float64, C order): step the native batch
-        # directly; AgileEyeSim.step would also read back an observation that _parts reads anew
-        self.sim._native.step(commands)
+        # AgileEyeSim.step would also build an observation that _parts reads anew
+        self.sim.advance(commands)
         nxt = self._parts()
         n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
         target = shown[..., L:2 * L] if self.preview else nxt["ref"][..., :L]

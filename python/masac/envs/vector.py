@@ -4,7 +4,8 @@ step for all of them (no Python loop over envs).
 Autoreset mode: ``SAME_STEP`` (``metadata["autoreset_mode"]``). When a robot's episode ends, the
 observation returned for it is the first of its next episode; the last observation of the ended
 episode is in ``infos["final_obs"]`` (with the mask ``infos["_final_obs"]``), which is what an
-off-policy learner stores as the next observation.
+off-policy learner stores as the next observation. ``infos["truncation_reason"]`` holds every
+robot's reason code on every step (0: running; see :data:`masac.envs.TRUNCATION_REASONS`).
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from masac.envs._render_mixin import frame_of
 from masac.envs.batch import AgileEyeBatchEnv
+from masac.envs.render import frame_of
 from masac.envs.spaces import action_box, observation_box
 
 
@@ -27,7 +28,6 @@ class AgileEyeVectorEnv(VectorEnv):
                 "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any):
-        kwargs.pop("seed", None)
         self._batch = AgileEyeBatchEnv(num_envs, agents="single", autoreset=True, **kwargs)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
@@ -38,8 +38,6 @@ class AgileEyeVectorEnv(VectorEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self._np_random_seed = seed
-        if seed is None:
-            seed = int(np.random.SeedSequence().generate_state(1)[0])
         obs = self._batch.reset(seed=seed)[:, 0]
         return obs.copy(), {}
 
@@ -47,7 +45,8 @@ class AgileEyeVectorEnv(VectorEnv):
         a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 1, 3) \
             if np.shape(actions) == (self.num_envs, 3) else actions
         obs, rew, term, trunc, binfo = self._batch.step(a)
-        infos: dict[str, Any] = {"reason": binfo["reason"], "_reason": np.ones(self.num_envs, bool)}
+        infos: dict[str, Any] = {"truncation_reason": binfo["reason"].astype(np.int64),
+                                 "_truncation_reason": np.ones(self.num_envs, bool)}
         if "final_obs" in binfo:
             final = np.zeros((self.num_envs, self._batch.agent_obs_dim))
             final[binfo["done_ids"]] = binfo["final_obs"][:, 0]
