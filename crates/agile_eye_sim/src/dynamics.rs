@@ -147,8 +147,7 @@ impl Dynamics {
             let elbow = jp.transpose() * w[i];
             let mut plat = jp.transpose() * v[i];
             plat[i] -= v[i].dot(&u);
-            damping += self.passive_damping
-                * (elbow * elbow.transpose() + plat * plat.transpose());
+            damping += self.passive_damping * (elbow * elbow.transpose() + plat * plat.transpose());
         }
         jac[6] = jp;
         sigma[6] = sigma_p;
@@ -238,7 +237,9 @@ impl Dynamics {
         self.mass_of(&p)
             .cholesky()
             .map(|c| c.solve(&rhs))
-            .ok_or_else(|| SimError::invalid("theta", format!("{theta:?}: M is not positive definite")))
+            .ok_or_else(|| {
+                SimError::invalid("theta", format!("{theta:?}: M is not positive definite"))
+            })
     }
 
     /// Kinetic energy relative to B (J), rotor armature included.
@@ -308,7 +309,11 @@ impl Dynamics {
             count("thetadot", a, 3, "(n, 3)")?;
         }
         if needs_third {
-            let arg = if term == Term::InverseDynamics { "thetaddot" } else { "tau" };
+            let arg = if term == Term::InverseDynamics {
+                "thetaddot"
+            } else {
+                "tau"
+            };
             let a = third.ok_or_else(|| SimError::invalid(arg, "is required"))?;
             count(arg, a, 3, "(n, 3)")?;
         }

@@ -1,4 +1,4 @@
-//! Kinematics of the Agile Eye (SPEC §1 and §3), the one implementation of the project.
+//! Kinematics of the Agile Eye (docs/robot_and_task.md §1 and §3), the one implementation of the project.
 //!
 //! # Conventions
 //! - `R` is the platform's orientation in the base frame B; `theta` the three motor angles.
@@ -6,7 +6,7 @@
 //!   `w10 = -y, w20 = -z, w30 = -x`; platform axes `v_i = R v_i0` with `v10 = -z, v20 = -x,
 //!   v30 = -y`. The loop closes when `w_i . v_i = 0` for every leg.
 //! - ZYX Euler angles are ordered `(yaw, pitch, roll)`: `R = Rz(yaw) Ry(pitch) Rx(roll)`.
-//! - Camera-frame Euler angles describe `R_c` with `R = CAM R_c CAM^T` (SPEC §7).
+//! - Camera-frame Euler angles describe `R_c` with `R = CAM R_c CAM^T` (docs/robot_and_task.md §7).
 //!
 //! Every function here is pure and allocation-free on single items; the `*_batch` functions
 //! apply them to flat, row-major arrays (a `(N, 3, 3)` array is `9 N` values) and validate their
@@ -119,7 +119,7 @@ pub fn ik(r: &Matrix3<f64>, working_mode: u8) -> [f64; 3] {
     th
 }
 
-/// The four assembly modes of the closed-form forward kinematics (SPEC §3), in the order
+/// The four assembly modes of the closed-form forward kinematics (docs/robot_and_task.md §3), in the order
 /// `R0 diag(1,1,1)`, `R0 diag(1,-1,-1)`, `R0 diag(-1,1,-1)`, `R0 diag(-1,-1,1)`.
 pub fn fk_assembly_modes(theta: &[f64; 3]) -> [Matrix3<f64>; 4] {
     let (s1, c1) = theta[0].sin_cos();
@@ -178,7 +178,7 @@ pub fn rotation_angle(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
     s.atan2(c)
 }
 
-/// The velocity kinematics matrices `(A, B)` of SPEC §3: `A omega = B thetadot`, rows
+/// The velocity kinematics matrices `(A, B)` of docs/robot_and_task.md §3: `A omega = B thetadot`, rows
 /// `A_i = (w_i x v_i)^T`, `B = diag(u_i . (w_i x v_i))`.
 pub fn velocity_matrices(theta: &[f64; 3], r: &Matrix3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
     let w = elbow_axes(theta);
@@ -237,7 +237,7 @@ pub fn r_to_euler_zyx(r: &Matrix3<f64>) -> [f64; 3] {
     [yaw, pitch, roll]
 }
 
-/// The camera frame C in B: columns `x_C, y_C, z_C` (SPEC §1). `z_C` is the pointing axis.
+/// The camera frame C in B: columns `x_C, y_C, z_C` (docs/robot_and_task.md §1). `z_C` is the pointing axis.
 pub fn cam() -> Matrix3<f64> {
     let a = 1.0 / 2f64.sqrt();
     let b = 1.0 / 6f64.sqrt();
@@ -428,7 +428,7 @@ pub fn singularity_index_batch(rs: &[f64]) -> SimResult<Vec<f64>> {
 pub enum EulerFrame {
     /// Angles about the base frame's axes.
     Base,
-    /// Angles about the camera frame's axes (SPEC §7).
+    /// Angles about the camera frame's axes (docs/robot_and_task.md §7).
     Camera,
 }
 

@@ -1,7 +1,7 @@
 //! # agile_eye_sim
 //!
 //! The Agile Eye, a 3-DOF spherical parallel robot (a 3-RRR mechanism whose nine joint axes all
-//! meet at one centre O), as the project's `SPEC.md` defines it:
+//! meet at one centre O), as `docs/robot_and_task.md` defines it:
 //!
 //! - [`kinematics`]: closed-form inverse and forward kinematics, velocity kinematics, the
 //!   singularity index and the Euler/camera-frame conversions. This is the one implementation

@@ -1,9 +1,9 @@
-//! One Agile Eye as a rapier world (SPEC §2, §4, §5): the physics, without tasks or signals.
+//! One Agile Eye as a rapier world (docs/robot_and_task.md §2, §4, §5): the physics, without tasks or signals.
 //!
 //! # Layout
 //! - A fixed base at the origin; three proximal links, three distal links and the platform,
 //!   every body built at home with its rigid-body origin at O (so all joint anchors are zero)
-//!   and its centre of mass at the SPEC §4 position; no colliders, mass properties by
+//!   and its centre of mass at the docs/robot_and_task.md §4 position; no colliders, mass properties by
 //!   `additional_mass_properties` with the full inertia tensors.
 //! - A multibody spanning tree: base -> prox_i (motor, about `u_i`), prox_i -> dist_i (elbow,
 //!   about `w_i0`), dist_1 -> platform (about `v_10`): seven generalized coordinates.

@@ -125,9 +125,8 @@ impl Perturbation {
 
     /// A perturbation from TOML text (`key = value` lines, every key optional).
     pub fn from_toml_str(text: &str) -> SimResult<Self> {
-        let p: Self = toml::from_str(text).map_err(|e| {
-            SimError::invalid("perturb", e.message().trim().to_string())
-        })?;
+        let p: Self = toml::from_str(text)
+            .map_err(|e| SimError::invalid("perturb", e.message().trim().to_string()))?;
         p.validate()?;
         Ok(p)
     }
@@ -291,9 +290,8 @@ impl Randomization {
 
     /// Ranges from TOML text (`key = [low, high]` lines, every key optional).
     pub fn from_toml_str(text: &str) -> SimResult<Self> {
-        let r: Self = toml::from_str(text).map_err(|e| {
-            SimError::invalid("randomize", e.message().trim().to_string())
-        })?;
+        let r: Self = toml::from_str(text)
+            .map_err(|e| SimError::invalid("randomize", e.message().trim().to_string()))?;
         r.validate()?;
         Ok(r)
     }
@@ -322,7 +320,10 @@ impl Randomization {
         if self.actuation_delay[0] > self.actuation_delay[1] {
             return Err(SimError::invalid(
                 "randomize.actuation_delay",
-                format!("must be [low, high] with low <= high, got {:?}", self.actuation_delay),
+                format!(
+                    "must be [low, high] with low <= high, got {:?}",
+                    self.actuation_delay
+                ),
             ));
         }
         for end in [self.low(), self.high()] {
@@ -396,14 +397,24 @@ mod tests {
     #[test]
     fn presets_change_what_they_name_and_nominal_changes_nothing() {
         let robot = Robot::default_robot();
-        assert_eq!(Perturbation::preset("nominal").unwrap().apply(&robot), robot);
+        assert_eq!(
+            Perturbation::preset("nominal").unwrap().apply(&robot),
+            robot
+        );
         let p = Perturbation::preset("payload").unwrap().apply(&robot);
         assert!((p.payload.mass - 0.1).abs() < 1e-15);
         assert_eq!(p.inertia, robot.inertia);
         let m = Perturbation::preset("mismatch").unwrap().apply(&robot);
         assert!((m.inertia.proximal_mass - 1.25 * robot.inertia.proximal_mass).abs() < 1e-15);
         assert!((m.actuators.torque_constant_scale - 0.9).abs() < 1e-15);
-        assert_eq!(Perturbation::preset("delay").unwrap().apply(&robot).actuators.actuation_delay, 1);
+        assert_eq!(
+            Perturbation::preset("delay")
+                .unwrap()
+                .apply(&robot)
+                .actuators
+                .actuation_delay,
+            1
+        );
         let all = Perturbation::preset("all").unwrap().apply(&robot);
         assert!(all.payload.mass > 0.0 && all.sensors.encoder_noise_std > 0.0);
         assert_eq!(all.actuators.actuation_delay, 1);
@@ -450,6 +461,9 @@ mod tests {
             other => panic!("{other:?}"),
         }
         let unknown = Randomization::from_toml_str("link_mass = [0.8, 1.2]");
-        assert!(matches!(unknown, Err(SimError::InvalidValue { .. })), "{unknown:?}");
+        assert!(
+            matches!(unknown, Err(SimError::InvalidValue { .. })),
+            "{unknown:?}"
+        );
     }
 }

@@ -1,4 +1,4 @@
-//! The robot description (`robot.toml`, SPEC §1-§7) and the inertias derived from it (SPEC §4).
+//! The robot description (`robot.toml`, docs/robot_and_task.md §1-§7) and the inertias derived from it (docs/robot_and_task.md §4).
 //!
 //! The file is parsed with `serde` and `deny_unknown_fields`: a missing key, an unknown key or a
 //! value of the wrong type is a [`SimError::Config`] naming the key as `section.key`. Values are
@@ -36,7 +36,7 @@ pub struct Inertia {
     pub platform_disc_thickness: f64,
 }
 
-/// `[actuators]`: the motors (SPEC §5).
+/// `[actuators]`: the motors (docs/robot_and_task.md §5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Actuators {
@@ -93,7 +93,7 @@ pub struct Simulation {
     pub episode_steps: usize,
 }
 
-/// `[bed]`: the disturbance bed (SPEC §6).
+/// `[bed]`: the disturbance bed (docs/robot_and_task.md §6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Bed {
@@ -104,7 +104,7 @@ pub struct Bed {
     pub frequency_band: [f64; 2],
 }
 
-/// `[reference]`: the reference trajectories (SPEC §7).
+/// `[reference]`: the reference trajectories (docs/robot_and_task.md §7).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Reference {
@@ -153,7 +153,7 @@ pub struct BodyInertias {
 }
 
 /// A thin uniform quarter-circle rod of mass `m`, radius `r`, from unit axis `a` to unit axis
-/// `b` (orthogonal), on the sphere about O (SPEC §4).
+/// `b` (orthogonal), on the sphere about O (docs/robot_and_task.md §4).
 pub fn quarter_arc(m: f64, r: f64, a: &Vector3<f64>, b: &Vector3<f64>) -> BodyInertia {
     let com = r * (2.0 / PI) * (a + b);
     let i_o = m
@@ -325,7 +325,10 @@ impl Robot {
             ("reference.ik_noise_std", self.reference.ik_noise_std),
             ("payload.mass", self.payload.mass),
             ("sensors.encoder_noise_std", self.sensors.encoder_noise_std),
-            ("sensors.velocity_noise_std", self.sensors.velocity_noise_std),
+            (
+                "sensors.velocity_noise_std",
+                self.sensors.velocity_noise_std,
+            ),
         ];
         for (key, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -382,7 +385,7 @@ impl Robot {
         Ok(())
     }
 
-    /// The mass properties of every body at home (SPEC §4).
+    /// The mass properties of every body at home (docs/robot_and_task.md §4).
     pub fn body_inertias(&self) -> BodyInertias {
         let g = &self.geometry;
         let m = &self.inertia;

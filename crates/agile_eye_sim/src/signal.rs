@@ -1,4 +1,4 @@
-//! The random smooth signal of SPEC §6, used for the bed and the reference alike:
+//! The random smooth signal of docs/robot_and_task.md §6, used for the bed and the reference alike:
 //! `x(t) = sum_{k=1..3} a_k sin(2 pi f_k t + phi_k)`, `f_k ~ U(band)`, `phi_k ~ U[0, 2 pi)`,
 //! `a_k = A w_k / (w_1 + w_2 + w_3)`, `w_k ~ U[0.5, 1]`, so `|x(t)| <= A`.
 //!

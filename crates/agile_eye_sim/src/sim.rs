@@ -1,4 +1,4 @@
-//! The simulated task around the mechanism: actuators (SPEC §5), the disturbance bed (§6), the
+//! The simulated task around the mechanism: actuators (docs/robot_and_task.md §5), the disturbance bed (§6), the
 //! reference (§7), numerical-failure handling, and a batch of independent robots.
 //!
 //! # Determinism
@@ -18,19 +18,19 @@ pub use crate::mechanism::bed_kinematics;
 use crate::mechanism::{BaseMotion, Mechanism, SolverSettings};
 use crate::perturbation::{Perturbation, Randomization};
 use crate::robot::Robot;
-use std::collections::VecDeque;
 use crate::signal::SmoothSignal;
 use ::nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
+use std::collections::VecDeque;
 use std::sync::Arc;
 
 type V3 = Vector3<f64>;
 type M3 = Matrix3<f64>;
 
-/// How the motors are commanded (SPEC §5).
+/// How the motors are commanded (docs/robot_and_task.md §5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ControlMode {
     /// Commands are motor torques (N*m), clipped to `torque_limit`.
@@ -283,8 +283,10 @@ impl Env {
             self.robot = cfg.robot.clone();
         }
         self.pending.clear();
-        self.pending
-            .extend(std::iter::repeat_n([0.0; 3], self.robot.actuators.actuation_delay));
+        self.pending.extend(std::iter::repeat_n(
+            [0.0; 3],
+            self.robot.actuators.actuation_delay,
+        ));
         // A fresh rapier world every episode: an episode then depends on its seed (and given
         // state) only, bit for bit, and a failed world's non-finite internals are gone.
         self.mech = Mechanism::new(&self.robot, &cfg.solver)?;
@@ -312,7 +314,9 @@ impl Env {
         if sa > 0.0 || sv > 0.0 {
             let mut n = |std: f64| {
                 if std > 0.0 {
-                    Normal::new(0.0, std).expect("validated").sample(&mut self.sensor_rng)
+                    Normal::new(0.0, std)
+                        .expect("validated")
+                        .sample(&mut self.sensor_rng)
                 } else {
                     0.0
                 }
@@ -392,7 +396,9 @@ impl Env {
         // Actuation delay: the motors act on the command of `actuation_delay` periods ago.
         let command = if self.robot.actuators.actuation_delay > 0 {
             self.pending.push_back(*command);
-            self.pending.pop_front().expect("the queue holds the delay's commands")
+            self.pending
+                .pop_front()
+                .expect("the queue holds the delay's commands")
         } else {
             *command
         };
@@ -401,9 +407,9 @@ impl Env {
         let dt = cfg.physics_dt();
         for _ in 0..cfg.steps_per_control {
             let tau: [f64; 3] = match cfg.control_mode {
-                ControlMode::Torque => std::array::from_fn(|i| {
-                    kt * command[i].clamp(-a.torque_limit, a.torque_limit)
-                }),
+                ControlMode::Torque => {
+                    std::array::from_fn(|i| kt * command[i].clamp(-a.torque_limit, a.torque_limit))
+                }
                 ControlMode::Velocity => {
                     let qd = self.mech.thetadot();
                     std::array::from_fn(|i| {
@@ -813,7 +819,11 @@ impl Batch {
     }
     /// Each env's drawn perturbation: the field names and a flat `(num_envs, fields)` array.
     pub fn perturbations(&self) -> (Vec<&'static str>, Vec<f64>) {
-        let names = Perturbation::default().values().iter().map(|(k, _)| *k).collect();
+        let names = Perturbation::default()
+            .values()
+            .iter()
+            .map(|(k, _)| *k)
+            .collect();
         let values = self
             .envs
             .iter()

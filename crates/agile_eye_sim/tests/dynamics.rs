@@ -93,8 +93,16 @@ fn accelerations_match_rapier_on_the_moving_bed_within_1_percent() {
     assert!(worst(&e) < 0.01, "{e:?}");
     // The remaining difference is the simulator's time discretisation: it shrinks with dt.
     let e4 = accel_errors(true, 12, 2.5e-4);
-    println!("moving bed, dt/4: worst relative accel error {:.3e}", worst(&e4));
-    assert!(worst(&e4) < 0.5 * worst(&e), "{} vs {}", worst(&e4), worst(&e));
+    println!(
+        "moving bed, dt/4: worst relative accel error {:.3e}",
+        worst(&e4)
+    );
+    assert!(
+        worst(&e4) < 0.5 * worst(&e),
+        "{} vs {}",
+        worst(&e4),
+        worst(&e)
+    );
 }
 
 #[test]
@@ -114,7 +122,10 @@ fn closed_form_agrees_with_the_independent_reduced_lagrangian() {
         assert!((m - m_ref).norm() < 1e-7 * m_ref.norm(), "{m} vs {m_ref}");
         let grav = dynamics.gravity(&th, &rest).unwrap();
         let grav_ref = reduced.gravity_torque(&th);
-        assert!((grav - grav_ref).norm() < 1e-6 * grav_ref.norm(), "{grav} vs {grav_ref}");
+        assert!(
+            (grav - grav_ref).norm() < 1e-6 * grav_ref.norm(),
+            "{grav} vs {grav_ref}"
+        );
         // Coriolis, centrifugal and friction through the accelerations (the reduced model
         // differentiates M numerically: agreement to ~1e-6 is its own accuracy).
         let a = dynamics.forward_dynamics(&th, &thd, &tau, &rest).unwrap();
@@ -137,9 +148,14 @@ fn inverse_and_forward_dynamics_are_inverses() {
         let back = dynamics
             .inverse_dynamics(&th, &thd, &[a[0], a[1], a[2]], &base)
             .unwrap();
-        assert!((back - V3::from_column_slice(&tau)).norm() < 1e-12, "{back}");
+        assert!(
+            (back - V3::from_column_slice(&tau)).norm() < 1e-12,
+            "{back}"
+        );
         let h = dynamics.bias(&th, &thd, &base).unwrap();
-        let zero_accel = dynamics.inverse_dynamics(&th, &thd, &[0.0; 3], &base).unwrap();
+        let zero_accel = dynamics
+            .inverse_dynamics(&th, &thd, &[0.0; 3], &base)
+            .unwrap();
         assert_eq!(h, zero_accel);
     }
 }
@@ -155,7 +171,11 @@ fn holding_torques_hold_the_simulated_robot_still_on_a_tilted_bed() {
     for trial in 0..10 {
         let th = uniform3(&mut rng, 0.6);
         // A static tilt of the bed (no motion): gravity in a new direction of B.
-        let tilt = if trial % 2 == 0 { [0.0; 3] } else { uniform3(&mut rng, 0.2) };
+        let tilt = if trial % 2 == 0 {
+            [0.0; 3]
+        } else {
+            uniform3(&mut rng, 0.2)
+        };
         let base = dynamics.base_of_bed(&[tilt[0], tilt[1], tilt[2], 0., 0., 0., 0., 0., 0.]);
         let hold = dynamics.gravity(&th, &base).unwrap();
         m.set_state(&th, &[0.0; 3]).unwrap();
@@ -206,12 +226,22 @@ fn energy_balance_of_the_model_under_torques_gravity_and_friction() {
     for _ in 0..3000 {
         let add = |x: &[f64; 3], d: &[f64; 3], s: f64| std::array::from_fn(|i| x[i] + s * d[i]);
         let k1 = deriv(&th, &thd, t);
-        let k2 = deriv(&add(&th, &k1.0, dt / 2.), &add(&thd, &k1.1, dt / 2.), t + dt / 2.);
-        let k3 = deriv(&add(&th, &k2.0, dt / 2.), &add(&thd, &k2.1, dt / 2.), t + dt / 2.);
+        let k2 = deriv(
+            &add(&th, &k1.0, dt / 2.),
+            &add(&thd, &k1.1, dt / 2.),
+            t + dt / 2.,
+        );
+        let k3 = deriv(
+            &add(&th, &k2.0, dt / 2.),
+            &add(&thd, &k2.1, dt / 2.),
+            t + dt / 2.,
+        );
         let k4 = deriv(&add(&th, &k3.0, dt), &add(&thd, &k3.1, dt), t + dt);
         // friction power thetadot^T D thetadot, evaluated like the motor power
         let loss = |th: &[f64; 3], thd: &[f64; 3]| {
-            let with = dynamics.bias(th, thd, &BaseMotion::at_rest(V3::zeros())).unwrap();
+            let with = dynamics
+                .bias(th, thd, &BaseMotion::at_rest(V3::zeros()))
+                .unwrap();
             let mut no_friction = robot.clone();
             no_friction.actuators.motor_damping = 0.0;
             no_friction.actuators.passive_damping = 0.0;
@@ -236,7 +266,10 @@ fn energy_balance_of_the_model_under_torques_gravity_and_friction() {
         "energy {e0:.6} -> {e1:.6} J, motor work {work:.6} J, friction {friction_loss:.6} J, \
          imbalance {balance:.2e} J"
     );
-    assert!(friction_loss > 1e-4, "the test must dissipate ({friction_loss})");
+    assert!(
+        friction_loss > 1e-4,
+        "the test must dissipate ({friction_loss})"
+    );
     assert!(work.abs() > 1e-3, "the test must do work ({work})");
     assert!(balance.abs() < 1e-6, "{balance}");
 }
@@ -260,8 +293,12 @@ fn batched_terms_match_single_calls_and_name_bad_input() {
     let dynamics = Dynamics::new(&robot);
     let th = [0.1, -0.2, 0.3, 0.0, 0.4, -0.1];
     let thd = [1.0, 0.5, -0.5, 0.0, 0.0, 2.0];
-    let bed = [0.1, 0.0, -0.1, 0.5, 0.2, 0.0, 3.0, -2.0, 1.0, 0., 0., 0., 0., 0., 0., 0., 0., 0.];
-    let out = dynamics.batch(Term::Bias, &th, Some(&thd), None, Some(&bed)).unwrap();
+    let bed = [
+        0.1, 0.0, -0.1, 0.5, 0.2, 0.0, 3.0, -2.0, 1.0, 0., 0., 0., 0., 0., 0., 0., 0., 0.,
+    ];
+    let out = dynamics
+        .batch(Term::Bias, &th, Some(&thd), None, Some(&bed))
+        .unwrap();
     for k in 0..2 {
         let b: [f64; 9] = std::array::from_fn(|j| bed[9 * k + j]);
         let single = dynamics
@@ -275,18 +312,28 @@ fn batched_terms_match_single_calls_and_name_bad_input() {
     }
     // Six bed values per state: accelerations zero.
     let six = [0.1, 0.0, -0.1, 0.5, 0.2, 0.0, 0., 0., 0., 0., 0., 0.];
-    let nine = [0.1, 0.0, -0.1, 0.5, 0.2, 0.0, 0., 0., 0., 0., 0., 0., 0., 0., 0., 0., 0., 0.];
+    let nine = [
+        0.1, 0.0, -0.1, 0.5, 0.2, 0.0, 0., 0., 0., 0., 0., 0., 0., 0., 0., 0., 0., 0.,
+    ];
     assert_eq!(
-        dynamics.batch(Term::Gravity, &th, None, None, Some(&six)).unwrap(),
-        dynamics.batch(Term::Gravity, &th, None, None, Some(&nine)).unwrap()
+        dynamics
+            .batch(Term::Gravity, &th, None, None, Some(&six))
+            .unwrap(),
+        dynamics
+            .batch(Term::Gravity, &th, None, None, Some(&nine))
+            .unwrap()
     );
-    let m = dynamics.batch(Term::MassMatrix, &th, None, None, None).unwrap();
+    let m = dynamics
+        .batch(Term::MassMatrix, &th, None, None, None)
+        .unwrap();
     assert_eq!(m.len(), 18);
     // Errors name the argument (and, for a singular state, which one).
     let mut bad = thd;
     bad[4] = f64::NAN;
     match dynamics.batch(Term::Bias, &th, Some(&bad), None, None) {
-        Err(SimError::NonFinite { arg, index }) => assert_eq!((arg.as_str(), index), ("thetadot", 4)),
+        Err(SimError::NonFinite { arg, index }) => {
+            assert_eq!((arg.as_str(), index), ("thetadot", 4))
+        }
         other => panic!("{other:?}"),
     }
     match dynamics.batch(Term::InverseDynamics, &th, Some(&thd), None, None) {
@@ -298,9 +345,18 @@ fn batched_terms_match_single_calls_and_name_bad_input() {
         other => panic!("{other:?}"),
     }
     // theta_1 = pi/2 puts v_2 on u_2's line... find a singular pose along leg 1's axis.
-    let singular = [0.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2, 0.0];
+    let singular = [
+        0.0,
+        0.0,
+        0.0,
+        std::f64::consts::FRAC_PI_2,
+        std::f64::consts::FRAC_PI_2,
+        0.0,
+    ];
     match dynamics.batch(Term::MassMatrix, &singular, None, None, None) {
-        Err(SimError::Singular { arg, index, .. }) => assert_eq!((arg.as_str(), index), ("theta", 1)),
+        Err(SimError::Singular { arg, index, .. }) => {
+            assert_eq!((arg.as_str(), index), ("theta", 1))
+        }
         other => panic!("{other:?}"),
     }
 }

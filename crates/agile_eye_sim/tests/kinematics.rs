@@ -1,4 +1,4 @@
-//! Kinematics regression tests over the nominal workspace (SPEC §3): FK(IK(R)) = R, the loop
+//! Kinematics regression tests over the nominal workspace (docs/robot_and_task.md §3): FK(IK(R)) = R, the loop
 //! closes, J = I at home, J matches finite differences, and s2 vanishes on the six singular
 //! curves.
 
@@ -111,7 +111,7 @@ fn singularity_index_is_positive_inside_the_nominal_workspace() {
         min_s2 = min_s2.min(singularity_index(&r));
         max_theta = ik(&r, 0).iter().fold(max_theta, |m, t| m.max(t.abs()));
     }
-    // SPEC §3: s2 >= 0.07 and |theta_i| below about 75 deg.
+    // docs/robot_and_task.md §3: s2 >= 0.07 and |theta_i| below about 75 deg.
     assert!(min_s2 >= 0.07, "min s2 = {min_s2}");
     assert!(
         max_theta < 75f64.to_radians(),

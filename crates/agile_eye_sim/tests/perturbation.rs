@@ -14,7 +14,8 @@ fn batch(robot: Robot, bed: bool, seed: u64) -> Batch {
 
 fn holding_drift(robot: &Robot, model: &Dynamics, theta: [f64; 3]) -> f64 {
     let mut b = batch(robot.clone(), false, 0);
-    b.reset(Seeds::Keep, None, Some((&theta, &[0.0; 3])), None).unwrap();
+    b.reset(Seeds::Keep, None, Some((&theta, &[0.0; 3])), None)
+        .unwrap();
     let base = model.base_of_bed(&[0.0; 9]);
     let hold = model.gravity(&theta, &base).unwrap();
     for _ in 0..30 {
@@ -52,17 +53,22 @@ fn a_payload_changes_the_holding_torques_as_its_static_moment_predicts() {
 
 fn trajectory(robot: Robot, commands: &[[f64; 3]]) -> Vec<f64> {
     let mut b = batch(robot, true, 7);
-    commands.iter().flat_map(|c| {
-        b.step(c).unwrap();
-        b.theta()
-    }).collect()
+    commands
+        .iter()
+        .flat_map(|c| {
+            b.step(c).unwrap();
+            b.theta()
+        })
+        .collect()
 }
 
 fn commands(n: usize) -> Vec<[f64; 3]> {
-    (0..n).map(|k| {
-        let t = k as f64 * 0.01;
-        [0.2 * (3.0 * t).sin(), -0.1 * (2.0 * t).cos() + 0.05, 0.1]
-    }).collect()
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * 0.01;
+            [0.2 * (3.0 * t).sin(), -0.1 * (2.0 * t).cos() + 0.05, 0.1]
+        })
+        .collect()
 }
 
 #[test]
@@ -72,14 +78,24 @@ fn one_period_of_delay_is_the_nominal_robot_one_command_late() {
     let cmds = commands(60);
     let mut shifted = vec![[0.0; 3]];
     shifted.extend_from_slice(&cmds[..cmds.len() - 1]);
-    assert_eq!(trajectory(late, &cmds), trajectory(nominal.clone(), &shifted));
-    assert_ne!(trajectory(nominal.clone(), &cmds), trajectory(nominal, &shifted));
+    assert_eq!(
+        trajectory(late, &cmds),
+        trajectory(nominal.clone(), &shifted)
+    );
+    assert_ne!(
+        trajectory(nominal.clone(), &cmds),
+        trajectory(nominal, &shifted)
+    );
 }
 
 #[test]
 fn a_weaker_torque_constant_is_the_nominal_robot_with_smaller_commands() {
     let nominal = Robot::default_robot();
-    let weak = Perturbation { torque_constant_scale: 0.5, ..Default::default() }.apply(&nominal);
+    let weak = Perturbation {
+        torque_constant_scale: 0.5,
+        ..Default::default()
+    }
+    .apply(&nominal);
     let cmds = commands(40);
     let halved: Vec<[f64; 3]> = cmds.iter().map(|c| c.map(|x| 0.5 * x)).collect();
     assert_eq!(trajectory(weak, &cmds), trajectory(nominal, &halved));
@@ -125,7 +141,8 @@ fn encoder_noise_changes_what_is_measured_not_the_robot() {
 #[test]
 fn randomization_is_seeded_new_each_episode_and_keeps_the_task_draws() {
     let robot = Robot::default_robot();
-    let mut cfg = SimConfig::new(robot.clone(), ControlMode::Torque, true, true, None, None).unwrap();
+    let mut cfg =
+        SimConfig::new(robot.clone(), ControlMode::Torque, true, true, None, None).unwrap();
     cfg.randomization = Some(Randomization::preset("default").unwrap());
     let plain = SimConfig::new(robot, ControlMode::Torque, true, true, None, None).unwrap();
     let mut a = Batch::new(cfg.clone(), 3, 5, 1).unwrap();

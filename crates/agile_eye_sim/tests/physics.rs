@@ -1,5 +1,5 @@
 //! Physics against physics: the rapier mechanism against the reduced Lagrangian model
-//! (`tests/common`), plus the closure, holding and energy properties of ISSUE 3.
+//! (`tests/common`), plus the closure, holding and energy properties the simulator must have.
 
 mod common;
 
@@ -66,7 +66,7 @@ fn cached_body_states_and_lazy_rapier_poses_stay_exact() {
     }
 }
 
-/// ISSUE 3 test 1: 20 s of random torques (held 10 ms, on top of a PD that keeps the robot in
+/// 20 s of random torques (held 10 ms, on top of a PD that keeps the robot in
 /// its workspace) at the default settings.
 #[test]
 fn closure_stays_below_1e5_over_20s_of_random_torques() {
@@ -137,7 +137,7 @@ fn accel_errors(robot: &Robot, s: &SolverSettings, seed: u64) -> Vec<f64> {
         .collect()
 }
 
-/// ISSUE 3 test 2: one-step accelerations against the reduced model, and their convergence.
+/// One-step accelerations against the reduced model, and their convergence.
 #[test]
 fn accelerations_match_the_reduced_model() {
     let robot = Robot::default_robot();
@@ -161,7 +161,7 @@ fn accelerations_match_the_reduced_model() {
     assert!(worst4 < worst1 * 0.5, "{worst4} vs {worst1}");
 }
 
-/// ISSUE 3 test 3: the reduced model's gravity torques hold the robot still.
+/// The reduced model's gravity torques hold the robot still.
 #[test]
 fn gravity_torques_hold_the_robot() {
     let robot = Robot::default_robot();
@@ -187,7 +187,7 @@ fn gravity_torques_hold_the_robot() {
     assert!(worst < 1e-4, "{worst}");
 }
 
-/// ISSUE 3 test 4: no damping, no gravity: kinetic energy is conserved over 5 s of free motion.
+/// No damping, no gravity: kinetic energy is conserved over 5 s of free motion.
 #[test]
 fn free_motion_conserves_energy() {
     let mut robot = Robot::default_robot();

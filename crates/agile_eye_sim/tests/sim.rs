@@ -1,5 +1,5 @@
-//! The simulator around the mechanism: actuators, bed, determinism, failures (ISSUE 3 tests
-//! 2b, 5, 6, 7, 8), plus a trajectory comparison against the reduced model.
+//! The simulator around the mechanism: actuators, bed, determinism, failures, plus a
+//! trajectory comparison against the reduced model.
 
 mod common;
 
@@ -22,7 +22,7 @@ fn torque_at_constant_speed(model: &Reduced, th: &[f64; 3], thd: &[f64; 3]) -> V
     -(model.mass_matrix(th) * a0)
 }
 
-/// ISSUE 3 test 5a: a constant speed command is tracked with the servo's steady-state error
+/// A constant speed command is tracked with the servo's steady-state error
 /// `tau_required / gain`.
 #[test]
 fn velocity_mode_constant_speed_has_the_servo_steady_state() {
@@ -54,7 +54,7 @@ fn velocity_mode_constant_speed_has_the_servo_steady_state() {
     assert!(worst < 0.1 * lag, "{worst} vs lag {lag}");
 }
 
-/// ISSUE 3 test 5b: a sinusoidal speed command (held over each control period) is tracked
+/// A sinusoidal speed command (held over each control period) is tracked
 /// within the bound of the servo loop `M de/dt + gain e = -h` (`e = thetadot - omega_cmd`,
 /// `h` the load torque: gravity, damping, velocity terms): between two periods the command
 /// jumps by at most `D = |d omega_cmd/dt| * control_period` (vector norm); the jump decays with
@@ -121,7 +121,7 @@ fn hold_pose_spread(bed: bool) -> f64 {
     (0..3).map(|i| hi[i] - lo[i]).fold(0.0, f64::max)
 }
 
-/// ISSUE 3 test 6: the bed perturbs a robot holding a pose; with the bed off nothing moves.
+/// The bed perturbs a robot holding a pose; with the bed off nothing moves.
 #[test]
 fn the_bed_perturbs_a_held_pose_and_bed_off_does_not() {
     let off = hold_pose_spread(false);
@@ -138,7 +138,7 @@ fn random_commands(seed: u64, steps: usize, n: usize) -> Vec<f64> {
         .collect()
 }
 
-/// ISSUE 3 test 7: bit-for-bit determinism, independent of num_envs and the thread count.
+/// Bit-for-bit determinism, independent of num_envs and the thread count.
 #[test]
 fn trajectories_are_deterministic_and_independent_of_batch_size() {
     let steps = 60;
@@ -197,7 +197,7 @@ fn rollout_equals_steps() {
     }
 }
 
-/// ISSUE 3 test 8 (core side): bad commands are refused before anything moves; failures freeze
+/// Bad commands are refused before anything moves; failures freeze
 /// an env with a reason and never produce NaN; a reset revives it.
 #[test]
 fn bad_input_and_numerical_failure() {
@@ -246,7 +246,7 @@ fn bad_input_and_numerical_failure() {
     f.step(&[0.0; 6]).unwrap();
 }
 
-/// ISSUE 3 test 2b: 0.5 s trajectories of random torque steps (on a stabilising PD) against the
+/// 0.5 s trajectories of random torque steps (on a stabilising PD) against the
 /// reduced model integrated by RK4 at 5e-5 s under the same zero-order-hold torques. Bound:
 /// the global error of a first-order integrator, `G * N * dt^2/2 * max|d a/dt|`, with `G` the
 /// measured amplification of velocity perturbations along the reference trajectory (how fast

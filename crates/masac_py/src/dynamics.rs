@@ -94,7 +94,11 @@ impl PyRobotDynamics {
             Some(a) => Some(same_lead("thetadot", a, &lead, &[3])?),
             None => None,
         };
-        let third_name = if term == Term::ForwardDynamics { "tau" } else { "thetaddot" };
+        let third_name = if term == Term::ForwardDynamics {
+            "tau"
+        } else {
+            "thetaddot"
+        };
         let x = match &third {
             Some(a) => Some(same_lead(third_name, a, &lead, &[3])?),
             None => None,
@@ -116,7 +120,11 @@ impl PyRobotDynamics {
         let dynamics = &self.inner;
         let out = enter_native(py, || Ok(dynamics.batch(term, th, qd, x, b)?))?;
         let mut shape = lead;
-        shape.extend_from_slice(if term == Term::MassMatrix { &[3, 3] } else { &[3] });
+        shape.extend_from_slice(if term == Term::MassMatrix {
+            &[3, 3]
+        } else {
+            &[3]
+        });
         Ok(out.into_pyarray(py).reshape(shape)?)
     }
 }

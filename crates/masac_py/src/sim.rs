@@ -269,12 +269,20 @@ impl PySimBatch {
     /// Motor angles as measured (encoder noise included).
     #[getter]
     fn measured_theta<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        to_out(py, self.inner.measured_theta(), vec![self.inner.num_envs(), 3])
+        to_out(
+            py,
+            self.inner.measured_theta(),
+            vec![self.inner.num_envs(), 3],
+        )
     }
     /// Motor speeds as measured.
     #[getter]
     fn measured_thetadot<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        to_out(py, self.inner.measured_thetadot(), vec![self.inner.num_envs(), 3])
+        to_out(
+            py,
+            self.inner.measured_thetadot(),
+            vec![self.inner.num_envs(), 3],
+        )
     }
     /// Each env's randomized perturbation of this episode: (field names, (num_envs, fields)).
     fn perturbations<'py>(

@@ -2,7 +2,7 @@
 //!
 //! Every body rotates about O. Its angular velocity follows from the velocity kinematics:
 //! proximal `thetadot_i u_i`, distal `thetadot_i u_i + phidot_i w_i` with `phidot_i = w_i . omega_p`
-//! (the closure), platform `omega_p = J thetadot`. Kinetic energy about O with the SPEC §4 inertia
+//! (the closure), platform `omega_p = J thetadot`. Kinetic energy about O with the docs/robot_and_task.md §4 inertia
 //! formulas (re-derived here, not taken from the simulator), the rotor armature `J_m thetadot^2/2`,
 //! gravity potential, and Rayleigh damping over all nine joints. The equations of motion
 //! `M qdd + (Mdot qd - dT/dq) + dV/dq + D qd = tau` use central differences for the derivatives of
