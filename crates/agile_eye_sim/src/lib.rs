@@ -1,21 +1,31 @@
 //! # agile_eye_sim
 //!
 //! The Agile Eye, a 3-DOF spherical parallel robot (a 3-RRR mechanism whose nine joint axes all
-//! meet at one centre O), as the project's `SPEC.md` defines it:
+//! meet at one centre O), as `docs/robot_and_task.md` defines it:
 //!
 //! - [`kinematics`]: closed-form inverse and forward kinematics, velocity kinematics, the
 //!   singularity index and the Euler/camera-frame conversions. This is the one implementation
 //!   of the robot's kinematics; the simulator, the environments and the Python package call it.
+//! - [`mechanism`]: one robot as a rapier world (multibody tree plus two loop closures), and the
+//!   loads a moving base puts on its bodies.
+//! - [`dynamics`]: the equations of motion in the motor coordinates in closed form (mass matrix,
+//!   bias and gravity torques, inverse and forward dynamics), for model-based controllers.
+//! - [`perturbation`]: model error (payload, mass and friction mismatch, torque-constant error,
+//!   actuation delay, encoder noise) as named presets, and per-episode domain randomization.
+//! - [`sim`]: the simulated task around the mechanism: actuators, bed, reference, batches.
 //!
 //! The crate is pure Rust (no Python); `masac._native` wraps it.
 
+pub mod dynamics;
 pub mod error;
 pub mod kinematics;
 pub mod mechanism;
+pub mod perturbation;
 pub mod robot;
 pub mod signal;
 pub mod sim;
 
 pub use error::{SimError, SimResult};
+pub use perturbation::{Perturbation, Randomization};
 pub use robot::Robot;
 pub use sim::{Batch, ControlMode, Env, Seeds, SimConfig};
