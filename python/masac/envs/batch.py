@@ -30,7 +30,7 @@ import numpy as np
 
 from masac import task
 from masac._arrays import as_f64
-from masac.errors import InvalidValueError, NonFiniteError, ShapeError
+from masac.errors import ConfigError, InvalidValueError, NonFiniteError, ShapeError
 
 #: Why an episode was truncated, by the integer code that the environments report
 #: (``info["reason"]`` of the batch env, ``truncation_reason`` in the infos of the others).
@@ -64,6 +64,16 @@ class AgileEyeBatchEnv:
         num_threads: threads of the simulator spreading the robots (1: the calling thread,
             default; 0: all cores); passed to :class:`masac.sim.AgileEyeSim`. Results do not
             depend on it.
+        perturb: model error of the simulated robot, a preset name (``"payload"``,
+            ``"mismatch"``, ``"delay"``, ``"noise"``, ``"all"``) or a dict of fields
+            (``docs/model_error.md``); passed to :class:`masac.sim.AgileEyeSim`.
+        randomize: domain randomization, a new perturbed robot each episode (``"default"`` or
+            ``True``, or a dict of ``[low, high]`` ranges); each step's ``info["robot"]`` holds
+            every robot's drawn parameters.
+
+    Observations carry the motor angles and speeds *as measured* (with the robot's encoder
+    noise, if any); rewards, the replay buffer's achieved goals and the metric use the true
+    angles.
     """
 
     def __init__(
@@ -84,6 +94,8 @@ class AgileEyeBatchEnv:
         control_period: float | None = None,
         autoreset: bool = True,
         num_threads: int = 1,
+        perturb: Any = None,
+        randomize: Any = None,
     ):
         from masac.sim import AgileEyeSim
 
@@ -100,11 +112,13 @@ class AgileEyeBatchEnv:
         self._settings = dict(agents=agents, observation=observation, control_mode=control_mode,
                               bed=bool(bed), episode_steps=episode_steps, reward=reward,
                               reward_scale=self.reward_scale, robot=robot, physics_dt=physics_dt,
-                              control_period=control_period, num_threads=int(num_threads))
+                              control_period=control_period, num_threads=int(num_threads),
+                              perturb=perturb, randomize=randomize)
         self.sim = AgileEyeSim(num_envs=num_envs, control_mode=control_mode, bed=bed,
                                reference=reference, seed=seed, robot=robot,
                                physics_dt=physics_dt, control_period=control_period,
-                               num_threads=int(num_threads))
+                               num_threads=int(num_threads), perturb=perturb, randomize=randomize)
+        self.randomized = randomize is not None and randomize is not False
         self.num_envs = int(num_envs)
         self.control_mode = control_mode
         limits = self.sim.limits
@@ -139,9 +153,10 @@ class AgileEyeBatchEnv:
     def _parts(self) -> dict[str, np.ndarray]:
         """The current state split as the buffer stores it (agent axis first after envs)."""
         n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
-        theta, thetadot = self.sim.theta, self.sim.thetadot                    # (n, 3)
+        theta = self.sim.theta                                                   # (n, 3), true
+        seen, seen_rate = self.sim.measured_theta, self.sim.measured_thetadot    # as measured
         ref = self.sim.reference_window([0, *self.preview])                      # (n, P+1, 3)
-        o = np.concatenate([theta.reshape(n, A, L), thetadot.reshape(n, A, L)], axis=-1)
+        o = np.concatenate([seen.reshape(n, A, L), seen_rate.reshape(n, A, L)], axis=-1)
         ref_a = ref.reshape(n, -1, A, L).transpose(0, 2, 1, 3).reshape(n, A, -1)
         dyn = np.concatenate([self.sim.bed_euler, self.sim.bed_rates], axis=-1)  # (n, 6)
         return {"obs": o, "achieved": theta.reshape(n, A, L).copy(), "ref": ref_a, "dyn": dyn}
@@ -284,6 +299,9 @@ class AgileEyeBatchEnv:
             "parts": self._current,
             "next_parts": nxt,
         }
+        if self.randomized:
+            # the robots of the episodes these transitions belong to (before any autoreset)
+            info["robot"] = self.sim.perturbations
         obs = self.compose(nxt)
         if truncated.any() and self.autoreset:
             done = np.flatnonzero(truncated)
@@ -392,5 +410,17 @@ class AgileEyeBatchEnv:
         return dict(self._settings)
 
     @classmethod
-    def from_spec_dict(cls, d: dict[str, Any], num_envs: int = 1, seed: int | None = None):
-        return cls(num_envs=num_envs, seed=seed, **d)
+    def from_spec_dict(cls, d: dict[str, Any], num_envs: int = 1, seed: int | None = None,
+                       **overrides: Any):
+        """An env of the settings ``d`` (:meth:`spec_dict`'s, a saved model's) with
+        ``overrides`` (keywords of the constructor) on top. Settings the constructor does not
+        take (from a file of another version) raise a ``ConfigError`` naming them."""
+        import inspect
+
+        settings = {**d, **overrides}
+        known = set(inspect.signature(cls.__init__).parameters) - {"self", "num_envs", "seed"}
+        unknown = sorted(set(settings) - known)
+        if unknown:
+            raise ConfigError(f"env settings: unknown setting(s) {unknown}; this version of masac "
+                              f"knows {sorted(known)}")
+        return cls(num_envs=num_envs, seed=seed, **settings)
