@@ -37,8 +37,10 @@ from masac.errors import ConfigError, InvalidValueError, NonFiniteError, ShapeEr
 TRUNCATION_REASONS = {0: "none", 1: "time_limit", 2: "position_limit", 3: "numerical_failure"}
 OBSERVATION_MODES = ("tracking", "paper")
 AGENT_GROUPINGS = ("per_limb", "single")
-#: reference instants in an observation, relative to the current control step
+#: reference instants in an observation, relative to the current control step (the default)
 PREVIEW = (1, 2)
+#: what residual control adds the agents' actions to
+RESIDUAL_BASES = (None, "torque-pid")
 
 
 class AgileEyeBatchEnv:
@@ -71,6 +73,17 @@ class AgileEyeBatchEnv:
             ``True``, or a dict of ``[low, high]`` ranges); each step's ``info["robot"]`` holds
             every robot's drawn parameters.
 
+        preview: reference samples ahead in the ``tracking`` observation (``t_{k+1}`` ..
+            ``t_{k+preview}``, >= 2; default 2). A longer preview lets a policy anticipate the
+            trajectory and average the references' IK noise away.
+        residual: ``None``, or ``"torque-pid"``: residual control, model-free: the agents'
+            actions are added to masac's torque PID (:class:`~masac.agents.pid.TorquePID` with
+            its default gains, run inside the env on the observation it shows), so learning
+            starts from the PID's tracking. Torque mode, tracking observation; not with
+            Experience Assembling (which relabels the references the PID reads).
+        residual_scale: the agents' share of the torque range under ``residual`` (an action of
+            1 adds ``residual_scale * torque_limit``); the sum is clipped to the torque limit.
+
     Observations carry the motor angles and speeds *as measured* (with the robot's encoder
     noise, if any); rewards, the replay buffer's achieved goals and the metric use the true
     angles.
@@ -96,9 +109,21 @@ class AgileEyeBatchEnv:
         num_threads: int = 1,
         perturb: Any = None,
         randomize: Any = None,
+        preview: int = len(PREVIEW),
+        residual: str | None = None,
+        residual_scale: float = 0.2,
     ):
         from masac.sim import AgileEyeSim
 
+        if isinstance(preview, bool) or not isinstance(preview, (int, np.integer)) or not 2 <= preview <= 50:
+            raise InvalidValueError(f"preview: expected an int in 2..50, got {preview!r}")
+        if residual not in RESIDUAL_BASES:
+            raise InvalidValueError(f"residual: expected one of {RESIDUAL_BASES}, got {residual!r}")
+        if residual is not None and (control_mode != "torque" or observation != "tracking"):
+            raise InvalidValueError("residual: the torque PID needs control_mode='torque' and "
+                                    "observation='tracking'")
+        if not (isinstance(residual_scale, (int, float)) and 0 < residual_scale <= 2):
+            raise InvalidValueError(f"residual_scale: expected a number in (0, 2], got {residual_scale!r}")
         if agents not in AGENT_GROUPINGS:
             raise InvalidValueError(f"agents: expected one of {AGENT_GROUPINGS}, got {agents!r}")
         if observation not in OBSERVATION_MODES:
@@ -113,7 +138,8 @@ class AgileEyeBatchEnv:
                               bed=bool(bed), episode_steps=episode_steps, reward=reward,
                               reward_scale=self.reward_scale, robot=robot, physics_dt=physics_dt,
                               control_period=control_period, num_threads=int(num_threads),
-                              perturb=perturb, randomize=randomize)
+                              perturb=perturb, randomize=randomize, preview=int(preview),
+                              residual=residual, residual_scale=float(residual_scale))
         self.sim = AgileEyeSim(num_envs=num_envs, control_mode=control_mode, bed=bed,
                                reference=reference, seed=seed, robot=robot,
                                physics_dt=physics_dt, control_period=control_period,
@@ -129,7 +155,9 @@ class AgileEyeBatchEnv:
         self.num_agents = 3 if agents == "per_limb" else 1
         self.legs_per_agent = 1 if agents == "per_limb" else 3
         L = self.legs_per_agent
-        self.preview = PREVIEW if observation == "tracking" else ()
+        self.preview = tuple(range(1, int(preview) + 1)) if observation == "tracking" else ()
+        self.residual = residual
+        self.residual_scale = float(residual_scale)
         # per agent: o = (theta, thetadot) of its legs; ref = (theta_ref(t_k), previews...)
         self.own_obs_dim = 2 * L
         self.achieved_dim = L
@@ -146,6 +174,11 @@ class AgileEyeBatchEnv:
         self.episode_id = np.zeros(self.num_envs, dtype=np.int64)
         self.step_in_episode = np.zeros(self.num_envs, dtype=np.int64)
         self._feature = self._feature_matrix()
+        self._base = None
+        if residual == "torque-pid":
+            from masac.agents.pid import TorquePID
+
+            self._base = TorquePID(self)
 
     # -----------------------------------------------------------------------------------------
     # observation layout
@@ -275,6 +308,12 @@ class AgileEyeBatchEnv:
         if self._current is None:
             raise InvalidValueError("step: call reset() first")
         commands = self._commands(actions)
+        if self._base is not None:
+            # residual control: the PID's command on the observation of t_k, plus the agents'
+            base, _ = self._base.predict(self.compose(self._current))
+            a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+            total = np.clip(base + self.residual_scale * a, -1.0, 1.0)
+            commands = total.reshape(self.num_envs, 3) * self.action_scale
         shown = self._current["ref"]                       # the references shown at t_k
         # AgileEyeSim.step would also build an observation that _parts reads anew
         self.sim.advance(commands)
@@ -334,6 +373,9 @@ class AgileEyeBatchEnv:
         from masac.buffer import EABuffer, EAConfig
 
         ea = EAConfig(enabled=False) if ea is None else ea
+        if ea.enabled and self.residual is not None:
+            raise InvalidValueError("ea: Experience Assembling relabels the references that the "
+                                    "residual's PID reads; train a residual policy without EA")
         ea = replace(ea, reward=self.reward_kind, reward_scale=self.reward_scale)
         return EABuffer(capacity, num_agents=self.num_agents, obs_dim=self.own_obs_dim,
                         ref_dim=self.ref_dim, dyn_dim=self.dyn_dim, act_dim=self.agent_act_dim,
