@@ -50,12 +50,12 @@ fn main() {
             let t0 = std::time::Instant::now();
             for k in 0..n {
                 if k % per_ctrl == 0 {
-                    for i in 0..3 {
-                        noise[i] = rng.random_range(-0.3..0.3);
+                    for value in &mut noise {
+                        *value = rng.random_range(-0.3..0.3);
                     }
                     if k % (50 * per_ctrl) == 0 {
-                        for i in 0..3 {
-                            target[i] = rng.random_range(-0.6..0.6);
+                        for t in &mut target {
+                            *t = rng.random_range(-0.6..0.6);
                         }
                     }
                 }

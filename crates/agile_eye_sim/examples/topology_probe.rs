@@ -57,8 +57,8 @@ fn main() {
         let t0 = Instant::now();
         for k in 0..n {
             let t = k as f64 * 1e-3;
-            for i in 0..3 {
-                let rb = &mut w.bodies[prox[i]];
+            for (i, &link) in prox.iter().enumerate() {
+                let rb = &mut w.bodies[link];
                 rb.reset_torques(false);
                 rb.add_torque(
                     v(motor_axis(i) * 0.05 * (18.85 * t + 2.1 * i as f64).sin()),

@@ -68,7 +68,7 @@ pub fn check_finite(arg: &str, values: &[f64]) -> SimResult<()> {
 
 /// Checks that `values` holds a whole number of items of `item` values each.
 pub fn check_items(arg: &str, values: &[f64], item: usize, item_shape: &str) -> SimResult<usize> {
-    if values.len() % item != 0 {
+    if !values.len().is_multiple_of(item) {
         return Err(SimError::Shape {
             arg: arg.to_string(),
             expected: format!("(..., {item_shape})"),

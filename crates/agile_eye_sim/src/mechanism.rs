@@ -300,11 +300,11 @@ impl Mechanism {
         let base = world.bodies.insert(RigidBodyBuilder::fixed());
         let mut prox = [base; 3];
         let mut dist = [base; 3];
-        for i in 0..3 {
-            prox[i] = insert_body(&mut world, &inertia.proximal[i])?;
+        for (body, link) in prox.iter_mut().zip(&inertia.proximal) {
+            *body = insert_body(&mut world, link)?;
         }
-        for i in 0..3 {
-            dist[i] = insert_body(&mut world, &inertia.distal[i])?;
+        for (body, link) in dist.iter_mut().zip(&inertia.distal) {
+            *body = insert_body(&mut world, link)?;
         }
         let platform = insert_body(&mut world, &inertia.platform)?;
 
@@ -326,16 +326,14 @@ impl Mechanism {
             platform_axis_home(0),
             "the platform joint",
         )?;
-        for i in 1..3 {
+        for (i, &distal) in dist.iter().enumerate().skip(1) {
             let v = n2g(&platform_axis_home(i));
             let closure = GenericJointBuilder::new(JointAxesMask::ANG_Y | JointAxesMask::ANG_Z)
                 .local_axis1(v)
                 .local_axis2(v)
                 .contacts_enabled(false)
                 .build();
-            world
-                .impulse_joints
-                .insert(dist[i], platform, closure, true);
+            world.impulse_joints.insert(distal, platform, closure, true);
         }
 
         let link_of = |world: &PhysicsWorld, h: RigidBodyHandle| {
@@ -780,6 +778,8 @@ pub fn consistent_coords(theta: &[f64; 3], thetadot: &[f64; 3], r: &M3) -> Optio
     };
     let mut r_d1 = M3::identity();
     let mut w_d1 = V3::zeros();
+    // `i` names the leg: it indexes the joint angles, the rates and the leg's axes together.
+    #[allow(clippy::needless_range_loop)]
     for i in 0..3 {
         let u = motor_axis(i);
         let w0 = elbow_axis_home(i);

@@ -800,7 +800,7 @@ impl Batch {
 
     /// Flat `(num_envs, 3)` of a per-env triple.
     pub fn gather3(&self, f: impl Fn(&Env) -> [f64; 3]) -> Vec<f64> {
-        self.envs.iter().flat_map(|e| f(e)).collect()
+        self.envs.iter().flat_map(f).collect()
     }
 
     pub fn theta(&self) -> Vec<f64> {

@@ -125,6 +125,6 @@ impl PyRobotDynamics {
         } else {
             &[3]
         });
-        Ok(out.into_pyarray(py).reshape(shape)?)
+        out.into_pyarray(py).reshape(shape)
     }
 }

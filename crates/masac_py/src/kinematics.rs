@@ -15,7 +15,7 @@ fn to_out<'py>(
     trailing: &[usize],
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     shape.extend_from_slice(trailing);
-    Ok(data.into_pyarray(py).reshape(shape)?)
+    data.into_pyarray(py).reshape(shape)
 }
 
 fn slice<'a>(arg: &str, a: &'a PyReadonlyArrayDyn<'_, f64>) -> PyResult<&'a [f64]> {

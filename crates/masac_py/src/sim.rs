@@ -11,12 +11,15 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Arc;
 
+/// A float array handed to Python.
+type Array<'py> = Bound<'py, PyArrayDyn<f64>>;
+
 fn to_out<'py>(
     py: Python<'py>,
     data: Vec<f64>,
     shape: Vec<usize>,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    Ok(data.into_pyarray(py).reshape(shape)?)
+    data.into_pyarray(py).reshape(shape)
 }
 
 fn slice<'a>(arg: &str, a: &'a PyReadonlyArrayDyn<'_, f64>) -> PyResult<&'a [f64]> {
@@ -199,7 +202,7 @@ impl PySimBatch {
         &mut self,
         py: Python<'py>,
         commands: PyReadonlyArrayDyn<'py, f64>,
-    ) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
+    ) -> PyResult<(Array<'py>, Array<'py>)> {
         let n = self.inner.num_envs();
         let shape = commands.shape().to_vec();
         if shape.len() != 3 || shape[1] != n || shape[2] != 3 {

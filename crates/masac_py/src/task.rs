@@ -32,12 +32,11 @@ pub fn reward<'py>(
     let dim = *shape.last().unwrap();
     let a = achieved.as_slice().map_err(PyErr::from)?;
     let r = reference.as_slice().map_err(PyErr::from)?;
-    let mut out = vec![0.0; if dim == 0 { 0 } else { a.len() / dim }];
+    let mut out = vec![0.0; a.len().checked_div(dim).unwrap_or(0)];
     f.rewards_into(a, r, dim, &mut out)
         .map_err(NativeError::from)?;
-    Ok(out
-        .into_pyarray(py)
-        .reshape(shape[..shape.len() - 1].to_vec())?)
+    out.into_pyarray(py)
+        .reshape(shape[..shape.len() - 1].to_vec())
 }
 
 /// Per-joint RMSE (joints,) between achieved and reference of shape (steps, joints).
@@ -69,5 +68,5 @@ pub fn rmse_per_joint<'py>(
         joints,
     )
     .map_err(NativeError::from)?;
-    Ok(e.into_pyarray(py).reshape(vec![joints])?)
+    e.into_pyarray(py).reshape(vec![joints])
 }

@@ -146,7 +146,7 @@ pub fn rmse_per_joint(
             got: reference.len(),
         });
     }
-    if joints == 0 || achieved.len() % joints != 0 {
+    if joints == 0 || !achieved.len().is_multiple_of(joints) {
         return Err(TaskError::Length {
             what: "achieved",
             expected: joints.max(1) * (achieved.len() / joints.max(1)),
