@@ -4,7 +4,7 @@ A model-based controller calls the dynamics once per control period per robot; t
 what that costs, per robot state, on one thread, batched (1, 16 and 1024 states per call), for
 ``mass_matrix``, ``gravity``, ``bias`` and ``inverse_dynamics`` (the computed-torque controller's
 call), and, in the same run, the simulator advancing the same number of robots by one control
-period (10 physics steps) and MuJoCo's ``mj_inverse`` on the same robot (when ``mujoco`` is
+period (10 physics steps; gravity off so that the robot stays put) and MuJoCo's ``mj_inverse`` on the same robot (when ``mujoco`` is
 installed) as the peer.
 
 Run: ``python benchmarks/bench_dynamics.py [--repeat 5] [--json out.json]``.
@@ -23,7 +23,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from masac import dynamics  # noqa: E402
-from masac.sim import AgileEyeSim  # noqa: E402
+from masac.sim import AgileEyeSim, load_robot  # noqa: E402
+
+
+WEIGHTLESS = {**load_robot(), "simulation": {**load_robot()["simulation"], "gravity": 0.0}}
 
 
 def best_of(fn, repeat: int) -> float:
@@ -56,7 +59,10 @@ def main() -> None:
         ]:
             t = best_of(lambda: [fn() for _ in range(calls)], a.repeat)
             row[name + "_us_per_state"] = 1e6 * t / (calls * n)
-        sim = AgileEyeSim(num_envs=n, bed=True, seed=0, num_threads=1)
+        # gravity off and the bed at rest: with zero torques the robot then stays where it is (a
+        # falling robot would reach its limits and stop being simulated); rapier's cost does
+        # not depend on the loads
+        sim = AgileEyeSim(num_envs=n, bed=False, seed=0, num_threads=1, robot=WEIGHTLESS)
         zeros = np.zeros((n, 3))
         sim_calls = max(1, 2_000 // n)
 

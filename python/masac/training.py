@@ -11,6 +11,8 @@ name            what                                                   mode
 ``sac``         vanilla single-agent SAC                               torque
 ``pid-velocity`` the paper's PID (Kp 30, Ki 5)                         velocity
 ``pid-torque``  a torque-mode PID (ours)                               torque
+``pd-gravity``  PD + gravity compensation (model-based)                torque
+``computed-torque`` computed torque (model-based, filtered feed-forward) torque
 ==============  =====================================================  ============
 """
 
@@ -26,7 +28,11 @@ from typing import Any
 from masac.errors import InvalidValueError
 
 LEARNERS = ("masac-ea", "masac", "sac-ea", "sac")
-BASELINES = ("pid-velocity", "pid-torque")
+BASELINES = ("pid-velocity", "pid-torque", "pd-gravity", "computed-torque")
+#: how tables and plots name the baselines
+BASELINE_LABELS = {"pid-velocity": "PID (velocity)", "pid-torque": "PID (torque, ours)",
+                   "pd-gravity": "PD + gravity (model-based)",
+                   "computed-torque": "computed torque (model-based)"}
 ALGORITHMS = LEARNERS + BASELINES
 
 
@@ -50,11 +56,16 @@ def make_controller(algo: str, env, seed: int | None = None, ea_kwargs: dict | N
     otherwise) or a PID baseline for ``env``."""
     from masac.agents import MASAC, SAC, TorquePID, VelocityPID
     from masac.buffer import EAConfig
+    from masac.controllers import ComputedTorque, PDGravity
 
     if algo == "pid-velocity":
         return VelocityPID(env)
     if algo == "pid-torque":
         return TorquePID(env)
+    if algo == "pd-gravity":
+        return PDGravity(env)
+    if algo == "computed-torque":
+        return ComputedTorque(env)
     if algo not in LEARNERS:
         raise InvalidValueError(f"algo: expected one of {ALGORITHMS}, got {algo!r}")
     ea = EAConfig(**(ea_kwargs or {})) if algo.endswith("-ea") else None
