@@ -39,9 +39,20 @@ from masac.buffer import EABuffer, EAConfig
 
 N, OBS, REF, DYN, ACT = 3, 2, 1, 6, 1
 FIELDS = {  # name -> trailing shape
-    "obs": (N, OBS), "achieved": (N, REF), "ref": (N, REF), "dyn": (DYN,), "action": (N, ACT),
-    "reward": (N,), "next_obs": (N, OBS), "next_achieved": (N, REF), "next_ref": (N, REF),
-    "next_dyn": (DYN,), "terminated": (), "truncated": (), "episode": (), "step": (),
+    "obs": (N, OBS),
+    "achieved": (N, REF),
+    "ref": (N, REF),
+    "dyn": (DYN,),
+    "action": (N, ACT),
+    "reward": (N,),
+    "next_obs": (N, OBS),
+    "next_achieved": (N, REF),
+    "next_ref": (N, REF),
+    "next_dyn": (DYN,),
+    "terminated": (),
+    "truncated": (),
+    "episode": (),
+    "step": (),
 }
 
 
@@ -78,8 +89,11 @@ class NumpyRing:
         self.cap, self.pos, self.full, self.rng = cap, 0, False, rng
         self.a = {}
         for k, s in FIELDS.items():
-            dt = np.bool_ if k in ("terminated", "truncated") else (
-                np.int64 if k in ("episode", "step") else np.float32)
+            dt = (
+                np.bool_
+                if k in ("terminated", "truncated")
+                else (np.int64 if k in ("episode", "step") else np.float32)
+            )
             self.a[k] = np.zeros((cap, *s), dt)
 
     def add(self, **d):
@@ -101,6 +115,7 @@ class NumpyRing:
 
 def make_cpprb(cap: int):
     import cpprb
+
     env = {k: {"shape": s or 1} for k, s in FIELDS.items()}
     for k in ("terminated", "truncated"):
         env[k]["dtype"] = np.bool_
@@ -112,21 +127,38 @@ def make_cpprb(cap: int):
 def make_sb3(cap: int):
     import gymnasium as gym
     from stable_baselines3.common.buffers import ReplayBuffer
+
     w = N * OBS + 2 * N * REF + DYN
     obs_space = gym.spaces.Box(-np.inf, np.inf, (w,), np.float32)
     act_space = gym.spaces.Box(-1, 1, (N * ACT,), np.float32)
-    return ReplayBuffer(cap, obs_space, act_space, device="cpu", n_envs=1,
-                        handle_timeout_termination=True)
+    return ReplayBuffer(cap, obs_space, act_space, device="cpu", n_envs=1, handle_timeout_termination=True)
 
 
 def sb3_pack(d, i=None):
     sel = (lambda v: v) if i is None else (lambda v: v[i])
-    o = np.concatenate([sel(d["obs"]).reshape(-1), sel(d["achieved"]).reshape(-1),
-                        sel(d["ref"]).reshape(-1), sel(d["dyn"]).reshape(-1)])[None]
-    no = np.concatenate([sel(d["next_obs"]).reshape(-1), sel(d["next_achieved"]).reshape(-1),
-                         sel(d["next_ref"]).reshape(-1), sel(d["next_dyn"]).reshape(-1)])[None]
-    return o, no, sel(d["action"]).reshape(1, -1), np.array([sel(d["reward"]).sum()]), \
-        np.array([bool(sel(d["terminated"]))])
+    o = np.concatenate(
+        [
+            sel(d["obs"]).reshape(-1),
+            sel(d["achieved"]).reshape(-1),
+            sel(d["ref"]).reshape(-1),
+            sel(d["dyn"]).reshape(-1),
+        ]
+    )[None]
+    no = np.concatenate(
+        [
+            sel(d["next_obs"]).reshape(-1),
+            sel(d["next_achieved"]).reshape(-1),
+            sel(d["next_ref"]).reshape(-1),
+            sel(d["next_dyn"]).reshape(-1),
+        ]
+    )[None]
+    return (
+        o,
+        no,
+        sel(d["action"]).reshape(1, -1),
+        np.array([sel(d["reward"]).sum()]),
+        np.array([bool(sel(d["terminated"]))]),
+    )
 
 
 def bench_add_sample(cap: int, seconds: float, repeat: int) -> dict[str, dict[str, float]]:
@@ -138,17 +170,22 @@ def bench_add_sample(cap: int, seconds: float, repeat: int) -> dict[str, dict[st
     one = {k: v[0] for k, v in one.items()}
     thousand = data(1000, rng)
     fill = data(10_000, rng)
-    learner = ["obs", "ref", "dyn", "action", "reward", "next_obs", "next_ref", "next_dyn",
-               "terminated"]
+    learner = ["obs", "ref", "dyn", "action", "reward", "next_obs", "next_ref", "next_dyn", "terminated"]
     ops: dict[str, dict[str, Callable[[], None]]] = {}
     for layout in ("columns", "rows"):
         # EA enabled: the real region holds `cap` rows
         buf = EABuffer(2 * cap, N, OBS, REF, DYN, ACT, ea=EAConfig(), seed=0, layout=layout)
         while buf.stats()["rows_real"] < cap:
             buf.add(**fill)
-        pre = {k: np.zeros((256, *s), np.bool_ if k in ("terminated", "truncated") else (
-               np.int64 if k in ("episode", "step") else np.float32))
-               for k, s in FIELDS.items()}
+        pre = {
+            k: np.zeros(
+                (256, *s),
+                np.bool_
+                if k in ("terminated", "truncated")
+                else (np.int64 if k in ("episode", "step") else np.float32),
+            )
+            for k, s in FIELDS.items()
+        }
         pre["assembled"] = np.zeros(256, np.bool_)
         ops[f"masac EABuffer ({layout})"] = {
             "add1": (lambda b=buf: b.add(**one)),
@@ -159,14 +196,20 @@ def bench_add_sample(cap: int, seconds: float, repeat: int) -> dict[str, dict[st
         }
     ring = NumpyRing(cap, np.random.default_rng(0))
     ring.full = True  # preallocated; sampling cost does not depend on the values
-    ops["NumPy ring"] = {"add1": lambda: ring.add(**one), "add1000": lambda: ring.add(**thousand),
-                         "sample256": lambda: ring.sample(256)}
+    ops["NumPy ring"] = {
+        "add1": lambda: ring.add(**one),
+        "add1000": lambda: ring.add(**thousand),
+        "sample256": lambda: ring.sample(256),
+    }
     cb = make_cpprb(cap)
     while cb.get_stored_size() < cap:
         cb.add(**fill)
     c_one = {k: np.asarray(v) for k, v in one.items()}
-    ops["cpprb"] = {"add1": lambda: cb.add(**c_one), "add1000": lambda: cb.add(**thousand),
-                    "sample256": lambda: cb.sample(256)}
+    ops["cpprb"] = {
+        "add1": lambda: cb.add(**c_one),
+        "add1000": lambda: cb.add(**thousand),
+        "sample256": lambda: cb.sample(256),
+    }
     sb = make_sb3(cap)
     sb.full = True  # preallocated, as above
     packed = sb3_pack(one)
@@ -175,8 +218,12 @@ def bench_add_sample(cap: int, seconds: float, repeat: int) -> dict[str, dict[st
     def sb_add_1000():
         for p in packs:
             sb.add(*p, [{}])
-    ops["SB3 ReplayBuffer"] = {"add1": lambda: sb.add(*packed, [{}]), "add1000": sb_add_1000,
-                               "sample256": lambda: sb.sample(256)}
+
+    ops["SB3 ReplayBuffer"] = {
+        "add1": lambda: sb.add(*packed, [{}]),
+        "add1000": sb_add_1000,
+        "sample256": lambda: sb.sample(256),
+    }
     out: dict[str, dict[str, float]] = {k: {} for k in ops}
     for _ in range(repeat):
         for name, d in ops.items():
@@ -212,15 +259,23 @@ def bench_matching(sizes, seconds: float, repeat: int, tol: float = 0.01):
                 dist = np.sqrt(((flat - q) ** 2).sum(1))
                 i = dist.argmin()
                 _ = dist[i] <= tol
+
         b_rate = rate(brute, seconds, repeat) * nb
         # both find the same matches
         got = buf.find_matches(queries[:nb])
         for k, q in enumerate(bq):
             dist = np.sqrt(((flat - q) ** 2).sum(1))
             assert got["found"][k] == (dist.min() <= tol)
-        res.append({"n": n, "grid_queries_per_s": q_rate, "brute_queries_per_s": b_rate,
-                    "speedup": q_rate / b_rate, "index_insert_per_s": n / t_index,
-                    "found_share": float(buf.find_matches(queries)["found"].mean())})
+        res.append(
+            {
+                "n": n,
+                "grid_queries_per_s": q_rate,
+                "brute_queries_per_s": b_rate,
+                "speedup": q_rate / b_rate,
+                "index_insert_per_s": n / t_index,
+                "found_share": float(buf.find_matches(queries)["found"].mean()),
+            }
+        )
         del buf
     return res
 
@@ -233,13 +288,20 @@ def episodes(n_ep: int, T: int, rng):
         A = rng.uniform(0.2, 0.6, (N, 1))
         f = rng.uniform(0.05, 0.3, (N, 1))
         ph = rng.uniform(0, 2 * np.pi, (N, 1))
-        ref = (A * np.sin(2 * np.pi * f * t + ph)).T[:, :, None]            # (T+1, N, 1)
+        ref = (A * np.sin(2 * np.pi * f * t + ph)).T[:, :, None]  # (T+1, N, 1)
         lag = 5
         ach = np.concatenate([np.repeat(ref[:1], lag, 0), ref[:-lag]]) + rng.normal(0, 0.01, ref.shape)
         d = data(T, rng)
-        d.update(achieved=ach[:-1], next_achieved=ach[1:], ref=ref[:-1], next_ref=ref[1:],
-                 reward=None, episode=np.full(T, e), step=np.arange(T),
-                 truncated=np.arange(T) == T - 1)
+        d.update(
+            achieved=ach[:-1],
+            next_achieved=ach[1:],
+            ref=ref[:-1],
+            next_ref=ref[1:],
+            reward=None,
+            episode=np.full(T, e),
+            step=np.arange(T),
+            truncated=np.arange(T) == T - 1,
+        )
         d["obs"][:, :, 0] = ach[:-1, :, 0]
         d["next_obs"][:, :, 0] = ach[1:, :, 0]
         yield d
@@ -251,8 +313,7 @@ def bench_assembly(n_ep: int, T: int, repeat: int):
         best = None
         for r in range(repeat):
             rng = np.random.default_rng(2)
-            buf = EABuffer(2 * n_ep * T, N, OBS, REF, DYN, ACT,
-                           ea=EAConfig(max_segment_len=cap_seg), seed=r)
+            buf = EABuffer(2 * n_ep * T, N, OBS, REF, DYN, ACT, ea=EAConfig(max_segment_len=cap_seg), seed=r)
             t0 = time.perf_counter()
             for d in episodes(n_ep, T, rng):
                 buf.add(**d)
@@ -262,10 +323,15 @@ def bench_assembly(n_ep: int, T: int, repeat: int):
             t_index = time.perf_counter() - t0
             rep = buf.assemble()
             t_pass = time.perf_counter() - t0
-            row = {"max_segment_len": cap_seg, "episodes": rep["episodes"],
-                   "matches": rep["matches"], "rows_assembled": rep["rows_assembled"],
-                   "index_seconds": t_index, "pass_seconds_incl_index": t_pass,
-                   "add_seconds": t_add}
+            row = {
+                "max_segment_len": cap_seg,
+                "episodes": rep["episodes"],
+                "matches": rep["matches"],
+                "rows_assembled": rep["rows_assembled"],
+                "index_seconds": t_index,
+                "pass_seconds_incl_index": t_pass,
+                "add_seconds": t_add,
+            }
             if best is None or t_pass < best["pass_seconds_incl_index"]:
                 best = row
             del buf
@@ -288,9 +354,15 @@ def main() -> None:
     from importlib.metadata import version
 
     import stable_baselines3
-    info = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
-            "numpy": np.__version__, "cpprb": version("cpprb"),
-            "stable_baselines3": stable_baselines3.__version__, "capacity": a.capacity}
+
+    info = {
+        "machine": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "cpprb": version("cpprb"),
+        "stable_baselines3": stable_baselines3.__version__,
+        "capacity": a.capacity,
+    }
     print("setup:", info)
     res = {"info": info}
     res["add_sample"] = ab = bench_add_sample(a.capacity, a.seconds, a.repeat)
@@ -298,27 +370,43 @@ def main() -> None:
     print("| buffer | add, 1 row/call (rows/s) | add, 1,000 rows/call (rows/s) | sample(256) (batches/s) |")
     print("|---|---:|---:|---:|")
     for k, v in ab.items():
-        extra = (f" ({v['sample256_into']:,.0f} into caller arrays; "
-                 f"{v['sample256_learner_keys']:,.0f} with 9 learner keys)") if "sample256_into" in v else ""
+        extra = (
+            (
+                f" ({v['sample256_into']:,.0f} into caller arrays; "
+                f"{v['sample256_learner_keys']:,.0f} with 9 learner keys)"
+            )
+            if "sample256_into" in v
+            else ""
+        )
         print(f"| {k} | {v['add1']:,.0f} | {v['add1000']:,.0f} | {v['sample256']:,.0f}{extra} |")
     for lay in ("columns", "rows"):
         m = ab[f"masac EABuffer ({lay})"]["sample256"]
-        print(f"sample(256), all fields, {lay} layout: " + ", ".join(
-            f"{m / ab[k]['sample256']:.1f}x {k}" for k in ("cpprb", "NumPy ring", "SB3 ReplayBuffer")))
+        print(
+            f"sample(256), all fields, {lay} layout: "
+            + ", ".join(
+                f"{m / ab[k]['sample256']:.1f}x {k}" for k in ("cpprb", "NumPy ring", "SB3 ReplayBuffer")
+            )
+        )
     res["matching"] = m = bench_matching(sizes, a.seconds, a.repeat)
     print("\nmatching: nearest stored reference within 0.01 (L2), joint 3-D")
-    print("| stored refs | grid index (queries/s) | brute-force NumPy (queries/s) | speed-up | index inserts/s | queries matched |")
+    print(
+        "| stored refs | grid index (queries/s) | brute-force NumPy (queries/s) | speed-up | index inserts/s | queries matched |"
+    )
     print("|---:|---:|---:|---:|---:|---:|")
     for r in m:
-        print(f"| {r['n']:,} | {r['grid_queries_per_s']:,.0f} | {r['brute_queries_per_s']:,.0f} | "
-              f"{r['speedup']:,.0f}x | {r['index_insert_per_s']:,.0f} | {r['found_share']:.0%} |")
+        print(
+            f"| {r['n']:,} | {r['grid_queries_per_s']:,.0f} | {r['brute_queries_per_s']:,.0f} | "
+            f"{r['speedup']:,.0f}x | {r['index_insert_per_s']:,.0f} | {r['found_share']:.0%} |"
+        )
     res["assembly"] = asm = bench_assembly(n_ep, T, a.repeat)
     print(f"\nassembly pass over {n_ep} episodes x {T} steps ({n_ep * T:,} rows)")
     print("| max_segment_len | pass incl. indexing (s) | of which indexing (s) | matches | rows assembled |")
     print("|---|---:|---:|---:|---:|")
     for r in asm:
-        print(f"| {r['max_segment_len'] or 'none (paper)'} | {r['pass_seconds_incl_index']:.3f} | "
-              f"{r['index_seconds']:.3f} | {r['matches']} | {r['rows_assembled']:,} |")
+        print(
+            f"| {r['max_segment_len'] or 'none (paper)'} | {r['pass_seconds_incl_index']:.3f} | "
+            f"{r['index_seconds']:.3f} | {r['matches']} | {r['rows_assembled']:,} |"
+        )
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=1)

@@ -101,7 +101,7 @@ class MujocoAgileEyeEnv(gym.Env):
         self.action_space = action_box(3)
         self._obs = np.zeros(18)
         self._k = 0
-        self._mj_step = mujoco.mj_step   # an attribute so that split() can time it
+        self._mj_step = mujoco.mj_step  # an attribute so that split() can time it
 
     def _new_reference(self) -> None:
         rng = self.np_random
@@ -119,11 +119,13 @@ class MujocoAgileEyeEnv(gym.Env):
         return o.copy()
 
     def _info(self, reason: int = 0) -> dict:
-        mujoco.mj_kinematics(self.model, self.data)   # xmat of the current qpos
+        mujoco.mj_kinematics(self.model, self.data)  # xmat of the current qpos
         Xp = self.data.xmat[self._platform].reshape(3, 3)
-        info = {"theta_ref_clean": self._ref_clean[self._k].copy(),
-                "camera_euler": kin.R_to_camera_euler(CAM @ Xp @ CAM.T),
-                "camera_euler_ref": self._euler[self._k].copy()}
+        info = {
+            "theta_ref_clean": self._ref_clean[self._k].copy(),
+            "camera_euler": kin.R_to_camera_euler(CAM @ Xp @ CAM.T),
+            "camera_euler_ref": self._euler[self._k].copy(),
+        }
         if reason:
             info["truncation_reason"] = REASONS[reason]
         return info
@@ -158,7 +160,7 @@ if "bench/AgileEyeMujoco-v0" not in gym.registry:
 
 # =============================================================================== the drivers
 def pd(theta, thetadot, ref):
-    return np.clip(KP * (ref - theta) - KD * thetadot, -1.0, 1.0)   # torque_limit = 1 N m
+    return np.clip(KP * (ref - theta) - KD * thetadot, -1.0, 1.0)  # torque_limit = 1 N m
 
 
 class Counter:
@@ -186,7 +188,7 @@ def drive_parallel(env, seconds, min_steps, seed):
     el, steps, clock = 0.0, 0, time.perf_counter
     err = 0.0
     while el < seconds or steps < min_steps:
-        o = np.stack([obs[a] for a in agents])               # (3, 10): theta, thetadot, ref1, ...
+        o = np.stack([obs[a] for a in agents])  # (3, 10): theta, thetadot, ref1, ...
         u = pd(o[:, 0], o[:, 1], o[:, 2])
         actions = {a: np.array([u[i]], dtype=np.float32) for i, a in enumerate(agents)}
         t0 = clock()
@@ -205,8 +207,12 @@ def drive_parallel(env, seconds, min_steps, seed):
 
 def drive_single(env, seconds, min_steps, seed):
     obs, _ = env.reset(seed=seed)
-    c = Counter(1, env.unwrapped.episode_steps if hasattr(env.unwrapped, "episode_steps")
-                else env.unwrapped._batch.episode_steps)
+    c = Counter(
+        1,
+        env.unwrapped.episode_steps
+        if hasattr(env.unwrapped, "episode_steps")
+        else env.unwrapped._batch.episode_steps,
+    )
     el, steps, clock = 0.0, 0, time.perf_counter
     err = 0.0
     while el < seconds or steps < min_steps:
@@ -265,33 +271,64 @@ def configurations(quick: bool):
     cfg = []
 
     def add(side, api, envs, threads, make, drive, bed=False):
-        cfg.append(dict(side=side, api=api, envs=envs, threads=threads, bed=bed, make=make,
-                        drive=drive))
+        cfg.append(dict(side=side, api=api, envs=envs, threads=threads, bed=bed, make=make, drive=drive))
 
-    add("masac", "PettingZoo ParallelEnv", 1, 1,
-        lambda: AgileEyeParallelEnv(bed=False), drive_parallel)
-    add("masac", "Gymnasium Env (gym.make)", 1, 1,
-        lambda: gym.make("masac/AgileEye-v0", bed=False), drive_single)
+    add("masac", "PettingZoo ParallelEnv", 1, 1, lambda: AgileEyeParallelEnv(bed=False), drive_parallel)
+    add(
+        "masac",
+        "Gymnasium Env (gym.make)",
+        1,
+        1,
+        lambda: gym.make("masac/AgileEye-v0", bed=False),
+        drive_single,
+    )
     for n, th in ((1, 1), (16, 1), (16, 0), (big, 1), (big, 0)):
-        add("masac", "VectorEnv (gym.make_vec)", n, th,
-            lambda n=n, th=th: gym.make_vec("masac/AgileEye-v0", num_envs=n,
-                                            vectorization_mode="vector_entry_point",
-                                            bed=False, num_threads=th),
-            lambda e, s, m, sd: drive_vector(e, s, m, sd, e.unwrapped._batch.episode_steps))
-    add("masac", "VectorEnv (gym.make_vec)", 16, 1,
-        lambda: gym.make_vec("masac/AgileEye-v0", num_envs=16,
-                             vectorization_mode="vector_entry_point", bed=True),
-        lambda e, s, m, sd: drive_vector(e, s, m, sd, e.unwrapped._batch.episode_steps), bed=True)
+        add(
+            "masac",
+            "VectorEnv (gym.make_vec)",
+            n,
+            th,
+            lambda n=n, th=th: gym.make_vec(
+                "masac/AgileEye-v0",
+                num_envs=n,
+                vectorization_mode="vector_entry_point",
+                bed=False,
+                num_threads=th,
+            ),
+            lambda e, s, m, sd: drive_vector(e, s, m, sd, e.unwrapped._batch.episode_steps),
+        )
+    add(
+        "masac",
+        "VectorEnv (gym.make_vec)",
+        16,
+        1,
+        lambda: gym.make_vec(
+            "masac/AgileEye-v0", num_envs=16, vectorization_mode="vector_entry_point", bed=True
+        ),
+        lambda e, s, m, sd: drive_vector(e, s, m, sd, e.unwrapped._batch.episode_steps),
+        bed=True,
+    )
     for n, th in ((1, 1), (16, 1), (16, 0), (big, 1), (big, 0)):
-        add("masac", "AgileEyeBatchEnv (per_limb)", n, th,
-            lambda n=n, th=th: AgileEyeBatchEnv(n, bed=False, num_threads=th), drive_batch)
-    add("MuJoCo", "Gymnasium Env (gym.make)", 1, 1,
-        lambda: gym.make("bench/AgileEyeMujoco-v0"), drive_single)
+        add(
+            "masac",
+            "AgileEyeBatchEnv (per_limb)",
+            n,
+            th,
+            lambda n=n, th=th: AgileEyeBatchEnv(n, bed=False, num_threads=th),
+            drive_batch,
+        )
+    add("MuJoCo", "Gymnasium Env (gym.make)", 1, 1, lambda: gym.make("bench/AgileEyeMujoco-v0"), drive_single)
     for n in (1, 16, big):
-        add("MuJoCo", "SyncVectorEnv", n, 1,
-            lambda n=n: SyncVectorEnv([lambda: gym.make("bench/AgileEyeMujoco-v0")] * n,
-                                      autoreset_mode=AutoresetMode.SAME_STEP),
-            lambda e, s, m, sd: drive_vector(e, s, m, sd, 2000))
+        add(
+            "MuJoCo",
+            "SyncVectorEnv",
+            n,
+            1,
+            lambda n=n: SyncVectorEnv(
+                [lambda: gym.make("bench/AgileEyeMujoco-v0")] * n, autoreset_mode=AutoresetMode.SAME_STEP
+            ),
+            lambda e, s, m, sd: drive_vector(e, s, m, sd, 2000),
+        )
     return cfg
 
 
@@ -324,8 +361,13 @@ def profile_vector(n: int = 16, steps: int = 300, threads: int = 1) -> dict:
     """cProfile of the masac vector env's step: the share of the Rust simulator's step (the
     native ``step`` call, GIL released) against everything else (Python + the other calls into
     Rust for observations and flags)."""
-    env = gym.make_vec("masac/AgileEye-v0", num_envs=n, vectorization_mode="vector_entry_point",
-                       bed=False, num_threads=threads)
+    env = gym.make_vec(
+        "masac/AgileEye-v0",
+        num_envs=n,
+        vectorization_mode="vector_entry_point",
+        bed=False,
+        num_threads=threads,
+    )
     obs, _ = env.reset(seed=0)
     pr = cProfile.Profile()
     for k in range(steps + 20):
@@ -346,11 +388,15 @@ def profile_vector(n: int = 16, steps: int = 300, threads: int = 1) -> dict:
     buf = io.StringIO()
     pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(18)
     env.close()
-    return dict(envs=n, threads=threads, steps=steps, total_us=1e6 * total / steps,
-                native_step_us=1e6 * native / steps,
-                top=[dict(tottime_us=1e6 * t / steps, calls_per_step=c / steps, func=f)
-                     for t, c, f in rows[:18]],
-                text=buf.getvalue())
+    return dict(
+        envs=n,
+        threads=threads,
+        steps=steps,
+        total_us=1e6 * total / steps,
+        native_step_us=1e6 * native / steps,
+        top=[dict(tottime_us=1e6 * t / steps, calls_per_step=c / steps, func=f) for t, c, f in rows[:18]],
+        text=buf.getvalue(),
+    )
 
 
 class _TimedNative:
@@ -398,16 +444,22 @@ def split(cfg: dict, steps: int) -> dict:
         for e in subs:
             e._mj_step = _TimedMjStep()
             timers.append(e._mj_step)
-    cfg["drive"](env, 0.0, 5, 7)                      # warm-up
+    cfg["drive"](env, 0.0, 5, 7)  # warm-up
     for t in timers:
         t.t = 0.0
     el, env_steps, _, _ = cfg["drive"](env, 0.0, steps, 8)
     phys = sum(t.t for t in timers)
     getattr(env, "close", lambda: None)()
     n = cfg["envs"]
-    return dict(side=cfg["side"], api=cfg["api"], envs=n,
-                step_us=1e6 * el * n / env_steps, physics_us=1e6 * phys * n / env_steps,
-                python_us=1e6 * (el - phys) * n / env_steps, python_share=(el - phys) / el)
+    return dict(
+        side=cfg["side"],
+        api=cfg["api"],
+        envs=n,
+        step_us=1e6 * el * n / env_steps,
+        physics_us=1e6 * phys * n / env_steps,
+        python_us=1e6 * (el - phys) * n / env_steps,
+        python_share=(el - phys) / el,
+    )
 
 
 # ====================================================================================== main
@@ -429,7 +481,7 @@ def cpu_snapshot() -> tuple[float, float, float]:
     try:
         f = [float(x) for x in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
         hz = os.sysconf("SC_CLK_TCK")
-        busy = (f[0] + f[1] + f[2] + f[5] + f[6]) / hz     # user nice system irq softirq
+        busy = (f[0] + f[1] + f[2] + f[5] + f[6]) / hz  # user nice system irq softirq
         steal = f[7] / hz if len(f) > 7 else 0.0
     except (OSError, ValueError, IndexError):
         pass
@@ -449,15 +501,23 @@ def main() -> None:
     t_start = time.perf_counter()
     cpu0 = cpu_snapshot()
     print(f"machine: {machine()}; MuJoCo {mujoco.__version__}, gymnasium {gym.__version__}")
-    print(f"bed off on both sides (one masac row with bed on); PD kp {KP}, kd {KD}; "
-          f"{args.rounds} rounds x ~{args.seconds} s per configuration\n", flush=True)
+    print(
+        f"bed off on both sides (one masac row with bed on); PD kp {KP}, kd {KD}; "
+        f"{args.rounds} rounds x ~{args.seconds} s per configuration\n",
+        flush=True,
+    )
     cfgs = run(configurations(args.quick), args.rounds, args.seconds, min_steps=10)
 
-    mj1 = next(c["steps_per_s"] for c in cfgs if c["side"] == "MuJoCo" and c["envs"] == 1
-               and c["api"].startswith("Gymnasium"))
+    mj1 = next(
+        c["steps_per_s"]
+        for c in cfgs
+        if c["side"] == "MuJoCo" and c["envs"] == 1 and c["api"].startswith("Gymnasium")
+    )
     mjvec = {c["envs"]: c["steps_per_s"] for c in cfgs if c["api"] == "SyncVectorEnv"}
-    print("\n| engine | API | envs | threads | bed | env-steps/s | x MuJoCo Env | x MuJoCo "
-          "SyncVectorEnv (same envs) | resets (early) |")
+    print(
+        "\n| engine | API | envs | threads | bed | env-steps/s | x MuJoCo Env | x MuJoCo "
+        "SyncVectorEnv (same envs) | resets (early) |"
+    )
     print("|---|---|---:|---:|---|---:|---:|---:|---:|")
     for c in cfgs:
         sps = c["steps_per_s"]
@@ -465,58 +525,107 @@ def main() -> None:
         c["ratio_vs_mujoco_sync"] = sps / mjvec[c["envs"]] if c["envs"] in mjvec else None
         rs = f"{c['ratio_vs_mujoco_sync']:.2f}" if c["ratio_vs_mujoco_sync"] else ""
         th = "all (0)" if c["threads"] == 0 else str(c["threads"])
-        print(f"| {c['side']} | {c['api']} | {c['envs']} | {th} | {'on' if c['bed'] else 'off'} "
-              f"| {sps:,.0f} | {c['ratio_vs_mujoco_env']:.2f} | {rs} "
-              f"| {c['resets']} ({c['early']}) in {c['steps']:,} |")
-    target = next(c for c in cfgs if c["side"] == "masac" and c["api"].startswith("VectorEnv")
-                  and c["envs"] == 16 and c["threads"] == 1 and not c["bed"])
-    target2 = next(c for c in cfgs if c["side"] == "masac" and c["api"].startswith("VectorEnv")
-                   and c["envs"] == 16 and c["threads"] == 0)
-    print(f"\ntarget (vector env at 16 envs >= 3x the MuJoCo Env): "
-          f"{target['ratio_vs_mujoco_env']:.2f}x on 1 thread, "
-          f"{target2['ratio_vs_mujoco_env']:.2f}x on all cores -> "
-          f"{'met' if max(target['ratio_vs_mujoco_env'], target2['ratio_vs_mujoco_env']) >= 3 else 'NOT met'}")
-    print("tracking sanity (mean sum|theta - ref| per step, PD): " + ", ".join(
-        f"{c['side']} {c['api'].split()[0]} {c['envs']}: {c['mean_abs_error']:.4f}"
-        for c in cfgs if c["threads"] == 1 and c["envs"] in (1, 16) and not c["bed"]))
+        print(
+            f"| {c['side']} | {c['api']} | {c['envs']} | {th} | {'on' if c['bed'] else 'off'} "
+            f"| {sps:,.0f} | {c['ratio_vs_mujoco_env']:.2f} | {rs} "
+            f"| {c['resets']} ({c['early']}) in {c['steps']:,} |"
+        )
+    target = next(
+        c
+        for c in cfgs
+        if c["side"] == "masac"
+        and c["api"].startswith("VectorEnv")
+        and c["envs"] == 16
+        and c["threads"] == 1
+        and not c["bed"]
+    )
+    target2 = next(
+        c
+        for c in cfgs
+        if c["side"] == "masac" and c["api"].startswith("VectorEnv") and c["envs"] == 16 and c["threads"] == 0
+    )
+    print(
+        f"\ntarget (vector env at 16 envs >= 3x the MuJoCo Env): "
+        f"{target['ratio_vs_mujoco_env']:.2f}x on 1 thread, "
+        f"{target2['ratio_vs_mujoco_env']:.2f}x on all cores -> "
+        f"{'met' if max(target['ratio_vs_mujoco_env'], target2['ratio_vs_mujoco_env']) >= 3 else 'NOT met'}"
+    )
+    print(
+        "tracking sanity (mean sum|theta - ref| per step, PD): "
+        + ", ".join(
+            f"{c['side']} {c['api'].split()[0]} {c['envs']}: {c['mean_abs_error']:.4f}"
+            for c in cfgs
+            if c["threads"] == 1 and c["envs"] in (1, 16) and not c["bed"]
+        )
+    )
 
     prof = profile_vector(16)
-    want = [("masac", "PettingZoo", 1), ("masac", "Gymnasium", 1), ("masac", "VectorEnv", 1),
-            ("masac", "VectorEnv", 16), ("masac", "VectorEnv", 256 if not args.quick else 64),
-            ("masac", "AgileEyeBatchEnv", 16), ("MuJoCo", "Gymnasium", 1),
-            ("MuJoCo", "SyncVectorEnv", 16)]
+    want = [
+        ("masac", "PettingZoo", 1),
+        ("masac", "Gymnasium", 1),
+        ("masac", "VectorEnv", 1),
+        ("masac", "VectorEnv", 16),
+        ("masac", "VectorEnv", 256 if not args.quick else 64),
+        ("masac", "AgileEyeBatchEnv", 16),
+        ("MuJoCo", "Gymnasium", 1),
+        ("MuJoCo", "SyncVectorEnv", 16),
+    ]
     fresh = configurations(args.quick)
     over = []
     for side, api, n in want:
-        c = next(c for c in fresh if c["side"] == side and c["api"].startswith(api)
-                 and c["envs"] == n and c["threads"] == 1 and not c["bed"])
+        c = next(
+            c
+            for c in fresh
+            if c["side"] == side
+            and c["api"].startswith(api)
+            and c["envs"] == n
+            and c["threads"] == 1
+            and not c["bed"]
+        )
         over.append(split(c, steps=max(20, 3000 // n) if not args.quick else max(10, 600 // n)))
-    print(f"\ncProfile, masac vector env, 16 envs, 1 thread: {prof['total_us']:.0f} us per step "
-          f"(profiled), of which the native sim step {prof['native_step_us']:.0f} us "
-          f"({100 * prof['native_step_us'] / prof['total_us']:.0f} %)")
+    print(
+        f"\ncProfile, masac vector env, 16 envs, 1 thread: {prof['total_us']:.0f} us per step "
+        f"(profiled), of which the native sim step {prof['native_step_us']:.0f} us "
+        f"({100 * prof['native_step_us'] / prof['total_us']:.0f} %)"
+    )
     for r in prof["top"][:12]:
         print(f"  {r['tottime_us']:8.1f} us  {r['calls_per_step']:5.1f}/step  {r['func']}")
     print("\nsplit of a step (unprofiled; us per step of the whole env, i.e. per vector step):")
     print("| engine | API | envs | step | physics | Python | Python share |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for o in over:
-        print(f"| {o['side']} | {o['api']} | {o['envs']} | {o['step_us']:,.0f} | "
-              f"{o['physics_us']:,.0f} | {o['python_us']:,.0f} | {100 * o['python_share']:.0f} % |")
+        print(
+            f"| {o['side']} | {o['api']} | {o['envs']} | {o['step_us']:,.0f} | "
+            f"{o['physics_us']:,.0f} | {o['python_us']:,.0f} | {100 * o['python_share']:.0f} % |"
+        )
     total = time.perf_counter() - t_start
     cpu1 = cpu_snapshot()
     others = (cpu1[0] - cpu0[0] - (cpu1[2] - cpu0[2])) / total
     steal = (cpu1[1] - cpu0[1]) / total
     load = dict(other_processes_cores=others, steal_cores=steal, loadavg_end=os.getloadavg())
-    print(f"\nbenchmark time: {total:.0f} s; meanwhile other processes used {others:.2f} cores "
-          f"on average, hypervisor steal {steal:.2f} cores (of {os.cpu_count()})")
+    print(
+        f"\nbenchmark time: {total:.0f} s; meanwhile other processes used {others:.2f} cores "
+        f"on average, hypervisor steal {steal:.2f} cores (of {os.cpu_count()})"
+    )
     if args.json:
-        out = dict(machine=machine(), mujoco=mujoco.__version__, gymnasium=gym.__version__,
-                   controller=dict(kp=KP, kd=KD), rounds=args.rounds, seconds=args.seconds,
-                   rows=[{k: v for k, v in c.items() if k not in ("make", "drive")} for c in cfgs],
-                   target=dict(vector16_1thread=target["ratio_vs_mujoco_env"],
-                               vector16_all_cores=target2["ratio_vs_mujoco_env"], required=3.0),
-                   profile={k: v for k, v in prof.items() if k != "text"},
-                   split=over, benchmark_seconds=total, box_load=load)
+        out = dict(
+            machine=machine(),
+            mujoco=mujoco.__version__,
+            gymnasium=gym.__version__,
+            controller=dict(kp=KP, kd=KD),
+            rounds=args.rounds,
+            seconds=args.seconds,
+            rows=[{k: v for k, v in c.items() if k not in ("make", "drive")} for c in cfgs],
+            target=dict(
+                vector16_1thread=target["ratio_vs_mujoco_env"],
+                vector16_all_cores=target2["ratio_vs_mujoco_env"],
+                required=3.0,
+            ),
+            profile={k: v for k, v in prof.items() if k != "text"},
+            split=over,
+            benchmark_seconds=total,
+            box_load=load,
+        )
         Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
 
 

@@ -76,10 +76,18 @@ def rapier_runs(robot: dict, sizes, steps: int, repeat: int) -> list[dict]:
                 el = best(fn, repeat)
                 assert not sim.failed.any(), "the timing workload must not fail an env"
                 sps = n * steps * sim.control_period / sim.physics_dt / el
-                rows.append(dict(engine="rapier (masac)", api=api, envs=n, threads=threads,
-                                 steps_per_s=sps, per_core=sps / threads,
-                                 closure=float(sim.closure_error.max()),
-                                 drift=float(sim.max_drift.max())))
+                rows.append(
+                    dict(
+                        engine="rapier (masac)",
+                        api=api,
+                        envs=n,
+                        threads=threads,
+                        steps_per_s=sps,
+                        per_core=sps / threads,
+                        closure=float(sim.closure_error.max()),
+                        drift=float(sim.max_drift.max()),
+                    )
+                )
     return rows
 
 
@@ -104,22 +112,37 @@ def mujoco_runs(toml_path: str, sizes, steps: int, repeat: int) -> list[dict]:
             out = {}
 
             def run_rollout():
-                st, _ = mj_rollout.rollout(m, datas if threads > 1 else datas[0], init, ctrl,
-                                           nstep=steps * nsub, persistent_pool=threads > 1)
+                st, _ = mj_rollout.rollout(
+                    m,
+                    datas if threads > 1 else datas[0],
+                    init,
+                    ctrl,
+                    nstep=steps * nsub,
+                    persistent_pool=threads > 1,
+                )
                 out["state"] = st
 
             el = best(run_rollout, repeat)
             # Closure error of env 0 at the end of every control period.
-            st = out["state"][0, nsub - 1::nsub]
+            st = out["state"][0, nsub - 1 :: nsub]
             worst = 0.0
             for k in range(0, steps, 5):
                 mujoco.mj_setState(m, mj.data, st[k], spec)
                 mj._stale = True
                 worst = max(worst, mj.closure_error)
             sps = n * steps * nsub / el
-            rows.append(dict(engine="MuJoCo " + mujoco.__version__, api="rollout", envs=n,
-                             threads=threads, steps_per_s=sps, per_core=sps / threads,
-                             closure=worst, drift=float("nan")))
+            rows.append(
+                dict(
+                    engine="MuJoCo " + mujoco.__version__,
+                    api="rollout",
+                    envs=n,
+                    threads=threads,
+                    steps_per_s=sps,
+                    per_core=sps / threads,
+                    closure=worst,
+                    drift=float("nan"),
+                )
+            )
         # The step API: one Python call per env and control period (single thread).
         envs = [mujoco.MjData(m) for _ in range(n)]
 
@@ -133,8 +156,18 @@ def mujoco_runs(toml_path: str, sizes, steps: int, repeat: int) -> list[dict]:
 
         el = best(run_step, repeat)
         sps = n * steps * nsub / el
-        rows.append(dict(engine="MuJoCo " + mujoco.__version__, api="step", envs=n, threads=1,
-                         steps_per_s=sps, per_core=sps, closure=float("nan"), drift=float("nan")))
+        rows.append(
+            dict(
+                engine="MuJoCo " + mujoco.__version__,
+                api="step",
+                envs=n,
+                threads=1,
+                steps_per_s=sps,
+                per_core=sps,
+                closure=float("nan"),
+                drift=float("nan"),
+            )
+        )
     return rows
 
 
@@ -145,6 +178,7 @@ def closure_episode(seconds: float, seed: int = 1) -> dict:
     steps = int(round(seconds / 0.01))
     noise = rng.uniform(-0.3, 0.3, (steps, 3))
     targets = rng.uniform(-0.6, 0.6, (steps // 50 + 1, 3))
+
     def worst_closure(sim) -> float:
         sim.reset(theta=np.zeros((1, 3)))
         worst = 0.0
@@ -185,8 +219,10 @@ def agreement(seconds: float = 1.0, seed: int = 3) -> dict:
     steps = int(round(seconds / 0.01))
     noise = rng.uniform(-0.3, 0.3, (steps, 3))
     th0 = np.array([0.2, -0.1, 0.3])
+
     def law(th, thd, k):
         return np.clip(2.0 * (th0 - th) - 0.1 * thd + noise[k], -1, 1)
+
     out = {}
     trajs = {}
     sim = AgileEyeSim(num_envs=1, bed=False, seed=0)
@@ -230,24 +266,34 @@ def main(argv=None) -> int:
         rows = rapier_runs(robot, sizes, steps, repeat) + mujoco_runs(toml_path, sizes, steps, repeat)
     finally:
         os.unlink(toml_path)
-    print(f"machine: {os.cpu_count()} cores; physics_dt 1 ms; {steps} control periods x 10 physics steps per env\n")
+    print(
+        f"machine: {os.cpu_count()} cores; physics_dt 1 ms; {steps} control periods x 10 physics steps per env\n"
+    )
     print("| engine | API | envs | threads | physics steps/s | per core | closure error (end) |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['engine']} | {r['api']} | {r['envs']} | {r['threads']} | "
-              f"{r['steps_per_s']:,.0f} | {r['per_core']:,.0f} | {r['closure']:.1e} |")
+        print(
+            f"| {r['engine']} | {r['api']} | {r['envs']} | {r['threads']} | "
+            f"{r['steps_per_s']:,.0f} | {r['per_core']:,.0f} | {r['closure']:.1e} |"
+        )
     ref = {(r["api"], r["envs"], r["threads"]): r for r in rows if r["engine"].startswith("MuJoCo")}
     print("\nratio rapier / MuJoCo (steps/s per core):")
     for r in rows:
         if r["engine"].startswith("rapier"):
             k = (r["api"], r["envs"], r["threads"])
             if k in ref:
-                print(f"  {r['api']:8s} envs {r['envs']:4d} threads {r['threads']}: "
-                      f"{r['per_core'] / ref[k]['per_core']:.2f}")
+                print(
+                    f"  {r['api']:8s} envs {r['envs']:4d} threads {r['threads']}: "
+                    f"{r['per_core'] / ref[k]['per_core']:.2f}"
+                )
     ep = closure_episode(5.0 if args.quick else 20.0)
     print("\nclosure error over a closed-loop episode (gravity on):")
     for k, v in ep.items():
-        extra = f" (rapier before projection: {v['drift']:.2e})" if "projection" in k and "no projection" not in k else ""
+        extra = (
+            f" (rapier before projection: {v['drift']:.2e})"
+            if "projection" in k and "no projection" not in k
+            else ""
+        )
         print(f"  {k}: max {v['closure']:.2e} rad{extra}")
     ag = agreement()
     print("\ntrajectory agreement over 1 s of PD + random torques (gravity on), max |delta theta|:")
@@ -263,19 +309,29 @@ def main(argv=None) -> int:
     ctrl = np.zeros((1, nstep, 3))
     d = mujoco.MjData(m)
     el = best(lambda: mj_rollout.rollout(m, d, s0[None], ctrl, nstep=nstep), repeat)
-    r1 = next(r for r in rows if r["engine"].startswith("rapier") and r["api"] == "rollout" and r["envs"] == 1)
+    r1 = next(
+        r for r in rows if r["engine"].startswith("rapier") and r["api"] == "rollout" and r["envs"] == 1
+    )
     sim_s_rapier = r1["steps_per_s"] * 1e-3
     sim_s_mj = nstep / el * 1e-4
-    print(f"\nsimulated seconds per wall second, single env, one core, closure error < 1e-5 rad:"
-          f"\n  rapier (dt 1 ms, projection): {sim_s_rapier:.1f}"
-          f"\n  MuJoCo (dt 0.1 ms, solref 2 dt): {sim_s_mj:.1f}  ({nstep / el:,.0f} steps/s)"
-          f"\n  ratio {sim_s_rapier / sim_s_mj:.2f}")
+    print(
+        f"\nsimulated seconds per wall second, single env, one core, closure error < 1e-5 rad:"
+        f"\n  rapier (dt 1 ms, projection): {sim_s_rapier:.1f}"
+        f"\n  MuJoCo (dt 0.1 ms, solref 2 dt): {sim_s_mj:.1f}  ({nstep / el:,.0f} steps/s)"
+        f"\n  ratio {sim_s_rapier / sim_s_mj:.2f}"
+    )
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "closure_episode": ep,
-                                               "agreement": ag,
-                                               "sim_seconds_per_second": {
-                                                   "rapier": sim_s_rapier, "mujoco_matched": sim_s_mj}},
-                                              indent=1))
+        Path(args.json).write_text(
+            json.dumps(
+                {
+                    "rows": rows,
+                    "closure_episode": ep,
+                    "agreement": ag,
+                    "sim_seconds_per_second": {"rapier": sim_s_rapier, "mujoco_matched": sim_s_mj},
+                },
+                indent=1,
+            )
+        )
     return 0
 
 

@@ -91,10 +91,7 @@ def _rod(m: float, r: float, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, 
     (docs/robot_and_task.md §4.1)."""
     com = r * (2.0 / np.pi) * (a + b)
     I_O = (
-        m
-        * r
-        * r
-        * (_E - np.outer(a, a) / 2 - np.outer(b, b) / 2 - (np.outer(a, b) + np.outer(b, a)) / np.pi)
+        m * r * r * (_E - np.outer(a, a) / 2 - np.outer(b, b) / 2 - (np.outer(a, b) + np.outer(b, a)) / np.pi)
     )
     return com, I_O - m * (com @ com * _E - np.outer(com, com))
 
@@ -206,9 +203,7 @@ def build_mjcf(
             f'<geom type="sphere" size="0.01" rgba="0.5 0.5 0.5 1"/>{legs}</body></body></body>'
         )
     else:
-        tree = (
-            f'<body name="base"><geom type="sphere" size="0.01" rgba="0.5 0.5 0.5 1"/>{legs}</body>'
-        )
+        tree = f'<body name="base"><geom type="sphere" size="0.01" rgba="0.5 0.5 0.5 1"/>{legs}</body>'
 
     si, sr = _v(solimp), _v(solref)
     eqs = []
@@ -225,13 +220,10 @@ def build_mjcf(
             )
     tl = float(act["torque_limit"])
     acts = "".join(
-        f'<motor name="tau{i}" joint="motor{i}" gear="1" ctrlrange="{-tl!r} {tl!r}"/>'
-        for i in (1, 2, 3)
+        f'<motor name="tau{i}" joint="motor{i}" gear="1" ctrlrange="{-tl!r} {tl!r}"/>' for i in (1, 2, 3)
     )
     if bed:
-        acts += "".join(
-            f'<motor name="bed_{a}" joint="bed_{a}" gear="1"/>' for a in ("roll", "pitch", "yaw")
-        )
+        acts += "".join(f'<motor name="bed_{a}" joint="bed_{a}" gear="1"/>' for a in ("roll", "pitch", "yaw"))
     g = float(sim["gravity"])
     return (
         f'<mujoco model="agile_eye">'
@@ -293,17 +285,18 @@ class AgileEyeMujoco:
         integrator: str = "Euler",
     ):
         self.robot = load_robot(robot_toml_path)
-        self.xml = build_mjcf(
-            robot_toml_path, physics_dt, bed, solimp, solref, closure_points, integrator
-        )
+        self.xml = build_mjcf(robot_toml_path, physics_dt, bed, solimp, solref, closure_points, integrator)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         self.bed = bed
         m = self.model
+
         def jid(n):
             return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+
         def bid(n):
             return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)
+
         names = [f"motor{i}" for i in (1, 2, 3)] + [f"elbow{i}" for i in (1, 2, 3)] + ["plat1"]
         self._q = np.array([m.jnt_qposadr[jid(n)] for n in names])
         self._dq = np.array([m.jnt_dofadr[jid(n)] for n in names])
@@ -357,9 +350,7 @@ class AgileEyeMujoco:
                 dq[6] = c
         return q, dq
 
-    def reset(
-        self, theta=None, thetadot=None, bed_rpy=(0.0, 0.0, 0.0), bed_rates=(0.0, 0.0, 0.0)
-    ) -> None:
+    def reset(self, theta=None, thetadot=None, bed_rpy=(0.0, 0.0, 0.0), bed_rates=(0.0, 0.0, 0.0)) -> None:
         """Consistent state at motor angles ``theta`` (home by default), motor speeds ``thetadot``
         (zero by default; passive rates by velocity kinematics), and, with the bed, its pose/rates."""
         mujoco.mj_resetData(self.model, self.data)
@@ -486,8 +477,10 @@ class AgileEyeMujoco:
         g_B = RWB.T @ np.array([0.0, 0.0, -self.gravity])
         th, R = self.theta, self.platform_R
         J = kin.jacobian(th, R)
+
         def mom(b):
             return np.cross(RWB.T @ (d.xipos[b] - O), self.model.body_mass[b] * g_B)
+
         tau = J.T @ mom(self._platform)
         M_tot = mom(self._platform).copy()
         for i in range(3):
@@ -509,13 +502,9 @@ class AgileEyeMujoco:
         ``mujoco.rollout`` on one thread. Returns theta ``(T, 3)`` at the end of each control
         period (and thetadot ``(T, 3)`` if asked). Fixed base only."""
         if self.bed:
-            raise NotImplementedError(
-                "rollout: the bed needs per-step prescription; use step(bed_traj=...)"
-            )
+            raise NotImplementedError("rollout: the bed needs per-step prescription; use step(bed_traj=...)")
         n = nstep_per_control or round(self.control_period / self.physics_dt)
-        tq = np.clip(
-            np.asarray(torques, dtype=float).reshape(-1, 3), -self.torque_limit, self.torque_limit
-        )
+        tq = np.clip(np.asarray(torques, dtype=float).reshape(-1, 3), -self.torque_limit, self.torque_limit)
         T = tq.shape[0]
         m, d = self.model, self.data
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -534,9 +523,7 @@ class AgileEyeMujoco:
 
 
 # =================================================================================== self-check
-def _smooth_signal(
-    rng: np.random.Generator, t: np.ndarray, amp: float, band: Sequence[float]
-) -> np.ndarray:
+def _smooth_signal(rng: np.random.Generator, t: np.ndarray, amp: float, band: Sequence[float]) -> np.ndarray:
     """The random smooth signal of docs/robot_and_task.md §6: sum of three sines, |x| <= amp."""
     f = rng.uniform(band[0], band[1], 3)
     ph = rng.uniform(0, 2 * np.pi, 3)
@@ -629,9 +616,7 @@ def _bed_episode(sim: AgileEyeMujoco, mocap: bool = False, seconds: float = 1.0)
     for _k in range(round(seconds / sim.control_period)):
         tau = np.clip(5 * (0 - sim.theta) - 0.2 * sim.thetadot + rng.uniform(-0.1, 0.1, 3), -1, 1)
         tt = (sim.time + np.arange(n) * sim.physics_dt)[:, None]
-        bt = np.concatenate(
-            [A * np.sin(w * tt), A * w * np.cos(w * tt), -A * w**2 * np.sin(w * tt)], axis=1
-        )
+        bt = np.concatenate([A * np.sin(w * tt), A * w * np.cos(w * tt), -A * w**2 * np.sin(w * tt)], axis=1)
         if sim.bed:
             sim.step(tau, n, bed_traj=bt)
             err = max(err, np.abs(sim.bed_state[:3] - A * np.sin(w * sim.time)).max())
@@ -703,9 +688,7 @@ def self_check() -> None:
     )
     exact = body_inertias(sim.robot)
     e_f = max(
-        np.abs(
-            CAM @ m.body_ipos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)] - exact[n][1]
-        ).max()
+        np.abs(CAM @ m.body_ipos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)] - exact[n][1]).max()
         for n in exact
     )
     print(f"  compiled com vs the §4 formulas: max diff {e_f:.1e} m")
@@ -776,9 +759,7 @@ def self_check() -> None:
             ref = _exact_qacc(s2)
             mujoco.mj_forward(s2.model, s2.data)
             err = max(err, np.abs(s2.data.qacc - ref).max() / np.abs(ref).max())
-        print(
-            f"[qacc] {label:15s}: max |qacc - qacc_hard| / max|qacc_hard| over 5 states = {err:.1e}"
-        )
+        print(f"[qacc] {label:15s}: max |qacc - qacc_hard| / max|qacc_hard| over 5 states = {err:.1e}")
 
     # --- static holding torques
     print(

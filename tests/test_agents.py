@@ -18,14 +18,20 @@ SMALL = dict(hidden=(64, 64), batch_size=128, learning_starts=500, gradient_step
 
 
 def _eval_env(agents="per_limb", mode="torque", steps=100):
-    return AgileEyeBatchEnv(4, agents=agents, control_mode=mode, autoreset=False,
-                            episode_steps=steps, bed=False)
+    return AgileEyeBatchEnv(
+        4, agents=agents, control_mode=mode, autoreset=False, episode_steps=steps, bed=False
+    )
 
 
 def test_short_masac_ea_run_measurably_improves_tracking():
     env = AgileEyeBatchEnv(4, seed=0, episode_steps=100, bed=False)
-    model = MASAC(env, ea=EAConfig(tolerance=0.02, match_mode="per_agent"), seed=0,
-                  assemble_every=1000, **{**SMALL, "gradient_steps": 2})
+    model = MASAC(
+        env,
+        ea=EAConfig(tolerance=0.02, match_mode="per_agent"),
+        seed=0,
+        assemble_every=1000,
+        **{**SMALL, "gradient_steps": 2},
+    )
     ev = _eval_env()
     before = evaluate(model, ev, seed=7)
     model.learn(8_000, progress_bar=False)
@@ -56,8 +62,9 @@ def test_save_load_round_trip_predicts_the_same(tmp_path):
     path = m.save(tmp_path / "m.pt")
     m2 = MASAC.load(path)
     obs = env.reset(seed=5)
-    np.testing.assert_array_equal(m.predict(obs, deterministic=True)[0],
-                                  m2.predict(obs, deterministic=True)[0])
+    np.testing.assert_array_equal(
+        m.predict(obs, deterministic=True)[0], m2.predict(obs, deterministic=True)[0]
+    )
     # the generator of stochastic predictions is saved too
     np.testing.assert_array_equal(m.predict(obs)[0], m2.predict(obs)[0])
     assert m2.num_updates == m.num_updates and m2.name == "MASAC"
@@ -83,7 +90,7 @@ def test_predict_follows_stable_baselines3():
     # one observation, a recurrent state passed through, episode starts accepted
     one, st = m.predict(obs[0], state="s", episode_start=np.ones(1, bool), deterministic=True)
     assert st == "s"
-    np.testing.assert_allclose(one, mean[0], rtol=1e-6)     # another batch size: other kernels
+    np.testing.assert_allclose(one, mean[0], rtol=1e-6)  # another batch size: other kernels
     with pytest.raises(InvalidValueError, match="observation"):
         m.predict(np.zeros((2, 3, 5)))
     # the PIDs answer the same call
@@ -112,7 +119,7 @@ def test_sac_is_the_single_agent_grouping(tmp_path):
 def test_ea_none_means_off_everywhere_and_the_name_says_so():
     env = AgileEyeBatchEnv(1)
     dims = dict(num_agents=3, obs_dim=2, ref_dim=1, dyn_dim=6, act_dim=1)
-    assert EABuffer(100, **dims).stats()["capacity_real"] == 50       # default: EAConfig()
+    assert EABuffer(100, **dims).stats()["capacity_real"] == 50  # default: EAConfig()
     assert EABuffer(100, **dims, ea=True).stats()["capacity_real"] == 50
     for off in (None, False, EAConfig(enabled=False)):
         assert EABuffer(100, **dims, ea=off).stats()["capacity_real"] == 100
@@ -206,8 +213,8 @@ def test_building_training_and_loading_leave_torch_and_numpy_global_state_alone(
         m2.predict(env.reset(seed=0))
         with pytest.warns(UserWarning, match="replay buffer"):
             m2.learn(20, reset_num_timesteps=False)
-        assert seen == [1, 1]                      # torch_threads applies while learning ...
-        assert torch.get_num_threads() == 2        # ... and the caller's setting is back
+        assert seen == [1, 1]  # torch_threads applies while learning ...
+        assert torch.get_num_threads() == 2  # ... and the caller's setting is back
         assert torch.equal(torch.random.get_rng_state(), torch_rng)
         after = np.random.get_state()
         assert after[0] == np_rng[0] and np.array_equal(after[1], np_rng[1]) and after[2:] == np_rng[2:]
@@ -220,7 +227,7 @@ def test_the_callers_random_state_does_not_change_training():
         torch.manual_seed(global_seed)
         env = AgileEyeBatchEnv(2, seed=3, episode_steps=50)
         m = MASAC(env, seed=3, **{**SMALL, "learning_starts": 100, "batch_size": 32})
-        torch.rand(5)                              # the caller draws in between
+        torch.rand(5)  # the caller draws in between
         m.learn(200)
         return [p.detach().clone() for p in m.actor.parameters()]
 
@@ -232,7 +239,11 @@ def test_learn_stops_when_the_callback_says_so_and_checks_its_arguments():
     m = MASAC(AgileEyeBatchEnv(2, seed=0), **{**SMALL, "learning_starts": 100})
     m.learn(1000, log_interval=100, callback=lambda model: model.num_timesteps < 200)
     assert m.num_timesteps == 200 and len(m.logs) == 2
-    for bad in ({"total_timesteps": -1}, {"total_timesteps": 1.5}, {"total_timesteps": 10, "log_interval": 0}):
+    for bad in (
+        {"total_timesteps": -1},
+        {"total_timesteps": 1.5},
+        {"total_timesteps": 10, "log_interval": 0},
+    ):
         with pytest.raises(InvalidValueError, match=next(iter(k for k in bad if bad[k] != 10))):
             m.learn(**bad)
 
@@ -260,7 +271,7 @@ def test_the_readme_example_and_masac_train_use_the_same_configuration(tmp_path,
     assert cli.main(["train", "masac-ea", "--seed", "0", "--no-progress", "--out", str(tmp_path)]) == 0
     readme, train = built
     assert readme.config == train.config
-    assert readme.config == MASACConfig(seed=0)            # the defaults, nothing else
+    assert readme.config == MASACConfig(seed=0)  # the defaults, nothing else
     assert readme.name == train.name == "MASAC-EA" and readme.ea == train.ea
     assert readme.env.spec_dict() == train.env.spec_dict()
     assert readme.env.num_envs == train.env.num_envs
@@ -271,9 +282,17 @@ def test_the_docs_state_the_configs_defaults():
     section = text.split("## Defaults (`MASACConfig`)")[1].split("\n## ")[0]
     c = MASACConfig()
     width = "x".join(str(h) for h in c.hidden)
-    lr = re.sub(r"e-0*", "e-", f"{c.learning_rate:.0e}")          # 3e-4
-    for stated in (f"Learning rate {lr}", f"batch {c.batch_size}", f"gamma {c.gamma}",
-                   f"tau {c.tau}", f"networks {width}", f"initial alpha {c.init_alpha}",
-                   f"{c.learning_starts:,} uniform-random", f"{c.gradient_steps} gradient steps",
-                   f"every {c.assemble_every:,} steps", f"{c.torch_threads} thread"):
+    lr = re.sub(r"e-0*", "e-", f"{c.learning_rate:.0e}")  # 3e-4
+    for stated in (
+        f"Learning rate {lr}",
+        f"batch {c.batch_size}",
+        f"gamma {c.gamma}",
+        f"tau {c.tau}",
+        f"networks {width}",
+        f"initial alpha {c.init_alpha}",
+        f"{c.learning_starts:,} uniform-random",
+        f"{c.gradient_steps} gradient steps",
+        f"every {c.assemble_every:,} steps",
+        f"{c.torch_threads} thread",
+    ):
         assert stated in " ".join(section.split()), stated

@@ -25,20 +25,42 @@ def layout(request):
 
 
 def make(capacity=1000, ea=True, seed=0, n=N, ref=REF):
-    return EABuffer(capacity, num_agents=n, obs_dim=OBS, ref_dim=ref, dyn_dim=DYN, act_dim=ACT,
-                    ea=ea, seed=seed, layout=LAYOUT[0])
+    return EABuffer(
+        capacity,
+        num_agents=n,
+        obs_dim=OBS,
+        ref_dim=ref,
+        dyn_dim=DYN,
+        act_dim=ACT,
+        ea=ea,
+        seed=seed,
+        layout=LAYOUT[0],
+    )
 
 
 def batch(b, ep=0, step0=0, rng=None, n=N, ref=REF, reward=True):
     """A batch of b transitions whose fields are random but whose obs[..., 0, 0] encodes the
     step (so rows can be identified after sampling)."""
     rng = rng or np.random.default_rng(ep)
+
     def f(*s):
         return rng.uniform(-1, 1, (b, *s))
-    d = dict(obs=f(n, OBS), achieved=f(n, ref), ref=f(n, ref), dyn=f(DYN), action=f(n, ACT),
-             next_obs=f(n, OBS), next_achieved=f(n, ref), next_ref=f(n, ref), next_dyn=f(DYN),
-             terminated=np.zeros(b, bool), truncated=np.zeros(b, bool),
-             episode=np.full(b, ep), step=np.arange(step0, step0 + b))
+
+    d = dict(
+        obs=f(n, OBS),
+        achieved=f(n, ref),
+        ref=f(n, ref),
+        dyn=f(DYN),
+        action=f(n, ACT),
+        next_obs=f(n, OBS),
+        next_achieved=f(n, ref),
+        next_ref=f(n, ref),
+        next_dyn=f(DYN),
+        terminated=np.zeros(b, bool),
+        truncated=np.zeros(b, bool),
+        episode=np.full(b, ep),
+        step=np.arange(step0, step0 + b),
+    )
     d["obs"][:, 0, 0] = d["step"]
     d["reward"] = (-np.abs(d["next_achieved"] - d["next_ref"]).sum(-1)) if reward else None
     return d
@@ -52,17 +74,32 @@ def test_defaults_and_config():
     assert (cfg.reward, cfg.reward_scale) == ("l1", 1.0)
     buf = make(1000)
     c = buf.config
-    assert (c["capacity"], c["num_agents"], c["obs_dim"], c["ref_dim"], c["dyn_dim"],
-            c["act_dim"]) == (1000, N, OBS, REF, DYN, ACT)
+    assert (c["capacity"], c["num_agents"], c["obs_dim"], c["ref_dim"], c["dyn_dim"], c["act_dim"]) == (
+        1000,
+        N,
+        OBS,
+        REF,
+        DYN,
+        ACT,
+    )
     s = buf.stats()
     assert (s["capacity_real"], s["capacity_assembled"], s["rows"]) == (500, 500, 0)
     assert make(1000, ea=False).stats()["capacity_real"] == 1000
     assert len(buf) == 0 and "EABuffer(capacity=1000" in repr(buf)
 
 
-@pytest.mark.parametrize("kw", [dict(tolerance=0.0), dict(norm="huber"), dict(match_mode="x"),
-                                dict(max_assembled_share=1.0), dict(reward="l3"),
-                                dict(reward_scale=-1.0), dict(min_segment_len=0)])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(tolerance=0.0),
+        dict(norm="huber"),
+        dict(match_mode="x"),
+        dict(max_assembled_share=1.0),
+        dict(reward="l3"),
+        dict(reward_scale=-1.0),
+        dict(min_segment_len=0),
+    ],
+)
 def test_bad_config(kw):
     with pytest.raises(errors.InvalidValueError):
         make(100, ea=EAConfig(**kw))
@@ -82,11 +119,23 @@ def test_add_single_and_batch_and_sample_shapes():
     assert len(buf) == 100
     s = buf.sample(256)
     assert tuple(s) == SAMPLE_KEYS
-    shapes = dict(obs=(256, N, OBS), achieved=(256, N, REF), ref=(256, N, REF), dyn=(256, DYN),
-                  action=(256, N, ACT), reward=(256, N), next_obs=(256, N, OBS),
-                  next_achieved=(256, N, REF), next_ref=(256, N, REF), next_dyn=(256, DYN),
-                  terminated=(256,), truncated=(256,), episode=(256,), step=(256,),
-                  assembled=(256,))
+    shapes = dict(
+        obs=(256, N, OBS),
+        achieved=(256, N, REF),
+        ref=(256, N, REF),
+        dyn=(256, DYN),
+        action=(256, N, ACT),
+        reward=(256, N),
+        next_obs=(256, N, OBS),
+        next_achieved=(256, N, REF),
+        next_ref=(256, N, REF),
+        next_dyn=(256, DYN),
+        terminated=(256,),
+        truncated=(256,),
+        episode=(256,),
+        step=(256,),
+        assembled=(256,),
+    )
     for k, shp in shapes.items():
         assert s[k].shape == shp, k
         assert s[k].flags.owndata and s[k].flags.writeable and s[k].flags.c_contiguous
@@ -182,18 +231,30 @@ def test_same_seed_same_samples():
 
 def hand_built(buf):
     """Episode 1 achieves 0.1(u+1) * (1, -1, 1); episode 2's references hit it at step 2."""
+
     def rows(ep, ach, refs, trunc_last):
         T = len(ach) - 1
-        d = dict(obs=np.zeros((T, N, OBS)), dyn=np.zeros((T, DYN)), action=np.zeros((T, N, ACT)),
-                 next_obs=np.zeros((T, N, OBS)), next_dyn=np.zeros((T, DYN)),
-                 achieved=ach[:-1], next_achieved=ach[1:], ref=refs[:-1], next_ref=refs[1:],
-                 reward=None, terminated=np.zeros(T, bool),
-                 truncated=np.arange(T) == T - 1 if trunc_last else np.zeros(T, bool),
-                 episode=np.full(T, ep), step=np.arange(T))
+        d = dict(
+            obs=np.zeros((T, N, OBS)),
+            dyn=np.zeros((T, DYN)),
+            action=np.zeros((T, N, ACT)),
+            next_obs=np.zeros((T, N, OBS)),
+            next_dyn=np.zeros((T, DYN)),
+            achieved=ach[:-1],
+            next_achieved=ach[1:],
+            ref=refs[:-1],
+            next_ref=refs[1:],
+            reward=None,
+            terminated=np.zeros(T, bool),
+            truncated=np.arange(T) == T - 1 if trunc_last else np.zeros(T, bool),
+            episode=np.full(T, ep),
+            step=np.arange(T),
+        )
         d["obs"][:, :, 0] = np.arange(T)[:, None]
         buf.add(**d)
+
     sign = np.array([1.0, -1.0, 1.0])[:, None]
-    ach1 = np.array([0.1 * u * sign for u in range(6)])            # (6, 3, 1)
+    ach1 = np.array([0.1 * u * sign for u in range(6)])  # (6, 3, 1)
     ref1 = np.full((6, N, 1), 5.0)
     rows(1, ach1, ref1, False)
     ref2 = np.array([[1.5] * 3, [2.0] * 3, [0.25, -0.3, 0.2], [0.4, -0.4, 0.4], [3.0] * 3])
@@ -212,9 +273,22 @@ def test_hand_built_assembly():
     s = buf.stats()
     assert (s["rows_real"], s["rows_assembled"], s["matches_found"]) == (9, 3, 1)
     assert s["assembly_seconds"] >= 0 and s["assembly_passes"] == 2
-    a = buf.sample(3, assembled_fraction=1.0, replace=False,
-                   keys=["step", "ref_step", "ref_episode", "ref", "next_ref", "reward",
-                         "relabelled", "assembled", "obs"])
+    a = buf.sample(
+        3,
+        assembled_fraction=1.0,
+        replace=False,
+        keys=[
+            "step",
+            "ref_step",
+            "ref_episode",
+            "ref",
+            "next_ref",
+            "reward",
+            "relabelled",
+            "assembled",
+            "obs",
+        ],
+    )
     o = np.argsort(a["step"])
     np.testing.assert_array_equal(a["step"][o], [1, 2, 3])
     np.testing.assert_array_equal(a["ref_step"][o], [0, 1, 2])
@@ -238,6 +312,7 @@ def test_assembled_fraction_and_background_assembler():
     hand_built(buf)
     buf.end_episode([1])
     import time
+
     t0 = time.time()
     while buf.stats()["rows_assembled"] < 3 and time.time() - t0 < 10:
         time.sleep(0.002)
@@ -252,8 +327,11 @@ def test_assembled_fraction_and_background_assembler():
 def test_sample_into_caller_arrays():
     buf = make(100, ea=False)
     buf.add(**batch(30))
-    out = {"obs": np.zeros((16, N, OBS), np.float32), "step": np.zeros(16, np.int64),
-           "terminated": np.ones(16, bool)}
+    out = {
+        "obs": np.zeros((16, N, OBS), np.float32),
+        "step": np.zeros(16, np.int64),
+        "terminated": np.ones(16, bool),
+    }
     r = buf.sample(16, out=out)
     assert r is out
     np.testing.assert_array_equal(out["obs"][:, 0, 0], out["step"])
@@ -388,8 +466,7 @@ def test_find_matches_equals_brute_force(norm):
     flat = refs.reshape(4000, -1)
     for i in range(300):
         diff = flat - q[i].reshape(-1)
-        dist = {"l1": np.abs(diff).sum(1), "l2": np.sqrt((diff ** 2).sum(1)),
-                "linf": np.abs(diff).max(1)}[norm]
+        dist = {"l1": np.abs(diff).sum(1), "l2": np.sqrt((diff**2).sum(1)), "linf": np.abs(diff).max(1)}[norm]
         ok = np.flatnonzero(dist <= 0.05)
         assert got["found"][i] == (len(ok) > 0)
         if len(ok):
@@ -449,7 +526,8 @@ print("saved", flush=True)
     assert len(EABuffer.load(p)) == 7
     # what the killed save leaves is only its temporary file, which load never sees
     assert {f.name for f in tmp_path.iterdir()} - {"b.eab"} <= {
-        f.name for f in tmp_path.iterdir() if f.name.startswith(".b.eab.tmp-")}
+        f.name for f in tmp_path.iterdir() if f.name.startswith(".b.eab.tmp-")
+    }
 
 
 def test_absurd_batch_size_is_refused():
@@ -463,8 +541,7 @@ def test_absurd_batch_size_is_refused():
 
 # -- references with a preview: achieved_dim < ref_dim -------------------------------------------
 def make_preview(capacity=200, ea=True, seed=0, achieved_dim=1, ref=3):
-    return EABuffer(capacity, N, OBS, ref, DYN, ACT, ea, seed, achieved_dim=achieved_dim,
-                    layout=LAYOUT[0])
+    return EABuffer(capacity, N, OBS, ref, DYN, ACT, ea, seed, achieved_dim=achieved_dim, layout=LAYOUT[0])
 
 
 def preview_batch(b, ep=0, rng=None, ach=1, ref=3):
@@ -486,8 +563,14 @@ def test_achieved_dim_keyword_shapes_and_rewards():
     d = preview_batch(40)
     buf.add(**d)
     s = buf.sample(64)
-    for k, shp in dict(achieved=(64, N, 1), next_achieved=(64, N, 1), ref=(64, N, 3),
-                       next_ref=(64, N, 3), obs=(64, N, OBS), reward=(64, N)).items():
+    for k, shp in dict(
+        achieved=(64, N, 1),
+        next_achieved=(64, N, 1),
+        ref=(64, N, 3),
+        next_ref=(64, N, 3),
+        obs=(64, N, OBS),
+        reward=(64, N),
+    ).items():
         assert s[k].shape == shp, k
     # reward=None: the task's reward of next_achieved against the first component of next_ref
     target = np.ascontiguousarray(d["next_ref"][..., :1])
@@ -530,15 +613,29 @@ def test_preview_relabelling_keeps_whole_references():
     (target, then a preview 7, 8 that A never reaches); a trap C (episode 3) has previews equal
     to A's values and far targets. Only A3 ~ B2 matches; relabelled rows carry B's 3 components."""
     buf = make_preview(200, ea=EAConfig(tolerance=0.01), seed=1)
+
     def z(*s):
         return np.zeros(s)
+
     def rows(ep, nach, nref, trunc_last):
         b = len(nach)
-        buf.add(obs=np.stack([np.full((N, OBS), u) for u in range(b)]), achieved=nach - 0.1,
-                ref=nref, dyn=z(b, DYN), action=z(b, N, ACT), reward=None, next_obs=z(b, N, OBS),
-                next_achieved=nach, next_ref=nref, next_dyn=z(b, DYN),
-                terminated=np.zeros(b, bool), truncated=np.arange(b) == b - 1 if trunc_last
-                else np.zeros(b, bool), episode=np.full(b, ep), step=np.arange(b))
+        buf.add(
+            obs=np.stack([np.full((N, OBS), u) for u in range(b)]),
+            achieved=nach - 0.1,
+            ref=nref,
+            dyn=z(b, DYN),
+            action=z(b, N, ACT),
+            reward=None,
+            next_obs=z(b, N, OBS),
+            next_achieved=nach,
+            next_ref=nref,
+            next_dyn=z(b, DYN),
+            terminated=np.zeros(b, bool),
+            truncated=np.arange(b) == b - 1 if trunc_last else np.zeros(b, bool),
+            episode=np.full(b, ep),
+            step=np.arange(b),
+        )
+
     a = np.array([np.full((N, 1), 0.1 * (u + 1)) for u in range(5)])
     ref_a = np.concatenate([a + 5.0, a + 100.0, a + 200.0], axis=-1)
     rows(1, a, ref_a, False)
@@ -550,9 +647,12 @@ def test_preview_relabelling_keeps_whole_references():
     buf.end_episode(1)
     rep = buf.assemble()
     assert (rep["matches"], rep["rows_assembled"]) == (1, 3)
-    s = buf.sample(3, assembled_fraction=1.0, replace=False,
-                   keys=["step", "ref_step", "ref_episode", "ref", "next_ref", "reward",
-                         "next_achieved"])
+    s = buf.sample(
+        3,
+        assembled_fraction=1.0,
+        replace=False,
+        keys=["step", "ref_step", "ref_episode", "ref", "next_ref", "reward", "next_achieved"],
+    )
     o = np.argsort(s["step"])
     np.testing.assert_array_equal(s["step"][o], [1, 2, 3])
     np.testing.assert_array_equal(s["ref_step"][o], [0, 1, 2])
@@ -590,8 +690,9 @@ def test_save_load_round_trip_with_achieved_dim(tmp_path):
 
 
 def test_version_1_files_load_with_achieved_dim_equal_to_ref_dim():
-    path = os.path.join(os.path.dirname(__file__), os.pardir, "crates", "ea_buffer", "tests",
-                        "data", "format_v1.eab")
+    path = os.path.join(
+        os.path.dirname(__file__), os.pardir, "crates", "ea_buffer", "tests", "data", "format_v1.eab"
+    )
     with open(path, "rb") as f:
         assert int.from_bytes(f.read(12)[8:], "little") == 1
     buf = EABuffer.load(path)

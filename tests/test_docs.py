@@ -82,8 +82,10 @@ def test_no_file_refers_to_the_old_specification():
             candidates = [ROOT / name.lstrip("./"), path.parent / name, ROOT / Path(name).name]
             if not any(c.is_file() for c in candidates):
                 bad.append(where(path, text, m.start()) + f"  ({name} does not exist)")
-    assert not bad, ("references to a specification that is not in the repository (point them "
-                     "to docs/robot_and_task.md):\n" + "\n".join(sorted(set(bad))))
+    assert not bad, (
+        "references to a specification that is not in the repository (point them "
+        "to docs/robot_and_task.md):\n" + "\n".join(sorted(set(bad)))
+    )
 
 
 def test_every_reference_to_the_page_names_an_existing_section():
@@ -94,8 +96,7 @@ def test_every_reference_to_the_page_names_an_existing_section():
             # the page's own cross-references: every § it names
             refs = [(m.start(), m.group(1)) for m in SECTION.finditer(text)]
         else:
-            refs = [(m.start(), s) for m in PAGE_REF.finditer(text)
-                    for s in SECTION.findall(m.group(1))]
+            refs = [(m.start(), s) for m in PAGE_REF.finditer(text) for s in SECTION.findall(m.group(1))]
         for pos, n in refs:
             seen += 1
             if n not in known:
@@ -107,9 +108,10 @@ def test_every_reference_to_the_page_names_an_existing_section():
 def test_the_robot_file_is_listed_key_by_key():
     robot = tomllib.loads((ROOT / "python" / "masac" / "robot.toml").read_text())
     text = PAGE.read_text()
-    table = text[text.index("## 8. "):]
-    keys = [(f"[{section}] ", key) for section, value in robot.items() if isinstance(value, dict)
-            for key in value]
+    table = text[text.index("## 8. ") :]
+    keys = [
+        (f"[{section}] ", key) for section, value in robot.items() if isinstance(value, dict) for key in value
+    ]
     keys += [("", key) for key, value in robot.items() if not isinstance(value, dict)]
     missing = [section + key for section, key in keys if f"`{key}`" not in table]
     assert not missing, f"robot.toml keys missing from §8 of docs/robot_and_task.md: {missing}"

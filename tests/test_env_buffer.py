@@ -38,10 +38,22 @@ def filled(request):
         obs, r, te, tr, info = env.step(a)
         env.store(buf, a, r, te, tr, info)
         p, q = info["parts"], info["next_parts"]
-        ref_buf.add(obs=p["obs"], achieved=p["achieved"], ref=p["ref"], dyn=p["dyn"],
-                    action=a, reward=None, next_obs=q["obs"], next_achieved=q["achieved"],
-                    next_ref=q["ref"], next_dyn=q["dyn"], terminated=te, truncated=tr,
-                    episode=info["episode_id"], step=info["step"])
+        ref_buf.add(
+            obs=p["obs"],
+            achieved=p["achieved"],
+            ref=p["ref"],
+            dyn=p["dyn"],
+            action=a,
+            reward=None,
+            next_obs=q["obs"],
+            next_achieved=q["achieved"],
+            next_ref=q["ref"],
+            next_dyn=q["dyn"],
+            terminated=te,
+            truncated=tr,
+            episode=info["episode_id"],
+            step=info["step"],
+        )
     stats = buf.assemble()
     assert ref_buf.assemble()["rows_assembled"] == stats["rows_assembled"]
     return env, buf, ref_buf, stats, mode
@@ -77,8 +89,18 @@ def test_real_rows_store_the_buffers_own_reward(filled):
 def test_assembled_rows_reward_their_new_target(filled):
     _, buf, _, stats, mode = filled
     assert stats["matches"] > 0 and stats["rows_assembled"] > 0
-    keys = ["episode", "step", "ref_episode", "ref_step", "reward", "next_achieved", "ref",
-            "next_ref", "assembled", "relabelled"]
+    keys = [
+        "episode",
+        "step",
+        "ref_episode",
+        "ref_step",
+        "reward",
+        "next_achieved",
+        "ref",
+        "next_ref",
+        "assembled",
+        "relabelled",
+    ]
     s = buf.sample(2000, assembled_fraction=0.5, keys=keys)
     asm = s["assembled"]
     assert asm.sum() == 1000
@@ -91,8 +113,7 @@ def test_assembled_rows_reward_their_new_target(filled):
         assert rel.all()
     # relabelled agents carry the whole reference (target and preview) of the row they took it
     # from; the others keep their own
-    real = buf.sample(800, assembled_fraction=0.0, replace=False,
-                      keys=["episode", "step", "ref", "next_ref"])
+    real = buf.sample(800, assembled_fraction=0.0, replace=False, keys=["episode", "step", "ref", "next_ref"])
     table = {(e, t): i for i, (e, t) in enumerate(zip(real["episode"], real["step"], strict=False))}
     for i in np.flatnonzero(asm)[:200]:
         j = table[(s["ref_episode"][i], s["ref_step"][i])]

@@ -14,8 +14,7 @@ INFO_KEYS = {"theta_ref_clean", "camera_euler", "camera_euler_ref", "truncation_
 
 
 def test_the_reason_codes_are_public_and_zero_means_none():
-    assert TRUNCATION_REASONS == {0: "none", 1: "time_limit", 2: "position_limit",
-                                  3: "numerical_failure"}
+    assert TRUNCATION_REASONS == {0: "none", 1: "time_limit", 2: "position_limit", 3: "numerical_failure"}
 
 
 @pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL is tested")
@@ -24,14 +23,13 @@ def test_torchrl_pettingzoo_wrapper_runs_300_random_steps_through_truncations():
     when the robot falls first, at the position limit; TorchRL resets the env itself each
     time (before the reason codes were numbers on every step, the first truncation raised
     ``TypeError: new(): invalid data type 'str'`` inside the wrapper)."""
-    env = PettingZooWrapper(AgileEyeParallelEnv(episode_steps=15, bed=False), use_mask=False,
-                            seed=0)
+    env = PettingZooWrapper(AgileEyeParallelEnv(episode_steps=15, bed=False), use_mask=False, seed=0)
     with torch.random.fork_rng():  # TorchRL draws its random actions from torch's global RNG
         torch.manual_seed(0)
         td = env.rollout(300, break_when_any_done=False)
     assert td.batch_size == torch.Size([300])
     nxt = td["next", "limb"]
-    reason = nxt["info", "truncation_reason"]                 # (300, 3 agents)
+    reason = nxt["info", "truncation_reason"]  # (300, 3 agents)
     assert reason.shape == (300, 3)
     assert set(nxt["info"].keys()) == INFO_KEYS
     truncated = nxt["truncated"].squeeze(-1)

@@ -52,7 +52,9 @@ def test_jacobian_is_identity_at_home_and_matches_finite_differences():
         d[j] = h
         dR = (kin.fk(theta + d, R) - kin.fk(theta - d, R)) / (2 * h)
         W = dR @ np.swapaxes(R, -1, -2)
-        omega = 0.5 * np.stack([W[:, 2, 1] - W[:, 1, 2], W[:, 0, 2] - W[:, 2, 0], W[:, 1, 0] - W[:, 0, 1]], -1)
+        omega = 0.5 * np.stack(
+            [W[:, 2, 1] - W[:, 1, 2], W[:, 0, 2] - W[:, 2, 0], W[:, 1, 0] - W[:, 0, 1]], -1
+        )
         err = np.linalg.norm(omega - J[:, :, j], axis=-1) / np.maximum(np.linalg.norm(J[:, :, j], axis=-1), 1)
         assert err.max() < 1e-6
 

@@ -14,8 +14,14 @@ from masac.envs import AgileEyeBatchEnv
 # tiny networks and a short warm-up: a few hundred steps take seconds; 40-step episodes end
 # (and robots leave their position limits) several times per run, and the half-way point
 # falls in the middle of episodes
-TINY = dict(hidden=(16, 16), batch_size=32, learning_starts=60, gradient_steps=2,
-            assemble_every=100, buffer_size=5_000)
+TINY = dict(
+    hidden=(16, 16),
+    batch_size=32,
+    learning_starts=60,
+    gradient_steps=2,
+    assemble_every=100,
+    buffer_size=5_000,
+)
 N = 200
 LOG = 50
 
@@ -27,8 +33,7 @@ def _model(agents="per_limb", ea=True):
 
 
 def _tensors(m: MASAC) -> list[torch.Tensor]:
-    out = [*m.actor.parameters(), *m.critic.parameters(), *m.critic_target.parameters(),
-           m.log_alpha.detach()]
+    out = [*m.actor.parameters(), *m.critic.parameters(), *m.critic_target.parameters(), m.log_alpha.detach()]
     for opt in (m.actor_opt, m.critic_opt, m.alpha_opt):
         for s in opt.state_dict()["state"].values():
             out += [v for v in s.values() if isinstance(v, torch.Tensor)]
@@ -57,7 +62,7 @@ def test_save_with_buffer_load_and_go_on_is_bit_identical_to_one_run(tmp_path, a
     resumed = MASAC.load(path)
     assert type(resumed) is type(whole)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")          # nothing was lost: no warning
+        warnings.simplefilter("error")  # nothing was lost: no warning
         resumed.learn(2 * N - split, log_interval=LOG, reset_num_timesteps=False)
     _assert_same_training(whole, resumed)
     assert whole.buffer.stats()["rows_assembled_total"] > 0
@@ -83,17 +88,17 @@ def test_a_loaded_model_trains_with_the_default_arguments(tmp_path):
     path = m.save(tmp_path / "m.pt")
     again = MASAC.load(path)
     updates = again.num_updates
-    again.learn(200, log_interval=LOG)      # a new run: counters restart, the networks stay
+    again.learn(200, log_interval=LOG)  # a new run: counters restart, the networks stay
     assert again.num_timesteps == 200 and again.num_updates > updates
     assert [e["timesteps"] for e in again.logs[-4:]] == [50, 100, 150, 200]
 
 
 def test_resuming_without_the_buffer_warns_and_warms_up_again(tmp_path):
     m = _model(ea=False).learn(N, log_interval=LOG)
-    path = m.save(tmp_path / "m.pt")                    # no buffer
+    path = m.save(tmp_path / "m.pt")  # no buffer
     resumed = MASAC.load(path)
     updates = resumed.num_updates
-    warm_up = TINY["learning_starts"] - 2       # one batch step short of its end
+    warm_up = TINY["learning_starts"] - 2  # one batch step short of its end
     with pytest.warns(UserWarning, match="replay buffer.*warm-up again"):
         resumed.learn(warm_up, log_interval=LOG, reset_num_timesteps=False)
     # the episodes in progress went on, but the empty buffer took a warm-up: no updates
@@ -112,7 +117,7 @@ def test_a_missing_or_foreign_buffer_file_is_named_in_the_warning(tmp_path):
         MASAC.load(path).learn(2, reset_num_timesteps=False)
     m.save(tmp_path / "m.pt", include_buffer=True)
     m.learn(10, reset_num_timesteps=False)
-    m.buffer.save(MASAC.buffer_path(path))              # a later buffer beside the older model
+    m.buffer.save(MASAC.buffer_path(path))  # a later buffer beside the older model
     with pytest.warns(UserWarning, match="written by another save"):
         MASAC.load(path).learn(2, reset_num_timesteps=False)
 
@@ -124,7 +129,7 @@ def test_a_model_in_an_env_of_other_settings_restarts_its_episodes(tmp_path):
     resumed = MASAC.load(path, env=other)
     with pytest.warns(UserWarning, match="env differs"):
         resumed.learn(10, reset_num_timesteps=False)
-    assert resumed.num_timesteps == N + 12          # whole steps of the 3 robots
+    assert resumed.num_timesteps == N + 12  # whole steps of the 3 robots
 
 
 def test_stepping_the_env_between_learn_calls_is_noticed():
@@ -138,14 +143,30 @@ def test_a_file_of_the_first_format_loads_and_resumes_with_a_warning(tmp_path):
     m = _model(ea=False).learn(N, log_interval=LOG)
     path = m.save(tmp_path / "m.pt")
     state = torch.load(path, weights_only=True)
-    v1 = {k: state[k] for k in ("name", "config", "env", "ea", "actor", "critic", "critic_target",
-                                "log_alpha", "optim", "num_timesteps", "num_updates", "logs")}
+    v1 = {
+        k: state[k]
+        for k in (
+            "name",
+            "config",
+            "env",
+            "ea",
+            "actor",
+            "critic",
+            "critic_target",
+            "log_alpha",
+            "optim",
+            "num_timesteps",
+            "num_updates",
+            "logs",
+        )
+    }
     v1["format"] = "masac-model-v1"
     torch.save(v1, tmp_path / "v1.pt")
     old = MASAC.load(tmp_path / "v1.pt")
     obs = m.env.reset(seed=2)
-    np.testing.assert_array_equal(old.predict(obs, deterministic=True)[0],
-                                  m.predict(obs, deterministic=True)[0])
+    np.testing.assert_array_equal(
+        old.predict(obs, deterministic=True)[0], m.predict(obs, deterministic=True)[0]
+    )
     with pytest.warns(UserWarning, match="format v1"):
         old.learn(10, reset_num_timesteps=False)
     assert old.num_timesteps == N + 10

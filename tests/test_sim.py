@@ -19,10 +19,20 @@ def test_construction_and_shapes():
     assert sim.num_envs == 3
     assert sim.control_mode == "torque" and sim.bed
     assert sim.physics_dt == pytest.approx(1e-3) and sim.control_period == pytest.approx(1e-2)
-    for name, shape in [("theta", (3, 3)), ("thetadot", (3, 3)), ("platform_R", (3, 3, 3)),
-                        ("bed_euler", (3, 3)), ("bed_rates", (3, 3)), ("theta_ref", (3, 3)),
-                        ("theta_ref_clean", (3, 3)), ("theta_ref_next", (3, 3)), ("time", (3,)),
-                        ("closure_error", (3,)), ("failed", (3,)), ("s_d", (3, 6))]:
+    for name, shape in [
+        ("theta", (3, 3)),
+        ("thetadot", (3, 3)),
+        ("platform_R", (3, 3, 3)),
+        ("bed_euler", (3, 3)),
+        ("bed_rates", (3, 3)),
+        ("theta_ref", (3, 3)),
+        ("theta_ref_clean", (3, 3)),
+        ("theta_ref_next", (3, 3)),
+        ("time", (3,)),
+        ("closure_error", (3,)),
+        ("failed", (3,)),
+        ("s_d", (3, 6)),
+    ]:
         assert getattr(sim, name).shape == shape, name
     assert sim.failed.dtype == bool
     assert sim.limits["torque_limit"] == 1.0 and sim.episode_steps == 2000
@@ -78,7 +88,9 @@ def test_closure_and_fk_over_a_long_run():
     assert worst < 1e-5
     assert float(sim.max_drift.max()) < 1e-2
     R_fk = kin.fk(sim.theta, sim.platform_R)
-    ang = np.arccos(np.clip((np.trace(np.swapaxes(R_fk, 1, 2) @ sim.platform_R, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    ang = np.arccos(
+        np.clip((np.trace(np.swapaxes(R_fk, 1, 2) @ sim.platform_R, axis1=1, axis2=2) - 1) / 2, -1, 1)
+    )
     assert ang.max() < 1e-5
 
 
@@ -182,13 +194,16 @@ def test_failures_freeze_and_never_return_nan():
     assert not sim.failed[i] and sim.failure_reason[i] == ""
 
 
-@pytest.mark.parametrize("bad, exc", [
-    (np.zeros((2, 3)), errors.ShapeError),
-    (np.zeros((3,)), errors.ShapeError),
-    ([[0, 0, float("nan")]] * 3, errors.NonFiniteError),
-    ([[0, 0, float("inf")]] * 3, errors.NonFiniteError),
-    ([["a", "b", "c"]] * 3, errors.DTypeError),
-])
+@pytest.mark.parametrize(
+    "bad, exc",
+    [
+        (np.zeros((2, 3)), errors.ShapeError),
+        (np.zeros((3,)), errors.ShapeError),
+        ([[0, 0, float("nan")]] * 3, errors.NonFiniteError),
+        ([[0, 0, float("inf")]] * 3, errors.NonFiniteError),
+        ([["a", "b", "c"]] * 3, errors.DTypeError),
+    ],
+)
 def test_bad_commands(bad, exc):
     sim = AgileEyeSim(num_envs=3, seed=0)
     before = sim.theta
@@ -277,8 +292,10 @@ def test_bed_dynamics_match_mujoco():
     th0 = np.array([0.2, -0.1, 0.3])
     sim.reset(theta=th0[None])
     steps = 100
+
     def law(th, thd):
         return np.clip(3.0 * (th0 - th) - 0.1 * thd, -1, 1)
+
     ours = []
     for _k in range(steps):
         sim.step(law(sim.theta[0], sim.thetadot[0])[None])
@@ -292,7 +309,7 @@ def test_bed_dynamics_match_mujoco():
         mj.reset(theta=th0, bed_rpy=b0[:3], bed_rates=np.zeros(3) if frozen else b0[3:6])
         out = []
         for k in range(steps):
-            traj = bed[10 * k:10 * k + 10].copy()
+            traj = bed[10 * k : 10 * k + 10].copy()
             if frozen:
                 traj[:] = np.r_[b0[:3], np.zeros(6)]
             mj.step(law(mj.theta, mj.thetadot), n=10, bed_traj=traj)

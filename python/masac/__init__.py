@@ -14,8 +14,20 @@ from masac import errors, kinematics, task
 from masac._native import __version__
 from masac.errors import MasacError
 
-__all__ = ["__version__", "errors", "kinematics", "task", "MasacError",
-           "sim", "buffer", "envs", "agents", "evaluation", "plots", "training"]
+__all__ = [
+    "__version__",
+    "errors",
+    "kinematics",
+    "task",
+    "MasacError",
+    "sim",
+    "buffer",
+    "envs",
+    "agents",
+    "evaluation",
+    "plots",
+    "training",
+]
 
 _LAZY = {"sim", "buffer", "envs", "agents", "evaluation", "plots", "training"}
 

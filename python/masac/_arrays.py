@@ -29,6 +29,7 @@ def as_finite_f64(name: str, value: Any) -> np.ndarray:
     """Like :func:`as_f64`, and refuses NaN or infinity with a ``NonFiniteError``."""
     arr = as_f64(name, value)
     if not np.isfinite(arr).all():
-        raise NonFiniteError(f"{name}: non-finite value (NaN or inf) at index "
-                             f"{np.argwhere(~np.isfinite(arr))[0].tolist()}")
+        raise NonFiniteError(
+            f"{name}: non-finite value (NaN or inf) at index {np.argwhere(~np.isfinite(arr))[0].tolist()}"
+        )
     return arr

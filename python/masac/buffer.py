@@ -49,17 +49,38 @@ __all__ = ["EAConfig", "EABuffer", "SAMPLE_KEYS", "EXTRA_SAMPLE_KEYS"]
 
 #: Keys of the dict ``sample`` returns by default.
 SAMPLE_KEYS = (
-    "obs", "achieved", "ref", "dyn", "action", "reward",
-    "next_obs", "next_achieved", "next_ref", "next_dyn",
-    "terminated", "truncated", "episode", "step", "assembled",
+    "obs",
+    "achieved",
+    "ref",
+    "dyn",
+    "action",
+    "reward",
+    "next_obs",
+    "next_achieved",
+    "next_ref",
+    "next_dyn",
+    "terminated",
+    "truncated",
+    "episode",
+    "step",
+    "assembled",
 )
 #: Keys available on request (``keys=...``): which agents were relabelled ``(batch, N)`` and
 #: the episode and step whose reference they carry ``(batch,)``.
 EXTRA_SAMPLE_KEYS = ("relabelled", "ref_episode", "ref_step")
 
 _I64_MAX = np.iinfo(np.int64).max
-_FLOAT_FIELDS = ("obs", "achieved", "ref", "dyn", "action", "next_obs", "next_achieved",
-                 "next_ref", "next_dyn")
+_FLOAT_FIELDS = (
+    "obs",
+    "achieved",
+    "ref",
+    "dyn",
+    "action",
+    "next_obs",
+    "next_achieved",
+    "next_ref",
+    "next_dyn",
+)
 
 
 @dataclass(frozen=True)
@@ -172,10 +193,21 @@ class EABuffer:
     environment's precision). ``sample`` returns float32 for every float field.
     """
 
-    def __init__(self, capacity: int, num_agents: int, obs_dim: int, ref_dim: int,
-                 dyn_dim: int, act_dim: int, ea: EAConfig | bool | None = EAConfig(),
-                 seed: int | None = None, *, achieved_dim: int | None = None,
-                 layout: str = "columns", _native_buffer: Any = None) -> None:
+    def __init__(
+        self,
+        capacity: int,
+        num_agents: int,
+        obs_dim: int,
+        ref_dim: int,
+        dyn_dim: int,
+        act_dim: int,
+        ea: EAConfig | bool | None = EAConfig(),
+        seed: int | None = None,
+        *,
+        achieved_dim: int | None = None,
+        layout: str = "columns",
+        _native_buffer: Any = None,
+    ) -> None:
         if _native_buffer is not None:
             self._b = _native_buffer
             cfg = self._b.config()
@@ -193,12 +225,17 @@ class EABuffer:
             if kw["max_segment_len"] is not None:
                 kw["max_segment_len"] = _int("ea.max_segment_len", kw["max_segment_len"])
             self._b = _native.EABuffer(
-                _int("capacity", capacity), _int("num_agents", num_agents),
-                _int("obs_dim", obs_dim), _int("ref_dim", ref_dim), _int("dyn_dim", dyn_dim),
-                _int("act_dim", act_dim), seed=0 if seed is None else _int("seed", seed),
+                _int("capacity", capacity),
+                _int("num_agents", num_agents),
+                _int("obs_dim", obs_dim),
+                _int("ref_dim", ref_dim),
+                _int("dyn_dim", dyn_dim),
+                _int("act_dim", act_dim),
+                seed=0 if seed is None else _int("seed", seed),
                 layout=str(layout),
                 achieved_dim=None if achieved_dim is None else _int("achieved_dim", achieved_dim),
-                **kw)
+                **kw,
+            )
             self._ea = ea
         c = self._b.config()
         self._n, self._obs, self._ref = c["num_agents"], c["obs_dim"], c["ref_dim"]
@@ -235,13 +272,30 @@ class EABuffer:
 
     def __repr__(self) -> str:
         c = self._b.config()
-        return (f"EABuffer(capacity={c['capacity']}, num_agents={self._n}, obs_dim={self._obs}, "
-                f"ref_dim={self._ref}, dyn_dim={self._dyn}, act_dim={self._act}, "
-                f"achieved_dim={self._ach}, layout={c['layout']!r}, len={len(self)})")
+        return (
+            f"EABuffer(capacity={c['capacity']}, num_agents={self._n}, obs_dim={self._obs}, "
+            f"ref_dim={self._ref}, dyn_dim={self._dyn}, act_dim={self._act}, "
+            f"achieved_dim={self._ach}, layout={c['layout']!r}, len={len(self)})"
+        )
 
     # -- writing ----------------------------------------------------------------------------
-    def add(self, obs, achieved, ref, dyn, action, reward, next_obs, next_achieved, next_ref,
-            next_dyn, terminated, truncated, episode, step) -> int:
+    def add(
+        self,
+        obs,
+        achieved,
+        ref,
+        dyn,
+        action,
+        reward,
+        next_obs,
+        next_achieved,
+        next_ref,
+        next_dyn,
+        terminated,
+        truncated,
+        episode,
+        step,
+    ) -> int:
         """Stores one transition, or a batch with a leading batch axis on every argument.
 
         One transition: ``obs`` ``(N, obs_dim)``, ``achieved`` ``(N, achieved_dim)``, ``ref``
@@ -264,8 +318,10 @@ class EABuffer:
         elif o.ndim == 3:
             single = False
         else:
-            raise ShapeError(f"obs: expected shape ({self._n}, {self._obs}) for one transition "
-                             f"or (batch, {self._n}, {self._obs}) for a batch, got {o.shape}")
+            raise ShapeError(
+                f"obs: expected shape ({self._n}, {self._obs}) for one transition "
+                f"or (batch, {self._n}, {self._obs}) for a batch, got {o.shape}"
+            )
         vals = {"obs": o}
         loc = locals()
         for name in _FLOAT_FIELDS[1:]:
@@ -278,9 +334,22 @@ class EABuffer:
             rew = None if rew is None else rew[None]
             term, trunc = _scalar("terminated", term), _scalar("truncated", trunc)
             ep, st = _scalar("episode", ep), _scalar("step", st)
-        return self._b.add(vals["obs"], vals["achieved"], vals["ref"], vals["dyn"],
-                           vals["action"], rew, vals["next_obs"], vals["next_achieved"],
-                           vals["next_ref"], vals["next_dyn"], term, trunc, ep, st)
+        return self._b.add(
+            vals["obs"],
+            vals["achieved"],
+            vals["ref"],
+            vals["dyn"],
+            vals["action"],
+            rew,
+            vals["next_obs"],
+            vals["next_achieved"],
+            vals["next_ref"],
+            vals["next_dyn"],
+            term,
+            trunc,
+            ep,
+            st,
+        )
 
     def end_episode(self, episode: int | Iterable[int]) -> None:
         """Marks one or more episodes as ended: they are assembled by the next pass."""
@@ -303,9 +372,15 @@ class EABuffer:
         return self._b.stop_assembler()
 
     # -- reading ----------------------------------------------------------------------------
-    def sample(self, batch_size: int, assembled_fraction: float | None = None, *,
-               replace: bool = True, keys: Sequence[str] | None = None,
-               out: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    def sample(
+        self,
+        batch_size: int,
+        assembled_fraction: float | None = None,
+        *,
+        replace: bool = True,
+        keys: Sequence[str] | None = None,
+        out: Mapping[str, np.ndarray] | None = None,
+    ) -> dict[str, np.ndarray]:
         """A batch of ``batch_size`` rows as a dict of fresh arrays.
 
         Shapes: ``obs``/``next_obs`` ``(B, N, obs_dim)``; ``achieved``/``next_achieved``
@@ -330,8 +405,9 @@ class EABuffer:
                 out = dict(out)
             self._b.sample_into(out, frac, bool(replace))
             return out  # type: ignore[return-value]
-        return self._b.sample(_int("batch_size", batch_size), frac, bool(replace),
-                              None if keys is None else list(keys))
+        return self._b.sample(
+            _int("batch_size", batch_size), frac, bool(replace), None if keys is None else list(keys)
+        )
 
     def find_matches(self, achieved, agent: int | None = None) -> dict[str, np.ndarray]:
         """For each query, the stored reference nearest within ``ea.tolerance`` (the index

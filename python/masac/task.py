@@ -20,11 +20,11 @@ def reward(achieved, reference, kind: str = "l1", scale: float = 1.0) -> np.ndar
     ``kind="l1"`` is the paper's Eq. 13 as a reward: ``-scale * sum |achieved - reference|``;
     ``"l2"`` uses the Euclidean norm.
     """
-    return _native.reward(as_finite_f64("achieved", achieved), as_finite_f64("reference", reference),
-                          kind, float(scale))
+    return _native.reward(
+        as_finite_f64("achieved", achieved), as_finite_f64("reference", reference), kind, float(scale)
+    )
 
 
 def rmse_per_joint(achieved, reference) -> np.ndarray:
     """Per-joint RMSE ``(joints,)`` of trajectories ``(steps, joints)`` (the paper's Eq. 14)."""
-    return _native.rmse_per_joint(as_finite_f64("achieved", achieved),
-                                  as_finite_f64("reference", reference))
+    return _native.rmse_per_joint(as_finite_f64("achieved", achieved), as_finite_f64("reference", reference))

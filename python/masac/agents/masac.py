@@ -66,8 +66,7 @@ def _ea_config(ea: Any):
     if ea is True:
         return EAConfig()
     if not isinstance(ea, EAConfig):
-        raise InvalidValueError(f"ea: expected an EAConfig, True, False or None, got "
-                                f"{type(ea).__name__}")
+        raise InvalidValueError(f"ea: expected an EAConfig, True, False or None, got {type(ea).__name__}")
     return ea if ea.enabled else None
 
 
@@ -92,8 +91,7 @@ class _Rollout:
 
     def __init__(self, env, obs: np.ndarray):
         self.obs = obs
-        self.actions = np.zeros((env.num_envs, env.episode_steps, env.num_agents,
-                                 env.agent_act_dim))
+        self.actions = np.zeros((env.num_envs, env.episode_steps, env.num_agents, env.agent_act_dim))
         self.ep_returns = np.zeros(env.num_envs)
         self.finished: list[float] = []
         self.interval_reward = 0.0
@@ -106,22 +104,29 @@ class _Rollout:
 
     def matches(self, env) -> bool:
         ids, steps = self.where
-        return (env.num_envs == len(ids) and np.array_equal(env.episode_id, ids)
-                and np.array_equal(env.step_in_episode, steps))
+        return (
+            env.num_envs == len(ids)
+            and np.array_equal(env.episode_id, ids)
+            and np.array_equal(env.step_in_episode, steps)
+        )
 
     def to_state(self, env) -> dict[str, Any]:
         k = int(env.step_in_episode.max(initial=0))
-        return {"env": env.episode_state(),
-                "actions": torch.from_numpy(self.actions[:, :k].copy()),
-                "ep_returns": self.ep_returns.tolist(), "finished": list(self.finished),
-                "interval_reward": self.interval_reward, "interval_steps": self.interval_steps}
+        return {
+            "env": env.episode_state(),
+            "actions": torch.from_numpy(self.actions[:, :k].copy()),
+            "ep_returns": self.ep_returns.tolist(),
+            "finished": list(self.finished),
+            "interval_reward": self.interval_reward,
+            "interval_steps": self.interval_steps,
+        }
 
     @classmethod
     def from_state(cls, env, s: dict[str, Any]) -> _Rollout:
         actions = s["actions"].numpy()
         obs = env.restore_episode_state(s["env"], actions)
         ro = cls(env, obs)
-        ro.actions[:, :actions.shape[1]] = actions
+        ro.actions[:, : actions.shape[1]] = actions
         ro.ep_returns[:] = s["ep_returns"]
         ro.finished = list(s["finished"])
         ro.interval_reward, ro.interval_steps = s["interval_reward"], s["interval_steps"]
@@ -171,14 +176,12 @@ class MASAC:
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.full((self.n,), float(np.log(c.init_alpha)), requires_grad=True)
-        self.target_entropy = (-float(self.act_dim) if c.target_entropy is None
-                               else float(c.target_entropy))
+        self.target_entropy = -float(self.act_dim) if c.target_entropy is None else float(c.target_entropy)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.learning_rate)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.learning_rate)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=c.learning_rate)
         # Line 1: the replay buffer D.
-        self.buffer = env.make_buffer(capacity=c.buffer_size, ea=self.ea,
-                                      seed=int(self.rng.integers(2**62)))
+        self.buffer = env.make_buffer(capacity=c.buffer_size, ea=self.ea, seed=int(self.rng.integers(2**62)))
         #: environment steps (summed over the robots) of training so far
         self.num_timesteps = 0
         #: gradient steps so far
@@ -207,13 +210,19 @@ class MASAC:
         obs = np.asarray(observation, dtype=np.float32)
         shape = (self.n, self.obs_dim)
         if obs.ndim not in (2, 3) or obs.shape[-2:] != shape:
-            raise InvalidValueError(f"observation: expected shape {shape} or (batch, {shape[0]}, "
-                                    f"{shape[1]}), got {obs.shape}")
+            raise InvalidValueError(
+                f"observation: expected shape {shape} or (batch, {shape[0]}, {shape[1]}), got {obs.shape}"
+            )
         return (obs[None], True) if obs.ndim == 2 else (obs, False)
 
     @torch.no_grad()
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = False) -> tuple[np.ndarray, Any]:
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]:
         """Stable-Baselines3's ``predict``: ``(actions, state)``.
 
         ``actions`` ``(batch, agents, act_dim)`` in ``[-1, 1]`` for observations
@@ -224,8 +233,7 @@ class MASAC:
         have no recurrent state: ``state`` is returned as given and ``episode_start`` is
         ignored."""
         obs, single = self._observations(observation)
-        a, _ = self.actor(self._inputs(obs), deterministic=deterministic,
-                          generator=self._predict_gen)
+        a, _ = self.actor(self._inputs(obs), deterministic=deterministic, generator=self._predict_gen)
         a = a.transpose(0, 1).numpy().astype(np.float64)
         return (a[0] if single else a), state
 
@@ -239,9 +247,14 @@ class MASAC:
     # ---------------------------------------------------------------------------------------
     # learning
     # ---------------------------------------------------------------------------------------
-    def learn(self, total_timesteps: int, callback: Callable[[MASAC], bool | None] | None = None,
-              log_interval: int = 2_000, reset_num_timesteps: bool = True,
-              progress_bar: bool = False) -> MASAC:
+    def learn(
+        self,
+        total_timesteps: int,
+        callback: Callable[[MASAC], bool | None] | None = None,
+        log_interval: int = 2_000,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> MASAC:
         """Collects ``total_timesteps`` environment steps (summed over the batch of robots, in
         whole batch steps) and trains on them; returns ``self``.
 
@@ -334,10 +347,15 @@ class MASAC:
     def _log_entry(self, ro: _Rollout, seconds: float) -> dict[str, float]:
         # reward per robot step over the interval (summed over agents): a tracking measure
         # that does not depend on how long episodes last
-        entry = {"timesteps": self.num_timesteps, "updates": self.num_updates, "time": seconds,
-                 "reward_per_step": ro.interval_reward / max(ro.interval_steps, 1),
-                 "episode_return": float(np.mean(ro.finished)) if ro.finished else float("nan"),
-                 "episodes": len(ro.finished), **self._last_stats}
+        entry = {
+            "timesteps": self.num_timesteps,
+            "updates": self.num_updates,
+            "time": seconds,
+            "reward_per_step": ro.interval_reward / max(ro.interval_steps, 1),
+            "episode_return": float(np.mean(ro.finished)) if ro.finished else float("nan"),
+            "episodes": len(ro.finished),
+            **self._last_stats,
+        }
         ro.interval_reward, ro.interval_steps, ro.finished = 0.0, 0, []
         self.logs.append(entry)
         return entry
@@ -348,45 +366,47 @@ class MASAC:
         losses = self._resume_losses
         self._resume_losses = []
         if self._rollout is not None and not self._rollout.matches(env):
-            losses.append("the env was reset or stepped since the last learn(): every robot "
-                          "starts a new episode")
+            losses.append(
+                "the env was reset or stepped since the last learn(): every robot starts a new episode"
+            )
             self._rollout = None
         saved, self._saved_rollout = self._saved_rollout, None
         if saved is not None:
             ours = {k: v for k, v in env.spec_dict().items() if k != "num_threads"}
             theirs = {k: v for k, v in saved["spec"].items() if k != "num_threads"}
             if env.num_envs != saved["state"]["env"]["num_envs"] or ours != theirs:
-                losses.append(f"the env differs from the one the model was saved in "
-                              f"({env.num_envs} robots {ours}, saved: "
-                              f"{saved['state']['env']['num_envs']} robots {theirs}): every "
-                              "robot starts a new episode")
+                losses.append(
+                    f"the env differs from the one the model was saved in "
+                    f"({env.num_envs} robots {ours}, saved: "
+                    f"{saved['state']['env']['num_envs']} robots {theirs}): every "
+                    "robot starts a new episode"
+                )
             else:
                 self._rollout = _Rollout.from_state(env, saved["state"])
         if losses:
-            warnings.warn("resuming training without " + "; ".join(losses) + ".",
-                          stacklevel=3)
+            warnings.warn("resuming training without " + "; ".join(losses) + ".", stacklevel=3)
 
     def train_step(self) -> dict[str, float]:
         """One gradient step for every agent (Algorithm 1, lines 27-33)."""
         c = self.config
         b = self.buffer.sample(c.batch_size)
         B = c.batch_size
-        s = self._inputs(self.env.compose(b, next=False))        # (N, B, obs)
+        s = self._inputs(self.env.compose(b, next=False))  # (N, B, obs)
         s2 = self._inputs(self.env.compose(b, next=True))
-        a = torch.as_tensor(b["action"], dtype=torch.float32)       # (B, N, act)
-        r = torch.as_tensor(b["reward"], dtype=torch.float32).T      # (N, B)
+        a = torch.as_tensor(b["action"], dtype=torch.float32)  # (B, N, act)
+        r = torch.as_tensor(b["reward"], dtype=torch.float32).T  # (N, B)
         not_done = 1.0 - torch.as_tensor(b["terminated"], dtype=torch.float32)  # (B,)
-        x = s.transpose(0, 1).reshape(B, -1)                     # centralised input
+        x = s.transpose(0, 1).reshape(B, -1)  # centralised input
         x2 = s2.transpose(0, 1).reshape(B, -1)
-        alpha = self.log_alpha.exp().detach()                    # (N,)
+        alpha = self.log_alpha.exp().detach()  # (N,)
 
         # Eq. 8: soft target with the target critics and the next actions of every agent.
         with torch.no_grad():
-            a2, logp2 = self.actor(s2, generator=self._gen)      # (N, B, act), (N, B)
+            a2, logp2 = self.actor(s2, generator=self._gen)  # (N, B, act), (N, B)
             q2 = self.critic_target(x2, a2.transpose(0, 1).reshape(B, -1)).min(0).values
             y = r + c.gamma * not_done * (q2 - alpha[:, None] * logp2)
         # Eqs. 4-6: soft Bellman residual of both critics of every agent.
-        q = self.critic(x, a.reshape(B, -1))                     # (2, N, B)
+        q = self.critic(x, a.reshape(B, -1))  # (2, N, B)
         critic_loss = 0.5 * ((q - y.unsqueeze(0)) ** 2).mean(-1).sum()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
@@ -394,7 +414,7 @@ class MASAC:
 
         # Eq. 11: each actor against its own centralised critic, the other agents' actions
         # fresh from their current policies but held fixed.
-        a_new, logp = self.actor(s, generator=self._gen)         # (N, B, act), (N, B)
+        a_new, logp = self.actor(s, generator=self._gen)  # (N, B, act), (N, B)
         joint = a_new.detach().unsqueeze(0).expand(self.n, -1, -1, -1).clone()  # (N, N, B, act)
         idx = torch.arange(self.n)
         joint[idx, idx] = a_new
@@ -403,7 +423,7 @@ class MASAC:
         # would be discarded, so autograd skips them (same actor gradients, a third less work)
         self.critic.requires_grad_(False)
         try:
-            q_pi = self.critic(x, joint).min(0).values           # (N, B)
+            q_pi = self.critic(x, joint).min(0).values  # (N, B)
             actor_loss = (alpha[:, None] * logp - q_pi).mean(-1).sum()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
@@ -424,8 +444,12 @@ class MASAC:
             for p, pt in zip(self.critic.parameters(), self.critic_target.parameters(), strict=False):
                 pt.lerp_(p, c.tau)
         self.num_updates += 1
-        return {"critic_loss": float(critic_loss.detach()), "actor_loss": float(actor_loss.detach()),
-                "alpha": float(alpha.mean()), "q": float(q.detach().mean())}
+        return {
+            "critic_loss": float(critic_loss.detach()),
+            "actor_loss": float(actor_loss.detach()),
+            "alpha": float(alpha.mean()),
+            "q": float(q.detach().mean()),
+        }
 
     # ---------------------------------------------------------------------------------------
     # persistence
@@ -447,8 +471,11 @@ class MASAC:
     def _fingerprint(buffer) -> dict[str, int]:
         """What ties a buffer file to the model file saved with it."""
         s = buffer.stats()
-        return {"seed": int(buffer.config["seed"]), "rows_added_total": int(s["rows_added_total"]),
-                "assembly_passes": int(s["assembly_passes"])}
+        return {
+            "seed": int(buffer.config["seed"]),
+            "rows_added_total": int(s["rows_added_total"]),
+            "assembly_passes": int(s["assembly_passes"]),
+        }
 
     def save(self, path: str | os.PathLike, include_buffer: bool = False) -> Path:
         """Writes the model to ``path`` atomically and returns the path.
@@ -468,8 +495,9 @@ class MASAC:
         """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        spec = {k: (os.fspath(v) if isinstance(v, os.PathLike) else v)
-                for k, v in self.env.spec_dict().items()}
+        spec = {
+            k: (os.fspath(v) if isinstance(v, os.PathLike) else v) for k, v in self.env.spec_dict().items()
+        }
         buffer = None
         if include_buffer:
             bpath = self.buffer_path(path)
@@ -520,7 +548,7 @@ class MASAC:
             raise MasacIOError(f"path: {path}: no such file")
         if p.is_dir():
             raise MasacIOError(f"path: {path} is a directory, not a model file")
-        if not zipfile.is_zipfile(p):        # what torch.save writes
+        if not zipfile.is_zipfile(p):  # what torch.save writes
             raise CorruptFileError(f"path: {path} is not a masac model file")
         try:
             state = torch.load(p, map_location="cpu", weights_only=True)
@@ -531,7 +559,8 @@ class MASAC:
             raise CorruptFileError(
                 f"path: {path} holds objects other than tensors and plain data, which masac "
                 "refuses to load (loading them could run code from the file)"
-                + (f": {why[0].strip()}" if why else "")) from None
+                + (f": {why[0].strip()}" if why else "")
+            ) from None
         except (RuntimeError, EOFError, ValueError, zipfile.BadZipFile, OSError) as exc:
             raise CorruptFileError(f"path: {path} is not a masac model file ({exc})") from None
         if not isinstance(state, dict) or state.get("format") not in _FORMATS:
@@ -570,11 +599,9 @@ class MASAC:
             env = AgileEyeBatchEnv.from_spec_dict(state["env"], num_envs=num_envs)
         dims = state.get("dims")
         if dims is not None:
-            have = {"num_agents": env.num_agents, "obs_dim": env.agent_obs_dim,
-                    "act_dim": env.agent_act_dim}
+            have = {"num_agents": env.num_agents, "obs_dim": env.agent_obs_dim, "act_dim": env.agent_act_dim}
             if have != dims:
-                raise InvalidValueError(f"env: the model at {path} acts for {dims}, the env has "
-                                        f"{have}")
+                raise InvalidValueError(f"env: the model at {path} acts for {dims}, the env has {have}")
         model_cls = SAC if cls is MASAC and env.num_agents == 1 else cls
         ea = None if state["ea"] is None else EAConfig(**state["ea"])
         model = model_cls(env, ea=ea, **state["config"])
@@ -583,19 +610,20 @@ class MASAC:
             model.critic.load_state_dict(state["critic"])
             model.critic_target.load_state_dict(state["critic_target"])
         except RuntimeError as exc:
-            raise InvalidValueError(f"env: the networks at {path} do not fit this env: "
-                                    f"{str(exc).splitlines()[0]}") from None
+            raise InvalidValueError(
+                f"env: the networks at {path} do not fit this env: {str(exc).splitlines()[0]}"
+            ) from None
         with torch.no_grad():
             model.log_alpha.copy_(state["log_alpha"])
-        for o, s in zip((model.actor_opt, model.critic_opt, model.alpha_opt), state["optim"],
-                        strict=True):
+        for o, s in zip((model.actor_opt, model.critic_opt, model.alpha_opt), state["optim"], strict=True):
             o.load_state_dict(s)
         model.num_timesteps = state["num_timesteps"]
         model.num_updates = state["num_updates"]
         model.logs = json.loads(state["logs"])
         if state["format"] == "masac-model-v1":
-            model._resume_losses.append("the random generators' states and the episodes in "
-                                        f"progress ({path} is of format v1)")
+            model._resume_losses.append(
+                f"the random generators' states and the episodes in progress ({path} is of format v1)"
+            )
             return model
         model._train_seconds = state["train_seconds"]
         model._last_stats = dict(state["last_stats"])
@@ -605,9 +633,11 @@ class MASAC:
         if rollout is not None:
             model._saved_rollout = {"state": rollout, "spec": state["env"]}
         elif model.num_timesteps > 0:
-            model._resume_losses.append("the episodes in progress (the env was reset or stepped "
-                                        "between learn() and save()): every robot starts a new "
-                                        "episode")
+            model._resume_losses.append(
+                "the episodes in progress (the env was reset or stepped "
+                "between learn() and save()): every robot starts a new "
+                "episode"
+            )
         saved = state["buffer"]
         problem = None
         if saved is None:
@@ -626,8 +656,10 @@ class MASAC:
                     model.buffer = loaded
                     model._buffer_steps = state["buffer_steps"]
         if problem is not None and state["buffer_steps"] > 0:
-            model._resume_losses.append(f"the replay buffer ({problem}): it starts empty, so "
-                                        "the first learning_starts steps are warm-up again")
+            model._resume_losses.append(
+                f"the replay buffer ({problem}): it starts empty, so "
+                "the first learning_starts steps are warm-up again"
+            )
         return model
 
 
@@ -639,6 +671,8 @@ class SAC(MASAC):
 
     def __init__(self, env, ea=None, **kwargs):
         if env.num_agents != 1:
-            raise InvalidValueError(f"env: SAC needs an AgileEyeBatchEnv(agents='single'), got "
-                                    f"one with {env.num_agents} agents (agents={env.agents!r})")
+            raise InvalidValueError(
+                f"env: SAC needs an AgileEyeBatchEnv(agents='single'), got "
+                f"one with {env.num_agents} agents (agents={env.agents!r})"
+            )
         super().__init__(env, ea=ea, **kwargs)

@@ -28,17 +28,16 @@ class EnsembleLinear(nn.Module):
     def __init__(self, k: int, n_in: int, n_out: int, generator: torch.Generator | None = None):
         super().__init__()
         bound = 1.0 / math.sqrt(n_in)
-        self.weight = nn.Parameter(
-            torch.empty(k, n_in, n_out).uniform_(-bound, bound, generator=generator))
-        self.bias = nn.Parameter(
-            torch.empty(k, 1, n_out).uniform_(-bound, bound, generator=generator))
+        self.weight = nn.Parameter(torch.empty(k, n_in, n_out).uniform_(-bound, bound, generator=generator))
+        self.bias = nn.Parameter(torch.empty(k, 1, n_out).uniform_(-bound, bound, generator=generator))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.baddbmm(self.bias, x, self.weight)
 
 
-def ensemble_mlp(k: int, n_in: int, hidden: tuple[int, ...], n_out: int,
-                 generator: torch.Generator | None = None) -> nn.Sequential:
+def ensemble_mlp(
+    k: int, n_in: int, hidden: tuple[int, ...], n_out: int, generator: torch.Generator | None = None
+) -> nn.Sequential:
     layers: list[nn.Module] = []
     last = n_in
     for h in hidden:
@@ -56,15 +55,20 @@ class SquashedGaussianActors(nn.Module):
     noise of a stochastic action is drawn from ``generator``.
     """
 
-    def __init__(self, agents: int, obs_dim: int, act_dim: int, hidden: tuple[int, ...],
-                 generator: torch.Generator | None = None):
+    def __init__(
+        self,
+        agents: int,
+        obs_dim: int,
+        act_dim: int,
+        hidden: tuple[int, ...],
+        generator: torch.Generator | None = None,
+    ):
         super().__init__()
         self.body = ensemble_mlp(agents, obs_dim, hidden[:-1], hidden[-1], generator)
         self.head = EnsembleLinear(agents, hidden[-1], 2 * act_dim, generator)
         self.act_dim = act_dim
 
-    def forward(self, x: torch.Tensor, deterministic: bool = False,
-                generator: torch.Generator | None = None):
+    def forward(self, x: torch.Tensor, deterministic: bool = False, generator: torch.Generator | None = None):
         h = torch.relu(self.body(x))
         mean, log_std = self.head(h).split(self.act_dim, dim=-1)
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(log_std) + 1)
@@ -87,8 +91,14 @@ class TwinCritics(nn.Module):
     or one joint action per agent ``(agents, batch, joint_act)`` (agent i's critic then reads
     ``a[i]``), returns ``(2, agents, batch)``."""
 
-    def __init__(self, agents: int, joint_obs: int, joint_act: int, hidden: tuple[int, ...],
-                 generator: torch.Generator | None = None):
+    def __init__(
+        self,
+        agents: int,
+        joint_obs: int,
+        joint_act: int,
+        hidden: tuple[int, ...],
+        generator: torch.Generator | None = None,
+    ):
         super().__init__()
         self.agents = agents
         self.q = ensemble_mlp(2 * agents, joint_obs + joint_act, hidden, 1, generator)

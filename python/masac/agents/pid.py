@@ -30,8 +30,10 @@ class _PIDBase:
         if env.observation != "tracking":
             raise InvalidValueError("env: a PID needs the reference: use observation='tracking'")
         if env.control_mode != self.control_mode:
-            raise InvalidValueError(f"env: {type(self).__name__} runs in {self.control_mode} mode, "
-                                    f"the env is in {env.control_mode} mode")
+            raise InvalidValueError(
+                f"env: {type(self).__name__} runs in {self.control_mode} mode, "
+                f"the env is in {env.control_mode} mode"
+            )
         self.env = env
         self.dt = env.sim.control_period
         self.integral = np.zeros((env.num_envs, 3))
@@ -46,8 +48,7 @@ class _PIDBase:
         o = obs[:, 0, :12].reshape(n, 4, 3)
         return o[:, 0], o[:, 1], o[:, 2], o[:, 3]
 
-    def predict(self, observation: np.ndarray, state=None, episode_start=None,
-                deterministic: bool = True):
+    def predict(self, observation: np.ndarray, state=None, episode_start=None, deterministic: bool = True):
         """The learners' (Stable-Baselines3's) ``predict``: ``(actions, state)``, actions
         ``(batch, agents, act_dim)`` for the bound env's observations. The controller is
         deterministic whatever ``deterministic`` says; its integrators are its own state
@@ -55,7 +56,7 @@ class _PIDBase:
         (read from the env's episode ids) and where ``episode_start`` ``(batch,)`` is true."""
         obs = np.asarray(observation)
         theta, thetadot, ref1, _ = self._split(obs)
-        new = self.env.episode_id != self._episode          # a robot started a new episode
+        new = self.env.episode_id != self._episode  # a robot started a new episode
         if episode_start is not None:
             new = new | np.asarray(episode_start, dtype=bool)
         self.integral[new] = 0.0
@@ -81,5 +82,7 @@ class TorquePID(_PIDBase):
 
     control_mode = "torque"
 
-    def __init__(self, env, kp: float = 20.0, ki: float = 100.0, kd: float = 0.2, integral_limit: float = 0.05):
+    def __init__(
+        self, env, kp: float = 20.0, ki: float = 100.0, kd: float = 0.2, integral_limit: float = 0.05
+    ):
         super().__init__(env, kp, ki, kd, integral_limit)
