@@ -8,6 +8,13 @@ cd "$(dirname "$0")/.."
 log() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
 
 command -v cargo >/dev/null || { echo "cargo (Rust) is required: https://rustup.rs" >&2; exit 1; }
+# rustfmt and clippy for scripts/test.sh's checks: rustup adds them (a failure only warns; the
+# checks are then skipped). A cargo without rustup is used as it is.
+if command -v rustup >/dev/null 2>&1 \
+    && ! { cargo fmt --version && cargo clippy --version; } >/dev/null 2>&1; then
+  log "adding the rustfmt and clippy components"
+  rustup component add rustfmt clippy || log "could not add rustfmt/clippy: their checks are skipped"
+fi
 PY=${PYTHON:-python3}
 if ! command -v uv >/dev/null 2>&1; then
   log "installing uv"

@@ -1,11 +1,50 @@
 #!/usr/bin/env bash
-# Sets everything up, then runs every test: cargo (the pure Rust crates, release mode because the
-# physics tests need it) and pytest (the Python package, through the built extension).
+# Sets everything up, then checks what a reviewer checks, the quick checks first so that they
+# fail fast:
+#   1. lint and format: ruff check, ruff format --check, cargo fmt --check and
+#      cargo clippy -D warnings on every crate (the bindings crate included);
+#   2. cargo test (the pure Rust crates, release mode because the physics tests need it) and
+#      the loom models of the replay buffer;
+#   3. the docstring examples of the Python package (pytest --doctest-modules python/masac);
+#   4. pytest (the Python package through the built extension; tests/test_readme.py runs the
+#      Python blocks of README.md and docs/). Arguments go to this pytest call.
+# rustfmt and clippy come with rustup (scripts/setup.sh adds them where rustup is present);
+# without them their checks are skipped, and the script says so.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-echo "[test] cargo test --release"
+start=$SECONDS
+step() { printf '\033[1m[test]\033[0m %s\n' "$*"; }
+skipped=()
+
+PY_PATHS=(python tests benchmarks scripts)
+step "ruff check"
+.venv/bin/ruff check --quiet "${PY_PATHS[@]}"
+step "ruff format --check"
+.venv/bin/ruff format --check --quiet "${PY_PATHS[@]}"
+if cargo fmt --version >/dev/null 2>&1; then
+  step "cargo fmt --check"
+  cargo fmt --all --check
+else
+  skipped+=("cargo fmt --check (rustfmt is not installed)")
+fi
+if cargo clippy --version >/dev/null 2>&1; then
+  step "cargo clippy -D warnings"
+  # the bindings crate (not a default member) builds against the venv's Python
+  PYO3_PYTHON="$PWD/.venv/bin/python" cargo clippy --quiet --workspace --all-targets -- -D warnings
+else
+  skipped+=("cargo clippy (clippy is not installed)")
+fi
+
+step "cargo test --release"
 cargo test --release --quiet
 if [ -f scripts/test_loom.sh ]; then bash scripts/test_loom.sh; fi
-echo "[test] pytest"
+step "doctests (python/masac)"
+.venv/bin/python -m pytest -q --doctest-modules python/masac
+step "pytest"
 .venv/bin/python -m pytest -q "$@"
+
+for s in "${skipped[@]}"; do
+  printf '\033[1m[test] SKIPPED\033[0m %s\n' "$s"
+done
+step "all checks passed in $((SECONDS - start)) s (after setup)"
