@@ -128,7 +128,7 @@ def mujoco_runs(toml_path: str, sizes, steps: int, repeat: int) -> list[dict]:
             worst = 0.0
             for k in range(0, steps, 5):
                 mujoco.mj_setState(m, mj.data, st[k], spec)
-                mj._stale = True
+                mj.data_changed()
                 worst = max(worst, mj.closure_error)
             sps = n * steps * nsub / el
             rows.append(

@@ -324,6 +324,11 @@ class AgileEyeMujoco:
             mujoco.mj_kinematics(self.model, self.data)
             self._stale = False
 
+    def data_changed(self) -> None:
+        """Says that ``data`` was written directly (``mj_setState``, ``mj_step`` called by hand):
+        the positions the properties read are recomputed on the next read."""
+        self._stale = True
+
     @staticmethod
     def passive_coordinates(theta, thetadot=None, R_ref=None) -> tuple[np.ndarray, np.ndarray]:
         """Joint positions and rates ``(7,)`` (motors, elbows, platform hinge) consistent with
@@ -627,7 +632,7 @@ def _bed_episode(sim: AgileEyeMujoco, mocap: bool = False, seconds: float = 1.0)
                 mujoco.mju_mat2Quat(sim.data.mocap_quat[0], (R_WB @ CAM).ravel())
                 sim.data.mocap_pos[0] = O
                 mujoco.mj_step(sim.model, sim.data)
-            sim._stale = True
+            sim.data_changed()
         else:
             sim.step(tau, n)
         out.append(sim.theta)
