@@ -9,8 +9,14 @@ def test_demo_trains_evaluates_prints_and_writes_plots(tmp_path, capsys):
     assert main(["demo", "--steps", "1200", "--episodes", "1", "--out", str(tmp_path), "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "MASAC-EA (torque)" in out and "PID (velocity)" in out and "paper: MASAC-EA" in out
-    for name in ["rmse.md", "rmse.csv", "rmse.png", "training.png", "masac-ea.pt",
-                 "tracking_masac_ea__torque.png"]:
+    for name in [
+        "rmse.md",
+        "rmse.csv",
+        "rmse.png",
+        "training.png",
+        "masac-ea.pt",
+        "tracking_masac_ea__torque.png",
+    ]:
         assert (tmp_path / name).stat().st_size > 0, name
 
 
@@ -30,12 +36,39 @@ def test_reproduce_with_several_seeds_reports_mean_and_spread_over_seeds(tmp_pat
 
     import numpy as np
 
-    assert main(["reproduce", "--algos", "sac", "sac-ea", "--seeds", "0", "1", "--steps", "600", "--envs", "2",
-                 "--episodes", "1", "--out", str(tmp_path), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "reproduce",
+                "--algos",
+                "sac",
+                "sac-ea",
+                "--seeds",
+                "0",
+                "1",
+                "--steps",
+                "600",
+                "--envs",
+                "2",
+                "--episodes",
+                "1",
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "SAC (torque) seed 0" in out and "SAC (torque) seed 1" in out
-    for name in ["seed0/sac.pt", "seed1/sac.pt", "seeds.md", "seeds.png", "paired.csv",
-                 "tracking_sac__torque__seed_1.png"]:
+    for name in [
+        "seed0/sac.pt",
+        "seed1/sac.pt",
+        "seeds.md",
+        "seeds.png",
+        "paired.csv",
+        "tracking_sac__torque__seed_1.png",
+    ]:
         assert (tmp_path / name).stat().st_size > 0, name
     rows = {r["controller"]: r for r in csv.DictReader(open(tmp_path / "rmse.csv"))}
     seeds = {r["controller"]: r for r in csv.DictReader(open(tmp_path / "seeds.csv"))}
@@ -87,15 +120,19 @@ def test_models_are_grouped_as_seeds_only_at_one_budget_and_with_distinct_seeds(
 
     from masac.cli import _labels
 
-    def model(name, steps, seed):
-        return NS(name=name, num_timesteps=steps, config=NS(seed=seed))
+    def model(name, steps, seed, mode="torque"):
+        return NS(name=name, num_timesteps=steps, config=NS(seed=seed), env=NS(control_mode=mode))
 
     assert _labels([model("MASAC-EA", 100_000, 0)]) == [("MASAC-EA (torque)",) * 2]
     seeds = _labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 100_000, 1), model("SAC", 100_000, 0)])
-    assert seeds == [("MASAC-EA (torque)", "MASAC-EA (torque) seed 0"),
-                     ("MASAC-EA (torque)", "MASAC-EA (torque) seed 1"), ("SAC (torque)",) * 2]
+    assert seeds == [
+        ("MASAC-EA (torque)", "MASAC-EA (torque) seed 0"),
+        ("MASAC-EA (torque)", "MASAC-EA (torque) seed 1"),
+        ("SAC (torque)",) * 2,
+    ]
     budgets = _labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 300_000, 0)])
     assert budgets == [("MASAC-EA (torque, 100,000 steps)",) * 2, ("MASAC-EA (torque, 300,000 steps)",) * 2]
+    assert _labels([model("SAC", 100_000, 0, "velocity")]) == [("SAC (velocity)",) * 2]
     twice = _labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 100_000, 0)])
     assert twice == [("MASAC-EA (torque) #1",) * 2, ("MASAC-EA (torque) #2",) * 2]
 

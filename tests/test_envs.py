@@ -27,7 +27,9 @@ def test_seed_test_through_parallel_to_aec():
 
 
 def test_render_test():
-    render_test(lambda render_mode=None: parallel_to_aec(AgileEyeParallelEnv(render_mode=render_mode, **SHORT)))
+    render_test(
+        lambda render_mode=None: parallel_to_aec(AgileEyeParallelEnv(render_mode=render_mode, **SHORT))
+    )
 
 
 def test_rgb_frame_is_an_image_of_the_robot():
@@ -105,7 +107,11 @@ def test_falling_robot_truncates_at_the_position_limit():
     "actions, exc, text",
     [
         ({"limb_0": [0.0], "limb_1": [0.0]}, errors.InvalidValueError, "limb_2"),
-        ({"limb_0": [0.0], "limb_1": [0.0], "limb_2": [0.0], "limb_9": [0.0]}, errors.InvalidValueError, "limb_9"),
+        (
+            {"limb_0": [0.0], "limb_1": [0.0], "limb_2": [0.0], "limb_9": [0.0]},
+            errors.InvalidValueError,
+            "limb_9",
+        ),
         ({"limb_0": [0.0, 1.0], "limb_1": [0.0], "limb_2": [0.0]}, errors.ShapeError, "limb_0"),
         ({"limb_0": [np.nan], "limb_1": [0.0], "limb_2": [0.0]}, errors.NonFiniteError, "limb_0"),
         ({"limb_0": ["x"], "limb_1": [0.0], "limb_2": [0.0]}, errors.DTypeError, "limb_0"),
@@ -145,8 +151,9 @@ def test_gymnasium_check_env():
 
 
 def test_gymnasium_make_vec_uses_the_batched_vector_env():
-    envs = gymnasium.make_vec("masac/AgileEye-v0", num_envs=4, vectorization_mode="vector_entry_point",
-                              **SHORT)
+    envs = gymnasium.make_vec(
+        "masac/AgileEye-v0", num_envs=4, vectorization_mode="vector_entry_point", **SHORT
+    )
     assert isinstance(envs.unwrapped, AgileEyeVectorEnv)
     obs, _ = envs.reset(seed=0)
     assert obs.shape == (4, 18)
@@ -161,7 +168,7 @@ def test_vector_env_same_step_autoreset_reports_final_obs():
     for _k in range(4):
         obs, rew, term, trunc, info = envs.step(np.zeros((3, 3)))
     assert trunc.all() and info["_final_obs"].all()
-    assert not np.array_equal(info["final_obs"], obs)   # obs is the first of the next episode
+    assert not np.array_equal(info["final_obs"], obs)  # obs is the first of the next episode
 
 
 def test_vector_env_matches_single_envs():
@@ -182,8 +189,15 @@ def test_stable_baselines3_sac_trains_on_the_registered_env():
     from stable_baselines3 import SAC
 
     env = gymnasium.make("masac/AgileEye-v0", episode_steps=200)
-    model = SAC("MlpPolicy", env, learning_starts=500, batch_size=64, seed=0, verbose=0,
-                policy_kwargs=dict(net_arch=[64, 64]))
+    model = SAC(
+        "MlpPolicy",
+        env,
+        learning_starts=500,
+        batch_size=64,
+        seed=0,
+        verbose=0,
+        policy_kwargs=dict(net_arch=[64, 64]),
+    )
     model.learn(total_timesteps=2_000)
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
@@ -292,8 +306,9 @@ def test_the_seed_given_at_construction_starts_the_stream(kind):
 
 
 def test_never_seeded_envs_differ():
-    assert not np.array_equal(_episode_parallel(AgileEyeParallelEnv(**SHORT)),
-                              _episode_parallel(AgileEyeParallelEnv(**SHORT)))
+    assert not np.array_equal(
+        _episode_parallel(AgileEyeParallelEnv(**SHORT)), _episode_parallel(AgileEyeParallelEnv(**SHORT))
+    )
 
 
 @pytest.mark.parametrize("seed", [-1, 1.5, "3", True])

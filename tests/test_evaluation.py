@@ -30,8 +30,8 @@ def summary(name, seeds, sums):
 
 def test_paired_comparisons_pair_by_seed_and_skip_baselines():
     a = summary("A", [0, 1, 2, 3], [0.020, 0.018, 0.025, 0.030])
-    b = summary("B", [3, 0, 1, 2], [0.031, 0.026, 0.029, 0.024])   # other order, same seeds
-    c = summary("C", [0, 9], [0.05, 0.06])                         # one seed in common with A, B
+    b = summary("B", [3, 0, 1, 2], [0.031, 0.026, 0.029, 0.024])  # other order, same seeds
+    c = summary("C", [0, 9], [0.05, 0.06])  # one seed in common with A, B
     pid = summary("PID", [None], [0.029])
     comps = paired_comparisons([a, b, c, pid])
     assert [(x.a, x.b) for x in comps] == [("A", "B")]
@@ -46,9 +46,11 @@ def test_paired_comparisons_pair_by_seed_and_skip_baselines():
 
 
 def test_identical_learners_give_no_evidence_and_constant_gaps_give_certainty():
-    same = paired_comparisons([summary("A", [0, 1, 2], [0.02, 0.03, 0.04]),
-                               summary("B", [0, 1, 2], [0.02, 0.03, 0.04])])[0]
+    same = paired_comparisons(
+        [summary("A", [0, 1, 2], [0.02, 0.03, 0.04]), summary("B", [0, 1, 2], [0.02, 0.03, 0.04])]
+    )[0]
     assert same.t == 0.0 and same.p == 1.0
-    gap = paired_comparisons([summary("A", [0, 1], [0.25, 0.5]),
-                              summary("B", [0, 1], [0.5, 0.75])])[0]  # exact in binary
+    gap = paired_comparisons([summary("A", [0, 1], [0.25, 0.5]), summary("B", [0, 1], [0.5, 0.75])])[
+        0
+    ]  # exact in binary
     assert gap.t == math.inf and gap.p == 0.0

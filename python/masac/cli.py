@@ -1,4 +1,4 @@
-"""The ``masac`` command line.
+"""The masac command line.
 
   masac demo        the main job on a small default: a short MASAC-EA training, then an
                     evaluation against the PID baselines; prints a table, writes plots
@@ -8,17 +8,29 @@
   masac render      an episode of a saved model or a PID as a GIF or MP4
   masac kinematics  the kinematics of a sample pointing trajectory (table and plot)
 
-Run ``masac COMMAND --help`` for the options of each.
+Run "masac COMMAND --help" for the options of each. A mistake in the command line is
+answered by one line on stderr naming the argument, and exit code 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from masac.errors import InternalError, MasacError
+
+DESCRIPTION = (
+    "Multi-agent soft actor-critic with Experience Assembling (MASAC-EA) for torque "
+    "control of the Agile Eye: train, evaluate against PID baselines, reproduce the "
+    "paper's comparison, render episodes. Run 'masac COMMAND --help' for the options "
+    "of each command. A mistake in the command line is answered by one line on stderr "
+    "naming the argument, and exit code 2."
+)
 
 #: The paper's Table I (rad), for side-by-side printing.
 PAPER_TABLE = {
@@ -26,6 +38,147 @@ PAPER_TABLE = {
     "SAC-EA (torque)": [0.0669, 0.0245, 0.0191],
     "PID (velocity)": [0.0095, 0.0090, 0.0090],
 }
+
+
+class UsageError(Exception):
+    """A mistake in the command line found while running a command: ``argument`` names the
+    option or positional argument (as ``--help`` shows it), the message says what is wrong."""
+
+    def __init__(self, argument: str, message: str):
+        super().__init__(message)
+        self.argument = argument
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse's parser answering a mistake with one line on stderr (and exit code 2)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())} (see: {self.prog} --help)\n")
+
+
+def _integer(minimum: int):
+    what = f"an integer >= {minimum}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
+        return value
+
+    return parse
+
+
+#: argument types checked at parse time (argparse names the argument in its message)
+count = _integer(1)
+seed = _integer(0)
+
+
+def seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text}")
+    return value
+
+
+def finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not np.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
+    return value
+
+
+def _path_type(check):
+    """An argument type of a path: what the file system says about it (a name too long, say)
+    is a mistake in that argument too."""
+    import functools
+
+    @functools.wraps(check)
+    def parse(text: str) -> str:
+        try:
+            return check(text)
+        except OSError as exc:
+            raise argparse.ArgumentTypeError(
+                f"{text[:60]}{'...' if len(text) > 60 else ''}: {exc.strerror or exc}"
+            ) from None
+
+    return parse
+
+
+@_path_type
+def model_file(text: str) -> str:
+    path = Path(text)
+    if not path.exists():
+        raise argparse.ArgumentTypeError(f"{text}: no such file")
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{text} is not a file")
+    return text
+
+
+@_path_type
+def controller(text: str) -> str:
+    from masac.training import BASELINES
+
+    if text in BASELINES:
+        return text
+    if not Path(text).exists():
+        raise argparse.ArgumentTypeError(
+            f"expected a model file or one of {', '.join(BASELINES)}; {text}: no such file"
+        )
+    return model_file(text)
+
+
+def _parents_are_folders(text: str) -> None:
+    """The closest existing ancestor of an output path must be a folder (else the outputs could
+    only fail to be written once the work is done)."""
+    for parent in Path(text).absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise argparse.ArgumentTypeError(f"{text}: {parent} is a file, not a folder")
+            return
+
+
+@_path_type
+def video_file(text: str) -> str:
+    if Path(text).suffix.lower() not in (".gif", ".mp4"):
+        raise argparse.ArgumentTypeError(f"expected a .gif or .mp4 file name, got {text!r}")
+    if Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder, not a file name")
+    _parents_are_folders(text)
+    return text
+
+
+@_path_type
+def folder(text: str) -> str:
+    if Path(text).exists() and not Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
+    _parents_are_folders(text)
+    return text
+
+
+def _message(exc: BaseException) -> str:
+    """An exception's message without the Python argument name masac puts first."""
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    text = str(exc)
+    return text[len("path: ") :] if text.startswith("path: ") else text
+
+
+@contextlib.contextmanager
+def _writing(argument: str = "--out"):
+    """Outputs that cannot be written are a mistake in ``argument``."""
+    try:
+        yield
+    except OSError as exc:
+        raise UsageError(argument, _message(exc)) from None
 
 
 def _table(headers: list[str], rows: list[list[str]]) -> str:
@@ -40,25 +193,43 @@ def _print_results(results) -> None:
     rows = []
     for r in results:
         d = r.row()
-        rows.append([d["controller"], f"{d['motor1']:.4f}", f"{d['motor2']:.4f}", f"{d['motor3']:.4f}",
-                     f"{d['sum']:.4f}", d["completed"]])
+        rows.append(
+            [
+                d["controller"],
+                f"{d['motor1']:.4f}",
+                f"{d['motor2']:.4f}",
+                f"{d['motor3']:.4f}",
+                f"{d['sum']:.4f}",
+                d["completed"],
+            ]
+        )
     for name, v in PAPER_TABLE.items():
         rows.append([f"paper: {name}", *(f"{x:.4f}" for x in v), f"{sum(v):.4f}", ""])
     print(_table(["controller", "motor 1", "motor 2", "motor 3", "sum", "episodes"], rows))
 
 
-def _train(algo: str, steps: int, envs: int, seed: int, out: Path, episode_steps: int | None,
-           progress: bool, **learner_kwargs):
+def _train(
+    algo: str,
+    steps: int,
+    envs: int,
+    seed: int,
+    out: Path,
+    episode_steps: int | None,
+    progress: bool,
+    **learner_kwargs,
+):
     from masac.training import env_for, make_controller, write_csv_atomic
 
+    with _writing():
+        out.mkdir(parents=True, exist_ok=True)  # before the work: a folder that cannot be made fails now
     env = env_for(algo, envs, seed=seed, episode_steps=episode_steps)
     model = make_controller(algo, env, seed=seed, **learner_kwargs)
     t0 = time.perf_counter()
     model.learn(steps, progress_bar=progress, log_interval=max(1000, steps // 25))
     took = time.perf_counter() - t0
-    out.mkdir(parents=True, exist_ok=True)
-    model.save(out / f"{algo}.pt")
-    write_csv_atomic(out / f"{algo}_training.csv", model.logs)
+    with _writing():
+        model.save(out / f"{algo}.pt")
+        write_csv_atomic(out / f"{algo}_training.csv", model.logs)
     print(f"{model.name}: {steps} steps, {model.num_updates} updates in {took:.0f} s -> {out / f'{algo}.pt'}")
     return model
 
@@ -73,8 +244,12 @@ def _labels(models: list) -> list[tuple[str, str]]:
     budgets = defaultdict(set)
     for m in models:
         budgets[m.name].add(m.num_timesteps)
-    groups = [f"{m.name} (torque" + (f", {m.num_timesteps:,} steps" if len(budgets[m.name]) > 1 else "") + ")"
-              for m in models]
+    groups = [
+        f"{m.name} ({m.env.control_mode}"
+        + (f", {m.num_timesteps:,} steps" if len(budgets[m.name]) > 1 else "")
+        + ")"
+        for m in models
+    ]
     size = Counter(groups)
     pairs = Counter(zip(groups, (m.config.seed for m in models), strict=True))
     repeated = {g for (g, _seed), k in pairs.items() if k > 1}
@@ -90,24 +265,54 @@ def _labels(models: list) -> list[tuple[str, str]]:
     return out
 
 
-def _evaluate(models: list, episodes: int, seed: int, episode_steps: int | None, baselines=True):
+def _load(path: str, scenario, argument: str):
+    """A saved model and its env in ``scenario`` (the model's own settings with the scenario's
+    on top); a file that is no model, or a model that cannot run in the scenario, is a
+    :class:`UsageError` of ``argument``."""
+    from masac.agents import MASAC
+
+    try:
+        settings = MASAC.load_env_settings(path)
+    except (MasacError, OSError) as exc:
+        raise UsageError(argument, _message(exc)) from None
+    try:
+        env = scenario.env(settings)
+        return MASAC.load(path, env=env, buffer=False), env
+    except MasacError as exc:
+        raise UsageError(
+            argument, f"{path}: the model cannot run in this evaluation scenario ({_message(exc)})"
+        ) from None
+
+
+def _evaluate(models: list, scenario, envs: list | None = None, baselines: bool = True):
     """Evaluates trained learners (several training seeds of one learner are labelled by seed and
-    grouped, see :func:`_labels`) and, optionally, the PID baselines, all on the same episodes."""
+    grouped, see :func:`_labels`) and, optionally, the PID baselines, all in ``scenario`` (a
+    :class:`masac.evaluation.Scenario`): each learner in its own env settings, or in
+    ``envs[i]`` when given, with the scenario's on top."""
     from masac.evaluation import evaluate
     from masac.training import BASELINES, env_for, make_controller
 
+    envs = envs or [scenario.env(m.env.spec_dict()) for m in models]
     results = []
-    for model, (group, name) in zip(models, _labels(models), strict=True):
-        env = env_for(model.name.lower(), episodes, autoreset=False, episode_steps=episode_steps)
-        results.append(evaluate(model, env, seed=seed, name=name, group=group,
-                                training_seed=model.config.seed))
+    for model, env, (group, name) in zip(models, envs, _labels(models), strict=True):
+        results.append(
+            evaluate(model, env, seed=scenario.seed, name=name, group=group, training_seed=model.config.seed)
+        )
     if baselines:
         for algo in BASELINES:
-            env = env_for(algo, episodes, autoreset=False, episode_steps=episode_steps)
+            env = scenario.env(env_for(algo, 1).spec_dict())
             ctl = make_controller(algo, env)
             label = "PID (velocity)" if algo == "pid-velocity" else "PID (torque, ours)"
-            results.append(evaluate(ctl, env, seed=seed, name=label))
+            results.append(evaluate(ctl, env, seed=scenario.seed, name=label))
     return results
+
+
+def _scenario(args: argparse.Namespace, episodes: int | None = None):
+    from masac.evaluation import Scenario
+
+    return Scenario(
+        episodes=args.episodes if episodes is None else episodes, seed=args.eval_seed, bed=not args.no_bed
+    )
 
 
 def _write_report(results, out: Path, curves: dict | None = None) -> None:
@@ -137,8 +342,10 @@ def _write_report(results, out: Path, curves: dict | None = None) -> None:
         text = format_seed_table(summaries)
         if pairs:
             write_csv_atomic(out / "paired.csv", [c.row() for c in pairs])
-            text += ("\n\nPaired by training seed (B - A > 0: A tracks better; a paired t-test):\n\n"
-                     + format_paired_table(pairs))
+            text += (
+                "\n\nPaired by training seed (B - A > 0: A tracks better; a paired t-test):\n\n"
+                + format_paired_table(pairs)
+            )
         write_csv_atomic(out / "seeds.csv", [s.row() for s in summaries])
         write_text_atomic(out / "seeds.md", text + "\n")
         plots.plot_seeds(summaries, out / "seeds.png")
@@ -149,39 +356,62 @@ def _write_report(results, out: Path, curves: dict | None = None) -> None:
         plots.plot_tracking(r, out / f"tracking_{slug}.png")
     if curves:
         plots.plot_training(curves, out / "training.png")
-    extra = (", training.png" if curves else "") + (", seeds.md, seeds.csv, seeds.png"
-                                                     if several_seeds else "")
+    extra = (", training.png" if curves else "") + (
+        ", seeds.md, seeds.csv, seeds.png" if several_seeds else ""
+    )
     print(f"wrote {out}/rmse.md, rmse.csv, rmse.png, euler_error.png, tracking_*.png{extra}")
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """A short MASAC-EA training and an evaluation against the PIDs (the README's main job)."""
     out = Path(args.out)
-    model = _train("masac-ea", args.steps, args.envs, args.seed, out, args.episode_steps,
-                   not args.no_progress, learning_starts=min(5000, args.steps // 4),
-                   gradient_steps=args.gradient_steps, target_entropy=args.target_entropy)
-    results = _evaluate([model], args.episodes, args.eval_seed, None)
+    model = _train(
+        "masac-ea",
+        args.steps,
+        args.envs,
+        args.seed,
+        out,
+        args.episode_steps,
+        not args.no_progress,
+        learning_starts=min(5000, args.steps // 4),
+        gradient_steps=args.gradient_steps,
+        target_entropy=args.target_entropy,
+    )
+    results = _evaluate([model], _scenario(args))
     print()
     _print_results(results)
-    _write_report(results, out, _curves([model]))
+    with _writing():
+        _write_report(results, out, _curves([model]))
     return 0
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    _train(args.algo, args.steps, args.envs, args.seed, Path(args.out), args.episode_steps,
-           not args.no_progress, gradient_steps=args.gradient_steps,
-           target_entropy=args.target_entropy)
+    _train(
+        args.algo,
+        args.steps,
+        args.envs,
+        args.seed,
+        Path(args.out),
+        args.episode_steps,
+        not args.no_progress,
+        gradient_steps=args.gradient_steps,
+        target_entropy=args.target_entropy,
+    )
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from masac.agents import MASAC
-
-    models = [MASAC.load(p) for p in args.models]
-    results = _evaluate(models, args.episodes, args.eval_seed, None, baselines=not args.no_baselines)
+    """Saved models (each in its own env settings) and the baselines in one scenario."""
+    if not args.models and args.no_baselines:
+        raise UsageError("models", "nothing to evaluate: give model files or drop --no-baselines")
+    scenario = _scenario(args)
+    loaded = [_load(p, scenario, "models") for p in args.models]
+    models = [m for m, _ in loaded]
+    results = _evaluate(models, scenario, [e for _, e in loaded], baselines=not args.no_baselines)
     _print_results(results)
     curves = _curves(models)
-    _write_report(results, Path(args.out), curves or None)
+    with _writing():
+        _write_report(results, Path(args.out), curves or None)
     return 0
 
 
@@ -204,29 +434,38 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     for seed in seeds:
         folder = out if len(seeds) == 1 else out / f"seed{seed}"
         for algo in args.algos:
-            models.append(_train(algo, args.steps, args.envs, seed, folder, args.episode_steps,
-                                 not args.no_progress, gradient_steps=args.gradient_steps,
-                                 target_entropy=args.target_entropy))
-    results = _evaluate(models, args.episodes, args.eval_seed, None)
+            models.append(
+                _train(
+                    algo,
+                    args.steps,
+                    args.envs,
+                    seed,
+                    folder,
+                    args.episode_steps,
+                    not args.no_progress,
+                    gradient_steps=args.gradient_steps,
+                    target_entropy=args.target_entropy,
+                )
+            )
+    results = _evaluate(models, _scenario(args))
     _print_results(results)
-    _write_report(results, out, _curves(models))
+    with _writing():
+        _write_report(results, out, _curves(models))
     return 0
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    """An episode of a saved model (or a PID) drawn frame by frame into a GIF or MP4."""
-    from masac.agents import MASAC
+    """An episode of a saved model (in its own env settings, the scenario's bed on top) or of a
+    PID, drawn frame by frame into a GIF or MP4."""
     from masac.envs import frame_of, save_episode
     from masac.training import BASELINES, env_for, make_controller
 
+    scenario = _scenario(args, episodes=1)
     if args.controller in BASELINES:
-        algo = args.controller
-        env = env_for(algo, 1, autoreset=False)
-        ctl = make_controller(algo, env)
+        env = scenario.env(env_for(args.controller, 1).spec_dict())
+        ctl = make_controller(args.controller, env)
     else:
-        ctl = MASAC.load(args.controller)
-        algo = ctl.name.lower()
-        env = env_for(algo, 1, autoreset=False)
+        ctl, env = _load(args.controller, scenario, "controller")
     steps = int(round(args.seconds / env.sim.control_period))
     every = max(1, int(round(1.0 / (args.fps * env.sim.control_period))))
     obs = env.reset(seed=args.eval_seed)
@@ -239,7 +478,10 @@ def cmd_render(args: argparse.Namespace) -> int:
             frames.append(frame_of(env))
         if term[0] or trunc[0]:
             break
-    path = save_episode(frames, args.out, fps=args.fps)
+    try:
+        path = save_episode(frames, args.out, fps=args.fps)
+    except (MasacError, OSError) as exc:
+        raise UsageError("--out", _message(exc)) from None
     print(f"wrote {path} ({len(frames)} frames)")
     return 0
 
@@ -250,9 +492,14 @@ def cmd_kinematics(args: argparse.Namespace) -> int:
     from masac.plots import save_figure, subplots
 
     t = np.linspace(0.0, 20.0, 2001)
-    euler = np.stack([0.35 * np.sin(2 * np.pi * 0.1 * t),
-                      0.5 * np.sin(2 * np.pi * 0.23 * t + 0.4),
-                      0.5 * np.sin(2 * np.pi * 0.17 * t + 1.1)], axis=-1)
+    euler = np.stack(
+        [
+            0.35 * np.sin(2 * np.pi * 0.1 * t),
+            0.5 * np.sin(2 * np.pi * 0.23 * t + 0.4),
+            0.5 * np.sin(2 * np.pi * 0.17 * t + 1.1),
+        ],
+        axis=-1,
+    )
     R = kin.camera_euler_to_R(euler)
     theta = kin.ik(R)
     fk_err = np.abs(kin.fk(theta, R) - R).max()
@@ -260,8 +507,10 @@ def cmd_kinematics(args: argparse.Namespace) -> int:
     cond = np.linalg.cond(kin.jacobian(theta, R))
     rows = [[f"motor {i + 1}", f"{theta[:, i].min():+.3f}", f"{theta[:, i].max():+.3f}"] for i in range(3)]
     print(_table(["", "min theta (rad)", "max theta (rad)"], rows))
-    print(f"\nFK(IK(R)) max error {fk_err:.1e}; singularity index s2 in [{s2.min():.3f}, {s2.max():.3f}];"
-          f" cond(J) <= {cond.max():.2f}")
+    print(
+        f"\nFK(IK(R)) max error {fk_err:.1e}; singularity index s2 in [{s2.min():.3f}, {s2.max():.3f}];"
+        f" cond(J) <= {cond.max():.2f}"
+    )
     fig, ax = subplots(2, 1, figsize=(8, 5), sharex=True)
     for i, name in enumerate(["yaw", "pitch", "roll"]):
         ax[0].plot(t, euler[:, i], label=name)
@@ -274,83 +523,168 @@ def cmd_kinematics(args: argparse.Namespace) -> int:
         a.grid(alpha=0.3)
     fig.suptitle("Agile Eye: a pointing trajectory and its motor angles (IK)")
     fig.tight_layout()
-    path = save_figure(fig, Path(args.out) / "kinematics_demo.png")
+    with _writing():
+        path = save_figure(fig, Path(args.out) / "kinematics_demo.png")
     print(f"wrote {path}")
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    from masac.training import ALGORITHMS, LEARNERS
+def build_parser() -> ArgumentParser:
+    """The parser of the ``masac`` command (every subcommand, every option with its help)."""
+    from masac.evaluation import Scenario
+    from masac.training import BASELINES, LEARNERS
 
-    parser = argparse.ArgumentParser(prog="masac", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = ArgumentParser(prog="masac", description=DESCRIPTION)
+    sub = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", help="one of the commands below"
+    )
+
+    def command(name: str, help: str, func) -> ArgumentParser:
+        p = sub.add_parser(name, help=help, description=help)
+        p.set_defaults(func=func, parser=p)
+        return p
 
     def common(p, steps: int, envs: int):
-        p.add_argument("--steps", type=int, default=steps, help=f"environment steps (default {steps})")
-        p.add_argument("--envs", type=int, default=envs, help=f"robots simulated side by side (default {envs})")
+        p.add_argument("--steps", type=count, default=steps, help=f"environment steps (default {steps})")
+        p.add_argument(
+            "--envs", type=count, default=envs, help=f"robots simulated side by side (default {envs})"
+        )
         from masac.agents.config import MASACConfig
 
-        p.add_argument("--gradient-steps", type=int, default=MASACConfig.gradient_steps,
-                       help="gradient steps per batch step of the robots "
-                            f"(default {MASACConfig.gradient_steps})")
-        p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
-        p.add_argument("--episode-steps", type=int, default=None,
-                       help="control steps per training episode (default: the robot file's 2000)")
-        p.add_argument("--target-entropy", type=float, default=None,
-                       help="entropy target of each agent (default: -action dimension)")
+        p.add_argument(
+            "--gradient-steps",
+            type=int,
+            default=MASACConfig.gradient_steps,
+            help=f"gradient steps per batch step of the robots (default {MASACConfig.gradient_steps})",
+        )
+        p.add_argument("--seed", type=seed, default=0, help="training seed (default 0)")
+        p.add_argument(
+            "--episode-steps",
+            type=count,
+            default=None,
+            help="control steps per training episode (default: the robot file's 2000)",
+        )
+        p.add_argument(
+            "--target-entropy",
+            type=finite_float,
+            default=None,
+            help="entropy target of each agent (default: -action dimension)",
+        )
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    def evaluation(p):
-        p.add_argument("--episodes", type=int, default=4, help="evaluation episodes (default 4)")
-        p.add_argument("--eval-seed", type=int, default=2024, help="evaluation seed (default 2024)")
+    def scenario(p, episodes: bool = True):
+        if episodes:
+            p.add_argument(
+                "--episodes",
+                type=count,
+                default=Scenario.episodes,
+                help=f"evaluation episodes, run side by side (default {Scenario.episodes})",
+            )
+        p.add_argument(
+            "--eval-seed",
+            type=seed,
+            default=Scenario.seed,
+            help=f"seed of the evaluation episodes (default {Scenario.seed})",
+        )
+        p.add_argument(
+            "--no-bed",
+            action="store_true",
+            help="evaluate with the bed at rest (default: the bed moves, as in the paper); "
+            "a model otherwise runs in the env settings it was trained in",
+        )
 
-    p = sub.add_parser("demo", help="the main job on a small default")
+    p = command(
+        "demo",
+        "the main job on a small default: a short MASAC-EA training, then an "
+        "evaluation against the PID baselines",
+        cmd_demo,
+    )
     common(p, steps=30_000, envs=8)
-    evaluation(p)
-    p.add_argument("--out", default="out", help="output folder (default: out)")
-    p.set_defaults(func=cmd_demo)
+    scenario(p)
+    p.add_argument("--out", type=folder, default="out", help="output folder (default: out)")
 
-    p = sub.add_parser("train", help="train one learner")
-    p.add_argument("algo", choices=LEARNERS)
+    p = command("train", "train one learner and save it", cmd_train)
+    p.add_argument("algo", choices=LEARNERS, help=f"the learner: {', '.join(LEARNERS)}")
     common(p, steps=200_000, envs=8)
-    p.add_argument("--out", default="runs", help="output folder (default: runs)")
-    p.set_defaults(func=cmd_train)
+    p.add_argument("--out", type=folder, default="runs", help="output folder (default: runs)")
 
-    p = sub.add_parser("evaluate", help="evaluate saved models and the baselines")
-    p.add_argument("models", nargs="*",
-                   help="saved model files (.pt); several training seeds of one learner are grouped "
-                        "(seeds.md/csv/png: mean ± std over seeds; paired.csv: paired t-tests)")
-    evaluation(p)
-    p.add_argument("--no-baselines", action="store_true")
-    p.add_argument("--out", default="out", help="output folder (default: out)")
-    p.set_defaults(func=cmd_evaluate)
+    p = command("evaluate", "evaluate saved models and the PID baselines on the paper's metric", cmd_evaluate)
+    p.add_argument(
+        "models",
+        nargs="*",
+        type=model_file,
+        help="saved model files (.pt), each run in the env settings it was trained in; "
+        "several training seeds of one learner are grouped (seeds.md/csv/png: "
+        "mean ± std over seeds; paired.csv: paired t-tests)",
+    )
+    scenario(p)
+    p.add_argument("--no-baselines", action="store_true", help="leave out the PID baselines")
+    p.add_argument("--out", type=folder, default="out", help="output folder (default: out)")
 
-    p = sub.add_parser("reproduce", help="the paper's comparison")
-    p.add_argument("--algos", nargs="+", default=list(LEARNERS), choices=LEARNERS)
+    p = command(
+        "reproduce",
+        "the paper's comparison: train every learner, evaluate all with the baselines",
+        cmd_reproduce,
+    )
+    p.add_argument(
+        "--algos",
+        nargs="+",
+        default=list(LEARNERS),
+        choices=LEARNERS,
+        help=f"the learners to train (default: all of {', '.join(LEARNERS)})",
+    )
     common(p, steps=200_000, envs=8)
-    p.add_argument("--seeds", type=int, nargs="+", default=None,
-                   help="several training seeds per learner (models in OUT/seed<N>/; the report adds "
-                        "mean ± std over seeds); default: --seed alone")
-    evaluation(p)
-    p.add_argument("--out", default="results", help="output folder (default: results)")
-    p.set_defaults(func=cmd_reproduce)
+    p.add_argument(
+        "--seeds",
+        type=seed,
+        nargs="+",
+        default=None,
+        help="several training seeds per learner (models in OUT/seed<N>/; the report adds "
+        "mean ± std over seeds); default: --seed alone",
+    )
+    scenario(p)
+    p.add_argument("--out", type=folder, default="results", help="output folder (default: results)")
 
-    p = sub.add_parser("render", help="an episode of a model or a PID as a GIF/MP4")
-    p.add_argument("controller", help="a saved model (.pt) or pid-velocity / pid-torque")
-    p.add_argument("--out", default="out/episode.gif", help="output file (.gif or .mp4)")
-    p.add_argument("--seconds", type=float, default=5.0, help="simulated seconds (default 5)")
-    p.add_argument("--fps", type=int, default=20, help="frames per second (default 20)")
-    p.add_argument("--eval-seed", type=int, default=2024)
-    p.set_defaults(func=cmd_render)
+    p = command("render", "an episode of a saved model or a PID as a GIF or MP4", cmd_render)
+    p.add_argument(
+        "controller",
+        type=controller,
+        help=f"a saved model file (.pt, run in the env settings it was trained in) or "
+        f"one of {', '.join(BASELINES)}",
+    )
+    p.add_argument(
+        "--out",
+        type=video_file,
+        default="out/episode.gif",
+        help="output file, .gif or .mp4 (default: out/episode.gif)",
+    )
+    p.add_argument("--seconds", type=seconds, default=5.0, help="simulated seconds (default 5)")
+    p.add_argument("--fps", type=count, default=20, help="frames per second (default 20)")
+    scenario(p, episodes=False)
 
-    p = sub.add_parser("kinematics", help="kinematics of a sample trajectory")
-    p.add_argument("--out", default="out")
-    p.set_defaults(func=cmd_kinematics)
+    p = command(
+        "kinematics", "the kinematics of a sample pointing trajectory (table and plot)", cmd_kinematics
+    )
+    p.add_argument("--out", type=folder, default="out", help="output folder (default: out)")
+    return parser
 
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs the ``masac`` command line; returns its exit code. A mistake in the arguments, or a
+    file or value that masac refuses, ends with one line on stderr and exit code 2."""
+    parser = build_parser()
     args = parser.parse_args(argv)
-    del ALGORITHMS
-    return int(args.func(args))
+    if getattr(args, "gradient_steps", 1) < 1:
+        args.parser.error(f"argument --gradient-steps: expected an integer >= 1, got {args.gradient_steps}")
+    try:
+        return int(args.func(args))
+    except UsageError as exc:
+        args.parser.error(f"argument {exc.argument}: {exc}")
+    except InternalError:
+        raise
+    except (MasacError, OSError) as exc:
+        args.parser.error(_message(exc))
+    return 2  # not reached: error() exits
 
 
 if __name__ == "__main__":

@@ -5,6 +5,11 @@ noise-free ``theta_ref_i(t_k)`` over ``k = 1..N`` (same instant, ``t_0`` exclude
 docs/robot_and_task.md §7.6), by the task's RMSE in Rust; the table reports each motor and their
 sum, averaged over episodes run side by side in one batch of simulated robots.
 
+Every controller of a comparison runs in the same :class:`Scenario` (its episodes, their seed,
+the bed on or off, the episode length and random references) and, beyond it, in the env
+settings it was trained in: a model's observation mode, agent grouping, control mode, robot and
+periods come from its file (:meth:`Scenario.env`).
+
 Several training seeds of one learner are summarised by :func:`summarize_seeds`: each seed's
 score is its RMSE sum averaged over the evaluation episodes, and the summary is the mean and
 standard deviation of those scores over seeds (the spread that decides whether one learner is
@@ -20,21 +25,58 @@ import numpy as np
 
 from masac import kinematics as kin
 from masac import task
+from masac.errors import InvalidValueError
+
+#: env settings that a :class:`Scenario` decides, whatever a controller was trained with
+SCENARIO_SETTINGS = ("bed", "episode_steps")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What the controllers of a comparison are evaluated on: ``episodes`` robots side by side,
+    one episode each, seeded by ``seed``; the bed moving (``bed=True``, as in the paper) or at
+    rest; episodes of ``episode_steps`` control steps (None: the robot file's length) with
+    random references."""
+
+    episodes: int = 4
+    seed: int = 2024
+    bed: bool = True
+    episode_steps: int | None = None
+
+    def __post_init__(self):
+        for name, low in (("episodes", 1), ("seed", 0), ("episode_steps", 1)):
+            v = getattr(self, name)
+            if v is None and name == "episode_steps":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise InvalidValueError(f"{name}: expected an int >= {low}, got {v!r}")
+
+    def env(self, settings: dict):
+        """The batch env (no autoreset, one robot per episode) of a controller trained in
+        ``settings`` (:meth:`~masac.envs.AgileEyeBatchEnv.spec_dict`, as a model file keeps
+        them) in this scenario: the controller's own settings with the scenario's
+        :data:`SCENARIO_SETTINGS` on top. Settings this version does not know raise a
+        ``ConfigError``; invalid ones the env's own error."""
+        from masac.envs import AgileEyeBatchEnv
+
+        return AgileEyeBatchEnv.from_spec_dict(
+            settings, num_envs=self.episodes, autoreset=False, bed=self.bed, episode_steps=self.episode_steps
+        )
 
 
 @dataclass
 class EvalResult:
     name: str
-    rmse: np.ndarray                 # (episodes, 3) per-motor RMSE (rad)
-    completed: np.ndarray            # (episodes,) whether the episode ran to its time limit
-    steps: np.ndarray                # (episodes,) control steps actually run
-    t: np.ndarray = field(repr=False)            # (N,) times t_1..t_N of episode 0
-    theta: np.ndarray = field(repr=False)        # (N, 3) motor angles of episode 0
-    theta_ref: np.ndarray = field(repr=False)    # (N, 3) clean references of episode 0
-    euler: np.ndarray = field(repr=False)        # (N, 3) camera-frame (yaw, pitch, roll) of episode 0
+    rmse: np.ndarray  # (episodes, 3) per-motor RMSE (rad)
+    completed: np.ndarray  # (episodes,) whether the episode ran to its time limit
+    steps: np.ndarray  # (episodes,) control steps actually run
+    t: np.ndarray = field(repr=False)  # (N,) times t_1..t_N of episode 0
+    theta: np.ndarray = field(repr=False)  # (N, 3) motor angles of episode 0
+    theta_ref: np.ndarray = field(repr=False)  # (N, 3) clean references of episode 0
+    euler: np.ndarray = field(repr=False)  # (N, 3) camera-frame (yaw, pitch, roll) of episode 0
     euler_ref: np.ndarray = field(repr=False)
-    group: str | None = None         # the learner (or baseline) the result belongs to
-    seed: int | None = None          # its training seed, when known
+    group: str | None = None  # the learner (or baseline) the result belongs to
+    seed: int | None = None  # its training seed, when known
 
     @property
     def learner(self) -> str:
@@ -50,13 +92,25 @@ class EvalResult:
 
     def row(self) -> dict[str, float | str]:
         m = self.rmse_mean
-        return {"controller": self.name, "motor1": m[0], "motor2": m[1], "motor3": m[2],
-                "sum": self.rmse_sum, "sum_std": float(self.rmse.sum(axis=1).std()),
-                "completed": f"{int(self.completed.sum())}/{len(self.completed)}"}
+        return {
+            "controller": self.name,
+            "motor1": m[0],
+            "motor2": m[1],
+            "motor3": m[2],
+            "sum": self.rmse_sum,
+            "sum_std": float(self.rmse.sum(axis=1).std()),
+            "completed": f"{int(self.completed.sum())}/{len(self.completed)}",
+        }
 
 
-def evaluate(controller, env, seed: int = 2024, name: str | None = None, group: str | None = None,
-             training_seed: int | None = None) -> EvalResult:
+def evaluate(
+    controller,
+    env,
+    seed: int = 2024,
+    name: str | None = None,
+    group: str | None = None,
+    training_seed: int | None = None,
+) -> EvalResult:
     """Runs one episode on every robot of ``env`` (an :class:`~masac.envs.AgileEyeBatchEnv` built
     with ``autoreset=False``) under ``controller`` (anything with ``predict(obs)``: a learner or
     a PID) and measures the tracking RMSE. ``group`` and ``training_seed`` label the result for
@@ -88,9 +142,19 @@ def evaluate(controller, env, seed: int = 2024, name: str | None = None, group: 
     t = (np.arange(s0) + 1) * env.sim.control_period
     euler = kin.R_to_camera_euler(np.stack(R0[:s0]))
     euler_ref = kin.R_to_camera_euler(kin.fk(ref[:s0, 0]))
-    return EvalResult(name or getattr(controller, "name", type(controller).__name__), rmse, completed,
-                      steps, t, theta[:s0, 0], ref[:s0, 0], euler, euler_ref, group=group,
-                      seed=training_seed)
+    return EvalResult(
+        name or getattr(controller, "name", type(controller).__name__),
+        rmse,
+        completed,
+        steps,
+        t,
+        theta[:s0, 0],
+        ref[:s0, 0],
+        euler,
+        euler_ref,
+        group=group,
+        seed=training_seed,
+    )
 
 
 @dataclass
@@ -100,7 +164,7 @@ class SeedSummary:
     name: str
     seeds: list[int | None]
     sums: np.ndarray
-    per_motor: np.ndarray            # (seeds, 3) per-motor RMSE, averaged over episodes
+    per_motor: np.ndarray  # (seeds, 3) per-motor RMSE, averaged over episodes
 
     @property
     def mean(self) -> float:
@@ -113,11 +177,21 @@ class SeedSummary:
 
     def row(self) -> dict[str, float | int | str]:
         m = self.per_motor.mean(axis=0)
-        return {"controller": self.name, "seeds": len(self.sums), "motor1": m[0], "motor2": m[1],
-                "motor3": m[2], "sum_mean": self.mean, "sum_std_over_seeds": self.std,
-                "sum_min": float(self.sums.min()), "sum_max": float(self.sums.max()),
-                "per_seed": " ".join(f"{v:.4f}" if s is None else f"{s}:{v:.4f}"
-                                     for s, v in zip(self.seeds, self.sums, strict=True))}
+        return {
+            "controller": self.name,
+            "seeds": len(self.sums),
+            "motor1": m[0],
+            "motor2": m[1],
+            "motor3": m[2],
+            "sum_mean": self.mean,
+            "sum_std_over_seeds": self.std,
+            "sum_min": float(self.sums.min()),
+            "sum_max": float(self.sums.max()),
+            "per_seed": " ".join(
+                f"{v:.4f}" if s is None else f"{s}:{v:.4f}"
+                for s, v in zip(self.seeds, self.sums, strict=True)
+            ),
+        }
 
 
 def summarize_seeds(results: list[EvalResult]) -> list[SeedSummary]:
@@ -125,9 +199,15 @@ def summarize_seeds(results: list[EvalResult]) -> list[SeedSummary]:
     groups: dict[str, list[EvalResult]] = {}
     for r in results:
         groups.setdefault(r.learner, []).append(r)
-    return [SeedSummary(name, [r.seed for r in rs], np.array([r.rmse_sum for r in rs]),
-                        np.stack([r.rmse_mean for r in rs]))
-            for name, rs in groups.items()]
+    return [
+        SeedSummary(
+            name,
+            [r.seed for r in rs],
+            np.array([r.rmse_sum for r in rs]),
+            np.stack([r.rmse_mean for r in rs]),
+        )
+        for name, rs in groups.items()
+    ]
 
 
 def format_seed_table(summaries: list[SeedSummary]) -> str:
@@ -135,10 +215,19 @@ def format_seed_table(summaries: list[SeedSummary]) -> str:
     rows = []
     for s in summaries:
         d = s.row()
-        rows.append([d["controller"], d["seeds"], *(f"{d[f'motor{i}']:.4f}" for i in (1, 2, 3)),
-                     f"{d['sum_mean']:.4f} ± {d['sum_std_over_seeds']:.4f}", d["per_seed"]])
-    return markdown_table(["controller", "seeds", "motor 1", "motor 2", "motor 3",
-                           "sum: mean ± std over seeds", "per seed"], rows)
+        rows.append(
+            [
+                d["controller"],
+                d["seeds"],
+                *(f"{d[f'motor{i}']:.4f}" for i in (1, 2, 3)),
+                f"{d['sum_mean']:.4f} ± {d['sum_std_over_seeds']:.4f}",
+                d["per_seed"],
+            ]
+        )
+    return markdown_table(
+        ["controller", "seeds", "motor 1", "motor 2", "motor 3", "sum: mean ± std over seeds", "per seed"],
+        rows,
+    )
 
 
 def _betainc(a: float, b: float, x: float) -> float:
@@ -150,14 +239,18 @@ def _betainc(a: float, b: float, x: float) -> float:
     if x > (a + 1.0) / (a + b + 2.0):
         return 1.0 - _betainc(b, a, 1.0 - x)
     tiny = 1e-300
-    front = math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b)
-                     + a * math.log(x) + b * math.log1p(-x)) / a
+    front = (
+        math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x))
+        / a
+    )
     c, d, f = 1.0, 1.0 - (a + b) * x / (a + 1.0), 0.0
     d = 1.0 / (d if abs(d) > tiny else tiny)
     f = d
     for m in range(1, 300):
-        for num in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
-                    -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+        for num in (
+            m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+            -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1)),
+        ):
             d = 1.0 + num * d
             d = 1.0 / (d if abs(d) > tiny else tiny)
             c = 1.0 + num / c
@@ -197,9 +290,16 @@ class PairedComparison:
         return student_t_p_two_sided(self.t, len(self.diffs) - 1)
 
     def row(self) -> dict[str, float | int | str]:
-        return {"a": self.a, "b": self.b, "seeds": len(self.diffs),
-                "a_better_on": int((self.diffs > 0).sum()), "mean_diff": float(self.diffs.mean()),
-                "std_diff": float(self.diffs.std(ddof=1)), "t": self.t, "p_two_sided": self.p}
+        return {
+            "a": self.a,
+            "b": self.b,
+            "seeds": len(self.diffs),
+            "a_better_on": int((self.diffs > 0).sum()),
+            "mean_diff": float(self.diffs.mean()),
+            "std_diff": float(self.diffs.std(ddof=1)),
+            "t": self.t,
+            "p_two_sided": self.p,
+        }
 
 
 def paired_comparisons(summaries: list[SeedSummary]) -> list[PairedComparison]:
@@ -209,7 +309,7 @@ def paired_comparisons(summaries: list[SeedSummary]) -> list[PairedComparison]:
     out = []
     learners = [s for s in summaries if len(s.sums) > 1 and None not in s.seeds]
     for i, sa in enumerate(learners):
-        for sb in learners[i + 1:]:
+        for sb in learners[i + 1 :]:
             common = [x for x in sa.seeds if x in sb.seeds]
             if len(common) < 2:
                 continue
@@ -224,11 +324,21 @@ def format_paired_table(comparisons: list[PairedComparison]) -> str:
     rows = []
     for c in comparisons:
         d = c.row()
-        rows.append([d["a"], d["b"], d["seeds"], f"{d['a_better_on']} of {d['seeds']}",
-                     f"{d['mean_diff']:+.4f}", f"{d['std_diff']:.4f}", f"{d['t']:.2f}",
-                     "< 0.001" if d["p_two_sided"] < 0.001 else f"{d['p_two_sided']:.3f}"])
-    return markdown_table(["A", "B", "seeds", "A better on", "mean (B - A)", "std", "t",
-                           "p (two-sided)"], rows)
+        rows.append(
+            [
+                d["a"],
+                d["b"],
+                d["seeds"],
+                f"{d['a_better_on']} of {d['seeds']}",
+                f"{d['mean_diff']:+.4f}",
+                f"{d['std_diff']:.4f}",
+                f"{d['t']:.2f}",
+                "< 0.001" if d["p_two_sided"] < 0.001 else f"{d['p_two_sided']:.3f}",
+            ]
+        )
+    return markdown_table(
+        ["A", "B", "seeds", "A better on", "mean (B - A)", "std", "t", "p (two-sided)"], rows
+    )
 
 
 def markdown_table(headers: list[str], rows: list[list]) -> str:
@@ -243,6 +353,12 @@ def format_table(results: list[EvalResult]) -> str:
     rows = []
     for r in results:
         d = r.row()
-        rows.append([d["controller"], *(f"{d[f'motor{i}']:.4f}" for i in (1, 2, 3)),
-                     f"{d['sum']:.4f} ± {d['sum_std']:.4f}", d["completed"]])
+        rows.append(
+            [
+                d["controller"],
+                *(f"{d[f'motor{i}']:.4f}" for i in (1, 2, 3)),
+                f"{d['sum']:.4f} ± {d['sum_std']:.4f}",
+                d["completed"],
+            ]
+        )
     return markdown_table(["controller", "motor 1", "motor 2", "motor 3", "sum", "completed"], rows)

@@ -125,12 +125,21 @@ def plot_seeds(summaries, path: str | Path) -> Path:
     the standard deviation over seeds as an error bar (baselines have a single 'seed')."""
     fig, ax = subplots(figsize=(max(6, 1.3 * len(summaries)), 4))
     x = np.arange(len(summaries))
-    ax.bar(x, [s.mean for s in summaries], 0.6, yerr=[s.std for s in summaries], capsize=4,
-           color="#9ecae1", edgecolor="#3182bd", label="mean ± std over seeds")
+    ax.bar(
+        x,
+        [s.mean for s in summaries],
+        0.6,
+        yerr=[s.std for s in summaries],
+        capsize=4,
+        color="#9ecae1",
+        edgecolor="#3182bd",
+        label="mean ± std over seeds",
+    )
     for i, s in enumerate(summaries):
         jitter = np.linspace(-0.12, 0.12, len(s.sums)) if len(s.sums) > 1 else np.zeros(1)
-        ax.plot(x[i] + jitter, s.sums, "o", color="#08306b", ms=4,
-                label="one training seed" if i == 0 else None)
+        ax.plot(
+            x[i] + jitter, s.sums, "o", color="#08306b", ms=4, label="one training seed" if i == 0 else None
+        )
     ax.set_xticks(x, [s.name for s in summaries], rotation=20, ha="right", fontsize=8)
     ax.set_ylabel("RMSE sum over motors (rad)")
     ax.grid(alpha=0.3, axis="y")

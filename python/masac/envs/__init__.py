@@ -22,12 +22,24 @@ from masac.envs.parallel import AgileEyeParallelEnv
 from masac.envs.render import frame_of, render_frame, save_episode
 from masac.envs.vector import AgileEyeVectorEnv
 
-__all__ = ["TRUNCATION_REASONS", "AgileEyeBatchEnv", "AgileEyeEnv", "AgileEyeParallelEnv",
-           "AgileEyeVectorEnv", "frame_of", "render_frame", "save_episode", "parallel_env"]
+__all__ = [
+    "TRUNCATION_REASONS",
+    "AgileEyeBatchEnv",
+    "AgileEyeEnv",
+    "AgileEyeParallelEnv",
+    "AgileEyeVectorEnv",
+    "frame_of",
+    "render_frame",
+    "save_episode",
+    "parallel_env",
+]
 
 if "masac/AgileEye-v0" not in gymnasium.registry:
-    gymnasium.register(id="masac/AgileEye-v0", entry_point="masac.envs.gym_env:AgileEyeEnv",
-                       vector_entry_point="masac.envs.vector:AgileEyeVectorEnv")
+    gymnasium.register(
+        id="masac/AgileEye-v0",
+        entry_point="masac.envs.gym_env:AgileEyeEnv",
+        vector_entry_point="masac.envs.vector:AgileEyeVectorEnv",
+    )
 
 
 def parallel_env(**kwargs) -> AgileEyeParallelEnv:

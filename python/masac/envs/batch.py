@@ -120,30 +120,51 @@ class AgileEyeBatchEnv:
         if residual not in RESIDUAL_BASES:
             raise InvalidValueError(f"residual: expected one of {RESIDUAL_BASES}, got {residual!r}")
         if residual is not None and (control_mode != "torque" or observation != "tracking"):
-            raise InvalidValueError("residual: the torque PID needs control_mode='torque' and "
-                                    "observation='tracking'")
+            raise InvalidValueError(
+                "residual: the torque PID needs control_mode='torque' and observation='tracking'"
+            )
         if not (isinstance(residual_scale, (int, float)) and 0 < residual_scale <= 2):
             raise InvalidValueError(f"residual_scale: expected a number in (0, 2], got {residual_scale!r}")
         if agents not in AGENT_GROUPINGS:
             raise InvalidValueError(f"agents: expected one of {AGENT_GROUPINGS}, got {agents!r}")
         if observation not in OBSERVATION_MODES:
-            raise InvalidValueError(
-                f"observation: expected one of {OBSERVATION_MODES}, got {observation!r}")
+            raise InvalidValueError(f"observation: expected one of {OBSERVATION_MODES}, got {observation!r}")
         self.agents = agents
         self.observation = observation
         self.reward_kind = reward
         self.reward_scale = float(reward_scale)
         task.reward(np.zeros((1, 1)), np.zeros((1, 1)), reward, self.reward_scale)  # validates
-        self._settings = dict(agents=agents, observation=observation, control_mode=control_mode,
-                              bed=bool(bed), episode_steps=episode_steps, reward=reward,
-                              reward_scale=self.reward_scale, robot=robot, physics_dt=physics_dt,
-                              control_period=control_period, num_threads=int(num_threads),
-                              perturb=perturb, randomize=randomize, preview=int(preview),
-                              residual=residual, residual_scale=float(residual_scale))
-        self.sim = AgileEyeSim(num_envs=num_envs, control_mode=control_mode, bed=bed,
-                               reference=reference, seed=seed, robot=robot,
-                               physics_dt=physics_dt, control_period=control_period,
-                               num_threads=int(num_threads), perturb=perturb, randomize=randomize)
+        self._settings = dict(
+            agents=agents,
+            observation=observation,
+            control_mode=control_mode,
+            bed=bool(bed),
+            episode_steps=episode_steps,
+            reward=reward,
+            reward_scale=self.reward_scale,
+            robot=robot,
+            physics_dt=physics_dt,
+            control_period=control_period,
+            num_threads=int(num_threads),
+            perturb=perturb,
+            randomize=randomize,
+            preview=int(preview),
+            residual=residual,
+            residual_scale=float(residual_scale),
+        )
+        self.sim = AgileEyeSim(
+            num_envs=num_envs,
+            control_mode=control_mode,
+            bed=bed,
+            reference=reference,
+            seed=seed,
+            robot=robot,
+            physics_dt=physics_dt,
+            control_period=control_period,
+            num_threads=int(num_threads),
+            perturb=perturb,
+            randomize=randomize,
+        )
         self.randomized = randomize is not None and randomize is not False
         self.num_envs = int(num_envs)
         self.control_mode = control_mode
@@ -186,9 +207,9 @@ class AgileEyeBatchEnv:
     def _parts(self) -> dict[str, np.ndarray]:
         """The current state split as the buffer stores it (agent axis first after envs)."""
         n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
-        theta = self.sim.theta                                                   # (n, 3), true
-        seen, seen_rate = self.sim.measured_theta, self.sim.measured_thetadot    # as measured
-        ref = self.sim.reference_window([0, *self.preview])                      # (n, P+1, 3)
+        theta = self.sim.theta  # (n, 3), true
+        seen, seen_rate = self.sim.measured_theta, self.sim.measured_thetadot  # as measured
+        ref = self.sim.reference_window([0, *self.preview])  # (n, P+1, 3)
         o = np.concatenate([seen.reshape(n, A, L), seen_rate.reshape(n, A, L)], axis=-1)
         ref_a = ref.reshape(n, -1, A, L).transpose(0, 2, 1, 3).reshape(n, A, -1)
         dyn = np.concatenate([self.sim.bed_euler, self.sim.bed_rates], axis=-1)  # (n, 6)
@@ -207,7 +228,7 @@ class AgileEyeBatchEnv:
         p = "next_" if next else ""
         o, ref, dyn = parts[p + "obs"], parts[p + "ref"], parts[p + "dyn"]
         B, A = o.shape[0], o.shape[1]
-        preview = ref[..., self.achieved_dim:]
+        preview = ref[..., self.achieved_dim :]
         d = np.broadcast_to(np.asarray(dyn).reshape(B, 1, -1), (B, A, self.dyn_dim))
         return np.concatenate([o, preview, d], axis=-1).astype(np.float64, copy=False)
 
@@ -219,14 +240,14 @@ class AgileEyeBatchEnv:
         D = self.agent_obs_dim
         M = np.zeros((D, D))
         for j in range(L):
-            M[j, j] = 1.0                       # theta
-            M[L + j, L + j] = 0.1               # thetadot
+            M[j, j] = 1.0  # theta
+            M[L + j, L + j] = 0.1  # thetadot
             for k in range(P):
                 row = 2 * L + k * L + j
-                if k == 0:                      # ref(t_k+1) - theta
+                if k == 0:  # ref(t_k+1) - theta
                     M[row, row] = 10.0
                     M[row, j] = -10.0
-                else:                           # ref(t_k+1+k) - ref(t_k+k)
+                else:  # ref(t_k+1+k) - ref(t_k+k)
                     M[row, row] = 100.0
                     M[row, row - L] = -100.0
         base = 2 * L + P * L
@@ -252,8 +273,16 @@ class AgileEyeBatchEnv:
     def _env_seeds(self, env_ids: np.ndarray) -> np.ndarray:
         # Episode e of env i gets a seed drawn from (seed, i, e): reproducible, independent of
         # how many envs run beside it.
-        return np.array([np.random.SeedSequence([self._seed, int(i), int(self._episode_counter_of[i])])
-                         .generate_state(1, np.uint64)[0] % (2**63) for i in env_ids], dtype=np.uint64)
+        return np.array(
+            [
+                np.random.SeedSequence([self._seed, int(i), int(self._episode_counter_of[i])]).generate_state(
+                    1, np.uint64
+                )[0]
+                % (2**63)
+                for i in env_ids
+            ],
+            dtype=np.uint64,
+        )
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         """Resets every robot (a new episode each); returns observations ``(num_envs, agents,
@@ -314,15 +343,22 @@ class AgileEyeBatchEnv:
             a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
             total = np.clip(base + self.residual_scale * a, -1.0, 1.0)
             commands = total.reshape(self.num_envs, 3) * self.action_scale
-        shown = self._current["ref"]                       # the references shown at t_k
+        shown = self._current["ref"]  # the references shown at t_k
         # AgileEyeSim.step would also build an observation that _parts reads anew
         self.sim.advance(commands)
         nxt = self._parts()
         n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
-        target = shown[..., L:2 * L] if self.preview else nxt["ref"][..., :L]
-        rewards = task.reward(nxt["achieved"].reshape(n, A, L, 1).reshape(n * A * L, 1),
-                              target.reshape(n * A * L, 1), self.reward_kind,
-                              self.reward_scale).reshape(n, A, L).sum(-1)
+        target = shown[..., L : 2 * L] if self.preview else nxt["ref"][..., :L]
+        rewards = (
+            task.reward(
+                nxt["achieved"].reshape(n, A, L, 1).reshape(n * A * L, 1),
+                target.reshape(n * A * L, 1),
+                self.reward_kind,
+                self.reward_scale,
+            )
+            .reshape(n, A, L)
+            .sum(-1)
+        )
         self.step_in_episode += 1
         reason = np.zeros(n, dtype=np.int8)
         reason[self.step_in_episode >= self.episode_steps] = 1
@@ -374,21 +410,43 @@ class AgileEyeBatchEnv:
 
         ea = EAConfig(enabled=False) if ea is None else ea
         if ea.enabled and self.residual is not None:
-            raise InvalidValueError("ea: Experience Assembling relabels the references that the "
-                                    "residual's PID reads; train a residual policy without EA")
+            raise InvalidValueError(
+                "ea: Experience Assembling relabels the references that the "
+                "residual's PID reads; train a residual policy without EA"
+            )
         ea = replace(ea, reward=self.reward_kind, reward_scale=self.reward_scale)
-        return EABuffer(capacity, num_agents=self.num_agents, obs_dim=self.own_obs_dim,
-                        ref_dim=self.ref_dim, dyn_dim=self.dyn_dim, act_dim=self.agent_act_dim,
-                        ea=ea, seed=seed, achieved_dim=self.achieved_dim, layout="rows")
+        return EABuffer(
+            capacity,
+            num_agents=self.num_agents,
+            obs_dim=self.own_obs_dim,
+            ref_dim=self.ref_dim,
+            dyn_dim=self.dyn_dim,
+            act_dim=self.agent_act_dim,
+            ea=ea,
+            seed=seed,
+            achieved_dim=self.achieved_dim,
+            layout="rows",
+        )
 
     def store(self, buffer, actions, rewards, terminated, truncated, info) -> None:
         """Adds the transitions of the last :meth:`step` to ``buffer`` (one batched call)."""
         p, q = info["parts"], info["next_parts"]
-        buffer.add(obs=p["obs"], achieved=p["achieved"], ref=p["ref"], dyn=p["dyn"],
-                   action=np.asarray(actions, dtype=np.float64).clip(-1, 1), reward=rewards,
-                   next_obs=q["obs"], next_achieved=q["achieved"], next_ref=q["ref"],
-                   next_dyn=q["dyn"], terminated=terminated, truncated=truncated,
-                   episode=info["episode_id"], step=info["step"])
+        buffer.add(
+            obs=p["obs"],
+            achieved=p["achieved"],
+            ref=p["ref"],
+            dyn=p["dyn"],
+            action=np.asarray(actions, dtype=np.float64).clip(-1, 1),
+            reward=rewards,
+            next_obs=q["obs"],
+            next_achieved=q["achieved"],
+            next_ref=q["ref"],
+            next_dyn=q["dyn"],
+            terminated=terminated,
+            truncated=truncated,
+            episode=info["episode_id"],
+            step=info["step"],
+        )
 
     # -----------------------------------------------------------------------------------------
     # resuming (a learner's checkpoint)
@@ -400,11 +458,14 @@ class AgileEyeBatchEnv:
         :meth:`restore_episode_state` puts an env of the same settings in exactly this state."""
         if self._current is None:
             raise InvalidValueError("episode_state: call reset() first")
-        return {"num_envs": self.num_envs, "seed": int(self._seed),
-                "episode_counter": int(self._episode_counter),
-                "episode_counter_of": [int(v) for v in self._episode_counter_of],
-                "episode_id": [int(v) for v in self.episode_id],
-                "step_in_episode": [int(v) for v in self.step_in_episode]}
+        return {
+            "num_envs": self.num_envs,
+            "seed": int(self._seed),
+            "episode_counter": int(self._episode_counter),
+            "episode_counter_of": [int(v) for v in self._episode_counter_of],
+            "episode_id": [int(v) for v in self.episode_id],
+            "step_in_episode": [int(v) for v in self.step_in_episode],
+        }
 
     def restore_episode_state(self, state: dict[str, Any], actions) -> np.ndarray:
         """Rebuilds the state :meth:`episode_state` described and returns the observations.
@@ -417,21 +478,28 @@ class AgileEyeBatchEnv:
         ``k_i`` actions (before that it is stepped with zero commands, which its reset
         discards). The result is bit for bit the state the actions first led to."""
         if int(state["num_envs"]) != self.num_envs:
-            raise InvalidValueError(f"state: saved for {state['num_envs']} robots, the env has "
-                                    f"{self.num_envs}")
+            raise InvalidValueError(
+                f"state: saved for {state['num_envs']} robots, the env has {self.num_envs}"
+            )
         k = np.asarray(state["step_in_episode"], dtype=np.int64)
         acts = np.asarray(actions, dtype=np.float64)
         n, A, L = self.num_envs, self.num_agents, self.agent_act_dim
-        if acts.ndim != 4 or acts.shape[0] != n or acts.shape[2:] != (A, L) or acts.shape[1] < k.max(initial=0):
-            raise ShapeError(f"actions: expected shape ({n}, >= {k.max(initial=0)}, {A}, {L}), "
-                             f"got {acts.shape}")
+        if (
+            acts.ndim != 4
+            or acts.shape[0] != n
+            or acts.shape[2:] != (A, L)
+            or acts.shape[1] < k.max(initial=0)
+        ):
+            raise ShapeError(
+                f"actions: expected shape ({n}, >= {k.max(initial=0)}, {A}, {L}), got {acts.shape}"
+            )
         self._seed = int(state["seed"])
         self._episode_counter = int(state["episode_counter"])
         self._episode_counter_of = np.asarray(state["episode_counter_of"], dtype=np.int64).copy()
         self.episode_id = np.asarray(state["episode_id"], dtype=np.int64).copy()
         seeds = self._env_seeds(np.arange(n))
         T = int(k.max(initial=0))
-        start = T - k                                     # replay step at which robot i resets
+        start = T - k  # replay step at which robot i resets
         for t in range(T + 1):
             ids = np.flatnonzero(start == t)
             if ids.size:
@@ -452,8 +520,7 @@ class AgileEyeBatchEnv:
         return dict(self._settings)
 
     @classmethod
-    def from_spec_dict(cls, d: dict[str, Any], num_envs: int = 1, seed: int | None = None,
-                       **overrides: Any):
+    def from_spec_dict(cls, d: dict[str, Any], num_envs: int = 1, seed: int | None = None, **overrides: Any):
         """An env of the settings ``d`` (:meth:`spec_dict`'s, a saved model's) with
         ``overrides`` (keywords of the constructor) on top. Settings the constructor does not
         take (from a file of another version) raise a ``ConfigError`` naming them."""
@@ -463,6 +530,7 @@ class AgileEyeBatchEnv:
         known = set(inspect.signature(cls.__init__).parameters) - {"self", "num_envs", "seed"}
         unknown = sorted(set(settings) - known)
         if unknown:
-            raise ConfigError(f"env settings: unknown setting(s) {unknown}; this version of masac "
-                              f"knows {sorted(known)}")
+            raise ConfigError(
+                f"env settings: unknown setting(s) {unknown}; this version of masac knows {sorted(known)}"
+            )
         return cls(num_envs=num_envs, seed=seed, **settings)

@@ -29,8 +29,9 @@ class AgileEyeEnv(RenderingMixin, gym.Env):
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise InvalidValueError(f"render_mode: expected one of {self.metadata['render_modes']}, "
-                                    f"got {render_mode!r}")
+            raise InvalidValueError(
+                f"render_mode: expected one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
         self.render_mode = render_mode
         # Gymnasium seeds through reset(seed=...): a seed given here seeds the first reset
         self._initial_seed = kwargs.pop("seed", None)
@@ -43,10 +44,12 @@ class AgileEyeEnv(RenderingMixin, gym.Env):
     def _info(self, reason: int = 0) -> dict[str, Any]:
         sim = self._batch.sim
         ref_clean = sim.theta_ref_clean[0].copy()
-        info = {"theta_ref_clean": ref_clean,
-                "camera_euler": kin.R_to_camera_euler(sim.platform_R[0]),
-                "camera_euler_ref": kin.R_to_camera_euler(kin.fk(ref_clean)),
-                "truncation_reason": int(reason)}
+        info = {
+            "theta_ref_clean": ref_clean,
+            "camera_euler": kin.R_to_camera_euler(sim.platform_R[0]),
+            "camera_euler_ref": kin.R_to_camera_euler(kin.fk(ref_clean)),
+            "truncation_reason": int(reason),
+        }
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -11,7 +11,7 @@ from pettingzoo import ParallelEnv
 from masac import kinematics as kin
 from masac._arrays import as_f64
 from masac.envs._render_mixin import HumanWindow, RenderingMixin
-from masac.envs.batch import TRUNCATION_REASONS, AgileEyeBatchEnv
+from masac.envs.batch import AgileEyeBatchEnv
 from masac.envs.spaces import action_box, observation_box
 from masac.errors import InvalidValueError, NonFiniteError, ShapeError
 
@@ -32,13 +32,18 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
     3 numerical failure; names in :data:`masac.envs.TRUNCATION_REASONS`).
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "name": "agile_eye_v0",
-                "is_parallelizable": True, "render_fps": 25}
+    metadata = {
+        "render_modes": ["human", "rgb_array"],
+        "name": "agile_eye_v0",
+        "is_parallelizable": True,
+        "render_fps": 25,
+    }
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise InvalidValueError(f"render_mode: expected one of {self.metadata['render_modes']}, "
-                                    f"got {render_mode!r}")
+            raise InvalidValueError(
+                f"render_mode: expected one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
         self.render_mode = render_mode
         self._batch = AgileEyeBatchEnv(1, agents="per_limb", autoreset=False, **kwargs)
         self.possible_agents = [f"limb_{i}" for i in range(3)]
@@ -66,8 +71,12 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
         cam_ref = kin.R_to_camera_euler(kin.fk(ref_clean))
         out = {}
         for i, a in enumerate(self.possible_agents):
-            out[a] = {"theta_ref_clean": float(ref_clean[i]), "camera_euler": cam.copy(),
-                      "camera_euler_ref": cam_ref.copy(), "truncation_reason": int(reason)}
+            out[a] = {
+                "theta_ref_clean": float(ref_clean[i]),
+                "camera_euler": cam.copy(),
+                "camera_euler_ref": cam_ref.copy(),
+                "truncation_reason": int(reason),
+            }
         return out
 
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -121,7 +130,7 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
         p = self._batch.parts
         if p is None:
             raise InvalidValueError("state: call reset() first")
-        o = p["obs"][0]                      # (3, 2): theta_i, thetadot_i
-        preview = p["ref"][0][:, 1:]         # (3, P)
+        o = p["obs"][0]  # (3, 2): theta_i, thetadot_i
+        preview = p["ref"][0][:, 1:]  # (3, P)
         parts = [o[:, 0], o[:, 1]] + [preview[:, k] for k in range(preview.shape[1])] + [p["dyn"][0]]
         return np.concatenate(parts).astype(np.float64)

@@ -75,7 +75,7 @@ def render_frame(
         draw.line(px(_arc(u, w, proximal_radius)), fill=colour, width=5)
         draw.line(px(_arc(w, v, distal_radius)), fill=tuple(int(c * 0.7) for c in colour), width=4)
         for p, r in [(u * proximal_radius, 6), (w * proximal_radius, 4)]:
-            (x, y), = px(p)
+            ((x, y),) = px(p)
             draw.ellipse([x - r, y - r, x + r, y + r], fill=(60, 60, 60))
     plat = np.stack([axes[i, 2] * distal_radius for i in range(3)])
     draw.polygon(px(plat), fill=(245, 200, 80), outline=(120, 90, 20))
@@ -95,9 +95,14 @@ def frame_of(env, env_index: int = 0, **kwargs) -> np.ndarray:
     R_WB = kin.euler_zyx_to_R([yaw, pitch, roll]) @ kin.CAM.T
     geom = sim.limits
     kwargs.setdefault("text", f"t = {sim.time[env_index]:.2f} s")
-    return render_frame(sim.theta[env_index], sim.platform_R[env_index], R_WB,
-                        proximal_radius=geom["proximal_radius"], distal_radius=geom["distal_radius"],
-                        **kwargs)
+    return render_frame(
+        sim.theta[env_index],
+        sim.platform_R[env_index],
+        R_WB,
+        proximal_radius=geom["proximal_radius"],
+        distal_radius=geom["distal_radius"],
+        **kwargs,
+    )
 
 
 def save_episode(frames: Iterable[np.ndarray], path: str | Path, fps: int = 25) -> Path:
@@ -110,17 +115,22 @@ def save_episode(frames: Iterable[np.ndarray], path: str | Path, fps: int = 25) 
     if not frames:
         raise InvalidValueError("frames: no frame to write")
     suffix = path.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise InvalidValueError(f"path: expected a .gif or .mp4 file, got {path.name!r}")
     tmp = path.with_name(path.stem + ".partial" + path.suffix)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if suffix == ".gif":
-        imageio.mimsave(tmp, frames, duration=1000 / fps, loop=0)
-    elif suffix == ".mp4":
-        try:
-            imageio.mimsave(tmp, frames, fps=fps)
-        except Exception as exc:  # no ffmpeg plugin
-            raise InvalidValueError(f"path: writing MP4 needs imageio-ffmpeg ({exc}); use a .gif "
-                                    "path") from None
-    else:
-        raise InvalidValueError(f"path: expected a .gif or .mp4 file, got {path.name!r}")
-    tmp.replace(path)
+    tmp.touch()  # a file that cannot be written fails here, before the encoder starts
+    try:
+        if suffix == ".gif":
+            imageio.mimsave(tmp, frames, duration=1000 / fps, loop=0)
+        else:
+            try:
+                imageio.mimsave(tmp, frames, fps=fps)
+            except Exception as exc:  # no ffmpeg plugin
+                raise InvalidValueError(
+                    f"path: writing MP4 needs imageio-ffmpeg ({exc}); use a .gif path"
+                ) from None
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path

@@ -13,9 +13,15 @@ SPEED_BOUND = 1.0e3
 
 def observation_box(legs: int, preview: int, dtype=np.float64) -> spaces.Box:
     """``(theta x legs, thetadot x legs, preview refs x legs, bed angles x 3, bed rates x 3)``."""
-    high = np.concatenate([
-        np.full(legs, ANGLE_BOUND), np.full(legs, SPEED_BOUND), np.full(legs * preview, ANGLE_BOUND),
-        np.full(3, ANGLE_BOUND), np.full(3, SPEED_BOUND)])
+    high = np.concatenate(
+        [
+            np.full(legs, ANGLE_BOUND),
+            np.full(legs, SPEED_BOUND),
+            np.full(legs * preview, ANGLE_BOUND),
+            np.full(3, ANGLE_BOUND),
+            np.full(3, SPEED_BOUND),
+        ]
+    )
     return spaces.Box(-high, high, dtype=dtype)
 
 

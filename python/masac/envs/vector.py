@@ -24,8 +24,7 @@ from masac.envs.spaces import action_box, observation_box
 class AgileEyeVectorEnv(VectorEnv):
     """``num_envs`` single-agent Agile Eyes; keywords as :class:`~masac.envs.AgileEyeBatchEnv`."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 25,
-                "autoreset_mode": AutoresetMode.SAME_STEP}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25, "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any):
         self._batch = AgileEyeBatchEnv(num_envs, agents="single", autoreset=True, **kwargs)
@@ -42,11 +41,16 @@ class AgileEyeVectorEnv(VectorEnv):
         return obs.copy(), {}
 
     def step(self, actions):
-        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 1, 3) \
-            if np.shape(actions) == (self.num_envs, 3) else actions
+        a = (
+            np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 1, 3)
+            if np.shape(actions) == (self.num_envs, 3)
+            else actions
+        )
         obs, rew, term, trunc, binfo = self._batch.step(a)
-        infos: dict[str, Any] = {"truncation_reason": binfo["reason"].astype(np.int64),
-                                 "_truncation_reason": np.ones(self.num_envs, bool)}
+        infos: dict[str, Any] = {
+            "truncation_reason": binfo["reason"].astype(np.int64),
+            "_truncation_reason": np.ones(self.num_envs, bool),
+        }
         if "final_obs" in binfo:
             final = np.zeros((self.num_envs, self._batch.agent_obs_dim))
             final[binfo["done_ids"]] = binfo["final_obs"][:, 0]

@@ -1,0 +1,113 @@
+"""The command line's answers to mistakes, through the console script: one line on stderr that
+names the argument, exit code 2, nothing written; and help that is plain text for every option."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+MASAC_CLI = str(Path(sys.executable).with_name("masac"))
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def masac(*args, cwd):
+    return subprocess.run([MASAC_CLI, *map(str, args)], capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+MISTAKES = [
+    (["render", "nope.pt"], "controller", "nope.pt"),
+    (["evaluate", "nope.pt"], "models", "nope.pt"),
+    (["evaluate", README], "models", "README.md"),
+    (["render", README], "controller", "README.md"),
+    (["evaluate", "."], "models", "not a file"),
+    (["evaluate", "--no-baselines"], "models", "nothing to evaluate"),
+    (["train", "sac", "--envs", "0"], "--envs", "0"),
+    (["train", "sac", "--steps", "-1"], "--steps", "-1"),
+    (["train", "sac", "--steps", "many"], "--steps", "many"),
+    (["demo", "--steps", "0"], "--steps", "0"),
+    (["train", "sac", "--gradient-steps", "0"], "--gradient-steps", "0"),
+    (["train", "sac", "--episode-steps", "0"], "--episode-steps", "0"),
+    (["train", "sac", "--seed", "-1"], "--seed", "-1"),
+    (["train", "sac", "--target-entropy", "nan"], "--target-entropy", "nan"),
+    (["train", "nope"], "algo", "nope"),
+    (["train", "sac", "--out", "a_file"], "--out", "a_file"),
+    (["evaluate", "--episodes", "0"], "--episodes", "0"),
+    (["evaluate", "--eval-seed", "-5"], "--eval-seed", "-5"),
+    (["reproduce", "--seeds", "0", "-1"], "--seeds", "-1"),
+    (["reproduce", "--algos", "ppo"], "--algos", "ppo"),
+    (["render", "pid-torque", "--out", "episode.txt"], "--out", "episode.txt"),
+    (["render", "pid-torque", "--seconds", "0"], "--seconds", "0"),
+    (["render", "pid-torque", "--fps", "0"], "--fps", "0"),
+    (["kinematics", "--out", "a_file"], "--out", "a_file"),
+    (["fly"], "COMMAND", "fly"),
+    (["train", "sac", "--out", "a_file/runs"], "--out", "a_file"),
+    (["render", "pid-torque", "--out", "a_file/e.gif"], "--out", "a_file"),
+]
+
+
+@pytest.mark.parametrize("args, argument, value", MISTAKES, ids=[" ".join(map(str, m[0])) for m in MISTAKES])
+def test_a_mistake_is_one_line_naming_the_argument_and_exit_code_2(tmp_path, args, argument, value):
+    (tmp_path / "a_file").write_text("not a folder")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    run = masac(*args, cwd=tmp_path)
+    assert run.returncode == 2, (run.returncode, run.stderr)
+    lines = run.stderr.splitlines()
+    assert len(lines) == 1, run.stderr
+    assert f"argument {argument}" in lines[0] and value in lines[0], lines[0]
+    assert "Traceback" not in run.stderr and run.stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc, where no file can be made")
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["render", "pid-torque", "--seconds", "0.05", "--out", "/proc/e.gif"],
+        ["train", "sac", "--steps", "8", "--out", "/proc/masac_runs"],
+    ],
+    ids=["render", "train"],
+)
+def test_an_output_that_cannot_be_written_is_one_line_naming_it(tmp_path, args):
+    """Found by the file system, not at parse time (even root cannot create files in /proc);
+    train finds it before it trains."""
+    run = masac(*args, cwd=tmp_path)
+    assert run.returncode == 2, run.stderr
+    (line,) = run.stderr.splitlines()
+    assert "argument --out" in line and "/proc/" in line and "Traceback" not in line
+
+
+def test_a_name_the_file_system_refuses_is_a_parse_error(tmp_path):
+    run = masac("render", "pid-torque", "--out", "e" * 300 + ".gif", cwd=tmp_path)
+    assert run.returncode == 2, run.stderr
+    (line,) = run.stderr.splitlines()
+    assert "argument --out" in line and "too long" in line
+
+
+def _help_texts():
+    """Every ``--help`` page: the command's and each subcommand's."""
+    from masac.cli import build_parser
+
+    parser = build_parser()
+    (sub,) = [a for a in parser._actions if a.dest == "command"]
+    return parser, sub.choices
+
+
+def test_every_option_of_every_command_has_a_help_text():
+    parser, commands = _help_texts()
+    for name, p in [("masac", parser), *commands.items()]:
+        for action in p._actions:
+            if action.dest == "help":
+                continue
+            assert action.help and action.help.strip(), (name, action.dest)
+
+
+def test_help_is_plain_text(tmp_path):
+    _, commands = _help_texts()
+    for args in [["--help"], *([c, "--help"] for c in commands)]:
+        run = masac(*args, cwd=tmp_path)
+        assert run.returncode == 0, run.stderr
+        assert "usage: masac" in run.stdout
+        assert "``" not in run.stdout and ":class:" not in run.stdout and ":func:" not in run.stdout, args
