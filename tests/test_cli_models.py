@@ -106,3 +106,12 @@ def test_a_model_whose_env_cannot_be_built_here_is_one_clear_error(models, tmp_p
         lines = run.stderr.strip().splitlines()
         assert len(lines) == 1, run.stderr
         assert "newer.pt" in lines[0] and "gravity_scale" in lines[0]
+
+
+def test_the_baselines_are_evaluated_under_their_own_names(tmp_path):
+    from masac.training import BASELINE_LABELS, BASELINES
+
+    run = masac("evaluate", "--episodes", 1, "--out", tmp_path)
+    assert run.returncode == 0, run.stderr
+    rows = list(csv.DictReader(open(tmp_path / "rmse.csv")))
+    assert [r["controller"] for r in rows] == [BASELINE_LABELS[b] for b in BASELINES]

@@ -54,3 +54,30 @@ def test_identical_learners_give_no_evidence_and_constant_gaps_give_certainty():
         0
     ]  # exact in binary
     assert gap.t == math.inf and gap.p == 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# the evaluation scenario
+# ---------------------------------------------------------------------------------------------
+def test_a_scenario_puts_its_settings_on_top_of_the_controllers():
+    from masac.envs import AgileEyeBatchEnv
+    from masac.evaluation import Scenario
+
+    trained = AgileEyeBatchEnv(2, observation="paper", control_mode="velocity", bed=False, episode_steps=50)
+    env = Scenario(episodes=3, bed=True, episode_steps=70).env(trained.spec_dict())
+    assert (env.num_envs, env.autoreset, env.episode_steps) == (3, False, 70)
+    s = env.spec_dict()
+    assert (s["observation"], s["control_mode"], s["bed"]) == ("paper", "velocity", True)
+    # the robot file's episode length when the scenario names none
+    assert Scenario().env(trained.spec_dict()).episode_steps == AgileEyeBatchEnv(1).episode_steps
+
+
+def test_settings_of_another_version_and_bad_scenarios_are_clear_errors():
+    from masac import errors
+    from masac.evaluation import Scenario
+
+    with pytest.raises(errors.ConfigError, match="gravity_scale"):
+        Scenario().env({"agents": "single", "gravity_scale": 2.0})
+    for field, value in [("episodes", 0), ("seed", -1), ("episode_steps", 0), ("episodes", 1.5)]:
+        with pytest.raises(errors.InvalidValueError, match=field):
+            Scenario(**{field: value})

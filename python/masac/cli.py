@@ -290,7 +290,7 @@ def _evaluate(models: list, scenario, envs: list | None = None, baselines: bool 
     :class:`masac.evaluation.Scenario`): each learner in its own env settings, or in
     ``envs[i]`` when given, with the scenario's on top."""
     from masac.evaluation import evaluate
-    from masac.training import BASELINES, env_for, make_controller
+    from masac.training import BASELINE_LABELS, BASELINES, env_for, make_controller
 
     envs = envs or [scenario.env(m.env.spec_dict()) for m in models]
     results = []
@@ -302,8 +302,7 @@ def _evaluate(models: list, scenario, envs: list | None = None, baselines: bool 
         for algo in BASELINES:
             env = scenario.env(env_for(algo, 1).spec_dict())
             ctl = make_controller(algo, env)
-            label = "PID (velocity)" if algo == "pid-velocity" else "PID (torque, ours)"
-            results.append(evaluate(ctl, env, seed=scenario.seed, name=label))
+            results.append(evaluate(ctl, env, seed=scenario.seed, name=BASELINE_LABELS[algo]))
     return results
 
 
