@@ -25,7 +25,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from masac import dynamics  # noqa: E402
 from masac.sim import AgileEyeSim, load_robot  # noqa: E402
 
-
 WEIGHTLESS = {**load_robot(), "simulation": {**load_robot()["simulation"], "gravity": 0.0}}
 
 
@@ -72,12 +71,12 @@ def main() -> None:
             sim.reset(seed=0)
 
         row["sim_control_period_us_per_robot"] = 1e6 * best_of(sim_steps, a.repeat) / (sim_calls * n)
-        row["inverse_dynamics_over_sim_step"] = (row["inverse_dynamics_us_per_state"]
-                                                 / row["sim_control_period_us_per_robot"])
+        row["inverse_dynamics_over_sim_step"] = (
+            row["inverse_dynamics_us_per_state"] / row["sim_control_period_us_per_robot"]
+        )
         out[f"n={n}"] = row
     try:
         import mujoco
-
         from mujoco_agile_eye import AgileEyeMujoco
 
         mj = AgileEyeMujoco()

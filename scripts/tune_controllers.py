@@ -27,7 +27,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from masac.controllers import ComputedTorque, PDGravity
 from masac.envs import AgileEyeBatchEnv
 from masac.evaluation import evaluate
@@ -50,8 +49,13 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds (never 2024)")
     p.add_argument("--episodes", type=int, default=8, help="episodes per seed")
     p.add_argument("--out", type=Path, default=Path("results/model_based"), help="output folder")
-    p.add_argument("--controllers", nargs="+", default=["pd-gravity", "computed-torque"],
-                   choices=["pd-gravity", "computed-torque"], help="which controllers to tune")
+    p.add_argument(
+        "--controllers",
+        nargs="+",
+        default=["pd-gravity", "computed-torque"],
+        choices=["pd-gravity", "computed-torque"],
+        help="which controllers to tune",
+    )
     p.add_argument("--pd-grid", default="fine", choices=sorted(PD_GRIDS), help="the PD + gravity grid")
     a = p.parse_args()
     if 2024 in a.seeds:
@@ -81,8 +85,11 @@ def tune_ct(a, t0) -> None:
         kp, kd = w * w, 2.0 * zeta * w
         s = score(lambda env: ComputedTorque(env, kp=kp, kd=kd, window=window), a.seeds, a.episodes)
         rows.append({"kp": kp, "kd": kd, "window": window, "w": w, "zeta": zeta, "rmse_sum": s})
-        print(f"computed-torque kp={kp:g} kd={kd:g} window={window}: {s:.5f}  "
-              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+        print(
+            f"computed-torque kp={kp:g} kd={kd:g} window={window}: {s:.5f}  "
+            f"({time.perf_counter() - t0:.0f} s)",
+            flush=True,
+        )
     write_csv(a.out / "tuning_computed_torque.csv", rows, a)
 
 
@@ -98,17 +105,24 @@ def write_csv(path: Path, rows: list[dict], a) -> None:
 
 def summarize(out: Path) -> None:
     """``tuning.md``: the best candidate of every grid searched so far."""
-    lines = ["# Gains of the model-based controllers, tuned on training seeds", "",
-             "Score: RMSE sum (rad), mean over the episodes of the training seeds (the evaluation "
-             "seed 2024 is never used). Made by `python scripts/tune_controllers.py`.", "",
-             "| grid | candidates | seeds x episodes | best | RMSE sum |", "|---|---:|---|---|---:|"]
+    lines = [
+        "# Gains of the model-based controllers, tuned on training seeds",
+        "",
+        "Score: RMSE sum (rad), mean over the episodes of the training seeds (the evaluation "
+        "seed 2024 is never used). Made by `python scripts/tune_controllers.py`.",
+        "",
+        "| grid | candidates | seeds x episodes | best | RMSE sum |",
+        "|---|---:|---|---|---:|",
+    ]
     for path in sorted(out.glob("tuning_*.csv")):
         with path.open() as f:
             rows = list(csv.DictReader(f))
         best = min(rows, key=lambda r: float(r["rmse_sum"]))
         gains = ", ".join(f"{k} = {float(best[k]):g}" for k in ("kp", "kd", "window") if k in best)
-        lines.append(f"| {path.stem.removeprefix('tuning_')} | {len(rows)} | {best['seeds']} x "
-                     f"{best['episodes']} | {gains} | {float(best['rmse_sum']):.5f} |")
+        lines.append(
+            f"| {path.stem.removeprefix('tuning_')} | {len(rows)} | {best['seeds']} x "
+            f"{best['episodes']} | {gains} | {float(best['rmse_sum']):.5f} |"
+        )
     (out / "tuning.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from masac.agents.pid import TorquePID
 from masac.controllers import ComputedTorque, PDGravity, ReferenceFilter
 from masac.envs import AgileEyeBatchEnv
@@ -14,11 +13,11 @@ def test_the_filter_is_exact_on_quadratics_and_averages_noise_away():
     dt, n = 0.01, 2
     f = ReferenceFilter(n, dt, window=20, at=-dt)
     c = np.array([[0.1, -0.2, 0.3], [0.0, 0.5, -0.4]])
-    sig = lambda t: 0.2 + c[:, None, 0] * 0 + c * t + 0.5 * c**2 * t * t   # noqa: E731
+    sig = lambda t: 0.2 + c[:, None, 0] * 0 + c * t + 0.5 * c**2 * t * t  # noqa: E731
     for k in range(30):
         pos, vel, acc = f.update(sig((k + 1) * dt), sig((k + 2) * dt))
         t = k * dt
-        if k >= 2:   # from three samples on the fit is exact
+        if k >= 2:  # from three samples on the fit is exact
             np.testing.assert_allclose(pos, sig(t), atol=1e-12)
             np.testing.assert_allclose(vel, c + c**2 * t, atol=1e-9)
             np.testing.assert_allclose(acc, c**2, atol=1e-6)
@@ -56,7 +55,7 @@ def test_a_controller_restarts_its_memory_with_each_episode():
     env = short_env()
     ct = ComputedTorque(env)
     first = evaluate(ct, env, seed=3)
-    again = evaluate(ct, env, seed=3)      # the same controller object, a second run
+    again = evaluate(ct, env, seed=3)  # the same controller object, a second run
     np.testing.assert_array_equal(first.rmse, again.rmse)
     fresh = evaluate(ComputedTorque(env), env, seed=3)
     np.testing.assert_array_equal(first.rmse, fresh.rmse)

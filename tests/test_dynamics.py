@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from masac import dynamics
 from masac.dynamics import RobotModel
 from masac.errors import NonFiniteError, ShapeError, SingularityError
@@ -19,9 +18,10 @@ def test_terms_keep_the_leading_shape_and_match_single_calls():
     assert h.shape == (4, 2, 3)
     np.testing.assert_array_equal(h[2, 1], dynamics.bias(theta[2, 1], thetadot[2, 1], bed[2, 1]))
     # six bed values: its accelerations are zero
-    np.testing.assert_array_equal(dynamics.bias(theta, thetadot, bed[..., :6]),
-                                  dynamics.bias(theta, thetadot, np.concatenate(
-                                      [bed[..., :6], np.zeros((4, 2, 3))], axis=-1)))
+    np.testing.assert_array_equal(
+        dynamics.bias(theta, thetadot, bed[..., :6]),
+        dynamics.bias(theta, thetadot, np.concatenate([bed[..., :6], np.zeros((4, 2, 3))], axis=-1)),
+    )
 
 
 def test_inverse_dynamics_undoes_forward_dynamics_and_gravity_is_the_static_part():
@@ -32,8 +32,9 @@ def test_inverse_dynamics_undoes_forward_dynamics_and_gravity_is_the_static_part
     acc = dynamics.forward_dynamics(theta, thetadot, tau, bed)
     np.testing.assert_allclose(dynamics.inverse_dynamics(theta, thetadot, acc, bed), tau, atol=1e-12)
     tilt = np.concatenate([bed[:, :3], np.zeros((16, 6))], axis=1)
-    np.testing.assert_allclose(dynamics.bias(theta, np.zeros((16, 3)), tilt), dynamics.gravity(theta, tilt),
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        dynamics.bias(theta, np.zeros((16, 3)), tilt), dynamics.gravity(theta, tilt), atol=1e-15
+    )
 
 
 def test_accelerations_match_one_simulator_step():

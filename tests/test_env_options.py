@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from masac.agents.pid import TorquePID
 from masac.buffer import EAConfig
 from masac.envs import AgileEyeBatchEnv, AgileEyeParallelEnv
@@ -24,7 +23,7 @@ def test_a_longer_preview_shows_the_next_references_as_measured():
     env = AgileEyeBatchEnv(num_envs=2, seed=0, preview=5)
     obs = env.reset(seed=1)
     assert obs.shape == (2, 3, 2 + 5 + 6)
-    window = env.sim.reference_window([1, 2, 3, 4, 5])          # (n, 5, 3), IK noise included
+    window = env.sim.reference_window([1, 2, 3, 4, 5])  # (n, 5, 3), IK noise included
     np.testing.assert_array_equal(obs[:, :, 2:7], window.transpose(0, 2, 1))
     single = AgileEyeBatchEnv(num_envs=2, seed=0, preview=5, agents="single")
     assert single.reset(seed=1).shape == (2, 1, 3 * 7 + 6)

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from masac import task
 from masac.envs import AgileEyeBatchEnv
 from masac.errors import InvalidValueError
@@ -11,7 +10,7 @@ from masac.errors import InvalidValueError
 def test_encoder_noise_reaches_observations_but_not_rewards():
     env = AgileEyeBatchEnv(num_envs=3, seed=0, perturb="noise")
     obs = env.reset(seed=1)
-    obs, rewards, *_ , info = env.step(np.zeros((3, 3, 1)))
+    obs, rewards, *_, info = env.step(np.zeros((3, 3, 1)))
     seen = obs[:, :, 0]
     assert 1e-4 < np.abs(seen - env.sim.theta).max() < 1e-2
     np.testing.assert_array_equal(seen, env.sim.measured_theta)
@@ -40,7 +39,7 @@ def test_randomized_robots_are_in_the_info_every_step_new_each_episode_and_seede
 
     a, b = run(), run()
     np.testing.assert_array_equal(a, b)
-    assert len(np.unique(a[:, 0])) == 3            # three episodes of robot 0, three robots
+    assert len(np.unique(a[:, 0])) == 3  # three episodes of robot 0, three robots
     assert ((a >= 0.7) & (a <= 1.3)).all()
     plain = AgileEyeBatchEnv(num_envs=2, seed=0, episode_steps=5)
     plain.reset(seed=3)

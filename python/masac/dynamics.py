@@ -39,7 +39,12 @@ from masac import _native
 from masac._arrays import as_finite_f64
 
 __all__ = [
-    "RobotModel", "mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics",
+    "RobotModel",
+    "mass_matrix",
+    "bias",
+    "gravity",
+    "inverse_dynamics",
+    "forward_dynamics",
 ]
 
 

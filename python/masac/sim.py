@@ -170,8 +170,7 @@ class AgileEyeSim:
         randomize: Any = None,
     ):
         if control_mode not in ("torque", "velocity"):
-            raise InvalidValueError(
-                f"control_mode: expected 'torque' or 'velocity', got {control_mode!r}")
+            raise InvalidValueError(f"control_mode: expected 'torque' or 'velocity', got {control_mode!r}")
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise InvalidValueError(f"num_envs: expected an int >= 1, got {num_envs!r}")
         if seed is None:
@@ -180,10 +179,22 @@ class AgileEyeSim:
         self._num_envs = int(num_envs)
         random_ref, self._reference = self._parse_reference(reference)
         self._native = _native.AgileEyeSimBatch(
-            robot_toml_text(robot), self._num_envs, control_mode, bool(bed), random_ref,
-            self._seed, physics_dt, control_period, substeps, projection, None,
-            int(num_threads), closure_threshold, _options_text("perturb", perturb),
-            _options_text("randomize", "default" if randomize is True else randomize))
+            robot_toml_text(robot),
+            self._num_envs,
+            control_mode,
+            bool(bed),
+            random_ref,
+            self._seed,
+            physics_dt,
+            control_period,
+            substeps,
+            projection,
+            None,
+            int(num_threads),
+            closure_threshold,
+            _options_text("perturb", perturb),
+            _options_text("randomize", "default" if randomize is True else randomize),
+        )
         self.reset(seed=self._seed)
 
     # ------------------------------------------------------------------------------------------
@@ -193,7 +204,9 @@ class AgileEyeSim:
         if reference is False or reference is None or (isinstance(reference, str) and reference == "off"):
             return False, None
         if isinstance(reference, str):
-            raise InvalidValueError(f"reference: expected True, False, 'random', 'off' or an array, got {reference!r}")
+            raise InvalidValueError(
+                f"reference: expected True, False, 'random', 'off' or an array, got {reference!r}"
+            )
         return False, self._reference_arrays(reference, self._num_envs)
 
     @staticmethod
@@ -207,7 +220,9 @@ class AgileEyeSim:
             return "euler", [np.ascontiguousarray(arr[:, j]) for j in range(m)]
         if arr.ndim == 4 and arr.shape[1:] == (m, 3, 3):
             return "R", [np.ascontiguousarray(arr[:, j]) for j in range(m)]
-        raise ShapeError(f"reference: expected (T, 3), (T, 3, 3), (T, {m}, 3) or (T, {m}, 3, 3), got {arr.shape}")
+        raise ShapeError(
+            f"reference: expected (T, 3), (T, 3, 3), (T, {m}, 3) or (T, {m}, 3, 3), got {arr.shape}"
+        )
 
     # ------------------------------------------------------------------------------------------
     def reset(self, seed: Any = None, theta=None, thetadot=None, env_ids=None, reference=None) -> dict:
@@ -456,8 +471,10 @@ class AgileEyeSim:
         return self._native.robot_toml
 
     def __repr__(self) -> str:
-        return (f"AgileEyeSim(num_envs={self._num_envs}, control_mode={self.control_mode!r}, "
-                f"bed={self.bed}, physics_dt={self.physics_dt}, control_period={self.control_period})")
+        return (
+            f"AgileEyeSim(num_envs={self._num_envs}, control_mode={self.control_mode!r}, "
+            f"bed={self.bed}, physics_dt={self.physics_dt}, control_period={self.control_period})"
+        )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -499,8 +516,13 @@ def plot_trajectory(path: str | os.PathLike, seconds: float = 10.0, seed: int = 
     axes[1].set_xlabel("time (s)")
     axes[1].legend(ncol=3, fontsize=8)
     rmse = np.sqrt(np.mean((th[1:] - ref[1:]) ** 2, axis=0))
-    fig.text(0.01, 0.01, f"RMSE per motor {np.round(rmse, 4).tolist()}, sum {rmse.sum():.4f}; "
-             f"max closure drift before projection {closure:.1e} rad", fontsize=8)
+    fig.text(
+        0.01,
+        0.01,
+        f"RMSE per motor {np.round(rmse, 4).tolist()}, sum {rmse.sum():.4f}; "
+        f"max closure drift before projection {closure:.1e} rad",
+        fontsize=8,
+    )
     fig.tight_layout(rect=(0, 0.03, 1, 1))
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)

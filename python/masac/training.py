@@ -30,14 +30,16 @@ from masac.errors import InvalidValueError
 LEARNERS = ("masac-ea", "masac", "sac-ea", "sac")
 BASELINES = ("pid-velocity", "pid-torque", "pd-gravity", "computed-torque")
 #: how tables and plots name the baselines
-BASELINE_LABELS = {"pid-velocity": "PID (velocity)", "pid-torque": "PID (torque, ours)",
-                   "pd-gravity": "PD + gravity (model-based)",
-                   "computed-torque": "computed torque (model-based)"}
+BASELINE_LABELS = {
+    "pid-velocity": "PID (velocity)",
+    "pid-torque": "PID (torque, ours)",
+    "pd-gravity": "PD + gravity (model-based)",
+    "computed-torque": "computed torque (model-based)",
+}
 ALGORITHMS = LEARNERS + BASELINES
 
 
-def env_for(algo: str, num_envs: int, seed: int | None = None, autoreset: bool = True,
-            **env_kwargs: Any):
+def env_for(algo: str, num_envs: int, seed: int | None = None, autoreset: bool = True, **env_kwargs: Any):
     """The batch env an algorithm runs on (agent grouping and control mode follow the name)."""
     from masac.envs import AgileEyeBatchEnv
 
@@ -45,12 +47,14 @@ def env_for(algo: str, num_envs: int, seed: int | None = None, autoreset: bool =
         raise InvalidValueError(f"algo: expected one of {ALGORITHMS}, got {algo!r}")
     agents = "single" if algo.startswith("sac") else "per_limb"
     mode = "velocity" if algo == "pid-velocity" else "torque"
-    return AgileEyeBatchEnv(num_envs, agents=agents, control_mode=mode, seed=seed,
-                            autoreset=autoreset, **env_kwargs)
+    return AgileEyeBatchEnv(
+        num_envs, agents=agents, control_mode=mode, seed=seed, autoreset=autoreset, **env_kwargs
+    )
 
 
-def make_controller(algo: str, env, seed: int | None = None, ea_kwargs: dict | None = None,
-                    **learner_kwargs: Any):
+def make_controller(
+    algo: str, env, seed: int | None = None, ea_kwargs: dict | None = None, **learner_kwargs: Any
+):
     """A learner (not yet trained; :class:`~masac.agents.MASAC` or :class:`~masac.agents.SAC`
     with the :class:`~masac.agents.MASACConfig` defaults unless ``learner_kwargs`` say
     otherwise) or a PID baseline for ``env``."""

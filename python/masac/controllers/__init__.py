@@ -13,5 +13,4 @@ from masac.agents.pid import TorquePID, VelocityPID
 from masac.controllers.model_based import ComputedTorque, PDGravity, observed_signals
 from masac.controllers.reference_filter import ReferenceFilter
 
-__all__ = ["VelocityPID", "TorquePID", "PDGravity", "ComputedTorque", "ReferenceFilter",
-           "observed_signals"]
+__all__ = ["VelocityPID", "TorquePID", "PDGravity", "ComputedTorque", "ReferenceFilter", "observed_signals"]

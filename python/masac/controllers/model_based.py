@@ -19,8 +19,12 @@ model error reaches them.
 
 Both read only the tracking observation (motor angles and speeds as measured, the reference
 preview, the bed state) and follow the learners' ``predict`` interface, so the evaluation treats
-them like any other controller. Their default gains were tuned on training seeds with
-``scripts/tune_controllers.py`` (search ranges and results in ``results/model_based/``).
+them like any other controller. Their default gains were tuned on training seeds 0 and 1 (8
+episodes each; never the evaluation seed) with ``scripts/tune_controllers.py``, whose docstring
+states the search ranges (results in ``results/model_based/tuning.md``): PD + gravity kp = 20,
+kd = 0.2 (0.0065 rad on those episodes); computed torque kp = 3600, kd = 120 (natural frequency
+60 rad/s, critically damped, the grid's fastest: faster loops come close to the 10 ms control
+period's limit), window = 20 (0.0035 rad).
 """
 
 from __future__ import annotations
@@ -48,8 +52,13 @@ def observed_signals(env, obs: np.ndarray) -> dict[str, np.ndarray]:
         o = obs[:, 0, :12].reshape(n, 4, 3)
         theta, thetadot, ref_next, ref_after = o[:, 0], o[:, 1], o[:, 2], o[:, 3]
         bed = obs[:, 0, 12:18]
-    return {"theta": theta, "thetadot": thetadot, "ref_next": ref_next, "ref_after": ref_after,
-            "bed": np.ascontiguousarray(bed)}
+    return {
+        "theta": theta,
+        "thetadot": thetadot,
+        "ref_next": ref_next,
+        "ref_after": ref_after,
+        "bed": np.ascontiguousarray(bed),
+    }
 
 
 class _ModelBased:
@@ -65,10 +74,12 @@ class _ModelBased:
         """Attaches the controller to a batch env (its period, limits and episode counters)."""
         if env.observation != "tracking":
             raise InvalidValueError(
-                f"env: {type(self).__name__} needs the reference: use observation='tracking'")
+                f"env: {type(self).__name__} needs the reference: use observation='tracking'"
+            )
         if env.control_mode != "torque":
             raise InvalidValueError(
-                f"env: {type(self).__name__} runs in torque mode, the env is in {env.control_mode} mode")
+                f"env: {type(self).__name__} runs in torque mode, the env is in {env.control_mode} mode"
+            )
         self.env = env
         self.dt = env.sim.control_period
         self._episode = np.full(env.num_envs, -1, dtype=np.int64)
@@ -77,8 +88,7 @@ class _ModelBased:
     def _restart(self, mask: np.ndarray) -> None:
         """Forgets what robots in ``mask`` remembered of their last episode."""
 
-    def predict(self, observation: np.ndarray, state=None, episode_start=None,
-                deterministic: bool = True):
+    def predict(self, observation: np.ndarray, state=None, episode_start=None, deterministic: bool = True):
         """The learners' (Stable-Baselines3's) ``predict``: ``(actions, state)``, actions
         ``(batch, agents, act_dim)`` in ``[-1, 1]`` (torques over ``torque_limit``) for the
         bound env's observations. Deterministic whatever ``deterministic`` says; ``state`` is
@@ -109,7 +119,7 @@ class PDGravity(_ModelBased):
         robot: the model's robot description (``None``: the nominal robot).
     """
 
-    def __init__(self, env, kp: float = 10.0, kd: float = 0.1, robot: Any = None):
+    def __init__(self, env, kp: float = 20.0, kd: float = 0.2, robot: Any = None):
         self.kp, self.kd = float(kp), float(kd)
         self.name = f"PD+gravity(kp={kp:g}, kd={kd:g})"
         super().__init__(env, robot)
@@ -129,8 +139,7 @@ class ComputedTorque(_ModelBased):
         robot: the model's robot description (``None``: the nominal robot).
     """
 
-    def __init__(self, env, kp: float = 2500.0, kd: float = 100.0, window: int = 20,
-                 robot: Any = None):
+    def __init__(self, env, kp: float = 3600.0, kd: float = 120.0, window: int = 20, robot: Any = None):
         self.kp, self.kd, self.window = float(kp), float(kd), int(window)
         self.name = f"computed torque(kp={kp:g}, kd={kd:g}, window={window})"
         super().__init__(env, robot)

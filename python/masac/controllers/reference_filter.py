@@ -22,10 +22,10 @@ from masac.errors import InvalidValueError
 def _weights(m: int, dt: float, degree: int, at: float) -> np.ndarray:
     """``(3, m)``: position, velocity, acceleration at ``t_{k+1} + at`` from the last ``m``
     samples (the last being ``t_{k+2}``)."""
-    tau = (np.arange(m) - (m - 2)) * dt - at         # sample times relative to the estimate
+    tau = (np.arange(m) - (m - 2)) * dt - at  # sample times relative to the estimate
     deg = min(degree, m - 1)
-    V = np.vander(tau, deg + 1, increasing=True)     # columns 1, tau, tau^2
-    P = np.linalg.pinv(V)                            # (deg+1, m): coefficients from samples
+    V = np.vander(tau, deg + 1, increasing=True)  # columns 1, tau, tau^2
+    P = np.linalg.pinv(V)  # (deg+1, m): coefficients from samples
     W = np.zeros((3, m))
     W[0] = P[0]
     if deg >= 1:
@@ -77,6 +77,6 @@ class ReferenceFilter:
         out = np.zeros((3, n, 3))
         for m in np.unique(self.count):
             rows = self.count == m
-            samples = self.history[rows, self.window - m:]            # (r, m, 3)
+            samples = self.history[rows, self.window - m :]  # (r, m, 3)
             out[:, rows] = np.einsum("qm,rmj->qrj", self._w[int(m)], samples)
         return out[0], out[1], out[2]
