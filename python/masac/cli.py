@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from masac.errors import InternalError, MasacError
+from masac.sim import PERTURBATION_PRESETS
 
 DESCRIPTION = (
     "Multi-agent soft actor-critic with Experience Assembling (MASAC-EA) for torque "
@@ -411,7 +412,36 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     curves = _curves(models)
     with _writing():
         _write_report(results, Path(args.out), curves or None)
+    if args.perturb:
+        _model_error_report(models, args, scenario)
     return 0
+
+
+def _model_error_report(models: list, args: argparse.Namespace, scenario) -> None:
+    """Every controller on the nominal robot and under the ``--perturb`` presets, side by side
+    (model_error.md/csv)."""
+    from masac.robustness import (
+        baseline_entries,
+        evaluate_model_error,
+        format_model_error_table,
+        model_entries,
+    )
+    from masac.training import write_csv_atomic, write_text_atomic
+
+    entries = model_entries(models, [name for _, name in _labels(models)])
+    if not args.no_baselines:
+        entries += baseline_entries()
+    results = evaluate_model_error(entries, args.perturb, scenario.episodes, scenario.seed, bed=scenario.bed)
+    text = format_model_error_table(results)
+    print()
+    print("RMSE sum (rad) on the nominal robot and under model error (change from nominal):")
+    print()
+    print(text)
+    out = Path(args.out)
+    with _writing():
+        write_csv_atomic(out / "model_error.csv", [r.row() for r in results])
+        write_text_atomic(out / "model_error.md", text + "\n")
+    print(f"wrote {out}/model_error.md, model_error.csv")
 
 
 def _curves(models: list) -> dict | None:
@@ -618,6 +648,14 @@ def build_parser() -> ArgumentParser:
     )
     scenario(p)
     p.add_argument("--no-baselines", action="store_true", help="leave out the PID baselines")
+    p.add_argument(
+        "--perturb",
+        nargs="+",
+        choices=PERTURBATION_PRESETS,
+        metavar="PRESET",
+        help="also evaluate every controller under these model-error presets, beside the nominal "
+        f"robot (model_error.md/csv; presets: {', '.join(PERTURBATION_PRESETS)}; see docs/model_error.md)",
+    )
     p.add_argument("--out", type=folder, default="out", help="output folder (default: out)")
 
     p = command(

@@ -52,6 +52,7 @@ def evaluate_model_error(
     episodes: int = 8,
     seed: int = 2024,
     episode_steps: int | None = None,
+    bed: bool = True,
 ) -> list[ModelErrorResult]:
     """Evaluates every controller on the nominal robot and under each preset, on the same
     episodes.
@@ -62,8 +63,8 @@ def evaluate_model_error(
             returns the controller for an env (a learner returns itself).
         presets: preset names (default: all of :data:`masac.sim.PERTURBATION_PRESETS`);
             ``nominal`` is always first.
-        episodes, seed, episode_steps: the evaluation episodes (the standard scenario: 8, 2024,
-            the robot file's length).
+        episodes, seed, episode_steps, bed: the evaluation episodes (the standard scenario: 8,
+            2024, the robot file's length, the bed moving).
 
     A learner trained with domain randomization is evaluated on the preset's robot alone."""
     from masac.envs import AgileEyeBatchEnv
@@ -85,6 +86,7 @@ def evaluate_model_error(
                 num_envs=episodes,
                 autoreset=False,
                 episode_steps=episode_steps,
+                bed=bed,
                 perturb=None if p == "nominal" else p,
                 randomize=None,
             )

@@ -1,0 +1,32 @@
+"""``masac evaluate --perturb``: the nominal-and-perturbed table through the console script."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+MASAC_CLI = str(Path(sys.executable).with_name("masac"))
+
+
+def test_evaluate_perturb_writes_every_baseline_on_nominal_and_perturbed_robots(tmp_path):
+    out = tmp_path / "report"
+    run = subprocess.run(
+        [MASAC_CLI, "evaluate", "--perturb", "mismatch", "--episodes", "1", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "mismatch (change)" in run.stdout
+    rows = {r["controller"]: r for r in csv.DictReader((out / "model_error.csv").open())}
+    assert set(rows) == {
+        "PID (velocity)",
+        "PID (torque, ours)",
+        "PD + gravity (model-based)",
+        "computed torque (model-based)",
+    }
+    ct = rows["computed torque (model-based)"]
+    # the model-based controller keeps its nominal model: the mismatch costs it tracking
+    assert float(ct["mismatch"]) > 1.2 * float(ct["nominal"])
+    assert abs(float(ct["mismatch_degradation"]) - (float(ct["mismatch"]) / float(ct["nominal"]) - 1)) < 1e-12
+    assert (out / "model_error.md").read_text().startswith("| controller | nominal | mismatch (change) |")
