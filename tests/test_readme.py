@@ -66,8 +66,8 @@ NOT_RUN = [(p, line, mark, code) for p in PAGES for line, mark, code in blocks(p
 
 
 def test_the_pages_have_the_blocks_this_test_expects():
-    """The block pattern finds the README's three examples and the docs' marked blocks."""
-    assert [mark for _, mark, _ in blocks(ROOT / "README.md")] == [None, None, None]
+    """The block pattern finds the README's four examples and the docs' marked blocks."""
+    assert [mark for _, mark, _ in blocks(ROOT / "README.md")] == [None, None, None, None]
     marked = {(p.name, line, mark) for p, line, mark, _ in NOT_RUN}
     assert marked >= {("simulator.md", 26, SIGNATURES), ("mujoco_model.md", 10, SKETCH)}
     for old in BUDGETS:
@@ -90,6 +90,17 @@ def test_the_examples_run(page, tmp_path, monkeypatch):
 def check_the_readme_claims(ns: dict, tmp_path: Path) -> None:
     """What the README's blocks say about their results, beyond running without an error."""
     from masac.agents import MASAC, MASACConfig
+    from masac.sim import AgileEyeSim
+
+    # the model-based block: holding torques of the pose, and a computed-torque run on the
+    # payload robot (which carries a heavier platform than the nominal one)
+    assert ns["tau_hold"].shape == (1, 3)
+    assert 0 < ns["result"].rmse_sum < 0.05 and ns["result"].completed.all()
+    held = AgileEyeSim(num_envs=1, bed=False, reference=False)
+    held.reset(theta=ns["pose"])
+    for _ in range(20):
+        held.step(ns["dynamics"].gravity(held.theta))
+    assert np.abs(held.theta - ns["pose"]).max() < 1e-6
 
     # simulator: 100 control periods of 16 robots, three motors each
     assert ns["theta"].shape == ns["thetadot"].shape == (100, 16, 3)
