@@ -19,7 +19,6 @@ name            what                                                   mode
 from __future__ import annotations
 
 import csv
-import json
 import os
 import tempfile
 from pathlib import Path
@@ -94,6 +93,7 @@ def write_csv_atomic(path: str | Path, rows: list[dict[str, Any]]) -> Path:
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Writes text via a temporary file and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
@@ -101,7 +101,3 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
         f.write(text)
     os.replace(tmp, path)
     return path
-
-
-def write_json_atomic(path: str | Path, obj: Any) -> Path:
-    return write_text_atomic(path, json.dumps(obj, indent=2, default=float))
