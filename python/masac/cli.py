@@ -2,7 +2,10 @@
 
   masac demo        the main job on a small default: a short MASAC-EA training, then an
                     evaluation against the PID baselines; prints a table, writes plots
-  masac train       train one learner (masac-ea, masac, sac-ea, sac) and save it
+  masac train       train one learner (masac-ea, masac, sac-ea, sac) in a run folder: a
+                    configuration file or preset (--config, --set), live logs, checkpoints,
+                    --resume
+  masac configs     the shipped configuration presets (paper, default, fast)
   masac evaluate    evaluate saved models and baselines on the paper's metric
   masac reproduce   the paper's comparison (Table I, Figs. 3-7) plus our torque-mode controllers
   masac render      an episode of a saved model or a PID as a GIF or MP4
@@ -135,6 +138,41 @@ def controller(text: str) -> str:
             f"expected a model file or one of {', '.join(BASELINES)}; {text}: no such file"
         )
     return model_file(text)
+
+
+def key_value(text: str) -> str:
+    key, eq, _value = text.partition("=")
+    if not eq or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. learner.batch_size=64), got {text!r}")
+    return text
+
+
+@_path_type
+def config_source(text: str) -> str:
+    from masac.workflow.config import PRESETS
+
+    if text in PRESETS:
+        return text
+    path = Path(text)
+    if path.is_dir():
+        if (path / "config.toml").is_file():
+            return str(path / "config.toml")
+        raise argparse.ArgumentTypeError(f"{text} is a folder without a config.toml")
+    if not path.exists():
+        raise argparse.ArgumentTypeError(
+            f"expected a TOML file or a preset ({', '.join(PRESETS)}); {text}: no such file"
+        )
+    return text
+
+
+@_path_type
+def run_folder(text: str) -> str:
+    path = Path(text)
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: no such folder")
+    if not (path / "run.json").is_file():
+        raise argparse.ArgumentTypeError(f"{text} is not a masac run folder (it has no run.json)")
+    return text
 
 
 def _parents_are_folders(text: str) -> None:
@@ -385,18 +423,128 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+#: the options of ``masac train`` that set one key of its run configuration
+TRAIN_OPTIONS = {
+    "algo": "training.algo",
+    "--steps": "training.steps",
+    "--envs": "training.envs",
+    "--seed": "training.seed",
+    "--episode-steps": "env.episode_steps",
+    "--gradient-steps": "learner.gradient_steps",
+    "--target-entropy": "learner.target_entropy",
+}
+
+
+def _given_options(args: argparse.Namespace) -> dict[str, object]:
+    """The :data:`TRAIN_OPTIONS` given on the command line, with their values."""
+    values = {
+        "algo": args.algo,
+        "--steps": args.steps,
+        "--envs": args.envs,
+        "--seed": args.seed,
+        "--episode-steps": args.episode_steps,
+        "--gradient-steps": args.gradient_steps,
+        "--target-entropy": args.target_entropy,
+    }
+    return {k: v for k, v in values.items() if v is not None}
+
+
+def _run_config(args: argparse.Namespace):
+    """The run configuration of ``masac train``: the preset or file of ``--config`` (default:
+    ``default``), then every ``--set``, then the options (each mistake names its argument)."""
+    from masac.errors import ConfigError
+    from masac.workflow.config import RunConfig, _toml_scalar
+
+    try:
+        config = RunConfig.load(args.config or "default")
+    except ConfigError as exc:
+        raise UsageError("--config", _message(exc)) from None
+    try:
+        config = config.with_overrides(args.set or [])
+    except ConfigError as exc:
+        raise UsageError("--set", _message(exc)) from None
+    for option, value in _given_options(args).items():
+        try:
+            config = config.with_overrides([f"{TRAIN_OPTIONS[option]}={_toml_scalar(value)}"])
+        except ConfigError as exc:
+            raise UsageError(option, _message(exc)) from None
+    return config
+
+
 def cmd_train(args: argparse.Namespace) -> int:
-    _train(
-        args.algo,
-        args.steps,
-        args.envs,
-        args.seed,
-        Path(args.out),
-        args.episode_steps,
-        not args.no_progress,
-        gradient_steps=args.gradient_steps,
-        target_entropy=args.target_entropy,
+    """One learner in a run folder (``--out``): the configuration, live logs, checkpoints;
+    ``--resume`` goes on from the folder's last checkpoint."""
+    from masac.workflow import checkpoints
+    from masac.workflow import run as workflow
+
+    progress = not args.no_progress
+    if args.resume is not None:
+        given = list(_given_options(args)) + [
+            o for o, v in (("--config", args.config), ("--set", args.set)) if v
+        ]
+        if given:
+            raise UsageError(given[0], "a resumed run keeps its configuration: leave it out with --resume")
+        try:
+            status = checkpoints.read_run_state(args.resume)
+            if args.print_config:
+                from masac.workflow.config import RunConfig
+
+                print(RunConfig.load(Path(args.resume) / "config.toml").to_toml(), end="")
+                return 0
+            if status["status"] == "finished":
+                print(
+                    f"{args.resume}: the run has finished ({status['timesteps']} steps) -> {status.get('model')}"
+                )
+                return 0
+            out = Path(args.resume)
+            t0 = time.perf_counter()
+            model = _interruptible(lambda: workflow.resume(out, progress_bar=progress), out)
+        except (MasacError, OSError) as exc:
+            raise UsageError("--resume", _message(exc)) from None
+    else:
+        if args.algo is None and args.config is None:
+            raise UsageError("algo", "name a learner (masac-ea, masac, sac-ea, sac) or give --config")
+        config = _run_config(args)
+        if args.print_config:
+            print(config.to_toml(), end="")
+            return 0
+        out = Path(args.out)
+        with _writing():
+            out.mkdir(parents=True, exist_ok=True)  # before the work: a folder that cannot be made fails now
+            (out / ".masac-write-check").touch()
+            (out / ".masac-write-check").unlink()
+        t0 = time.perf_counter()
+        with _writing():
+            model = _interruptible(lambda: workflow.train(config, out, progress_bar=progress), out)
+    took = time.perf_counter() - t0
+    status = checkpoints.read_run_state(out)
+    where = out / status["model"] if status.get("model") else out / status["checkpoint"]
+    print(
+        f"{model.name}: {model.num_timesteps} steps, {model.num_updates} updates in {took:.0f} s -> {where}"
     )
+    return 0
+
+
+def _interruptible(work, out: Path):
+    """Runs ``work()``; Ctrl-C ends the command with one line saying how to resume, exit 130."""
+    try:
+        return work()
+    except KeyboardInterrupt:
+        print(f"masac train: interrupted; resume with: masac train --resume {out}", file=sys.stderr)
+        raise SystemExit(130) from None
+
+
+def cmd_configs(args: argparse.Namespace) -> int:
+    """The shipped presets, or one of them resolved (every setting, as TOML)."""
+    from masac.workflow.config import PRESETS, RunConfig
+
+    if args.name is not None:
+        print(RunConfig.preset(args.name).to_toml(), end="")
+        return 0
+    width = max(map(len, PRESETS))
+    for name, preset in PRESETS.items():
+        print(f"{name.ljust(width)}  {preset['description']}")
+    print("\nmasac configs NAME prints one; masac train --config NAME trains it (--set KEY=VALUE on top)")
     return 0
 
 
@@ -573,20 +721,28 @@ def build_parser() -> ArgumentParser:
         p.set_defaults(func=func, parser=p)
         return p
 
-    def common(p, steps: int, envs: int):
-        p.add_argument("--steps", type=count, default=steps, help=f"environment steps (default {steps})")
-        p.add_argument(
-            "--envs", type=count, default=envs, help=f"robots simulated side by side (default {envs})"
-        )
+    def common(p, steps: int, envs: int, configured: bool = False):
+        # configured: the defaults are the run configuration's (these options override it)
+        def default(value, shown=None):
+            if configured:
+                return None, f"default: the configuration's; {shown or value} in the default one"
+            return value, f"default {shown or value}"
+
+        d, h = default(steps)
+        p.add_argument("--steps", type=count, default=d, help=f"environment steps ({h})")
+        d, h = default(envs)
+        p.add_argument("--envs", type=count, default=d, help=f"robots simulated side by side ({h})")
         from masac.agents.config import MASACConfig
 
+        d, h = default(MASACConfig.gradient_steps)
         p.add_argument(
             "--gradient-steps",
             type=int,
-            default=MASACConfig.gradient_steps,
-            help=f"gradient steps per batch step of the robots (default {MASACConfig.gradient_steps})",
+            default=d,
+            help=f"gradient steps per batch step of the robots ({h})",
         )
-        p.add_argument("--seed", type=seed, default=0, help="training seed (default 0)")
+        d, h = default(0)
+        p.add_argument("--seed", type=seed, default=d, help=f"training seed ({h})")
         p.add_argument(
             "--episode-steps",
             type=count,
@@ -632,10 +788,57 @@ def build_parser() -> ArgumentParser:
     scenario(p)
     p.add_argument("--out", type=folder, default="out", help="output folder (default: out)")
 
-    p = command("train", "train one learner and save it", cmd_train)
-    p.add_argument("algo", choices=LEARNERS, help=f"the learner: {', '.join(LEARNERS)}")
-    common(p, steps=200_000, envs=8)
-    p.add_argument("--out", type=folder, default="runs", help="output folder (default: runs)")
+    p = command(
+        "train",
+        "train one learner in a run folder (its configuration, live logs, checkpoints); see docs/workflow.md",
+        cmd_train,
+    )
+    p.add_argument(
+        "algo",
+        nargs="?",
+        choices=LEARNERS,
+        help=f"the learner: {', '.join(LEARNERS)} (default: the configuration's training.algo)",
+    )
+    p.add_argument(
+        "--config",
+        metavar="FILE_OR_PRESET",
+        type=config_source,
+        default=None,
+        help="a run configuration: a TOML file (a run folder's config.toml reruns that run) or a "
+        "preset (masac configs lists them); default: the default preset",
+    )
+    p.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        type=key_value,
+        default=None,
+        help="override one setting of the configuration, e.g. learner.batch_size=64 or "
+        "env.preview=5 (a TOML value; repeat for several; the options below apply last)",
+    )
+    p.add_argument(
+        "--print-config", action="store_true", help="print the resolved configuration as TOML and stop"
+    )
+    p.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        type=run_folder,
+        default=None,
+        help="go on with the run in RUN_DIR from its last checkpoint, in its own configuration",
+    )
+    common(p, steps=200_000, envs=8, configured=True)
+    p.add_argument(
+        "--out",
+        type=folder,
+        default="runs",
+        help="the run folder: config.toml, run.json, checkpoints/, the model, CSV and "
+        "TensorBoard logs (default: runs)",
+    )
+
+    p = command("configs", "list the shipped run configurations, or print one as TOML", cmd_configs)
+    from masac.workflow.config import PRESETS
+
+    p.add_argument("name", nargs="?", choices=list(PRESETS), help=f"a preset to print: {', '.join(PRESETS)}")
 
     p = command("evaluate", "evaluate saved models and the PID baselines on the paper's metric", cmd_evaluate)
     p.add_argument(
@@ -711,7 +914,7 @@ def main(argv: list[str] | None = None) -> int:
     file or value that masac refuses, ends with one line on stderr and exit code 2."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "gradient_steps", 1) < 1:
+    if getattr(args, "gradient_steps", None) is not None and args.gradient_steps < 1:
         args.parser.error(f"argument --gradient-steps: expected an integer >= 1, got {args.gradient_steps}")
     try:
         return int(args.func(args))

@@ -1,0 +1,493 @@
+"""Run configurations: every setting of a training run in one TOML file.
+
+A run configuration has four sections, each checked against the code that uses it, so that a
+setting masac does not know, or a value of the wrong type, is an error naming the key:
+
+``[training]``
+    :class:`TrainingSettings`: the learner's name (``algo``), the budget, the robots, the
+    seed, and how often the run logs, evaluates and checkpoints.
+``[learner]``
+    the fields of :class:`masac.agents.config.MASACConfig` (its ``seed`` is ``training.seed``).
+``[ea]``
+    the fields of :class:`masac.buffer.EAConfig`, used by ``masac-ea`` and ``sac-ea`` (its
+    ``reward`` and ``reward_scale`` are the env's, so they are set in ``[env]``).
+``[env]``
+    the keywords of :class:`masac.envs.AgileEyeBatchEnv` (``observation``, ``preview``,
+    ``residual``, ``perturb``, ``randomize``, ...). The learner decides ``agents``; the
+    training section gives ``num_envs`` and ``seed``; a training env resets itself
+    (``autoreset``) and draws random references.
+
+TOML has no null: a setting that may be None is written ``"none"`` (and a None setting whose
+default is None is left out, which means the same).
+
+Presets (:data:`PRESETS`, listed by ``masac configs``) are overrides of the defaults; a
+resolved configuration (:meth:`RunConfig.to_toml`) holds every value, so a run directory's
+``config.toml`` reruns that run whatever later versions change in the defaults.
+
+>>> from masac.workflow.config import RunConfig
+>>> c = RunConfig.preset("paper")
+>>> c.learner["gamma"], c.learner["hidden"], c.env["observation"]
+(0.98, (256, 256, 256, 256), 'paper')
+>>> c.with_overrides(["learner.batch_size=64", "env.preview=5"]).learner["batch_size"]
+64
+>>> RunConfig.from_dict({"learner": {"lerning_rate": 1e-3}})  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+...
+masac.errors.ConfigError: learner.lerning_rate: unknown key; known keys of [learner]: ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import json
+import math
+import tomllib
+import typing
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from masac.errors import ConfigError
+
+__all__ = ["TrainingSettings", "RunConfig", "PRESETS", "SECTIONS", "to_toml"]
+
+SECTIONS = ("training", "learner", "ea", "env")
+#: the learners a run configuration trains (``masac.training.LEARNERS``)
+LEARNERS = ("masac-ea", "masac", "sac-ea", "sac")
+#: settings that a section's code takes but the run decides (see the module docs)
+_DECIDED = {
+    "learner": {"seed": "training.seed"},
+    "ea": {"reward": "env.reward", "reward_scale": "env.reward_scale"},
+    "env": {
+        "num_envs": "training.envs",
+        "seed": "training.seed",
+        "agents": "training.algo",
+        "autoreset": "a training env resets itself",
+        "reference": "a training env draws random references",
+    },
+}
+
+
+@dataclass
+class TrainingSettings:
+    """The ``[training]`` section: what one run does beyond the learner's and the env's settings.
+
+    The intervals count environment steps (summed over the robots, like ``steps``) and fall on
+    multiples of ``log_interval``, when :meth:`masac.agents.MASAC.learn` calls back."""
+
+    #: the learner: masac-ea, masac, sac-ea or sac
+    algo: str = "masac-ea"
+    #: environment steps of the run, summed over the robots
+    steps: int = 200_000
+    #: robots simulated side by side
+    envs: int = 8
+    #: training seed (the learner's generators and the env's episodes)
+    seed: int = 0
+    #: a log entry (TensorBoard, the training CSV) every this many steps
+    log_interval: int = 2_000
+    #: evaluate on the fixed evaluation episodes every this many steps (0: never)
+    eval_interval: int = 10_000
+    #: evaluation episodes, run side by side on as many robots
+    eval_episodes: int = 4
+    #: seed of the evaluation episodes (the same episodes at every evaluation)
+    eval_seed: int = 2024
+    #: control steps of an evaluation episode (None: the training env's episode length)
+    eval_episode_steps: int | None = None
+    #: write a checkpoint every this many steps (0: only at the end and on an interruption)
+    checkpoint_interval: int = 10_000
+    #: checkpoints hold the replay buffer: resuming is then exact (bit for bit)
+    checkpoint_buffer: bool = True
+    #: write TensorBoard event files (in RUN_DIR/tensorboard)
+    tensorboard: bool = True
+
+    def check(self) -> None:
+        """Raises a :class:`~masac.errors.ConfigError` naming the first invalid setting."""
+        if self.algo not in LEARNERS:
+            raise ConfigError(f"training.algo: expected one of {', '.join(LEARNERS)}, got {self.algo!r}")
+        for name, low in (("steps", 1), ("envs", 1), ("log_interval", 1), ("eval_episodes", 1)):
+            if getattr(self, name) < low:
+                raise ConfigError(f"training.{name}: expected an integer >= {low}, got {getattr(self, name)}")
+        for name in ("seed", "eval_seed", "eval_interval", "checkpoint_interval"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"training.{name}: expected an integer >= 0, got {getattr(self, name)}")
+        if self.eval_episode_steps is not None and self.eval_episode_steps < 1:
+            raise ConfigError(
+                f"training.eval_episode_steps: expected an integer >= 1, got {self.eval_episode_steps}"
+            )
+        for name in ("eval_interval", "checkpoint_interval"):
+            value = getattr(self, name)
+            if value % self.log_interval:
+                raise ConfigError(
+                    f"training.{name}: expected a multiple of training.log_interval "
+                    f"({self.log_interval}), got {value}"
+                )
+
+
+#: Shipped presets: overrides of the defaults, by section (``masac configs`` lists them).
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {
+        "description": "masac's defaults (MASACConfig, EAConfig, AgileEyeBatchEnv, TrainingSettings)",
+    },
+    "paper": {
+        "description": "the paper's settings: learning rate 3e-4, gamma 0.98, four 256-unit layers, "
+        "100 epochs of 2,000 steps, the paper's observation (no reference preview)",
+        "training": {"algo": "masac-ea", "steps": 200_000, "log_interval": 2_000, "eval_interval": 2_000},
+        "learner": {"learning_rate": 3e-4, "gamma": 0.98, "hidden": [256, 256, 256, 256]},
+        "env": {"observation": "paper", "episode_steps": 2_000},
+    },
+    "fast": {
+        "description": "the current best recipe, not yet tuned: MASAC-EA with its defaults and a "
+        "reference preview of 5 samples",
+        "training": {"algo": "masac-ea"},
+        "env": {"preview": 5},
+    },
+}
+
+
+def _section_fields() -> dict[str, dict[str, tuple[Any, Any]]]:
+    """``{section: {key: (type hint, default)}}`` read from the code that uses each section."""
+    from masac.agents.config import MASACConfig
+    from masac.buffer import EAConfig
+    from masac.envs import AgileEyeBatchEnv
+
+    def of_dataclass(cls) -> dict[str, tuple[Any, Any]]:
+        hints = typing.get_type_hints(cls)
+        out = {}
+        for f in dataclasses.fields(cls):
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            out[f.name] = (hints[f.name], default)
+        return out
+
+    hints = typing.get_type_hints(AgileEyeBatchEnv.__init__)
+    env = {
+        k: (hints.get(k, Any), p.default)
+        for k, p in inspect.signature(AgileEyeBatchEnv.__init__).parameters.items()
+        if k != "self"
+    }
+    fields = {
+        "training": of_dataclass(TrainingSettings),
+        "learner": of_dataclass(MASACConfig),
+        "ea": of_dataclass(EAConfig),
+        "env": env,
+    }
+    for section, decided in _DECIDED.items():
+        for k in decided:
+            fields[section].pop(k, None)
+    return fields
+
+
+def _optional(hint: Any) -> tuple[Any, bool]:
+    """``(X, True)`` for ``X | None``, ``(hint, False)`` otherwise."""
+    args = typing.get_args(hint)
+    if type(None) in args and len(args) == 2:
+        return next(a for a in args if a is not type(None)), True
+    return hint, False
+
+
+def _checked(key: str, value: Any, hint: Any) -> Any:
+    """``value`` of setting ``key`` as ``hint`` wants it (TOML lists as tuples where a tuple is
+    wanted, integers as floats where a float is); a wrong type is a ``ConfigError`` naming
+    ``key``."""
+    hint, optional = _optional(hint)
+    if optional and (value is None or value == "none"):
+        return None
+    if hint is Any:
+        return value
+    origin = typing.get_origin(hint)
+
+    def wrong(what: str) -> ConfigError:
+        return ConfigError(f"{key}: expected {what}, got {value!r} ({type(value).__name__})")
+
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise wrong("true or false")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise wrong("an integer" + (' or "none"' if optional else ""))
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise wrong("a number" + (' or "none"' if optional else ""))
+        if not math.isfinite(value):
+            raise wrong("a finite number")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise wrong("a string")
+        return value
+    if origin is tuple:
+        (item, *_rest) = typing.get_args(hint)
+        if not isinstance(value, (list, tuple)) or not value:
+            raise wrong("a non-empty list")
+        return tuple(_checked(f"{key}[{i}]", v, item) for i, v in enumerate(value))
+    raise ConfigError(
+        f"{key}: settings of type {hint} cannot be set from a configuration"
+    )  # pragma: no cover
+
+
+def _plain(value: Any) -> Any:
+    """A setting as TOML data (tuples as lists)."""
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    return value
+
+
+@dataclass
+class RunConfig:
+    """A resolved run configuration: every setting of every section, checked.
+
+    ``training`` is a :class:`TrainingSettings`; ``learner``, ``ea`` and ``env`` are dicts of
+    the keyword values of :class:`~masac.agents.config.MASACConfig`,
+    :class:`~masac.buffer.EAConfig` and :class:`~masac.envs.AgileEyeBatchEnv` (every key, the
+    defaults filled in)."""
+
+    training: TrainingSettings = field(default_factory=TrainingSettings)
+    learner: dict[str, Any] = field(default_factory=dict)
+    ea: dict[str, Any] = field(default_factory=dict)
+    env: dict[str, Any] = field(default_factory=dict)
+
+    # ------------------------------------------------------------------------------------------
+    # reading
+    # ------------------------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> RunConfig:
+        """The defaults with the settings of ``d`` (``{section: {key: value}}``, as TOML reads)
+        on top. An unknown section or key, or a value of the wrong type, raises a
+        :class:`~masac.errors.ConfigError` naming it (``learner.batch_size: expected an
+        integer, ...``); so does a value the env or the replay buffer refuses."""
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"configuration: expected a table of sections, got {type(d).__name__}")
+        unknown = [s for s in d if s not in SECTIONS]
+        if unknown:
+            raise ConfigError(f"{unknown[0]}: unknown section; the sections are {', '.join(SECTIONS)}")
+        fields = _section_fields()
+        values: dict[str, dict[str, Any]] = {}
+        for section in SECTIONS:
+            given = d.get(section, {})
+            if not isinstance(given, Mapping):
+                raise ConfigError(f"{section}: expected a table of settings, got {given!r}")
+            known = fields[section]
+            out = {k: default for k, (_hint, default) in known.items()}
+            for k, v in given.items():
+                if k not in known:
+                    why = _DECIDED.get(section, {}).get(k)
+                    if why is not None:
+                        raise ConfigError(
+                            f"{section}.{k}: not a setting of a run configuration (set by {why})"
+                        )
+                    raise ConfigError(
+                        f"{section}.{k}: unknown key; known keys of [{section}]: {', '.join(sorted(known))}"
+                    )
+                out[k] = _checked(f"{section}.{k}", v, known[k][0])
+            values[section] = out
+        config = cls(TrainingSettings(**values["training"]), values["learner"], values["ea"], values["env"])
+        config.check()
+        return config
+
+    @classmethod
+    def preset(cls, name: str) -> RunConfig:
+        """A shipped preset (:data:`PRESETS`) by name."""
+        if name not in PRESETS:
+            raise ConfigError(f"preset: expected one of {', '.join(PRESETS)}, got {name!r}")
+        return cls.from_dict({k: v for k, v in PRESETS[name].items() if k != "description"})
+
+    @classmethod
+    def load(cls, source: str | Path) -> RunConfig:
+        """A preset by name, or a TOML file (a run directory's ``config.toml`` among them); a
+        file's errors start with its path."""
+        if isinstance(source, str) and source in PRESETS:
+            return cls.preset(source)
+        path = Path(source)
+        if path.is_dir() and (path / "config.toml").is_file():
+            path = path / "config.toml"
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            raise ConfigError(f"{source}: no such file, and not a preset ({', '.join(PRESETS)})") from None
+        except IsADirectoryError:
+            raise ConfigError(f"{source} is a folder without a config.toml") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{source}: {getattr(exc, 'strerror', None) or exc}") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not a TOML file ({exc})") from None
+        try:
+            return cls.from_dict(data)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """``{section: {key: value}}`` of every setting (TOML data: lists, not tuples)."""
+        return {
+            "training": _plain(dataclasses.asdict(self.training)),
+            "learner": _plain(self.learner),
+            "ea": _plain(self.ea),
+            "env": _plain(self.env),
+        }
+
+    def with_overrides(self, overrides: Iterable[str]) -> RunConfig:
+        """A copy with ``key=value`` overrides applied in order (``--set``): ``key`` is
+        ``section.key`` (``learner.batch_size``), or a bare key that one section alone has
+        (``steps``); ``value`` is a TOML value (``1e-3``, ``[64, 64]``, ``true``, ``"paper"``)
+        or, when it does not parse as one, the text itself (``env.perturb=payload``)."""
+        d = self.to_dict()
+        fields = _section_fields()
+        for item in overrides:
+            if not isinstance(item, str) or "=" not in item:
+                raise ConfigError(f"{item!r}: expected KEY=VALUE")
+            key, text = (s.strip() for s in item.split("=", 1))
+            if "." in key:
+                section, name = key.split(".", 1)
+                if section not in SECTIONS:
+                    raise ConfigError(
+                        f"{key}: unknown section {section!r}; the sections are {', '.join(SECTIONS)}"
+                    )
+            else:
+                holders = [s for s in SECTIONS if key in fields[s]]
+                if len(holders) != 1:
+                    raise ConfigError(
+                        f"{key}: "
+                        + (
+                            f"a key of several sections ({', '.join(holders)}): write SECTION.{key}"
+                            if holders
+                            else "unknown key; write SECTION.KEY (masac train --print-config shows them)"
+                        )
+                    )
+                section, name = holders[0], key
+            d[section][name] = _toml_value(text)
+            try:
+                RunConfig.from_dict({section: {name: d[section][name]}})  # names this key first
+            except ConfigError as exc:
+                if str(exc).startswith(f"{section}.{name}"):
+                    raise
+        return RunConfig.from_dict(d)
+
+    # ------------------------------------------------------------------------------------------
+    # checking and building
+    # ------------------------------------------------------------------------------------------
+    def check(self) -> None:
+        """The values, beyond their types: the training section's ranges, and what the env and
+        the replay buffer say of theirs (built once, with one robot)."""
+        from masac.buffer import EAConfig
+        from masac.errors import MasacError
+
+        self.training.check()
+        try:
+            env = self.make_env(num_envs=1)
+        except (MasacError, ValueError, TypeError) as exc:
+            raise ConfigError(f"env: {exc}") from None
+        if self.training.algo.endswith("-ea"):
+            try:
+                env.make_buffer(capacity=8, ea=EAConfig(**self.ea), seed=0)
+            except (MasacError, ValueError, TypeError) as exc:
+                raise ConfigError(f"ea: {exc}") from None
+
+    @property
+    def agents(self) -> str:
+        """The env's agent grouping that the learner needs."""
+        return "single" if self.training.algo.startswith("sac") else "per_limb"
+
+    def make_env(self, num_envs: int | None = None, seed: int | None = None, **overrides: Any):
+        """The training env (``training.envs`` robots, seeded by ``training.seed``)."""
+        from masac.envs import AgileEyeBatchEnv
+
+        settings = {**self.env, "agents": self.agents, **overrides}
+        return AgileEyeBatchEnv(
+            self.training.envs if num_envs is None else num_envs,
+            seed=self.training.seed if seed is None else seed,
+            **settings,
+        )
+
+    def make_model(self, env=None):
+        """The learner (not yet trained) for ``env`` (default: :meth:`make_env`)."""
+        from masac.training import make_controller
+
+        env = self.make_env() if env is None else env
+        ea = self.ea if self.training.algo.endswith("-ea") else None
+        return make_controller(self.training.algo, env, seed=self.training.seed, ea_kwargs=ea, **self.learner)
+
+    # ------------------------------------------------------------------------------------------
+    # writing
+    # ------------------------------------------------------------------------------------------
+    def to_toml(self) -> str:
+        """Every setting as TOML, with the meaning of each section (``tomllib`` reads it back
+        to an equal :class:`RunConfig`)."""
+        fields = _section_fields()
+        notes = {
+            "training": "masac.workflow.config.TrainingSettings",
+            "learner": "masac.agents.config.MASACConfig (seed: training.seed)",
+            "ea": "masac.buffer.EAConfig, used by masac-ea and sac-ea (reward: the env's)",
+            "env": "masac.envs.AgileEyeBatchEnv (agents: from the learner; robots and seed: [training])",
+        }
+        d = self.to_dict()
+        text = "# a masac run configuration: masac train --config FILE\n"
+        for section in SECTIONS:
+            values = {}
+            for k, v in d[section].items():
+                if v is None:
+                    if fields[section][k][1] is None:
+                        continue  # None by default: leaving it out says the same
+                    v = "none"
+                values[k] = v
+            text += f"\n# {notes[section]}\n" + to_toml({section: values})
+        return text
+
+    def save(self, path: str | Path) -> Path:
+        """Writes :meth:`to_toml` to ``path`` atomically."""
+        from masac.training import write_text_atomic
+
+        return write_text_atomic(path, self.to_toml())
+
+
+def _toml_value(text: str) -> Any:
+    """A ``--set`` value: TOML when it parses as a TOML value, else the text itself."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _toml_scalar(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        r = repr(v)
+        return r if any(c in r for c in ".en") else r + ".0"
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_scalar(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{ " + ", ".join(f"{json.dumps(str(k))} = {_toml_scalar(x)}" for k, x in v.items()) + " }"
+    raise ConfigError(f"cannot write {v!r} ({type(v).__name__}) as TOML")
+
+
+def to_toml(tables: Mapping[str, Mapping[str, Any]]) -> str:
+    """A tiny TOML writer for configuration data: tables of scalars, lists and nested tables
+    (written as sub-tables after the scalars)."""
+
+    def table(name: str, values: Mapping[str, Any]) -> str:
+        plain = {k: v for k, v in values.items() if not isinstance(v, Mapping)}
+        nested = {k: v for k, v in values.items() if isinstance(v, Mapping)}
+        out = f"[{name}]\n" + "".join(f"{_key(k)} = {_toml_scalar(v)}\n" for k, v in plain.items())
+        for k, v in nested.items():
+            out += table(f"{name}.{_key(k)}", v)
+        return out
+
+    return "".join(table(_key(name), values) for name, values in tables.items())
+
+
+def _key(k: str) -> str:
+    return k if k and all(c.isalnum() or c in "_-" for c in k) else json.dumps(k)

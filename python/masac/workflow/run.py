@@ -1,0 +1,240 @@
+"""A training run in its own folder: configured, logged live, checkpointed, resumable.
+
+:func:`train` runs one :class:`~masac.workflow.config.RunConfig` in a run directory;
+:func:`resume` goes on from the directory's last checkpoint. The directory holds::
+
+    config.toml              the resolved configuration (masac train --config RUN_DIR/config.toml
+                             reruns it)
+    run.json                 the run's status (running, stopped, interrupted, finished), its
+                             steps and its latest checkpoint
+    checkpoints/step_<N>/    the latest checkpoint (masac.workflow.checkpoints)
+    <algo>.pt                the trained model, when the run has finished
+    <algo>_training.csv      the learner's log entries, live
+    evaluations.csv          the periodic evaluations, live
+    tensorboard/             TensorBoard event files, live (masac.workflow.logging)
+
+A run saves a checkpoint every ``training.checkpoint_interval`` steps, at its end, and when it
+stops early. Ctrl-C (SIGINT, in the main thread) asks the run to stop at the next log entry
+(at most ``training.log_interval`` steps later): it then saves a checkpoint there, from which
+:func:`resume` goes on exactly, and raises ``KeyboardInterrupt``. A second Ctrl-C stops at
+once; the run then saves what it has in the same way (resumable, but the episodes in progress
+start anew and a partly done step is lost: :meth:`~masac.agents.MASAC.learn` warns about it on
+resuming). A run with ``training.checkpoint_buffer = true`` (the default) resumes bit for bit
+as if it had not stopped.
+
+The signal handler is installed for the duration of the call only, and the previous one is
+put back.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from masac.errors import InvalidValueError
+from masac.workflow import checkpoints as ckpt
+from masac.workflow.config import RunConfig
+
+__all__ = ["train", "resume", "run_status"]
+
+
+def _crossed(before: int, after: int, every: int) -> bool:
+    return every > 0 and after // every > before // every
+
+
+class _Interrupt:
+    """SIGINT while a run trains: the first asks it to stop at the next log entry, the second
+    raises ``KeyboardInterrupt`` at once."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print(
+            "\nmasac: stopping at the next log entry and saving a checkpoint (Ctrl-C again: stop now)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
+def run_status(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """The run directory's ``run.json``: ``status``, ``algo``, ``timesteps``, ``target``,
+    ``checkpoint`` (the latest checkpoint folder, relative) and, when finished, ``model``."""
+    return ckpt.read_run_state(run_dir)
+
+
+def train(
+    config: RunConfig,
+    run_dir: str | os.PathLike,
+    *,
+    progress_bar: bool = False,
+    callback: Callable[[Any], bool | None] | None = None,
+    on_checkpoint: Callable[[Path, dict[str, Any]], None] | None = None,
+    on_evaluation: Callable[[dict[str, float]], None] | None = None,
+):
+    """Trains ``config`` in ``run_dir`` (made if needed; the files of an earlier run there are
+    replaced) and returns the learner.
+
+    ``callback(model)`` runs at every log entry, after the run's own logging, evaluation and
+    checkpoint; returning ``False`` stops the run there (with a checkpoint, status
+    ``stopped``: :func:`resume` goes on). ``on_checkpoint(folder, run_state)`` runs after each
+    checkpoint is in place and ``on_evaluation(row)`` after each evaluation (what a Ray Tune
+    trial reports)."""
+    if not isinstance(config, RunConfig):
+        raise InvalidValueError(f"config: expected a RunConfig, got {type(config).__name__}")
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config.save(run_dir / "config.toml")
+    env = config.make_env()
+    model = config.make_model(env)
+    ckpt.write_run_state(
+        run_dir,
+        status="running",
+        algo=config.training.algo,
+        timesteps=0,
+        target=config.training.steps,
+        checkpoint=None,
+    )
+    state = {"target": config.training.steps, "evaluations": []}
+    return _learn(model, config, run_dir, state, False, progress_bar, callback, on_checkpoint, on_evaluation)
+
+
+def resume(
+    run_dir: str | os.PathLike,
+    *,
+    progress_bar: bool = False,
+    callback: Callable[[Any], bool | None] | None = None,
+    checkpoint: str | os.PathLike | None = None,
+    on_checkpoint: Callable[[Path, dict[str, Any]], None] | None = None,
+    on_evaluation: Callable[[dict[str, float]], None] | None = None,
+):
+    """Goes on with the run in ``run_dir`` from its latest checkpoint (or from the checkpoint
+    folder ``checkpoint``, e.g. one Ray Tune kept) to its target, and returns the learner. A
+    finished run is returned as it is. The other arguments are :func:`train`'s."""
+    run_dir = Path(run_dir)
+    if checkpoint is None:
+        folder = ckpt.latest_checkpoint(run_dir)
+        if folder is None:
+            raise InvalidValueError(
+                f"run_dir: {run_dir} has no checkpoint yet (it stopped before its first): train it again"
+            )
+    else:
+        folder = Path(checkpoint)
+    model, state, config = ckpt.load_checkpoint(folder)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if not (run_dir / "config.toml").is_file():
+        config.save(run_dir / "config.toml")
+    return _learn(model, config, run_dir, state, True, progress_bar, callback, on_checkpoint, on_evaluation)
+
+
+def _learn(model, config, run_dir, state, resumed, progress_bar, callback, on_checkpoint, on_evaluation):
+    from masac.workflow.logging import Evaluator, RunLogger
+
+    t = config.training
+    target = int(state["target"])
+    algo = t.algo
+    logger = RunLogger(
+        run_dir,
+        algo,
+        tensorboard=t.tensorboard,
+        purge_step=model.num_timesteps if resumed else None,
+        evaluations=state["evaluations"],
+        logged=len(model.logs) if resumed else 0,
+    )
+    evaluator = (
+        Evaluator(model, t.eval_episodes, t.eval_seed, t.eval_episode_steps) if t.eval_interval else None
+    )
+    saved = {"step": model.num_timesteps if resumed else None}
+
+    def checkpoint(status: str, **extra: Any) -> Path:
+        run_state = {"target": target, "evaluations": logger.evaluations}
+        if saved["step"] == model.num_timesteps and saved.get("folder") is not None:
+            folder = saved["folder"]
+        else:
+            folder = ckpt.save_checkpoint(
+                run_dir, model, run_state, config, include_buffer=t.checkpoint_buffer
+            )
+        saved.update(step=model.num_timesteps, folder=folder)
+        info = dict(
+            status=status,
+            algo=algo,
+            timesteps=model.num_timesteps,
+            target=target,
+            checkpoint=str(folder.relative_to(run_dir)),
+            **extra,
+        )
+        ckpt.write_run_state(run_dir, **info)
+        ckpt.prune_checkpoints(run_dir, folder)
+        if on_checkpoint is not None:
+            on_checkpoint(folder, info)
+        return folder
+
+    last = {"step": model.num_timesteps}
+    stop = {"user": False}
+
+    def at_log_entry(m) -> bool:
+        before, now = last["step"], m.num_timesteps
+        last["step"] = now
+        logger.entries(m)
+        if evaluator is not None and _crossed(before, now, t.eval_interval):
+            row = evaluator(m)
+            logger.evaluation(row)
+            if progress_bar:
+                from tqdm.auto import tqdm
+
+                tqdm.write(f"step {now}: evaluation RMSE sum {row['rmse_sum']:.4f} rad")
+            if on_evaluation is not None:
+                on_evaluation(row)
+        if _crossed(before, now, t.checkpoint_interval) and now < target:
+            checkpoint("running")
+        if callback is not None and callback(m) is False:
+            stop["user"] = True
+        return not (stop["user"] or interrupt.requested)
+
+    remaining = target - model.num_timesteps
+    try:
+        with _Interrupt() as interrupt:
+            if remaining > 0:
+                try:
+                    model.learn(
+                        remaining,
+                        callback=at_log_entry,
+                        log_interval=t.log_interval,
+                        reset_num_timesteps=not resumed,
+                        progress_bar=progress_bar,
+                    )
+                except KeyboardInterrupt:
+                    checkpoint("interrupted")
+                    raise
+            logger.entries(model)
+            if model.num_timesteps < target:
+                checkpoint("interrupted" if interrupt.requested else "stopped")
+                if interrupt.requested:
+                    raise KeyboardInterrupt
+                return model
+            model.save(run_dir / f"{algo}.pt")
+            checkpoint("finished", model=f"{algo}.pt")
+            return model
+    finally:
+        with contextlib.suppress(Exception):
+            logger.close()

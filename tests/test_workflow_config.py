@@ -1,0 +1,187 @@
+"""Run configurations: presets, TOML files, ``--set`` overrides, their errors, and
+``masac train --config`` / ``--print-config`` / ``masac configs``."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+import torch
+from masac import cli
+from masac.agents.config import MASACConfig
+from masac.agents.masac import MASAC
+from masac.buffer import EAConfig
+from masac.errors import ConfigError
+from masac.workflow.config import PRESETS, RunConfig
+
+TINY = {
+    "training": {
+        "algo": "masac",
+        "steps": 160,
+        "envs": 2,
+        "log_interval": 40,
+        "eval_interval": 80,
+        "checkpoint_interval": 80,
+        "eval_episodes": 2,
+        "eval_episode_steps": 20,
+        "tensorboard": False,
+    },
+    "learner": {"hidden": [16, 16], "batch_size": 32, "learning_starts": 40, "gradient_steps": 1},
+    "env": {"episode_steps": 30},
+}
+
+
+def test_the_presets_hold_what_they_promise():
+    paper = RunConfig.preset("paper")
+    assert paper.learner["learning_rate"] == 3e-4 and paper.learner["gamma"] == 0.98
+    assert paper.learner["hidden"] == (256, 256, 256, 256)
+    assert paper.training.steps == 100 * 2_000 and paper.env["episode_steps"] == 2_000
+    assert paper.env["observation"] == "paper"
+    default = RunConfig.preset("default")
+    assert MASACConfig(**default.learner) == MASACConfig()
+    assert EAConfig(**default.ea) == EAConfig()
+    fast = RunConfig.preset("fast")
+    assert fast.training.algo == "masac-ea" and fast.env["preview"] == 5
+    assert MASACConfig(**fast.learner) == MASACConfig()
+    assert set(PRESETS) == {"paper", "default", "fast"}
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_a_written_configuration_reads_back_equal(name, tmp_path):
+    c = RunConfig.preset(name).with_overrides(
+        ["env.perturb={payload_mass = 0.05}", "learner.torch_threads=none", "learner.target_entropy=-2"]
+    )
+    c.save(tmp_path / "config.toml")
+    back = RunConfig.load(tmp_path / "config.toml")
+    assert back == c
+    assert back.learner["torch_threads"] is None and back.env["perturb"] == {"payload_mass": 0.05}
+    assert RunConfig.load(tmp_path) == c  # a run folder reads its config.toml
+
+
+@pytest.mark.parametrize(
+    "d, key",
+    [
+        ({"learner": {"lerning_rate": 1e-3}}, "learner.lerning_rate"),
+        ({"learner": {"batch_size": 1.5}}, "learner.batch_size"),
+        ({"learner": {"hidden": [16, "x"]}}, "learner.hidden[1]"),
+        ({"learner": {"seed": 3}}, "learner.seed"),
+        ({"ea": {"tolerance": "small"}}, "ea.tolerance"),
+        ({"ea": {"reward": "l2"}}, "ea.reward"),
+        ({"env": {"preview": True}}, "env.preview"),
+        ({"env": {"preview": 1}}, "preview"),
+        ({"env": {"agents": "single"}}, "env.agents"),
+        ({"training": {"steps": 0}}, "training.steps"),
+        ({"training": {"algo": "ppo"}}, "training.algo"),
+        ({"training": {"eval_interval": 3_000}}, "training.eval_interval"),
+        ({"optimizer": {}}, "optimizer"),
+    ],
+)
+def test_an_unknown_key_or_a_wrong_type_is_an_error_naming_the_key(d, key):
+    with pytest.raises(ConfigError, match=rf"^(env: )?{key.replace('[', '.').replace(']', '.')}"):
+        RunConfig.from_dict(d)
+
+
+def test_overrides_by_section_key_bare_key_and_text():
+    c = RunConfig.preset("default").with_overrides(
+        ["steps=1000", "learner.hidden=[32, 32]", "env.perturb=payload", "env.randomize=true"]
+    )
+    assert c.training.steps == 1000 and c.learner["hidden"] == (32, 32)
+    assert c.env["perturb"] == "payload" and c.env["randomize"] is True
+    with pytest.raises(ConfigError, match="^batch: unknown key"):
+        RunConfig.preset("default").with_overrides(["eval_seed=1", "batch=2", "nope=3"])  # the first bad one
+    with pytest.raises(ConfigError, match="^nope: unknown key"):
+        RunConfig.preset("default").with_overrides(["nope=1"])
+    with pytest.raises(ConfigError, match="^learner.gamma: expected a number"):
+        RunConfig.preset("default").with_overrides(["learner.gamma=high"])
+
+
+def _tiny_file(tmp_path):
+    c = RunConfig.from_dict(TINY)
+    return c, c.save(tmp_path / "tiny.toml")
+
+
+def test_print_config_shows_the_resolved_configuration(tmp_path, capsys):
+    _, path = _tiny_file(tmp_path)
+    code = cli.main(
+        [
+            "train",
+            "sac",
+            "--config",
+            str(path),
+            "--set",
+            "learner.batch_size=64",
+            "--steps",
+            "80",
+            "--print-config",
+        ]
+    )
+    assert code == 0
+    shown = RunConfig.from_dict(tomllib.loads(capsys.readouterr().out))
+    assert shown.training.algo == "sac" and shown.training.steps == 80
+    assert shown.learner["batch_size"] == 64 and shown.learner["hidden"] == (16, 16)
+    assert not (tmp_path / "runs").exists()
+
+
+def test_masac_configs_lists_and_prints_the_presets(capsys):
+    assert cli.main(["configs"]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in PRESETS)
+    assert cli.main(["configs", "paper"]) == 0
+    assert RunConfig.from_dict(tomllib.loads(capsys.readouterr().out)) == RunConfig.preset("paper")
+
+
+def _weights(path):
+    m = MASAC.load(path)
+    return [*m.actor.parameters(), *m.critic.parameters(), m.log_alpha.detach()], m
+
+
+def test_a_run_folder_saves_its_config_and_reruns_from_it(tmp_path, capsys):
+    _, path = _tiny_file(tmp_path)
+    first, again = tmp_path / "first", tmp_path / "again"
+    assert cli.main(["train", "--config", str(path), "--no-progress", "--out", str(first)]) == 0
+    saved = RunConfig.load(first / "config.toml")
+    assert saved == RunConfig.from_dict(TINY)
+    assert (
+        cli.main(["train", "--config", str(first / "config.toml"), "--no-progress", "--out", str(again)]) == 0
+    )
+    (a, ma), (b, mb) = _weights(first / "masac.pt"), _weights(again / "masac.pt")
+    assert ma.num_timesteps == mb.num_timesteps == 160 and ma.num_updates > 0
+    assert all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+    assert "MASAC: 160 steps" in capsys.readouterr().out
+
+
+MISTAKES = [
+    (["train", "--config", "nope.toml"], "--config", "nope.toml"),
+    (["train", "--config", "bad.toml"], "--config", "learner.lerning_rate"),
+    (["train", "--config", "broken.toml"], "--config", "not a TOML file"),
+    (["train", "sac", "--set", "learner.lerning_rate=1"], "--set", "learner.lerning_rate"),
+    (["train", "sac", "--set", "learner.batch_size=1.5"], "--set", "learner.batch_size"),
+    (["train", "sac", "--set", "steps"], "--set", "KEY=VALUE"),
+    (["train", "sac", "--set", "env.preview=1"], "--set", "preview"),
+    (
+        ["train", "sac", "--episode-steps", "1", "--set", "training.eval_episode_steps=0"],
+        "--set",
+        "eval_episode_steps",
+    ),
+    (["train"], "algo", "name a learner"),
+    (["train", "--resume", "nowhere"], "--resume", "nowhere"),
+    (["train", "--resume", "."], "--resume", "run.json"),
+    (["configs", "nope"], "name", "nope"),
+]
+
+
+@pytest.mark.parametrize("args, argument, value", MISTAKES, ids=[" ".join(m[0]) for m in MISTAKES])
+def test_a_configuration_mistake_is_one_line_naming_the_argument(
+    tmp_path, monkeypatch, capsys, args, argument, value
+):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bad.toml").write_text("[learner]\nlerning_rate = 1e-3\n")
+    (tmp_path / "broken.toml").write_text("[learner\n")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(args)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    (line,) = err.splitlines()
+    assert f"argument {argument}" in line and value in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
