@@ -1,0 +1,195 @@
+"""Checkpoints of a run and resuming it: every N steps and at the end, atomically; a stopped,
+interrupted (Ctrl-C) or crashed run goes on from its last checkpoint exactly as if it had not
+stopped (tiny networks and a few hundred steps)."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+import torch
+from masac import cli
+from masac.agents.masac import MASAC
+from masac.workflow import checkpoints, resume, run_status, train
+from masac.workflow.config import RunConfig
+
+TINY = {
+    "training": {
+        "algo": "masac-ea",
+        "steps": 240,
+        "envs": 2,
+        "log_interval": 30,
+        "eval_interval": 60,
+        "checkpoint_interval": 60,
+        "eval_episodes": 2,
+        "eval_episode_steps": 20,
+        "tensorboard": False,
+    },
+    "learner": {
+        "hidden": [16, 16],
+        "batch_size": 32,
+        "learning_starts": 50,
+        "gradient_steps": 2,
+        "assemble_every": 60,
+        "buffer_size": 4_000,
+    },
+    "ea": {"tolerance": 0.05},
+    "env": {"episode_steps": 40},
+}
+
+
+def _config(**training):
+    d = {k: dict(v) for k, v in TINY.items()}
+    d["training"].update(training)
+    return RunConfig.from_dict(d)
+
+
+def _tensors(m: MASAC) -> list[torch.Tensor]:
+    out = [*m.actor.parameters(), *m.critic.parameters(), *m.critic_target.parameters(), m.log_alpha.detach()]
+    for opt in (m.actor_opt, m.critic_opt, m.alpha_opt):
+        for s in opt.state_dict()["state"].values():
+            out += [v for v in s.values() if isinstance(v, torch.Tensor)]
+    return out
+
+
+def _assert_same(run_a, run_b) -> None:
+    """Two finished run folders hold the same training, bit for bit."""
+    a, b = MASAC.load(run_a / "masac-ea.pt"), MASAC.load(run_b / "masac-ea.pt")
+    assert (a.num_timesteps, a.num_updates) == (b.num_timesteps, b.num_updates) == (240, a.num_updates)
+    assert a.num_updates > 0
+    for x, y in zip(_tensors(a), _tensors(b), strict=True):
+        assert torch.equal(x, y)
+    strip = [[{k: v for k, v in e.items() if k != "time"} for e in m.logs] for m in (a, b)]
+    assert strip[0] == strip[1] and len(strip[0]) == 8
+    assert (run_a / "evaluations.csv").read_text() == (run_b / "evaluations.csv").read_text()
+    assert a.buffer.stats()["rows_assembled_total"] == b.buffer.stats()["rows_assembled_total"]
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory):
+    """An uninterrupted run of the tiny configuration."""
+    d = tmp_path_factory.mktemp("whole")
+    train(_config(), d)
+    return d
+
+
+def test_a_run_checkpoints_every_n_steps_and_at_the_end(tmp_path):
+    seen = []
+    train(_config(), tmp_path, on_checkpoint=lambda folder, info: seen.append((folder.name, info["status"])))
+    assert seen == [
+        ("step_000000000060", "running"),
+        ("step_000000000120", "running"),
+        ("step_000000000180", "running"),
+        ("step_000000000240", "finished"),
+    ]
+    status = run_status(tmp_path)
+    assert status["status"] == "finished" and status["timesteps"] == status["target"] == 240
+    assert status["model"] == "masac-ea.pt"
+    # older checkpoints are removed once the new one is in place; no temporary folder is left
+    assert [p.name for p in (tmp_path / "checkpoints").iterdir()] == ["step_000000000240"]
+    folder = checkpoints.latest_checkpoint(tmp_path)
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "config.toml",
+        "model.pt",
+        "model.pt.buffer.eab",
+        "state.json",
+    ]
+
+
+def test_a_stopped_run_resumes_bit_for_bit(tmp_path, whole):
+    model = train(_config(), tmp_path, callback=lambda m: m.num_timesteps < 90)
+    assert model.num_timesteps == 90
+    status = run_status(tmp_path)
+    assert status["status"] == "stopped" and status["checkpoint"] == "checkpoints/step_000000000090"
+    assert not (tmp_path / "masac-ea.pt").exists()
+    resume(tmp_path)
+    assert run_status(tmp_path)["status"] == "finished"
+    _assert_same(whole, tmp_path)
+
+
+def test_ctrl_c_stops_at_the_next_log_entry_with_a_checkpoint_that_resumes_bit_for_bit(tmp_path, whole):
+    before = signal.getsignal(signal.SIGINT)
+
+    def press_ctrl_c(m):
+        if m.num_timesteps == 120:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        train(_config(), tmp_path, callback=press_ctrl_c)
+    assert signal.getsignal(signal.SIGINT) is before  # the caller's handler is back
+    status = run_status(tmp_path)
+    assert status["status"] == "interrupted" and status["timesteps"] == 120
+    resume(tmp_path)
+    _assert_same(whole, tmp_path)
+
+
+def test_a_keyboard_interrupt_in_the_middle_leaves_a_resumable_run(tmp_path):
+    def crash(m):
+        if m.num_timesteps == 150:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(_config(), tmp_path, callback=crash)
+    status = run_status(tmp_path)
+    assert status["status"] == "interrupted" and status["checkpoint"] == "checkpoints/step_000000000150"
+    model = resume(tmp_path)
+    assert model.num_timesteps == 240 and run_status(tmp_path)["status"] == "finished"
+
+
+def test_a_crash_while_checkpointing_leaves_the_last_checkpoint(tmp_path, monkeypatch):
+    real = MASAC.save
+
+    def save_then_die(self, path, include_buffer=False):
+        if self.num_timesteps == 120:
+            real(self, path, include_buffer)
+            raise OSError(28, "No space left on device")
+        return real(self, path, include_buffer)
+
+    monkeypatch.setattr(MASAC, "save", save_then_die)
+    with pytest.raises(OSError, match="No space"):
+        train(_config(), tmp_path)
+    monkeypatch.setattr(MASAC, "save", real)
+    status = run_status(tmp_path)
+    assert status["checkpoint"] == "checkpoints/step_000000000060" and status["status"] == "running"
+    assert [p.name for p in (tmp_path / "checkpoints").iterdir()] == ["step_000000000060"]
+    assert resume(tmp_path).num_timesteps == 240
+
+
+def test_masac_train_resume_finishes_the_run(tmp_path, capsys, whole):
+    train(_config(), tmp_path, callback=lambda m: m.num_timesteps < 60)
+    assert cli.main(["train", "--resume", str(tmp_path), "--no-progress"]) == 0
+    assert "MASAC-EA: 240 steps" in capsys.readouterr().out
+    _assert_same(whole, tmp_path)
+    assert cli.main(["train", "--resume", str(tmp_path)]) == 0
+    assert "the run has finished (240 steps)" in capsys.readouterr().out
+
+
+def test_resume_refuses_a_new_configuration(tmp_path, capsys):
+    train(_config(), tmp_path, callback=lambda m: m.num_timesteps < 60)
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["train", "--resume", str(tmp_path), "--steps", "500"])
+    assert exit_.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert "argument --steps" in line and "keeps its configuration" in line
+
+
+def test_ctrl_c_in_masac_train_says_how_to_resume_with_exit_code_130(tmp_path, monkeypatch, capsys):
+    from masac.workflow import logging as run_logging
+
+    real = run_logging.RunLogger.entries
+
+    def press_ctrl_c(self, model):
+        real(self, model)
+        if model.num_timesteps == 60:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(run_logging.RunLogger, "entries", press_ctrl_c)
+    _config().save(tmp_path / "tiny.toml")
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["train", "--config", str(tmp_path / "tiny.toml"), "--no-progress", "--out", str(out)])
+    assert exit_.value.code == 130
+    err = capsys.readouterr().err
+    assert f"interrupted; resume with: masac train --resume {out}" in err.splitlines()[-1]
+    assert run_status(out)["status"] == "interrupted" and run_status(out)["timesteps"] == 60
