@@ -178,10 +178,12 @@ def test_ctrl_c_in_masac_train_says_how_to_resume_with_exit_code_130(tmp_path, m
     from masac.workflow import logging as run_logging
 
     real = run_logging.RunLogger.entries
+    pressed = []
 
     def press_ctrl_c(self, model):
         real(self, model)
-        if model.num_timesteps == 60:
+        if model.num_timesteps == 60 and not pressed:
+            pressed.append(True)
             os.kill(os.getpid(), signal.SIGINT)
 
     monkeypatch.setattr(run_logging.RunLogger, "entries", press_ctrl_c)

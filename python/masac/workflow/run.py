@@ -214,8 +214,8 @@ def _learn(model, config, run_dir, state, resumed, progress_bar, callback, on_ch
     remaining = target - model.num_timesteps
     try:
         with _Interrupt() as interrupt:
-            if remaining > 0:
-                try:
+            try:
+                if remaining > 0:
                     model.learn(
                         remaining,
                         callback=at_log_entry,
@@ -223,10 +223,10 @@ def _learn(model, config, run_dir, state, resumed, progress_bar, callback, on_ch
                         reset_num_timesteps=not resumed,
                         progress_bar=progress_bar,
                     )
-                except KeyboardInterrupt:
-                    checkpoint("interrupted")
-                    raise
-            logger.entries(model)
+                logger.entries(model)
+            except KeyboardInterrupt:
+                checkpoint("interrupted")
+                raise
             if model.num_timesteps < target:
                 checkpoint("interrupted" if interrupt.requested else "stopped")
                 if interrupt.requested:
