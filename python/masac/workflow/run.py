@@ -157,7 +157,8 @@ def _learn(model, config, run_dir, state, resumed, progress_bar, callback, on_ch
         run_dir,
         algo,
         tensorboard=t.tensorboard,
-        purge_step=model.num_timesteps if resumed else None,
+        # the checkpoint holds its own step's entry: the events after it are the stale ones
+        purge_step=model.num_timesteps + 1 if resumed else None,
         evaluations=state["evaluations"],
         logged=len(model.logs) if resumed else 0,
     )
