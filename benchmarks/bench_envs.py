@@ -68,7 +68,6 @@ from masac.envs.spaces import action_box, observation_box  # noqa: E402
 from mujoco_agile_eye import CAM, AgileEyeMujoco, _smooth_signal  # noqa: E402
 
 KP, KD = 5.0, 0.2
-REASONS = {0: "", 1: "time_limit", 2: "position_limit", 3: "numerical_failure"}
 
 
 # =================================================================================== the peer
@@ -125,9 +124,9 @@ class MujocoAgileEyeEnv(gym.Env):
             "theta_ref_clean": self._ref_clean[self._k].copy(),
             "camera_euler": kin.R_to_camera_euler(CAM @ Xp @ CAM.T),
             "camera_euler_ref": self._euler[self._k].copy(),
+            # the same numeric code on every step as masac's envs (masac.envs.TRUNCATION_REASONS)
+            "truncation_reason": reason,
         }
-        if reason:
-            info["truncation_reason"] = REASONS[reason]
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
