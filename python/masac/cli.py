@@ -6,6 +6,7 @@
                     configuration file or preset (--config, --set), live logs, checkpoints,
                     --resume
   masac configs     the shipped configuration presets (paper, default, fast)
+  masac export      a saved model's deterministic joint policy as ONNX or TorchScript
   masac evaluate    evaluate saved models and baselines on the paper's metric
   masac reproduce   the paper's comparison (Table I, Figs. 3-7) plus our torque-mode controllers
   masac render      an episode of a saved model or a PID as a GIF or MP4
@@ -189,6 +190,14 @@ def _parents_are_folders(text: str) -> None:
 def video_file(text: str) -> str:
     if Path(text).suffix.lower() not in (".gif", ".mp4"):
         raise argparse.ArgumentTypeError(f"expected a .gif or .mp4 file name, got {text!r}")
+    if Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder, not a file name")
+    _parents_are_folders(text)
+    return text
+
+
+@_path_type
+def output_file(text: str) -> str:
     if Path(text).is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a folder, not a file name")
     _parents_are_folders(text)
@@ -534,6 +543,28 @@ def _interruptible(work, out: Path):
         raise SystemExit(130) from None
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    """A saved model's deterministic joint policy, normalisation inside, as ONNX or TorchScript."""
+    from masac.agents import MASAC
+    from masac.workflow.export import export_policy
+
+    try:
+        model = MASAC.load(args.model, buffer=False)
+    except (MasacError, OSError) as exc:
+        raise UsageError("model", _message(exc)) from None
+    suffix = ".onnx" if args.format == "onnx" else ".torchscript.pt"
+    out = Path(args.out) if args.out else Path(args.model).with_suffix(suffix)
+    try:
+        with _writing():
+            path = export_policy(model, out, args.format)
+    except MasacError as exc:
+        raise UsageError("model", _message(exc)) from None
+    print(
+        f"wrote {path} ({args.format}: observations {model.env.agent_obs_dim} per agent -> actions, commands)"
+    )
+    return 0
+
+
 def cmd_configs(args: argparse.Namespace) -> int:
     """The shipped presets, or one of them resolved (every setting, as TOML)."""
     from masac.workflow.config import PRESETS, RunConfig
@@ -833,6 +864,26 @@ def build_parser() -> ArgumentParser:
         default="runs",
         help="the run folder: config.toml, run.json, checkpoints/, the model, CSV and "
         "TensorBoard logs (default: runs)",
+    )
+
+    p = command(
+        "export",
+        "write a saved model's deterministic joint policy (observation normalisation inside) as "
+        "ONNX or TorchScript, its input/output layout in the file's metadata",
+        cmd_export,
+    )
+    p.add_argument("model", type=model_file, help="a saved model file (.pt) of masac train")
+    p.add_argument(
+        "--format",
+        choices=("onnx", "torchscript"),
+        default="onnx",
+        help="onnx (run by ONNX Runtime) or torchscript (torch.jit.load); default onnx",
+    )
+    p.add_argument(
+        "--out",
+        type=output_file,
+        default=None,
+        help="the policy file (default: MODEL with .onnx, or .torchscript.pt, for its suffix)",
     )
 
     p = command("configs", "list the shipped run configurations, or print one as TOML", cmd_configs)

@@ -1,0 +1,125 @@
+"""Policy export: ONNX (run by ONNX Runtime) and TorchScript files of the deterministic joint
+policy give the torch policy's actions within 1e-5 on thousands of observations, carry their
+layout, and run in the example's fixed-rate loop; ``masac export`` and its mistakes."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from masac import cli
+from masac.agents import MASAC, SAC
+from masac.envs import AgileEyeBatchEnv
+from masac.workflow.export import export_policy, load_policy, observation_layout
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(hidden=(16, 16), batch_size=32, learning_starts=40, gradient_steps=1, buffer_size=2_000)
+
+
+def _trained(agents: str, folder: Path):
+    env = AgileEyeBatchEnv(2, agents=agents, seed=1, episode_steps=30, preview=3)
+    cls = MASAC if agents == "per_limb" else SAC
+    m = cls(env, seed=2, **TINY).learn(120, log_interval=60)
+    return m, m.save(folder / "model.pt")
+
+
+@pytest.fixture(scope="module", params=["per_limb", "single"])
+def model(request, tmp_path_factory):
+    return _trained(request.param, tmp_path_factory.mktemp("model"))
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    """A saved multi-agent model (the command line's tests)."""
+    return _trained("per_limb", tmp_path_factory.mktemp("saved"))[1]
+
+
+def _observations(m, n_random: int = 4_000) -> np.ndarray:
+    """States the robots visit and random ones of the observations' scale."""
+    env = AgileEyeBatchEnv.from_spec_dict(m.env.spec_dict(), num_envs=4, seed=5)
+    obs = [env.reset(seed=5)]
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        obs.append(env.step(rng.uniform(-1, 1, (4, env.num_agents, env.agent_act_dim)))[0])
+    seen = np.concatenate(obs)
+    spread = rng.normal(size=(n_random, env.num_agents, env.agent_obs_dim)) * seen.std(
+        axis=(0, 1)
+    ) + seen.mean(axis=(0, 1))
+    return np.concatenate([seen, spread]).astype(np.float32)
+
+
+@pytest.mark.parametrize("fmt, name", [("onnx", "policy.onnx"), ("torchscript", "policy.torchscript.pt")])
+def test_the_exported_policy_acts_as_the_torch_policy(model, fmt, name, tmp_path):
+    m, _ = model
+    path = export_policy(m, tmp_path / name, fmt)
+    policy = load_policy(path)
+    assert policy.format == fmt
+    obs = _observations(m)
+    assert len(obs) > 4_000
+    actions, commands = policy(obs)
+    expected, _ = m.predict(obs, deterministic=True)
+    assert actions.shape == expected.shape and actions.dtype == np.float32
+    np.testing.assert_allclose(actions, expected, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(
+        commands, expected.reshape(len(obs), 3) * m.env.action_scale, atol=1e-4, rtol=0
+    )
+    meta = policy.metadata
+    assert meta["inputs"]["observations"]["shape"] == ["batch", m.env.num_agents, m.env.agent_obs_dim]
+    assert meta["inputs"]["observations"]["per_agent"] == observation_layout(m.env)
+    assert meta["outputs"]["commands"]["unit"] == "N m" and meta["control_mode"] == "torque"
+    assert meta["env"] == m.env.spec_dict() and meta["learner"] == m.name
+
+
+def test_the_observation_layout_names_every_component():
+    env = AgileEyeBatchEnv(1, preview=3)
+    assert observation_layout(env)[:5] == ["theta", "thetadot", "ref[t+1]", "ref[t+2]", "ref[t+3]"]
+    single = AgileEyeBatchEnv(1, agents="single", observation="paper")
+    assert observation_layout(single)[:6] == [f"{q}_m{j}" for q in ("theta", "thetadot") for j in (1, 2, 3)]
+    assert len(observation_layout(single)) == single.agent_obs_dim
+
+
+def test_a_residual_policy_is_refused(tmp_path):
+    env = AgileEyeBatchEnv(1, residual="torque-pid")
+    with pytest.raises(ValueError, match="^model: a residual policy"):
+        export_policy(MASAC(env, seed=0, **TINY), tmp_path / "p.onnx")
+
+
+def test_masac_export_and_the_fixed_rate_example(saved, tmp_path, capsys):
+    path = saved
+    out = tmp_path / "p.torchscript.pt"
+    assert cli.main(["export", str(path), "--format", "torchscript", "--out", str(out)]) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    run = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "run_exported_policy.py"), str(out), "--seconds", "0.2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "policy latency per step: mean" in run.stdout and "torchscript" in run.stdout
+
+
+@pytest.mark.parametrize(
+    "args, argument",
+    [
+        (["export", "nope.pt"], "model"),
+        (["export", "README.md"], "model"),
+        (["export", "model.pt", "--format", "tflite"], "--format"),
+        (["export", "model.pt", "--out", "."], "--out"),
+    ],
+)
+def test_a_mistake_in_masac_export_is_one_line_naming_the_argument(
+    saved, tmp_path, monkeypatch, capsys, args, argument
+):
+    path = saved
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "README.md").write_text("not a model")
+    (tmp_path / "model.pt").write_bytes(path.read_bytes())
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(args)
+    assert exit_.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert f"argument {argument}" in line
