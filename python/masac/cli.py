@@ -7,6 +7,7 @@
                     --resume
   masac configs     the shipped configuration presets (paper, default, fast)
   masac export      a saved model's deterministic joint policy as ONNX or TorchScript
+  masac sweep       learners x seeds x a grid of settings as Ray Tune trials, aggregated
   masac evaluate    evaluate saved models and baselines on the paper's metric
   masac reproduce   the paper's comparison (Table I, Figs. 3-7) plus our torque-mode controllers
   masac render      an episode of a saved model or a PID as a GIF or MP4
@@ -565,6 +566,69 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def grid_axis(text: str) -> tuple[str, list]:
+    from masac.workflow.config import _toml_value
+
+    key, eq, values = text.partition("=")
+    if not eq or not key.strip() or not values.strip():
+        raise argparse.ArgumentTypeError(
+            f"expected KEY=V1,V2,... (e.g. learner.batch_size=64,256), got {text!r}"
+        )
+    value = _toml_value(values)
+    if not isinstance(value, list):
+        value = [_toml_value(v.strip()) for v in values.split(",")]
+    return key.strip(), value
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Learners x seeds x grid points as Ray Tune trials; the table over seeds at the end."""
+    import os
+
+    from masac.errors import ConfigError
+    from masac.workflow.sweep import sweep, trial_config
+
+    config = _run_config(args)
+    grid = dict(args.grid or [])
+    from masac.workflow.sweep import grid_points
+
+    try:
+        for point in grid_points(grid):
+            trial_config(config.to_dict(), config.training.algo, 0, point, args.cpus_per_trial)
+    except ConfigError as exc:
+        raise UsageError("--grid", _message(exc)) from None
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # this process starts Ray: no usage reports
+    try:
+        result = sweep(
+            config,
+            args.out,
+            algos=args.algos or [config.training.algo],
+            seeds=args.seeds or [config.training.seed],
+            grid=grid,
+            name=args.name,
+            address=args.address,
+            cpus_per_trial=args.cpus_per_trial,
+            num_cpus=args.num_cpus,
+            resume=args.resume,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"masac sweep: interrupted; resume with: masac sweep --resume --out {args.out} --name {args.name}",
+            file=sys.stderr,
+        )
+        raise SystemExit(130) from None
+    from masac.evaluation import format_seed_table
+
+    if result.summaries:
+        print(format_seed_table(result.summaries))
+    for e in result.errors:
+        print(f"failed: {e}", file=sys.stderr)
+    print(
+        f"wrote {result.path}/seeds.md, seeds.csv, trials.csv"
+        + (", paired.csv" if result.comparisons else "")
+    )
+    return 1 if result.errors else 0
+
+
 def cmd_configs(args: argparse.Namespace) -> int:
     """The shipped presets, or one of them resolved (every setting, as TOML)."""
     from masac.workflow.config import PRESETS, RunConfig
@@ -885,6 +949,66 @@ def build_parser() -> ArgumentParser:
         default=None,
         help="the policy file (default: MODEL with .onnx, or .torchscript.pt, for its suffix)",
     )
+
+    p = command(
+        "sweep",
+        "run learners x training seeds x a grid of settings as Ray Tune trials (a local Ray, or a "
+        "cluster with --address) and aggregate them over seeds",
+        cmd_sweep,
+    )
+    p.add_argument(
+        "--config",
+        metavar="FILE_OR_PRESET",
+        type=config_source,
+        default=None,
+        help="the run configuration every trial starts from (default: the default preset)",
+    )
+    p.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        type=key_value,
+        default=None,
+        help="override one setting of the configuration (repeat for several)",
+    )
+    p.add_argument(
+        "--algos", nargs="+", choices=LEARNERS, default=None, help="the learners (default: training.algo)"
+    )
+    p.add_argument(
+        "--seeds",
+        type=seed,
+        nargs="+",
+        default=None,
+        help="training seeds of every learner (default: training.seed)",
+    )
+    p.add_argument(
+        "--grid",
+        metavar="KEY=V1,V2",
+        action="append",
+        type=grid_axis,
+        default=None,
+        help="one axis of the grid: a setting and its values, e.g. learner.learning_rate=1e-3,3e-4 "
+        "(repeat for more axes: every combination is a trial)",
+    )
+    p.add_argument(
+        "--out", type=folder, default="sweeps", help="where the sweep's folder goes (default: sweeps)"
+    )
+    p.add_argument("--name", default="sweep", help="the sweep's folder name under --out (default: sweep)")
+    p.add_argument(
+        "--address",
+        default=None,
+        help="a Ray cluster to run on ('auto': the one this machine belongs to; --out must then "
+        "be on storage every node sees); default: a local Ray for this sweep",
+    )
+    p.add_argument(
+        "--cpus-per-trial", type=count, default=1, help="CPUs (and torch threads) of each trial (default 1)"
+    )
+    p.add_argument(
+        "--num-cpus", type=count, default=None, help="CPUs of the local Ray (default: all of this machine)"
+    )
+    p.add_argument("--resume", action="store_true", help="go on with the sweep --out/--name (Tuner.restore)")
+    for name in ("steps", "envs", "seed", "episode_steps", "gradient_steps", "target_entropy", "algo"):
+        p.set_defaults(**{name: None})
 
     p = command("configs", "list the shipped run configurations, or print one as TOML", cmd_configs)
     from masac.workflow.config import PRESETS

@@ -1,0 +1,290 @@
+"""Sweeps on Ray Tune: learners x training seeds x a grid of settings, one trial each.
+
+:func:`sweep` runs every combination of ``algos``, ``seeds`` and the points of ``grid`` (keys of a
+run configuration, each with a list of values: ``{"learner.learning_rate": [1e-3, 3e-4]}``) as
+Ray Tune trials of the base :class:`~masac.workflow.config.RunConfig`. Each trial is a run of
+:func:`masac.workflow.run.train` in its own run folder under the sweep's folder; it reports
+its periodic evaluations (``rmse_sum``) and its checkpoints to Tune (``tune.report``) and, at
+its end, a final evaluation on the fixed evaluation episodes. The sweep then aggregates the
+final evaluations over the training seeds with :func:`masac.evaluation.summarize_seeds` (mean
+and standard deviation over seeds) and :func:`masac.evaluation.paired_comparisons` (paired
+t-tests between the settings with common seeds)::
+
+    OUT/NAME/                 Ray Tune's experiment folder (Tuner.restore reads it)
+        runs/<trial>/         each trial's run folder (config.toml, run.json, logs, checkpoints)
+        seeds.md, seeds.csv   mean ± std over seeds of every learner and grid point
+        paired.csv            the paired comparisons (when some have >= 2 common seeds)
+        trials.csv            every trial's final evaluation
+
+Ray: a local Ray instance by default (started for the sweep with the given CPUs, bound to the
+loopback address, and stopped at its end), or the cluster at ``address`` (``"auto"``: the one
+this machine belongs to). On a cluster, ``out`` must be a path every node sees (shared
+storage: NFS, a mounted bucket), since the trials write their run folders there. Each trial
+takes ``cpus_per_trial`` CPUs (default 1) and torch runs on as many threads in it.
+
+A sweep that stopped (a crash, Ctrl-C, a lost node) goes on with ``resume=True``:
+``Tuner.restore`` runs the unfinished and failed trials again, and each resumes from its last
+checkpoint (Tune's copy, or its run folder's).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from masac.errors import ConfigError, InvalidValueError
+from masac.workflow.config import LEARNERS, RunConfig
+
+__all__ = ["sweep", "SweepResult", "grid_points"]
+
+FINAL = "final_evaluation.json"
+
+
+def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
+    """Every combination of the grid's values, as ``{key: value}`` overrides (``[{}]`` for an
+    empty grid)."""
+    keys = list(grid)
+    for k in keys:
+        if isinstance(grid[k], str) or not isinstance(grid[k], Sequence) or not grid[k]:
+            raise ConfigError(f"{k}: expected a non-empty list of values, got {grid[k]!r}")
+    return [dict(zip(keys, values, strict=True)) for values in itertools.product(*(grid[k] for k in keys))]
+
+
+def _overrides(point: Mapping[str, Any]) -> list[str]:
+    from masac.workflow.config import _toml_scalar
+
+    return [f"{k}={_toml_scalar(v)}" for k, v in point.items()]
+
+
+def _label(algo: str, point: Mapping[str, Any]) -> str:
+    """A trial group's name: the learner and its grid point."""
+    return algo + "".join(f" {k.split('.')[-1]}={v}" for k, v in point.items())
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-.=" else "_" for c in text)
+
+
+def trial_config(
+    base: Mapping[str, Any], algo: str, seed: int, point: Mapping[str, Any], cpus: int
+) -> RunConfig:
+    """The run configuration of one trial."""
+    return (
+        RunConfig.from_dict(base)
+        .with_overrides(_overrides(point))
+        .with_overrides([f'training.algo="{algo}"', f"training.seed={seed}", f"learner.torch_threads={cpus}"])
+    )
+
+
+def _trial(params: dict[str, Any]) -> None:
+    """One trial (runs in a Ray worker): train or resume its run, report to Tune, evaluate."""
+    import torch
+    from ray import tune
+
+    from masac.workflow import run
+    from masac.workflow.logging import Evaluator
+
+    cpus = int(params["cpus"])
+    torch.set_num_threads(cpus)  # the worker's own process
+    algo, seed, point = params["algo"], int(params["seed"]), params["point"]
+    config = trial_config(params["base"], algo, seed, point, cpus)
+    run_dir = Path(params["runs"]) / _slug(f"{_label(algo, point)}-seed{seed}")
+    pending: dict[str, Any] = {}
+
+    def on_evaluation(row):
+        pending["row"] = row
+
+    def on_checkpoint(folder, info):
+        pending["folder"] = folder
+
+    def report(model) -> None:
+        if not pending:
+            return
+        metrics = {"timesteps": int(model.num_timesteps), **pending.get("row", {})}
+        checkpoint = tune.Checkpoint.from_directory(str(pending["folder"])) if "folder" in pending else None
+        tune.report(metrics, checkpoint=checkpoint)
+        pending.clear()
+
+    hooks = dict(callback=report, on_checkpoint=on_checkpoint, on_evaluation=on_evaluation)
+    restored = tune.get_checkpoint()
+    if restored is not None:
+        with restored.as_directory() as folder:
+            model = run.resume(run_dir, checkpoint=folder, **hooks)
+    elif (run_dir / "run.json").is_file() and run.run_status(run_dir).get("checkpoint"):
+        model = run.resume(run_dir, **hooks)
+    else:
+        model = run.train(config, run_dir, **hooks)
+    t = config.training
+    evaluator = Evaluator(model, t.eval_episodes, t.eval_seed, t.eval_episode_steps)
+    from masac.evaluation import evaluate
+
+    result = evaluate(model, evaluator.env, seed=t.eval_seed, name=model.name)
+    final = {
+        "label": _label(algo, point),
+        "algo": algo,
+        "seed": seed,
+        "point": point,
+        "rmse": result.rmse.tolist(),
+        "completed": result.completed.tolist(),
+        "steps": result.steps.tolist(),
+        "run_dir": str(run_dir),
+    }
+    from masac.training import write_text_atomic
+
+    write_text_atomic(run_dir / FINAL, json.dumps(final))
+    pending.setdefault("row", {})
+    pending["row"].update(final_rmse_sum=result.rmse_sum, done=True)
+    report(model)
+
+
+@dataclass
+class SweepResult:
+    """A finished sweep: every trial's final evaluation (``results``, labelled by learner and
+    grid point, with its training seed), their summaries over seeds and paired comparisons,
+    and the files written."""
+
+    path: Path
+    results: list
+    summaries: list
+    comparisons: list
+    errors: list[str]
+
+
+def _aggregate(path: Path, finals: list[dict[str, Any]], errors: list[str]) -> SweepResult:
+    from masac.evaluation import (
+        EvalResult,
+        format_paired_table,
+        format_seed_table,
+        paired_comparisons,
+        summarize_seeds,
+    )
+    from masac.training import write_csv_atomic, write_text_atomic
+
+    empty = np.zeros((0, 3))
+    order = {}
+    finals = sorted(finals, key=lambda f: (order.setdefault(f["label"], len(order)), f["seed"]))
+    results = [
+        EvalResult(
+            f["label"],
+            np.asarray(f["rmse"]),
+            np.asarray(f["completed"], dtype=bool),
+            np.asarray(f["steps"]),
+            np.zeros(0),
+            empty,
+            empty,
+            empty,
+            empty,
+            group=f["label"],
+            seed=f["seed"],
+        )
+        for f in finals
+    ]
+    summaries = summarize_seeds(results)
+    comparisons = paired_comparisons(summaries)
+    text = format_seed_table(summaries) if summaries else "(no trial finished)"
+    if comparisons:
+        text += "\n\nPaired by training seed (B - A > 0: A tracks better; a paired t-test):\n\n"
+        text += format_paired_table(comparisons)
+        write_csv_atomic(path / "paired.csv", [c.row() for c in comparisons])
+    write_text_atomic(path / "seeds.md", text + "\n")
+    write_csv_atomic(path / "seeds.csv", [s.row() for s in summaries])
+    write_csv_atomic(
+        path / "trials.csv",
+        [
+            {"trial": f["label"], "seed": f["seed"], **r.row(), "run_dir": f["run_dir"]}
+            for f, r in zip(finals, results, strict=True)
+        ],
+    )
+    return SweepResult(path, results, summaries, comparisons, errors)
+
+
+def sweep(
+    base: RunConfig,
+    out: str | os.PathLike,
+    *,
+    algos: Sequence[str] = ("masac-ea",),
+    seeds: Sequence[int] = (0,),
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    name: str = "sweep",
+    address: str | None = None,
+    cpus_per_trial: int = 1,
+    num_cpus: int | None = None,
+    resume: bool = False,
+) -> SweepResult:
+    """Runs the sweep (see the module docs) and returns its aggregated result.
+
+    ``base``: the run configuration every trial starts from; ``algos`` x ``seeds`` x
+    :func:`grid_points` of ``grid`` are the trials. ``address``: a Ray cluster to join (None:
+    a local instance with ``num_cpus`` CPUs, default all; an instance this process already
+    started is used as it is). ``resume``: go on with the sweep ``out/name`` instead."""
+    import ray
+    from ray import tune
+
+    if not isinstance(base, RunConfig):
+        raise InvalidValueError(f"base: expected a RunConfig, got {type(base).__name__}")
+    bad = [a for a in algos if a not in LEARNERS]
+    if bad or not algos:
+        raise InvalidValueError(f"algos: expected some of {', '.join(LEARNERS)}, got {list(algos)}")
+    if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+        raise InvalidValueError(f"seeds: expected integers >= 0, got {list(seeds)}")
+    if isinstance(cpus_per_trial, bool) or not isinstance(cpus_per_trial, int) or cpus_per_trial < 1:
+        raise InvalidValueError(f"cpus_per_trial: expected an integer >= 1, got {cpus_per_trial!r}")
+    points = grid_points(grid or {})
+    for algo, point in itertools.product(algos, points):  # every trial's configuration is valid
+        trial_config(base.to_dict(), algo, seeds[0], point, cpus_per_trial)
+    storage = Path(out).absolute()
+    path = storage / name
+    started = False
+    if not ray.is_initialized():
+        if address is None:
+            ray.init(num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1")
+        else:
+            ray.init(address=address)
+        started = True
+    try:
+        trainable = tune.with_resources(_trial, {"cpu": cpus_per_trial})
+        if resume:
+            if not tune.Tuner.can_restore(str(path)):
+                raise InvalidValueError(f"resume: {path} holds no sweep to resume")
+            tuner = tune.Tuner.restore(str(path), trainable, resume_unfinished=True, resume_errored=True)
+        else:
+            param_space = {
+                "algo": tune.grid_search(list(algos)),
+                "seed": tune.grid_search(list(seeds)),
+                "point": tune.grid_search(points),
+                "base": base.to_dict(),
+                "cpus": cpus_per_trial,
+                "runs": str(path / "runs"),
+            }
+            tuner = tune.Tuner(
+                trainable,
+                param_space=param_space,
+                run_config=tune.RunConfig(
+                    name=name,
+                    storage_path=str(storage),
+                    checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
+                    verbose=0,
+                ),
+            )
+        grid_result = tuner.fit()
+    finally:
+        if started:
+            ray.shutdown()
+    finals, errors = [], []
+    for r in grid_result:
+        params = r.config
+        run_dir = Path(params["runs"]) / _slug(
+            f"{_label(params['algo'], params['point'])}-seed{params['seed']}"
+        )
+        if r.error is not None or not (run_dir / FINAL).is_file():
+            errors.append(f"{_label(params['algo'], params['point'])} seed {params['seed']}: {r.error}")
+            continue
+        finals.append(json.loads((run_dir / FINAL).read_text()))
+    return _aggregate(path, finals, errors)

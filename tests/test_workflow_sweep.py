@@ -1,0 +1,129 @@
+"""Sweeps on Ray Tune: a sweep of two trials (two training seeds of one learner) on a tiny
+budget, on a local Ray started here on the loopback address with two CPUs; both trials'
+results, their reports to Tune, and the table aggregated over seeds."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+import ray
+from masac import cli
+from masac.workflow.config import RunConfig
+from masac.workflow.sweep import grid_points, sweep
+
+TINY = {
+    "training": {
+        "steps": 80,
+        "envs": 2,
+        "log_interval": 20,
+        "eval_interval": 40,
+        "checkpoint_interval": 40,
+        "eval_episodes": 2,
+        "eval_episode_steps": 15,
+        "tensorboard": False,
+    },
+    "learner": {
+        "hidden": [16, 16],
+        "batch_size": 16,
+        "learning_starts": 20,
+        "gradient_steps": 1,
+        "buffer_size": 1_000,
+    },
+    "env": {"episode_steps": 20},
+}
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """A Ray instance on this machine alone (loopback, no dashboard, no usage reports)."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    yield
+    ray.shutdown()
+    mp.undo()
+
+
+def test_grid_points_are_every_combination():
+    assert grid_points({}) == [{}]
+    assert grid_points({"a": [1, 2], "b": ["x"]}) == [{"a": 1, "b": "x"}, {"a": 2, "b": "x"}]
+    with pytest.raises(ValueError, match="^a: expected a non-empty list"):
+        grid_points({"a": []})
+
+
+def test_a_two_trial_sweep_reports_and_aggregates_over_seeds(local_ray, tmp_path):
+    result = sweep(RunConfig.from_dict(TINY), tmp_path, algos=["masac"], seeds=[0, 1], name="tiny")
+    assert result.errors == []
+    assert [(r.group, r.seed) for r in result.results] == [("masac", 0), ("masac", 1)]
+    (summary,) = result.summaries
+    assert summary.name == "masac" and summary.seeds == [0, 1] and len(summary.sums) == 2
+    assert summary.sums[0] != summary.sums[1]  # two seeds, two trainings
+    table = (tmp_path / "tiny" / "seeds.md").read_text()
+    assert "masac" in table and "mean ± std over seeds" in table
+    with open(tmp_path / "tiny" / "trials.csv") as f:
+        trials = list(csv.DictReader(f))
+    assert [t["seed"] for t in trials] == ["0", "1"]
+    for seed in (0, 1):
+        run = tmp_path / "tiny" / "runs" / f"masac-seed{seed}"
+        assert (run / "masac.pt").is_file() and (run / "config.toml").is_file()
+        config = RunConfig.load(run / "config.toml")
+        assert config.training.seed == seed and config.learner["torch_threads"] == 1
+    # each trial reported its evaluations and checkpoints to Tune
+    from ray import tune
+
+    analysis = tune.ExperimentAnalysis(str(tmp_path / "tiny"))
+    for trial in analysis.trials:
+        df = analysis.trial_dataframes[trial.trial_id]
+        assert list(df["timesteps"])[:2] == [40, 80] and "rmse_sum" in df.columns
+        assert bool(df["done"].iloc[-1])
+        assert analysis.get_last_checkpoint(trial) is not None
+
+
+def test_masac_sweep_on_the_command_line(local_ray, tmp_path, capsys):
+    RunConfig.from_dict(TINY).save(tmp_path / "tiny.toml")
+    code = cli.main(
+        [
+            "sweep",
+            "--config",
+            str(tmp_path / "tiny.toml"),
+            "--algos",
+            "sac",
+            "--seeds",
+            "3",
+            "--grid",
+            "learner.batch_size=16,32",
+            "--out",
+            str(tmp_path),
+            "--name",
+            "cli",
+        ]
+    )
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "sac batch_size=16" in out and "sac batch_size=32" in out
+    assert (tmp_path / "cli" / "seeds.md").is_file()
+
+
+@pytest.mark.parametrize(
+    "args, argument",
+    [
+        (["sweep", "--grid", "learner.batch_size"], "--grid"),
+        (["sweep", "--grid", "learner.lerning_rate=1e-3,3e-4"], "--grid"),
+        (["sweep", "--grid", "learner.batch_size=64,big"], "--grid"),
+        (["sweep", "--algos", "ppo"], "--algos"),
+        (["sweep", "--seeds", "-1"], "--seeds"),
+        (["sweep", "--cpus-per-trial", "0"], "--cpus-per-trial"),
+        (["sweep", "--set", "learner.gamma=high"], "--set"),
+    ],
+)
+def test_a_mistake_in_masac_sweep_is_one_line_naming_the_argument(
+    tmp_path, monkeypatch, capsys, args, argument
+):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(args)
+    assert exit_.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert f"argument {argument}" in line
+    assert list(tmp_path.iterdir()) == []
