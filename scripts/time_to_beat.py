@@ -22,11 +22,15 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-
 from masac import plots
 from masac.training import write_text_atomic
 
-BASELINES = ("PID (velocity)", "PID (torque, ours)", "PD + gravity (model-based)", "computed torque (model-based)")
+BASELINES = (
+    "PID (velocity)",
+    "PID (torque, ours)",
+    "PD + gravity (model-based)",
+    "computed torque (model-based)",
+)
 
 
 def read_curves(prefixes: list[str]) -> dict[str, dict[int, list[dict]]]:
@@ -63,8 +67,13 @@ def main() -> None:
         finals = np.array([rows[-1]["rmse_sum"] for rows in seeds.values()])
         steps = np.mean([rows[-1]["timesteps"] for rows in seeds.values()])
         minutes = np.mean([rows[-1]["train_wall_s"] for rows in seeds.values()]) / 60
-        cells = [tag, str(len(seeds)), f"{finals.mean():.4f} ± {finals.std(ddof=1) if len(finals) > 1 else 0:.4f}",
-                 f"{steps:,.0f}", f"{minutes:.1f}"]
+        cells = [
+            tag,
+            str(len(seeds)),
+            f"{finals.mean():.4f} ± {finals.std(ddof=1) if len(finals) > 1 else 0:.4f}",
+            f"{steps:,.0f}",
+            f"{minutes:.1f}",
+        ]
         for b in beat:
             hits = [first_below(rows, base[b]) for rows in seeds.values()]
             got = [h for h in hits if h is not None]
