@@ -1,96 +1,268 @@
 """Learner throughput: masac's SAC / MASAC against Stable-Baselines3's SAC, in one run.
 
-Both train on the same robot and task (masac's Gymnasium env for SB3, the batch env for masac),
-with the same networks (two hidden layers of 128 ReLU units for actor and critics), batch 256,
-one gradient step per environment step, torch on one thread. Reported: gradient updates per second
-(the learners' cost) and environment steps per second during training (updates included).
+Every learner trains on the same robot and task (masac's Gymnasium env for SB3, the batch env
+with one robot for masac), with the same networks (two hidden layers of 128 ReLU units for
+actor and critics), batch 256 and torch on the same number of threads. Two rates per learner:
 
-    python benchmarks/bench_learners.py [--steps 3000]
+- ``updates/s``: gradient updates per second of the update alone (SB3's ``model.train`` and
+  masac's ``train_step`` in a loop, batches sampled from a filled replay buffer);
+- ``training``: environment steps per second of ``learn`` with one gradient update per
+  environment step (acting, simulating and storing included), the rate a user sees.
+
+The learners take turns, ``--rounds`` times (the median is reported), so that a change of the
+machine's load during the run hits them all alike. masac runs in each ``--precision`` (and,
+with ``--compile``, with its losses compiled as well). ``--profile`` adds where one MASAC update
+spends its time (buffer, forward, backward, optimiser; the kernels' share of each from
+torch.profiler, the rest being dispatch, autograd bookkeeping and Python).
+
+    python benchmarks/bench_learners.py [--threads 1 2] [--precision fp32 bf16] [--compile]
+        [--rounds 5] [--updates 300] [--steps 300] [--profile] [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import statistics
+import tempfile
 import time
+from collections import defaultdict
 
 import gymnasium
 import masac.envs  # noqa: F401  (registers masac/AgileEye-v0)
+import numpy as np
 import torch
 from masac.agents import MASAC
 from masac.envs import AgileEyeBatchEnv
 
+HIDDEN = (128, 128)
+BATCH = 256
 
-def bench_sb3(steps: int, warmup: int) -> dict:
-    from stable_baselines3 import SAC
 
-    env = gymnasium.make("masac/AgileEye-v0")
-    model = SAC(
-        "MlpPolicy",
-        env,
-        learning_starts=warmup,
-        batch_size=256,
-        seed=0,
-        verbose=0,
-        policy_kwargs=dict(net_arch=[128, 128]),
-        train_freq=1,
-        gradient_steps=1,
+class SB3Learner:
+    name = "SB3 SAC (1 agent, 3 motors)"
+
+    def __init__(self, warmup: int):
+        from stable_baselines3 import SAC
+
+        env = gymnasium.make("masac/AgileEye-v0")
+        self.model = SAC(
+            "MlpPolicy",
+            env,
+            learning_starts=warmup,
+            batch_size=BATCH,
+            seed=0,
+            verbose=0,
+            policy_kwargs=dict(net_arch=list(HIDDEN)),
+            train_freq=1,
+            gradient_steps=1,
+            device="cpu",
+        )
+        self.model.learn(total_timesteps=warmup + 10)  # fill the buffer, warm up
+
+    def updates(self, n: int) -> float:
+        t0 = time.perf_counter()
+        self.model.train(gradient_steps=n, batch_size=BATCH)
+        return n / (time.perf_counter() - t0)
+
+    def training(self, steps: int) -> float:
+        t0 = time.perf_counter()
+        self.model.learn(total_timesteps=steps, reset_num_timesteps=False)
+        return steps / (time.perf_counter() - t0)
+
+
+class MasacLearner:
+    def __init__(self, agents: str, warmup: int, threads: int, precision: str, compile: bool):
+        env = AgileEyeBatchEnv(1, agents=agents, seed=0)
+        self.model = MASAC(
+            env,
+            seed=0,
+            hidden=HIDDEN,
+            batch_size=BATCH,
+            learning_starts=warmup,
+            gradient_steps=1,
+            torch_threads=threads,
+            precision=precision,
+            compile=compile,
+        )
+        kind = "MASAC (3 agents)" if agents == "per_limb" else "SAC (1 agent, 3 motors)"
+        self.name = f"masac {kind}, {precision}" + (", compiled" if compile else "")
+        self.model.learn(warmup + 10)  # fill the buffer, warm up (and compile)
+
+    def updates(self, n: int) -> float:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            self.model._train_step()
+        return n / (time.perf_counter() - t0)
+
+    def training(self, steps: int) -> float:
+        u0, t0 = self.model.num_updates, time.perf_counter()
+        self.model.learn(steps, reset_num_timesteps=False)
+        dt = time.perf_counter() - t0
+        assert self.model.num_updates - u0 == steps
+        return steps / dt
+
+
+def profile_split(model: MASAC, n: int) -> dict[str, float]:
+    """Milliseconds per update in each part of :meth:`MASAC._train_step` (the same calls in
+    the same order, timed section by section), and the kernels' share from torch.profiler."""
+    from torch.profiler import ProfilerActivity, profile
+
+    sections: dict[str, float] = defaultdict(float)
+    c = model.config
+
+    def step(clock: bool):
+        t = time.perf_counter()
+
+        def mark(name):
+            nonlocal t
+            if clock:
+                now = time.perf_counter()
+                sections[name] += now - t
+                t = now
+
+        b = model._batch()
+        alpha = model.log_alpha.exp().detach()
+        mark("buffer (sample, compose, tensors)")
+        critic_loss, q = model._loss(
+            "critic", b["inputs"], b["action"], b["reward"], b["discount"], b["noise"], alpha
+        )
+        mark("forward")
+        model.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        mark("backward")
+        model.critic_opt.step()
+        mark("optimiser (Adam, Polyak)")
+        actor_loss, logp = model._loss("actor", b["inputs"], b["noise"], alpha)
+        mark("forward")
+        model.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        mark("backward")
+        model.actor_opt.step()
+        model.log_alpha.grad = -(logp + model.target_entropy).mean(-1)
+        model.alpha_opt.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(model._target_params, model._critic_params, c.tau)
+        mark("optimiser (Adam, Polyak)")
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(c.torch_threads or threads)
+    try:
+        for _ in range(10):
+            step(False)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            step(True)
+        total = (time.perf_counter() - t0) / n * 1e3
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            for _ in range(n):
+                step(False)
+    finally:
+        torch.set_num_threads(threads)
+    events = prof.key_averages()
+    kernels = sum(e.self_cpu_time_total for e in events if e.key.startswith("aten::")) / n / 1e3
+    matmul = (
+        sum(e.self_cpu_time_total for e in events if e.key in ("aten::bmm", "aten::baddbmm", "aten::mm"))
+        / n
+        / 1e3
     )
-    model.learn(total_timesteps=warmup + 10)  # fill the buffer, warm up
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=steps, reset_num_timesteps=False)
-    dt = time.perf_counter() - t0
-    return {
-        "learner": "SB3 SAC (1 agent, 3 motors)",
-        "updates_per_s": steps / dt,
-        "env_steps_per_s": steps / dt,
-    }
+    adam = sum(e.self_cpu_time_total for e in events if e.key == "aten::_fused_adam_") / n / 1e3
+    out = {k: v / n * 1e3 for k, v in sections.items()}
+    out["total"] = total
+    out["profiled: aten kernels (all)"] = kernels
+    out["profiled: matrix products"] = matmul
+    out["profiled: fused Adam kernel"] = adam
+    return out
 
 
-def bench_masac(agents: str, steps: int, warmup: int, num_envs: int = 1) -> dict:
-    env = AgileEyeBatchEnv(num_envs, agents=agents, seed=0)
-    model = MASAC(
-        env, seed=0, hidden=(128, 128), batch_size=256, learning_starts=warmup, gradient_steps=num_envs
-    )
-    model.learn(warmup + 10 * num_envs)  # fill the buffer, warm up
-    u0, t0 = model.num_updates, time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False)
-    dt = time.perf_counter() - t0
-    name = "masac SAC (1 agent, 3 motors)" if agents == "single" else "masac MASAC (3 agents)"
-    return {
-        "learner": name + (f", {num_envs} envs" if num_envs > 1 else ""),
-        "updates_per_s": (model.num_updates - u0) / dt,
-        "env_steps_per_s": steps / dt,
+def run(args) -> dict:
+    rows = []
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        learners = [SB3Learner(args.warmup)]
+        for precision in args.precision:
+            for compile in [False, True] if args.compile else [False]:
+                for agents in ("single", "per_limb"):
+                    learners.append(MasacLearner(agents, args.warmup, threads, precision, compile))
+        rates: dict[str, dict[str, list[float]]] = {
+            lr.name: {"updates": [], "training": []} for lr in learners
+        }
+        for _ in range(args.rounds):
+            for lr in learners:
+                rates[lr.name]["updates"].append(lr.updates(args.updates))
+                rates[lr.name]["training"].append(lr.training(args.steps))
+        sb3 = statistics.median(rates[learners[0].name]["updates"])
+        sb3_training = statistics.median(rates[learners[0].name]["training"])
+        for lr in learners:
+            r = rates[lr.name]
+            u, t = statistics.median(r["updates"]), statistics.median(r["training"])
+            rows.append(
+                {
+                    "learner": lr.name,
+                    "threads": threads,
+                    "updates_per_s": u,
+                    "updates_per_s_rounds": r["updates"],
+                    "ratio_vs_sb3": u / sb3,
+                    "training_steps_per_s": t,
+                    "training_steps_per_s_rounds": r["training"],
+                    "training_ratio_vs_sb3": t / sb3_training,
+                }
+            )
+        if args.profile and threads == args.threads[0]:
+            split = {}
+            for lr in learners[1:]:
+                split[lr.name] = profile_split(lr.model, args.updates)
+    out = {
+        "machine": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "load_average_at_end": os.getloadavg(),
+        "torch": torch.__version__,
+        "rounds": args.rounds,
+        "updates": args.updates,
+        "steps": args.steps,
+        "rows": rows,
     }
+    if args.profile:
+        out["profile_ms_per_update"] = split
+    return out
 
 
 def main() -> None:
-    p = argparse.ArgumentParser()
-    p.add_argument("--steps", type=int, default=3000)
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--precision", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
+    p.add_argument("--compile", action="store_true", help="also run masac with compile=True")
+    p.add_argument("--rounds", type=int, default=5)
+    p.add_argument("--updates", type=int, default=300, help="updates per learner and round")
+    p.add_argument("--steps", type=int, default=300, help="training env steps per learner and round")
     p.add_argument("--warmup", type=int, default=1000)
+    p.add_argument("--profile", action="store_true")
     p.add_argument("--json", default=None)
     a = p.parse_args()
-    torch.set_num_threads(1)
-    rows = [
-        bench_sb3(a.steps, a.warmup),
-        bench_masac("single", a.steps, a.warmup),
-        bench_masac("per_limb", a.steps, a.warmup),
-        bench_masac("per_limb", a.steps, a.warmup, 8),
-    ]
-    sb3 = rows[0]["updates_per_s"]
-    print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread")
-    print("| learner | updates/s | env steps/s | updates/s vs SB3 SAC |")
-    print("|---|---:|---:|---:|")
-    for r in rows:
-        r["ratio_vs_sb3"] = r["updates_per_s"] / sb3
+    out = run(a)
+    print(
+        f"machine: {out['machine']}, {out['cpus']} CPUs, torch {out['torch']}, "
+        f"load average at the end {out['load_average_at_end'][0]:.1f}"
+    )
+    print("| learner | threads | updates/s | vs SB3 | training env steps/s | vs SB3 |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for r in out["rows"]:
         print(
-            f"| {r['learner']} | {r['updates_per_s']:.0f} | {r['env_steps_per_s']:.0f} | {r['ratio_vs_sb3']:.2f} |"
+            f"| {r['learner']} | {r['threads']} | {r['updates_per_s']:.0f} | {r['ratio_vs_sb3']:.2f} "
+            f"| {r['training_steps_per_s']:.0f} | {r['training_ratio_vs_sb3']:.2f} |"
         )
+    for name, split in out.get("profile_ms_per_update", {}).items():
+        print(f"{name}: " + ", ".join(f"{k} {v:.2f} ms" for k, v in split.items()))
     if a.json:
-        with open(a.json, "w") as f:
-            json.dump({"rows": rows, "steps": a.steps}, f, indent=2)
+        d = os.path.dirname(os.path.abspath(a.json))
+        fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            json.dump(out, f, indent=2)
+        os.replace(tmp, a.json)
 
 
 if __name__ == "__main__":
+    np.set_printoptions(precision=3)
     main()

@@ -61,6 +61,20 @@ class MASACConfig:
     #: setting. One thread is the fastest for these small networks (on a busy 2-core machine
     #: an update of the default networks took 14-24 ms on one thread, 120-190 ms on two).
     torch_threads: int | None = 1
+    #: the arithmetic of the networks: ``"fp32"`` (float32 throughout) or ``"bf16"`` (the
+    #: hidden layers' matrix products, biases and ReLUs in bfloat16; output layers, losses,
+    #: targets, temperatures, weights, gradients and optimiser states float32: see
+    #: ``docs/learners.md`` for what it costs and gains)
+    precision: str = "fp32"
+    #: compile the losses (forward and backward) with ``torch.compile`` on the first gradient
+    #: step (which then takes tens of seconds); where compiling fails (no C++ compiler, say)
+    #: training warns once and goes on uncompiled
+    compile: bool = False
+    #: where the networks live and the updates run: ``"cpu"``, ``"cuda"`` (``"cuda:1"``, ...),
+    #: or ``"auto"``: CUDA when torch sees a GPU, else the CPU. The environments, the replay
+    #: buffer and the random generators stay on the CPU (results on a GPU are not
+    #: bit-identical to the CPU's).
+    device: str = "cpu"
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> MASACConfig:

@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch.nn import functional as nn_functional
 
 from masac.agents.config import MASACConfig
 from masac.agents.networks import SquashedGaussianActors, TwinCritics
@@ -74,6 +75,39 @@ def _crossed(before: int, after: int, every: int) -> bool:
     """Whether a multiple of ``every`` lies in ``(before, after]``: schedules keyed to the
     step counter, so they neither restart nor burst when training resumes."""
     return after // every > before // every
+
+
+def _device(device: Any) -> torch.device:
+    """The device a ``device`` setting names (``"auto"``: CUDA when torch sees a GPU). CUDA is
+    only asked about when the setting is ``"auto"`` or names it."""
+    if not isinstance(device, (str, torch.device)):
+        raise InvalidValueError(f"device: expected 'cpu', 'cuda' or 'auto', got {device!r}")
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise InvalidValueError(f"device: expected 'cpu', 'cuda' or 'auto', got {device!r}") from None
+    if dev.type not in ("cpu", "cuda"):
+        raise InvalidValueError(f"device: expected 'cpu', 'cuda' or 'auto', got {device!r}")
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise InvalidValueError(
+            f"device: {device!r} asked for, but torch sees no CUDA GPU here (use 'cpu' or 'auto')"
+        )
+    return dev
+
+
+#: the dtype of the hidden layers for each ``precision`` setting (None: float32 throughout)
+_COMPUTE_DTYPES = {"fp32": None, "bf16": torch.bfloat16}
+
+
+def _adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with its fused kernel (one call updates every tensor), else the multi-tensor one."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, ValueError):  # pragma: no cover - builds without the fused kernel
+        return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
 def _count(name: str, value: Any, minimum: int) -> int:
@@ -157,6 +191,13 @@ class MASAC:
         self.env = env
         self.ea = _ea_config(ea)
         c = self.config
+        if c.precision not in _COMPUTE_DTYPES:
+            raise InvalidValueError(f"precision: expected 'fp32' or 'bf16', got {c.precision!r}")
+        if not isinstance(c.compile, bool):
+            raise InvalidValueError(f"compile: expected True or False, got {c.compile!r}")
+        #: where the networks live (from ``device``)
+        self.device = _device(c.device)
+        self._compute_dtype = _COMPUTE_DTYPES[c.precision]
         self.rng = np.random.default_rng(c.seed)
         # Three seeds, drawn in this order: the generator of predict(), the one of the initial
         # weights and of the noise of training, and the buffer's sampler.
@@ -175,11 +216,30 @@ class MASAC:
         self.critic_target = TwinCritics(self.n, joint_obs, joint_act, c.hidden, g)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
-        self.log_alpha = torch.full((self.n,), float(np.log(c.init_alpha)), requires_grad=True)
+        for net in (self.actor, self.critic, self.critic_target):
+            net.to(self.device)
+        self.log_alpha = torch.full(
+            (self.n,), float(np.log(c.init_alpha)), device=self.device, requires_grad=True
+        )
         self.target_entropy = -float(self.act_dim) if c.target_entropy is None else float(c.target_entropy)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.learning_rate)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.learning_rate)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=c.learning_rate)
+        # Adam with its fused kernel: one call updates all of an optimiser's tensors
+        self.actor_opt = _adam(self.actor.parameters(), c.learning_rate)
+        self.critic_opt = _adam(self.critic.parameters(), c.learning_rate)
+        self.alpha_opt = _adam([self.log_alpha], c.learning_rate)
+        self._critic_params = list(self.critic.parameters())
+        self._target_params = list(self.critic_target.parameters())
+        # the network inputs' fixed linear map (AgileEyeBatchEnv.normalize) as a matrix
+        d = self.obs_dim
+        self._normalize = env.normalize(torch.eye(d, dtype=torch.float32)).contiguous()
+        # agent i's joint action in its actor loss: its own fresh action (own[i]) among the
+        # others' held fixed
+        own = torch.eye(self.n, dtype=torch.bool).repeat_interleave(self.act_dim, dim=1)
+        self._own_action = own.unsqueeze(1).to(self.device)  # (N, 1, N * act)
+        self._batch_arrays: dict[str, np.ndarray] | None = None
+        self._losses = {"critic": self._critic_loss, "actor": self._actor_loss}
+        self._compiled: dict[str, Callable] = {}
+        self._compile_failed = False
+        self._pending_stats: dict[str, torch.Tensor] | None = None
         # Line 1: the replay buffer D.
         self.buffer = env.make_buffer(capacity=c.buffer_size, ea=self.ea, seed=int(self.rng.integers(2**62)))
         #: environment steps (summed over the robots) of training so far
@@ -204,7 +264,17 @@ class MASAC:
     def _inputs(self, obs: np.ndarray | torch.Tensor) -> torch.Tensor:
         """Network inputs ``(agents, batch, obs_dim)`` from observations ``(batch, agents, obs_dim)``."""
         x = torch.as_tensor(obs, dtype=torch.float32)
-        return self.env.normalize(x).transpose(0, 1)
+        return (x @ self._normalize).transpose(0, 1)
+
+    def _act(self, obs: np.ndarray, deterministic: bool, generator: torch.Generator) -> np.ndarray:
+        """The policies' actions ``(batch, agents, act_dim)`` for observations ``(batch, agents,
+        obs_dim)``; the noise is drawn from ``generator`` (on the CPU, whatever the device)."""
+        x = self._inputs(obs).to(self.device)
+        noise = None
+        if not deterministic:
+            noise = torch.randn((self.n, x.shape[1], self.act_dim), generator=generator).to(self.device)
+        a, _ = self.actor(x, deterministic=deterministic, noise=noise, compute_dtype=self._compute_dtype)
+        return a.transpose(0, 1).cpu().numpy().astype(np.float64)
 
     def _observations(self, observation: Any) -> tuple[np.ndarray, bool]:
         obs = np.asarray(observation, dtype=np.float32)
@@ -233,16 +303,13 @@ class MASAC:
         have no recurrent state: ``state`` is returned as given and ``episode_start`` is
         ignored."""
         obs, single = self._observations(observation)
-        a, _ = self.actor(self._inputs(obs), deterministic=deterministic, generator=self._predict_gen)
-        a = a.transpose(0, 1).numpy().astype(np.float64)
+        a = self._act(obs, deterministic, self._predict_gen)
         return (a[0] if single else a), state
 
     @torch.no_grad()
     def _explore(self, obs: np.ndarray) -> np.ndarray:
         """Training's actions: the policies sampled with the training generator."""
-        obs = np.asarray(obs, dtype=np.float32)
-        a, _ = self.actor(self._inputs(obs), generator=self._gen)
-        return a.transpose(0, 1).numpy().astype(np.float64)
+        return self._act(np.asarray(obs, dtype=np.float32), False, self._gen)
 
     # ---------------------------------------------------------------------------------------
     # learning
@@ -329,7 +396,7 @@ class MASAC:
                 # Lines 26-34: gradient steps.
                 if self._buffer_steps >= c.learning_starts and len(self.buffer) >= c.batch_size:
                     for _ in range(c.gradient_steps):
-                        self._last_stats = self.train_step()
+                        self._pending_stats = self._train_step()
                 if _crossed(before, self.num_timesteps, log_interval):
                     ro.mark(env)
                     entry = self._log_entry(ro, time.perf_counter() - t0)
@@ -354,7 +421,7 @@ class MASAC:
             "reward_per_step": ro.interval_reward / max(ro.interval_steps, 1),
             "episode_return": float(np.mean(ro.finished)) if ro.finished else float("nan"),
             "episodes": len(ro.finished),
-            **self._last_stats,
+            **self._stats(),
         }
         ro.interval_reward, ro.interval_steps, ro.finished = 0.0, 0, []
         self.logs.append(entry)
@@ -387,69 +454,157 @@ class MASAC:
             warnings.warn("resuming training without " + "; ".join(losses) + ".", stacklevel=3)
 
     def train_step(self) -> dict[str, float]:
-        """One gradient step for every agent (Algorithm 1, lines 27-33)."""
-        c = self.config
-        b = self.buffer.sample(c.batch_size)
-        B = c.batch_size
-        s = self._inputs(self.env.compose(b, next=False))  # (N, B, obs)
-        s2 = self._inputs(self.env.compose(b, next=True))
-        a = torch.as_tensor(b["action"], dtype=torch.float32)  # (B, N, act)
-        r = torch.as_tensor(b["reward"], dtype=torch.float32).T  # (N, B)
-        not_done = 1.0 - torch.as_tensor(b["terminated"], dtype=torch.float32)  # (B,)
-        x = s.transpose(0, 1).reshape(B, -1)  # centralised input
-        x2 = s2.transpose(0, 1).reshape(B, -1)
-        alpha = self.log_alpha.exp().detach()  # (N,)
+        """One gradient step for every agent (Algorithm 1, lines 27-33); returns its losses
+        (``critic_loss``, ``actor_loss``), the mean temperature ``alpha`` and mean ``q``."""
+        return {k: float(v.mean()) for k, v in self._train_step().items()}
 
+    def _batch(self) -> dict[str, torch.Tensor]:
+        """A batch from the replay buffer as the update's tensors, on the learner's device.
+
+        The buffer fills preallocated arrays, which the tensors view (no copy) on the CPU; on a
+        GPU everything the update reads (the noise of the policies included) travels in one
+        transfer."""
+        c, n = self.config, self.n
+        B = c.batch_size
+        if self._batch_arrays is None:
+            d = self.buffer.config
+            N, f32 = d["num_agents"], np.float32
+            shapes = {"obs": (N, d["obs_dim"]), "ref": (N, d["ref_dim"]), "dyn": (d["dyn_dim"],)}
+            arrays = {}
+            for k, shape in shapes.items():
+                arrays[k] = np.empty((B, *shape), f32)
+                arrays["next_" + k] = np.empty((B, *shape), f32)
+            arrays["action"] = np.empty((B, N, d["act_dim"]), f32)
+            arrays["reward"] = np.empty((B, N), f32)
+            arrays["terminated"] = np.empty((B,), bool)
+            self._batch_arrays = arrays
+            self._discount = np.empty((B,), f32)
+        b = self.buffer.sample(B, out=self._batch_arrays)
+        env = self.env
+        obs = np.stack([env.compose(b, next=False), env.compose(b, next=True)])  # (2, B, N, obs)
+        inputs = torch.from_numpy(obs).to(torch.float32) @ self._normalize
+        # the policies' noise at the next and the current states
+        noise = torch.randn((2, n, B, self.act_dim), generator=self._gen)
+        t = {
+            "inputs": inputs,
+            "action": torch.from_numpy(b["action"]).reshape(B, -1),  # (B, N * act)
+            "reward": torch.from_numpy(b["reward"]),  # (B, N)
+            # gamma (1 - terminated): truncations bootstrap
+            "discount": torch.from_numpy(np.multiply(~b["terminated"], c.gamma, out=self._discount)),
+            "noise": noise,
+        }
+        if self.device.type != "cpu":
+            sizes = [v.numel() for v in t.values()]
+            flat = torch.cat([v.reshape(-1) for v in t.values()]).to(self.device)
+            t = {k: part.view(v.shape) for (k, v), part in zip(t.items(), flat.split(sizes), strict=True)}
+        return t
+
+    def _critic_loss(self, inputs, action, reward, discount, noise, alpha):
+        """The soft Bellman residual of both critics of every agent (Eqs. 4-8), and the
+        critics' values."""
+        dt = self._compute_dtype
+        B = action.shape[0]
+        s2 = inputs[1].transpose(0, 1)  # (N, B, obs): each agent's input at the next state
+        x, x2 = inputs[0].reshape(B, -1), inputs[1].reshape(B, -1)  # the centralised inputs
         # Eq. 8: soft target with the target critics and the next actions of every agent.
         with torch.no_grad():
-            a2, logp2 = self.actor(s2, generator=self._gen)  # (N, B, act), (N, B)
-            q2 = self.critic_target(x2, a2.transpose(0, 1).reshape(B, -1)).min(0).values
-            y = r + c.gamma * not_done * (q2 - alpha[:, None] * logp2)
-        # Eqs. 4-6: soft Bellman residual of both critics of every agent.
-        q = self.critic(x, a.reshape(B, -1))  # (2, N, B)
-        critic_loss = 0.5 * ((q - y.unsqueeze(0)) ** 2).mean(-1).sum()
+            a2, logp2 = self.actor(s2, noise=noise[0], compute_dtype=dt)  # (N, B, act), (N, B)
+            q2 = self.critic_target(x2, a2.transpose(0, 1).reshape(B, -1), dt)
+            soft_q2 = torch.minimum(q2[0], q2[1]) - alpha[:, None] * logp2  # (N, B)
+            y = torch.addcmul(reward.T, discount, soft_q2)
+        # Eqs. 4-6: both critics of every agent on the stored actions; the loss sums over
+        # agents and critics the mean over the batch of 0.5 (Q - y)^2.
+        q = self.critic(x, action, dt)  # (2, N, B)
+        critic_loss = nn_functional.mse_loss(q, y.expand_as(q), reduction="sum") * (0.5 / B)
+        return critic_loss, q.detach()
+
+    def _actor_loss(self, inputs, noise, alpha):
+        """Eq. 11 for every agent, and the log-probabilities of the fresh actions."""
+        dt = self._compute_dtype
+        B = inputs.shape[1]
+        s, x = inputs[0].transpose(0, 1), inputs[0].reshape(B, -1)
+        a_new, logp = self.actor(s, noise=noise[1], compute_dtype=dt)  # (N, B, act), (N, B)
+        joint = a_new.transpose(0, 1).reshape(B, -1)  # (B, N * act)
+        if self.n > 1:
+            # agent i's joint action: its own fresh action, the other agents' fresh from their
+            # current policies but held fixed
+            joint = torch.where(self._own_action, joint, joint.detach())  # (N, B, N * act)
+        # the critics only pass gradients through to the actions here (detach=True: their
+        # weights' gradients would be discarded, so autograd skips them)
+        q = self.critic(x, joint, dt, detach=True)
+        q_pi = torch.minimum(q[0], q[1])  # (N, B)
+        actor_loss = (alpha[:, None] * logp - q_pi).sum() / B
+        return actor_loss, logp.detach()
+
+    def _loss(self, name: str, *args):
+        """Runs one of the losses (``critic``, ``actor``), compiled with ``torch.compile`` when
+        ``compile=True``. Where its first compiled call fails, training warns and goes on with
+        the uncompiled losses."""
+        fn = self._losses[name]
+        if not self.config.compile or self._compile_failed:
+            return fn(*args)
+        compiled = self._compiled.get(name)
+        if compiled is not None:
+            return compiled(*args)
+        compiled = torch.compile(fn)
+        try:
+            out = compiled(*args)
+        except Exception as exc:  # noqa: BLE001 - whatever stops the compiler, fall back
+            self._compile_failed = True
+            warnings.warn(
+                f"compile: torch.compile failed ({type(exc).__name__}: "
+                f"{(str(exc).strip().splitlines() or [''])[0]}); training goes on uncompiled",
+                stacklevel=4,
+            )
+            return fn(*args)
+        self._compiled[name] = compiled
+        return out
+
+    def _train_step(self) -> dict[str, torch.Tensor]:
+        """:meth:`train_step`, its statistics left as tensors (reading them waits for the
+        device and costs a conversion: the learning loop reads them when it logs)."""
+        c = self.config
+        b = self._batch()
+        alpha = self.log_alpha.exp().detach()  # (N,)
+
+        # Eqs. 4-8: the critics on the soft Bellman residual.
+        critic_loss, q = self._loss(
+            "critic", b["inputs"], b["action"], b["reward"], b["discount"], b["noise"], alpha
+        )
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
 
-        # Eq. 11: each actor against its own centralised critic, the other agents' actions
-        # fresh from their current policies but held fixed.
-        a_new, logp = self.actor(s, generator=self._gen)  # (N, B, act), (N, B)
-        joint = a_new.detach().unsqueeze(0).expand(self.n, -1, -1, -1).clone()  # (N, N, B, act)
-        idx = torch.arange(self.n)
-        joint[idx, idx] = a_new
-        joint = joint.permute(0, 2, 1, 3).reshape(self.n, B, -1)  # agent i's joint action
-        # the critics only pass gradients through to the actions here: their weights' gradients
-        # would be discarded, so autograd skips them (same actor gradients, a third less work)
-        self.critic.requires_grad_(False)
-        try:
-            q_pi = self.critic(x, joint).min(0).values  # (N, B)
-            actor_loss = (alpha[:, None] * logp - q_pi).mean(-1).sum()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-        finally:
-            self.critic.requires_grad_(True)
+        # Eq. 11: each actor against its own centralised critic (just updated).
+        actor_loss, logp = self._loss("actor", b["inputs"], b["noise"], alpha)
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
         self.actor_opt.step()
 
-        # Temperature of every agent towards the target entropy -|A_i|.
-        alpha_loss = torch.zeros(())
+        # Temperature of every agent towards the target entropy -|A_i|: the gradient of
+        # -(log_alpha_i * (log pi_i + target)).mean() is written down directly.
         if c.autotune_alpha:
-            alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy).mean(-1)).sum()
-            self.alpha_opt.zero_grad(set_to_none=True)
-            alpha_loss.backward()
+            self.log_alpha.grad = -(logp + self.target_entropy).mean(-1)
             self.alpha_opt.step()
 
         # Line 32: Polyak averaging of the target critics.
         with torch.no_grad():
-            for p, pt in zip(self.critic.parameters(), self.critic_target.parameters(), strict=False):
-                pt.lerp_(p, c.tau)
+            torch._foreach_lerp_(self._target_params, self._critic_params, c.tau)
         self.num_updates += 1
+        # the statistics (the means of alpha and q are taken when they are read)
         return {
-            "critic_loss": float(critic_loss.detach()),
-            "actor_loss": float(actor_loss.detach()),
-            "alpha": float(alpha.mean()),
-            "q": float(q.detach().mean()),
+            "critic_loss": critic_loss.detach(),
+            "actor_loss": actor_loss.detach(),
+            "alpha": alpha,
+            "q": q,
         }
+
+    def _stats(self) -> dict[str, float]:
+        """The last update's statistics as numbers (converted once, when asked for)."""
+        if self._pending_stats is not None:
+            self._last_stats = {k: float(v.mean()) for k, v in self._pending_stats.items()}
+            self._pending_stats = None
+        return self._last_stats
 
     # ---------------------------------------------------------------------------------------
     # persistence
@@ -523,7 +678,7 @@ class MASAC:
             "logs": json.dumps(self.logs),
             "train_seconds": self._train_seconds,
             "buffer_steps": self._buffer_steps,
-            "last_stats": dict(self._last_stats),
+            "last_stats": dict(self._stats()),
             "rng": json.dumps(self.rng.bit_generator.state),
             "torch_rng": self._gen.get_state(),
             "predict_rng": self._predict_gen.get_state(),

@@ -2,11 +2,20 @@
 
 Every agent has its own weights, but all agents run in one batched matrix product
 (:class:`EnsembleLinear`), which is several times faster on a CPU than a Python loop over
-agents. With one agent they are the ordinary SAC networks.
+agents: all agents' actors are one :class:`SquashedGaussianActors`, all agents' twin critics
+one :class:`TwinCritics`. With one agent they are the ordinary SAC networks.
+
+Mixed precision: ``forward(..., compute_dtype=torch.bfloat16)`` runs the hidden layers (every
+layer but the output layer: their matrix products, biases and ReLUs) in bfloat16 on bfloat16
+copies of the float32 weights, and the output layer and everything after it (the actors'
+means, standard deviations and log-probabilities, the critics' values) in float32. The
+weights, their gradients and the optimisers' states stay float32. ``compute_dtype=None`` (or
+float32) is plain float32.
 
 Every random draw, the initial weights and the policies' noise alike, comes from a
-``torch.Generator`` the caller passes (the learner's own); torch's global generator is never
-used, so building or running a network leaves the caller's random state alone.
+``torch.Generator`` the caller passes (the learner's own), or is passed in as a ready tensor
+(``noise=``); torch's global generator is never used, so building or running a network leaves
+the caller's random state alone.
 """
 
 from __future__ import annotations
@@ -17,13 +26,19 @@ import torch
 from torch import nn
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+_LOG_STD_MID, _LOG_STD_HALF_RANGE = 0.5 * (LOG_STD_MAX + LOG_STD_MIN), 0.5 * (LOG_STD_MAX - LOG_STD_MIN)
+_LOG2, _HALF_LOG_2PI = math.log(2.0), 0.5 * math.log(2.0 * math.pi)
 
 
 class EnsembleLinear(nn.Module):
-    """``k`` independent linear layers applied to inputs ``(k, batch, in)`` -> ``(k, batch, out)``.
+    """``k`` independent linear layers applied to inputs ``(k, batch, in)`` -> ``(k, batch, out)``
+    (an input ``(batch, in)``, or one expanded from it, feeds all ``k`` layers).
 
     Weights and biases start uniform in ``±1/sqrt(in)`` (torch's ``nn.Linear`` bound), drawn from
-    ``generator`` (weights first)."""
+    ``generator`` (weights first). ``forward(x, detach=True)`` uses the weights without
+    recording their gradients (gradients still flow to ``x``). An input of a lower precision
+    than the weights is multiplied with a copy of the weights in its dtype (the copy's gradient
+    arrives in the weights' own dtype)."""
 
     def __init__(self, k: int, n_in: int, n_out: int, generator: torch.Generator | None = None):
         super().__init__()
@@ -31,20 +46,68 @@ class EnsembleLinear(nn.Module):
         self.weight = nn.Parameter(torch.empty(k, n_in, n_out).uniform_(-bound, bound, generator=generator))
         self.bias = nn.Parameter(torch.empty(k, 1, n_out).uniform_(-bound, bound, generator=generator))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.baddbmm(self.bias, x, self.weight)
+    def forward(self, x: torch.Tensor, detach: bool = False) -> torch.Tensor:
+        w, b = self.weight, self.bias
+        if detach:
+            w, b = w.detach(), b.detach()
+        if x.dtype != w.dtype:
+            w, b = w.to(x.dtype), b.to(x.dtype)
+        if x.dim() == 2:
+            x = x.expand(w.shape[0], -1, -1)
+        return torch.baddbmm(b, x, w)
+
+
+class EnsembleMLP(nn.Sequential):
+    """``k`` independent MLPs (``EnsembleLinear`` layers with ReLUs between them, none after the
+    last): ``(k, batch, in)`` or ``(batch, in)`` -> ``(k, batch, out)``.
+
+    ``forward(x, compute_dtype)`` runs the hidden layers in ``compute_dtype`` (None: the
+    input's dtype) and the last layer in float32 on a float32 input, or, with
+    ``output_layer=False`` at construction (a body whose last layer is itself hidden, followed
+    by the caller's ReLU), every layer in ``compute_dtype``. ``detach=True`` uses the weights
+    without recording their gradients."""
+
+    def __init__(
+        self,
+        k: int,
+        n_in: int,
+        hidden: tuple[int, ...],
+        n_out: int,
+        generator: torch.Generator | None = None,
+        output_layer: bool = True,
+    ):
+        layers: list[nn.Module] = []
+        last = n_in
+        for h in hidden:
+            layers += [EnsembleLinear(k, last, h, generator), nn.ReLU()]
+            last = h
+        layers.append(EnsembleLinear(k, last, n_out, generator))
+        super().__init__(*layers)
+        self._linears = tuple(m for m in layers if isinstance(m, EnsembleLinear))
+        self._output_layer = output_layer
+
+    def forward(
+        self, x: torch.Tensor, compute_dtype: torch.dtype | None = None, detach: bool = False
+    ) -> torch.Tensor:
+        if compute_dtype is not None:
+            x = x.to(compute_dtype)
+        *hidden, last = self._linears
+        for layer in hidden:
+            x = layer(x, detach).relu_()  # in place: the product is still in the cache
+        if self._output_layer:
+            x = x.float()
+        return last(x, detach)
 
 
 def ensemble_mlp(
-    k: int, n_in: int, hidden: tuple[int, ...], n_out: int, generator: torch.Generator | None = None
-) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    last = n_in
-    for h in hidden:
-        layers += [EnsembleLinear(k, last, h, generator), nn.ReLU()]
-        last = h
-    layers.append(EnsembleLinear(k, last, n_out, generator))
-    return nn.Sequential(*layers)
+    k: int,
+    n_in: int,
+    hidden: tuple[int, ...],
+    n_out: int,
+    generator: torch.Generator | None = None,
+    output_layer: bool = True,
+) -> EnsembleMLP:
+    return EnsembleMLP(k, n_in, hidden, n_out, generator, output_layer)
 
 
 class SquashedGaussianActors(nn.Module):
@@ -52,7 +115,8 @@ class SquashedGaussianActors(nn.Module):
 
     ``forward(x)`` takes ``(agents, batch, obs_dim)`` and returns actions in ``[-1, 1]``
     ``(agents, batch, act_dim)`` and their log-probabilities ``(agents, batch)``; the Gaussian
-    noise of a stochastic action is drawn from ``generator``.
+    noise of a stochastic action is ``noise`` (a standard normal tensor of the actions' shape)
+    or, without it, drawn from ``generator``. ``compute_dtype``: see the module's docstring.
     """
 
     def __init__(
@@ -64,32 +128,45 @@ class SquashedGaussianActors(nn.Module):
         generator: torch.Generator | None = None,
     ):
         super().__init__()
-        self.body = ensemble_mlp(agents, obs_dim, hidden[:-1], hidden[-1], generator)
+        self.body = ensemble_mlp(agents, obs_dim, hidden[:-1], hidden[-1], generator, output_layer=False)
         self.head = EnsembleLinear(agents, hidden[-1], 2 * act_dim, generator)
         self.act_dim = act_dim
 
-    def forward(self, x: torch.Tensor, deterministic: bool = False, generator: torch.Generator | None = None):
-        h = torch.relu(self.body(x))
-        mean, log_std = self.head(h).split(self.act_dim, dim=-1)
-        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(log_std) + 1)
-        std = log_std.exp()
+    def forward(
+        self,
+        x: torch.Tensor,
+        deterministic: bool = False,
+        generator: torch.Generator | None = None,
+        noise: torch.Tensor | None = None,
+        compute_dtype: torch.dtype | None = None,
+    ):
+        h = self.body(x, compute_dtype).relu_()  # every body layer is a hidden layer
+        mean, pre_log_std = self.head(h.float()).split(self.act_dim, dim=-1)
+        # log_std squashed into [LOG_STD_MIN, LOG_STD_MAX]
+        log_std = torch.tanh(pre_log_std) * _LOG_STD_HALF_RANGE + _LOG_STD_MID
         if deterministic:
             u = mean
         else:
-            noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
-            u = mean + std * noise
+            if noise is None:
+                noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+            u = torch.addcmul(mean, log_std.exp(), noise)
         a = torch.tanh(u)
-        # log N(u; mean, std) - log |d tanh(u)/du|, summed over action dimensions
-        logp = (-0.5 * ((u - mean) / std) ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-        logp = logp - (2 * (math.log(2) - u - nn.functional.softplus(-2 * u))).sum(-1)
+        # log N(u; mean, std) - log |d tanh(u)/du|, summed over action dimensions; the
+        # standardised draw (u - mean) / std is the noise itself (0 for the mean action), and
+        # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))
+        neg_logp = log_std + 2.0 * (_LOG2 - u - nn.functional.softplus(-2.0 * u))
+        if not deterministic:
+            neg_logp = neg_logp + 0.5 * noise.square()
+        logp = -neg_logp.sum(-1) - self.act_dim * _HALF_LOG_2PI
         return a, logp
 
 
 class TwinCritics(nn.Module):
     """Two soft Q-functions per agent. Each sees the centralised input (all agents' inputs and all
     agents' actions): ``forward(x, a)`` with ``x (batch, joint_obs)`` and ``a (batch, joint_act)``,
-    or one joint action per agent ``(agents, batch, joint_act)`` (agent i's critic then reads
-    ``a[i]``), returns ``(2, agents, batch)``."""
+    or one joint action per agent ``(agents, batch, joint_act)`` (agent i's critics then read
+    ``a[i]``), returns ``(2, agents, batch)``. ``compute_dtype`` and ``detach``: see
+    :class:`EnsembleMLP`."""
 
     def __init__(
         self,
@@ -103,10 +180,15 @@ class TwinCritics(nn.Module):
         self.agents = agents
         self.q = ensemble_mlp(2 * agents, joint_obs + joint_act, hidden, 1, generator)
 
-    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        k = 2 * self.agents
-        if a.dim() == 2:
-            xa = torch.cat([x, a], dim=-1).unsqueeze(0).expand(k, -1, -1)
+    def forward(
+        self,
+        x: torch.Tensor,
+        a: torch.Tensor,
+        compute_dtype: torch.dtype | None = None,
+        detach: bool = False,
+    ) -> torch.Tensor:
+        if a.dim() == 2:  # one input (batch, in) for all 2 * agents critics
+            xa = torch.cat([x, a], dim=-1)
         else:  # per-agent joint actions: critic j belongs to agent j % agents
             xa = torch.cat([x.unsqueeze(0).expand(self.agents, -1, -1), a], dim=-1).repeat(2, 1, 1)
-        return self.q(xa).squeeze(-1).view(2, self.agents, -1)
+        return self.q(xa, compute_dtype, detach).squeeze(-1).view(2, self.agents, -1)
