@@ -7,8 +7,9 @@ scenario with the moving bed), and the best candidate becomes the controller's d
 
 Search ranges (every combination is tried):
 
-- PD + gravity: ``kp`` in 4..40 N m/rad, ``kd`` in 0.04..0.4 N m s/rad (two grids: a coarse one,
-  ``--pd-grid coarse``, and one around its best corner, the default);
+- PD + gravity: ``kp`` in 4..40 N m/rad, ``kd`` in 0.04..0.4 N m s/rad (three grids: a coarse
+  one, ``--pd-grid coarse``, one around its best corner, ``fine``, the default, and one around
+  that one's best, ``finest``);
 - computed torque: natural frequency ``w = sqrt(kp)`` in 40..60 rad/s, damping ratio
   ``zeta = kd / (2 w)`` in 0.7..1, reference-filter window 10..30 samples.
 
@@ -34,6 +35,7 @@ from masac.evaluation import evaluate
 PD_GRIDS = {
     "coarse": {"kp": [4.0, 6.0, 8.0, 10.0, 14.0, 20.0, 28.0], "kd": [0.04, 0.06, 0.08, 0.1, 0.14, 0.2]},
     "fine": {"kp": [14.0, 20.0, 28.0, 40.0], "kd": [0.14, 0.2, 0.28, 0.4]},
+    "finest": {"kp": [16.0, 18.0, 20.0, 22.0, 24.0], "kd": [0.16, 0.18, 0.2, 0.22]},
 }
 CT_GRID = {"w": [40.0, 50.0, 60.0], "zeta": [0.7, 1.0], "window": [10, 15, 20, 30]}
 

@@ -22,7 +22,7 @@ preview, the bed state) and follow the learners' ``predict`` interface, so the e
 them like any other controller. Their default gains were tuned on training seeds 0 and 1 (8
 episodes each; never the evaluation seed) with ``scripts/tune_controllers.py``, whose docstring
 states the search ranges (results in ``results/model_based/tuning.md``): PD + gravity kp = 20,
-kd = 0.2 (0.0065 rad on those episodes); computed torque kp = 3600, kd = 120 (natural frequency
+kd = 0.22 (0.0063 rad on those episodes); computed torque kp = 3600, kd = 120 (natural frequency
 60 rad/s, critically damped, the grid's fastest: faster loops come close to the 10 ms control
 period's limit), window = 20 (0.0035 rad).
 """
@@ -119,7 +119,7 @@ class PDGravity(_ModelBased):
         robot: the model's robot description (``None``: the nominal robot).
     """
 
-    def __init__(self, env, kp: float = 20.0, kd: float = 0.2, robot: Any = None):
+    def __init__(self, env, kp: float = 20.0, kd: float = 0.22, robot: Any = None):
         self.kp, self.kd = float(kp), float(kd)
         self.name = f"PD+gravity(kp={kp:g}, kd={kd:g})"
         super().__init__(env, robot)
