@@ -14,7 +14,11 @@ While :func:`masac.workflow.run.train` runs, every log entry of the learner
   evaluation episodes);
 * ``RUN_DIR/<algo>_training.csv``: the learner's log entries, rewritten (atomically) at each;
 * ``RUN_DIR/evaluations.csv``: one row per evaluation (step, the RMSE of each motor and their
-  sum, the entropy of each agent).
+  sum, the entropy of each agent);
+* with domain randomization (``env.randomize``), ``RUN_DIR/robots.csv`` and the scalars
+  ``robot/<parameter>``: the mean over the batch of the robots being simulated at each log
+  entry (every drawn parameter of ``docs/model_error.md``; each step's own draws are in the
+  env's ``info["robot"]``).
 
 The evaluation (:class:`Evaluator`) runs the deterministic policy on fixed episodes
 (``training.eval_episodes`` robots, seeded by ``training.eval_seed``: the same episodes at
@@ -117,6 +121,9 @@ class RunLogger:
         self.training_csv = self.run_dir / f"{algo}_training.csv"
         self.evaluations_csv = self.run_dir / "evaluations.csv"
         self.evaluations: list[dict[str, float]] = list(evaluations or [])
+        #: with domain randomization, the drawn robots at every log entry (``robots.csv``)
+        self.robots_csv = self.run_dir / "robots.csv"
+        self.robots: list[dict[str, float]] = []
         self.writer = None
         if tensorboard:
             try:
@@ -154,9 +161,29 @@ class RunLogger:
             for key, tag in names.items():
                 if key in stats:
                     self.writer.add_scalar(tag, float(stats[key]), step)
+        robots = self._robots(model)
+        if robots is not None and self.writer is not None:
+            for key, v in robots.items():
+                if key != "timesteps":
+                    self.writer.add_scalar(f"robot/{key}", v, robots["timesteps"])
+        if self.writer is not None:
             self.writer.flush()
         self._logged = len(model.logs)
         write_csv_atomic(self.training_csv, model.logs)
+
+    def _robots(self, model) -> dict[str, float] | None:
+        """With domain randomization: the mean over the batch of the robots being simulated now
+        (their drawn parameters), appended to ``robots.csv``; None without randomization."""
+        from masac.training import write_csv_atomic
+
+        env = model.env
+        if not getattr(env, "randomized", False):
+            return None
+        row = {"timesteps": float(model.num_timesteps)}
+        row.update({k: float(v.mean()) for k, v in env.sim.perturbations.items()})
+        self.robots.append(row)
+        write_csv_atomic(self.robots_csv, self.robots)
+        return row
 
     def _scalars(self, entry: dict[str, Any], previous: dict[str, Any] | None) -> None:
         step = int(entry["timesteps"])
