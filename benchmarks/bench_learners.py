@@ -17,6 +17,12 @@ torch.profiler, the rest being dispatch, autograd bookkeeping and Python).
 
     python benchmarks/bench_learners.py [--threads 1 2] [--precision fp32 bf16] [--compile]
         [--rounds 5] [--updates 300] [--steps 300] [--profile] [--json FILE]
+
+``--learning STEPS`` instead trains MASAC-EA (the defaults of ``masac train``: 8 robots,
+``MASACConfig``) for STEPS steps with each ``--seeds`` seed in each ``--precision``, and
+evaluates every model on the same episodes (``masac.evaluation.Scenario()``): the paired check
+that an arithmetic learns as well as float32, with the training wall-clock of each run. The
+results go into ``--json`` under ``learning`` (the file's other keys are kept).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import statistics
 import tempfile
 import time
 from collections import defaultdict
+from dataclasses import asdict
 
 import gymnasium
 import masac.envs  # noqa: F401  (registers masac/AgileEye-v0)
@@ -229,6 +236,51 @@ def run(args) -> dict:
     return out
 
 
+def learning_check(args) -> dict:
+    """Trains MASAC-EA with each seed in each precision and evaluates each on the same
+    episodes: the RMSE sum (rad, summed over the motors, mean over the episodes) per run."""
+    from masac.evaluation import Scenario, evaluate
+    from masac.training import env_for, make_controller
+
+    runs = []
+    for seed in args.seeds:
+        for precision in args.precision:
+            env = env_for("masac-ea", 8, seed=seed)
+            model = make_controller("masac-ea", env, seed=seed, precision=precision)
+            t0 = time.perf_counter()
+            model.learn(args.learning)
+            seconds = time.perf_counter() - t0
+            scenario = Scenario()
+            result = evaluate(model, scenario.env(model.env.spec_dict()), seed=scenario.seed)
+            runs.append(
+                {
+                    "seed": seed,
+                    "precision": precision,
+                    "steps": args.learning,
+                    "updates": model.num_updates,
+                    "train_seconds": seconds,
+                    "rmse_sum": float(result.rmse_sum),
+                    "completed": int(result.completed.sum()),
+                    "episodes": int(result.completed.size),
+                }
+            )
+            print(json.dumps(runs[-1]), flush=True)
+    return {"runs": runs, "scenario": asdict(Scenario()), "load_average_at_end": os.getloadavg()}
+
+
+def _write_json(path: str, update: dict) -> None:
+    """Merges ``update`` into the JSON file at ``path`` (atomically)."""
+    old = {}
+    if os.path.exists(path):
+        with open(path) as f:
+            old = json.load(f)
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(old | update, f, indent=2)
+    os.replace(tmp, path)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
@@ -240,7 +292,14 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=1000)
     p.add_argument("--profile", action="store_true")
     p.add_argument("--json", default=None)
+    p.add_argument("--learning", type=int, default=None, metavar="STEPS")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     a = p.parse_args()
+    if a.learning is not None:
+        out = learning_check(a)
+        if a.json:
+            _write_json(a.json, {"learning": out})
+        return
     out = run(a)
     print(
         f"machine: {out['machine']}, {out['cpus']} CPUs, torch {out['torch']}, "
@@ -256,11 +315,7 @@ def main() -> None:
     for name, split in out.get("profile_ms_per_update", {}).items():
         print(f"{name}: " + ", ".join(f"{k} {v:.2f} ms" for k, v in split.items()))
     if a.json:
-        d = os.path.dirname(os.path.abspath(a.json))
-        fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            json.dump(out, f, indent=2)
-        os.replace(tmp, a.json)
+        _write_json(a.json, out)
 
 
 if __name__ == "__main__":

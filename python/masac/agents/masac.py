@@ -731,7 +731,9 @@ class MASAC:
         return dict(cls._read(path)["env"])
 
     @classmethod
-    def load(cls, path: str | os.PathLike, env=None, *, buffer: bool = True) -> MASAC:
+    def load(
+        cls, path: str | os.PathLike, env=None, *, buffer: bool = True, device: str | None = None
+    ) -> MASAC:
         """Loads a model saved by :meth:`save`.
 
         ``env``: the env to act and train in; None builds one from the saved settings, with as
@@ -743,6 +745,10 @@ class MASAC:
         if there is one; with ``False`` a resumed run starts from an empty buffer. Whatever a
         resume cannot restore (no buffer, an env of other settings, a file of format v1) is
         named in a warning when ``learn(..., reset_num_timesteps=False)`` starts.
+
+        ``device``: where the loaded networks live (``"cpu"``, ``"cuda"``, ``"auto"``); None:
+        the saved ``device`` setting, or the CPU, with a warning, for a model saved on a GPU
+        when torch sees none here.
         """
         from masac.buffer import EABuffer, EAConfig
         from masac.envs import AgileEyeBatchEnv
@@ -759,7 +765,17 @@ class MASAC:
                 raise InvalidValueError(f"env: the model at {path} acts for {dims}, the env has {have}")
         model_cls = SAC if cls is MASAC and env.num_agents == 1 else cls
         ea = None if state["ea"] is None else EAConfig(**state["ea"])
-        model = model_cls(env, ea=ea, **state["config"])
+        config = dict(state["config"])
+        if device is not None:
+            config["device"] = device
+        elif str(config.get("device", "cpu")).startswith("cuda") and not torch.cuda.is_available():
+            warnings.warn(
+                f"device: {path} was saved with device={config['device']!r}, but torch sees no "
+                "CUDA GPU here: the model is loaded on the CPU",
+                stacklevel=2,
+            )
+            config["device"] = "cpu"
+        model = model_cls(env, ea=ea, **config)
         try:
             model.actor.load_state_dict(state["actor"])
             model.critic.load_state_dict(state["critic"])
@@ -771,7 +787,10 @@ class MASAC:
         with torch.no_grad():
             model.log_alpha.copy_(state["log_alpha"])
         for o, s in zip((model.actor_opt, model.critic_opt, model.alpha_opt), state["optim"], strict=True):
+            flags = {k: o.defaults[k] for k in ("fused", "foreach")}
             o.load_state_dict(s)
+            for group in o.param_groups:  # this version's kernel, whatever the file's was
+                group.update(flags)
         model.num_timesteps = state["num_timesteps"]
         model.num_updates = state["num_updates"]
         model.logs = json.loads(state["logs"])

@@ -1,0 +1,254 @@
+"""The learner's update: the same mathematics as a plain reference, in either precision, on the
+device asked for, compiled or not."""
+
+from __future__ import annotations
+
+import copy
+import math
+import warnings
+
+import pytest
+import torch
+from masac.agents import MASAC, SAC, MASACConfig
+from masac.envs import AgileEyeBatchEnv
+from masac.errors import InvalidValueError
+
+SMALL = dict(hidden=(32, 32), batch_size=64, learning_starts=200, gradient_steps=1, buffer_size=5_000)
+
+
+def _warm(agents="per_limb", **kw) -> MASAC:
+    """A model whose buffer holds the warm-up (no update yet)."""
+    env = AgileEyeBatchEnv(2, agents=agents, seed=2, episode_steps=50)
+    cls = SAC if agents == "single" else MASAC
+    m = cls(env, seed=5, **{**SMALL, **kw})
+    m.learn(m.config.learning_starts - env.num_envs)
+    assert m.num_updates == 0
+    return m
+
+
+def _mlp(layers, x):
+    """Reference ensemble MLP: one member at a time, ReLU between the layers."""
+    outs = []
+    for k in range(layers[0].weight.shape[0]):
+        h = x if x.dim() == 2 else x[k]
+        for i, lin in enumerate(layers):
+            h = h @ lin.weight[k] + lin.bias[k]
+            if i < len(layers) - 1:
+                h = torch.relu(h)
+        outs.append(h)
+    return torch.stack(outs)
+
+
+def _reference_policy(actor, s, noise):
+    layers = [*actor.body._linears, actor.head]
+    mean, l = _mlp(layers, s).split(actor.act_dim, -1)
+    log_std = -5.0 + 0.5 * 7.0 * (torch.tanh(l) + 1)
+    u = mean + log_std.exp() * noise
+    dist = torch.distributions.Normal(mean, log_std.exp())
+    logp = (dist.log_prob(u) - 2 * (math.log(2) - u - torch.nn.functional.softplus(-2 * u))).sum(-1)
+    return torch.tanh(u), logp
+
+
+def _reference_q(critic, x, a):
+    """(2, N, B) from centralised inputs x (B, .) and joint actions a (B, .) or (N, B, .)."""
+    n = critic.agents
+    if a.dim() == 2:
+        xa = torch.cat([x, a], -1)
+    else:
+        xa = torch.cat([x.expand(n, -1, -1), a], -1).repeat(2, 1, 1)
+    return _mlp(critic.q._linears, xa).squeeze(-1).view(2, n, -1)
+
+
+@pytest.mark.parametrize("agents", ["per_limb", "single"])
+def test_one_update_has_the_gradients_of_the_plain_formulas(agents):
+    """Critic, actor and temperature gradients of one update equal those of the paper's
+    equations written out plainly (per-member loops, torch.distributions, the temperature's
+    loss through autograd, the other agents' actions held fixed by assembling the joint
+    action by hand)."""
+    m = _warm(agents)
+    c = m.config
+    b = m._batch()
+    m._batch = lambda: b  # the same batch and noise for both
+    ref = copy.deepcopy({"actor": m.actor, "critic": m.critic, "target": m.critic_target})
+    log_alpha = m.log_alpha.detach().clone().requires_grad_(True)
+    m._train_step()
+
+    n, B = m.n, c.batch_size
+    terminated = torch.from_numpy(m._batch_arrays["terminated"]).float()
+    assert torch.equal(b["discount"], c.gamma * (1 - terminated))
+    s, s2 = b["inputs"][0].transpose(0, 1), b["inputs"][1].transpose(0, 1)
+    x, x2 = b["inputs"][0].reshape(B, -1), b["inputs"][1].reshape(B, -1)
+    alpha = log_alpha.exp().detach()
+    with torch.no_grad():
+        a2, logp2 = _reference_policy(ref["actor"], s2, b["noise"][0])
+        q2 = _reference_q(ref["target"], x2, a2.transpose(0, 1).reshape(B, -1)).min(0).values
+        y = b["reward"].T + b["discount"] * (q2 - alpha[:, None] * logp2)
+    q = _reference_q(ref["critic"], x, b["action"])
+    critic_loss = 0.5 * ((q - y) ** 2).mean(-1).sum()
+    critic_loss.backward()
+    for p, r in zip(m.critic.parameters(), ref["critic"].parameters(), strict=True):
+        torch.testing.assert_close(p.grad, r.grad, rtol=1e-4, atol=1e-6)
+    # the actor's loss sees the updated critics: take the learner's
+    ref["critic"].load_state_dict(m.critic.state_dict())
+    a_new, logp = _reference_policy(ref["actor"], s, b["noise"][1])
+    joints = []
+    for i in range(n):
+        parts = [a_new[j] if j == i else a_new[j].detach() for j in range(n)]
+        joints.append(torch.cat(parts, -1))
+    q_pi = _reference_q(ref["critic"], x, torch.stack(joints)).min(0).values
+    actor_loss = (alpha[:, None] * logp - q_pi).mean(-1).sum()
+    actor_loss.backward()
+    for p, r in zip(m.actor.parameters(), ref["actor"].parameters(), strict=True):
+        torch.testing.assert_close(p.grad, r.grad, rtol=1e-4, atol=1e-6)
+    alpha_loss = -(log_alpha * (logp.detach() + m.target_entropy).mean(-1)).sum()
+    alpha_loss.backward()
+    torch.testing.assert_close(m.log_alpha.grad, log_alpha.grad, rtol=1e-5, atol=1e-7)
+
+
+def _train(**kw) -> MASAC:
+    m = _warm(**kw)
+    m.learn(300, reset_num_timesteps=False)
+    return m
+
+
+def _state(m: MASAC) -> list[torch.Tensor]:
+    out = [*m.actor.parameters(), *m.critic.parameters(), *m.critic_target.parameters(), m.log_alpha]
+    return [t.detach() for t in out]
+
+
+def test_bf16_is_reproducible_keeps_fp32_masters_and_learns_differently_from_fp32():
+    a, b = _train(precision="bf16"), _train(precision="bf16")
+    for x, y in zip(_state(a), _state(b), strict=True):
+        assert torch.equal(x, y)
+    assert all(t.dtype == torch.float32 for t in _state(a))
+    for o in (a.actor_opt, a.critic_opt, a.alpha_opt):
+        for st in o.state.values():
+            assert st["exp_avg"].dtype == torch.float32
+    f, start = _train(precision="fp32"), _warm(precision="fp32")
+    assert not all(torch.equal(x, y) for x, y in zip(_state(a), _state(f), strict=True))
+    # ... but not far: the same updates in another arithmetic (300 updates moved the weights
+    # by ~0.06 at most; bf16 ends ~0.005 from fp32)
+    moved = max((x - y).abs().max() for x, y in zip(_state(f), _state(start), strict=True))
+    apart = max((x - y).abs().max() for x, y in zip(_state(a), _state(f), strict=True))
+    assert apart < 0.25 * moved, (apart, moved)
+
+
+def test_bf16_runs_the_hidden_layers_in_bfloat16_and_the_outputs_in_float32():
+    m = _warm(precision="bf16")
+    seen = []
+
+    def spy(mod, inputs, out):
+        seen.append((mod, inputs[0].dtype, out.dtype))
+
+    linears = [*m.actor.body._linears, m.actor.head, *m.critic.q._linears]
+    hooks = [lin.register_forward_hook(spy) for lin in linears]
+    try:
+        m._train_step()
+    finally:
+        for h in hooks:
+            h.remove()
+    outputs = {m.actor.head, m.critic.q._linears[-1]}
+    assert {(d_in, d_out) for mod, d_in, d_out in seen if mod in outputs} == {(torch.float32,) * 2}
+    assert {(d_in, d_out) for mod, d_in, d_out in seen if mod not in outputs} == {(torch.bfloat16,) * 2}
+
+
+def test_bf16_resumes_bit_for_bit(tmp_path):
+    whole, half = _warm(precision="bf16"), _warm(precision="bf16")
+    whole.learn(200, reset_num_timesteps=False, log_interval=50)
+    half.learn(100, reset_num_timesteps=False, log_interval=50)
+    path = half.save(tmp_path / "m.pt", include_buffer=True)
+    resumed = MASAC.load(path)
+    assert resumed.config.precision == "bf16"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        resumed.learn(100, reset_num_timesteps=False, log_interval=50)
+    for x, y in zip(_state(whole), _state(resumed), strict=True):
+        assert torch.equal(x, y)
+    assert [e | {"time": 0} for e in whole.logs] == [e | {"time": 0} for e in resumed.logs]
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "said"),
+    [
+        ("precision", "fp16", "precision: expected 'fp32' or 'bf16'"),
+        ("compile", "yes", "compile: expected True or False"),
+        ("device", "tpu", "device: expected 'cpu', 'cuda' or 'auto'"),
+        ("device", 3, "device: expected 'cpu', 'cuda' or 'auto'"),
+    ],
+)
+def test_bad_precision_compile_or_device_is_named(option, value, said):
+    env = AgileEyeBatchEnv(1)
+    with pytest.raises(InvalidValueError, match=said):
+        MASAC(env, **{option: value})
+
+
+def test_auto_device_is_the_cpu_without_cuda_and_cpu_never_asks_for_cuda(monkeypatch):
+    env = AgileEyeBatchEnv(1)
+
+    def no_cuda():
+        raise AssertionError("torch.cuda.is_available() was called")
+
+    monkeypatch.setattr(torch.cuda, "is_available", no_cuda)
+    m = MASAC(env, device="cpu", **SMALL)  # the default asks nothing of CUDA
+    assert MASACConfig().device == "cpu" and m.device == torch.device("cpu")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    m = MASAC(env, device="auto", **SMALL)
+    assert m.device == torch.device("cpu")
+    assert all(p.device.type == "cpu" for p in m.actor.parameters())
+    with pytest.raises(InvalidValueError, match="device: 'cuda' asked for, but torch sees no CUDA GPU"):
+        MASAC(env, device="cuda", **SMALL)
+
+
+def test_a_failing_compiler_warns_once_and_training_goes_on_uncompiled(monkeypatch):
+    calls = []
+
+    def broken_compile(fn, *args, **kwargs):
+        def run(*a, **k):
+            calls.append(fn)
+            raise RuntimeError("no C++ compiler found\nmore detail")
+
+        return run
+
+    monkeypatch.setattr(torch, "compile", broken_compile)
+    with pytest.warns(
+        UserWarning, match=r"compile: torch.compile failed \(RuntimeError: no C\+\+ compiler found\)"
+    ):
+        a = _train(compile=True)
+    assert len(calls) == 1  # tried once, then never again
+    b = _train(compile=False)
+    for x, y in zip(_state(a), _state(b), strict=True):
+        assert torch.equal(x, y)
+
+
+def test_the_statistics_of_the_last_update_are_logged():
+    m = _warm()
+    m.learn(100, reset_num_timesteps=False, log_interval=50)
+    entry = m.logs[-1]
+    assert set(entry) >= {"critic_loss", "actor_loss", "alpha", "q"}
+    assert all(isinstance(entry[k], float) for k in ("critic_loss", "actor_loss", "alpha", "q"))
+    stats = m.train_step()
+    assert set(stats) == {"critic_loss", "actor_loss", "alpha", "q"}
+    assert all(isinstance(v, float) and math.isfinite(v) for v in stats.values())
+
+
+def test_a_model_saved_on_a_gpu_loads_on_the_cpu_with_a_warning_and_with_the_fused_adam(
+    tmp_path, monkeypatch
+):
+    path = _warm().save(tmp_path / "m.pt")
+    state = torch.load(path, weights_only=True)
+    state["config"]["device"] = "cuda"
+    for o in state["optim"]:  # as a version before the fused optimiser wrote them
+        for g in o["param_groups"]:
+            g["fused"], g["foreach"] = None, None
+    torch.save(state, path)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.warns(
+        UserWarning, match=r"device: .* was saved with device='cuda', but torch sees no CUDA GPU"
+    ):
+        m = MASAC.load(path)
+    assert m.device == torch.device("cpu") and m.config.device == "cpu"
+    for o in (m.actor_opt, m.critic_opt, m.alpha_opt):
+        assert all(g["fused"] for g in o.param_groups)
+    assert MASAC.load(path, device="cpu").device == torch.device("cpu")
+    with pytest.raises(InvalidValueError, match="device: 'cuda' asked for"):
+        MASAC.load(path, device="cuda")
