@@ -252,3 +252,16 @@ def test_a_model_saved_on_a_gpu_loads_on_the_cpu_with_a_warning_and_with_the_fus
     assert MASAC.load(path, device="cpu").device == torch.device("cpu")
     with pytest.raises(InvalidValueError, match="device: 'cuda' asked for"):
         MASAC.load(path, device="cuda")
+
+
+def test_the_functional_adam_step_is_optimizer_step_bit_for_bit(monkeypatch):
+    import masac.agents.masac as learner
+
+    fast = _train()
+    monkeypatch.setattr(learner, "_adam_step", lambda opt: opt.step())
+    slow = _train()
+    for x, y in zip(_state(fast), _state(slow), strict=True):
+        assert torch.equal(x, y)
+    for a, b in zip((fast.actor_opt, fast.critic_opt), (slow.actor_opt, slow.critic_opt), strict=True):
+        for sa, sb in zip(a.state.values(), b.state.values(), strict=True):
+            assert all(torch.equal(sa[k], sb[k]) for k in ("step", "exp_avg", "exp_avg_sq"))

@@ -58,8 +58,9 @@ class MASACConfig:
     seed: int | None = None
     #: threads torch uses while :meth:`~masac.agents.MASAC.learn` runs (set on entry and
     #: restored on return: the caller's setting is unchanged afterwards); None: torch's own
-    #: setting. One thread is the fastest for these small networks (on a busy 2-core machine
-    #: an update of the default networks took 14-24 ms on one thread, 120-190 ms on two).
+    #: setting. One thread suits these small networks on a shared machine: on a 2-core one,
+    #: two threads made every learner (SB3's SAC too) 3-5x slower while other jobs ran, and
+    #: MASAC at most ~7 % faster when the second core was nearly idle (BENCHMARKS.md).
     torch_threads: int | None = 1
     #: the arithmetic of the networks: ``"fp32"`` (float32 throughout) or ``"bf16"`` (the
     #: hidden layers' matrix products, biases and ReLUs in bfloat16; output layers, losses,

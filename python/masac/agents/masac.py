@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch.nn import functional as nn_functional
+from torch.optim.adam import adam as functional_adam
 
 from masac.agents.config import MASACConfig
 from masac.agents.networks import SquashedGaussianActors, TwinCritics
@@ -108,6 +109,38 @@ def _adam(params, lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, fused=True)
     except (RuntimeError, ValueError):  # pragma: no cover - builds without the fused kernel
         return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
+def _adam_step(opt: torch.optim.Adam) -> None:
+    """``opt.step()`` for an Adam of one parameter group whose state exists, through torch's
+    functional Adam: the same kernel and arithmetic (bit-identical results) without the ~0.1 ms
+    of bookkeeping per call that ``Optimizer.step`` spends on these few tensors."""
+    (group,) = opt.param_groups
+    params = group["params"]
+    states = [opt.state.get(p) for p in params]
+    plain = group["fused"] and not any(
+        group[k] for k in ("amsgrad", "weight_decay", "maximize", "capturable", "differentiable")
+    )
+    if not plain or not all(states) or any(p.grad is None for p in params):
+        opt.step()  # the first step creates the state
+        return
+    beta1, beta2 = group["betas"]
+    functional_adam(
+        params,
+        [p.grad for p in params],
+        [st["exp_avg"] for st in states],
+        [st["exp_avg_sq"] for st in states],
+        [],
+        [st["step"] for st in states],
+        fused=True,
+        amsgrad=False,
+        beta1=beta1,
+        beta2=beta2,
+        lr=group["lr"],
+        weight_decay=0.0,
+        eps=group["eps"],
+        maximize=False,
+    )
 
 
 def _count(name: str, value: Any, minimum: int) -> int:
@@ -573,19 +606,19 @@ class MASAC:
         )
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
-        self.critic_opt.step()
+        _adam_step(self.critic_opt)
 
         # Eq. 11: each actor against its own centralised critic (just updated).
         actor_loss, logp = self._loss("actor", b["inputs"], b["noise"], alpha)
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
-        self.actor_opt.step()
+        _adam_step(self.actor_opt)
 
         # Temperature of every agent towards the target entropy -|A_i|: the gradient of
         # -(log_alpha_i * (log pi_i + target)).mean() is written down directly.
         if c.autotune_alpha:
             self.log_alpha.grad = -(logp + self.target_entropy).mean(-1)
-            self.alpha_opt.step()
+            _adam_step(self.alpha_opt)
 
         # Line 32: Polyak averaging of the target critics.
         with torch.no_grad():
