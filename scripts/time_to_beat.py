@@ -23,14 +23,9 @@ from pathlib import Path
 
 import numpy as np
 from masac import plots
-from masac.training import write_text_atomic
+from masac.training import BASELINE_LABELS, write_text_atomic
 
-BASELINES = (
-    "PID (velocity)",
-    "PID (torque, ours)",
-    "PD + gravity (model-based)",
-    "computed torque (model-based)",
-)
+BASELINES = tuple(BASELINE_LABELS.values())
 
 
 def read_curves(prefixes: list[str]) -> dict[str, dict[int, list[dict]]]:

@@ -76,3 +76,11 @@ def test_single_agent_observations_give_the_same_torques():
     a, _ = ComputedTorque(multi).predict(multi.reset(seed=4))
     b, _ = ComputedTorque(single).predict(single.reset(seed=4))
     np.testing.assert_allclose(a.reshape(2, 3), b.reshape(2, 3), atol=1e-12)
+
+
+def test_a_longer_preview_does_not_move_the_bed_state_the_controllers_read():
+    short = AgileEyeBatchEnv(num_envs=2, seed=1)
+    long = AgileEyeBatchEnv(num_envs=2, seed=1, preview=5)
+    a, _ = PDGravity(short).predict(short.reset(seed=4))
+    b, _ = PDGravity(long).predict(long.reset(seed=4))
+    np.testing.assert_array_equal(a, b)

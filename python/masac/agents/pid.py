@@ -41,12 +41,10 @@ class _PIDBase:
 
     def _split(self, obs: np.ndarray):
         """theta, thetadot, ref(t_k+1), ref(t_k+2) per motor, each (n, 3), from batch-env obs."""
-        n = obs.shape[0]
-        if self.env.num_agents == 3:
-            o = obs[:, :, :4]
-            return o[..., 0], o[..., 1], o[..., 2], o[..., 3]
-        o = obs[:, 0, :12].reshape(n, 4, 3)
-        return o[:, 0], o[:, 1], o[:, 2], o[:, 3]
+        from masac.controllers.model_based import observed_signals
+
+        s = observed_signals(self.env, obs)
+        return s["theta"], s["thetadot"], s["ref_next"], s["ref_after"]
 
     def predict(self, observation: np.ndarray, state=None, episode_start=None, deterministic: bool = True):
         """The learners' (Stable-Baselines3's) ``predict``: ``(actions, state)``, actions

@@ -47,17 +47,15 @@ def observed_signals(env, obs: np.ndarray) -> dict[str, np.ndarray]:
     if env.num_agents == 3:
         o = obs[:, :, :4]
         theta, thetadot, ref_next, ref_after = o[..., 0], o[..., 1], o[..., 2], o[..., 3]
-        bed = obs[:, 0, 4:10]
     else:
         o = obs[:, 0, :12].reshape(n, 4, 3)
         theta, thetadot, ref_next, ref_after = o[:, 0], o[:, 1], o[:, 2], o[:, 3]
-        bed = obs[:, 0, 12:18]
     return {
         "theta": theta,
         "thetadot": thetadot,
         "ref_next": ref_next,
         "ref_after": ref_after,
-        "bed": np.ascontiguousarray(bed),
+        "bed": np.ascontiguousarray(obs[:, 0, -6:]),  # the last six, whatever the preview's length
     }
 
 
