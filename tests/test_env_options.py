@@ -1,4 +1,5 @@
-"""The batch env's learning-side options: a longer reference preview, and residual control."""
+"""The batch env's learning-side options: a longer reference preview, residual control, and the
+reference the reward compares with."""
 
 import numpy as np
 import pytest
@@ -67,3 +68,34 @@ def test_the_pettingzoo_env_takes_the_options():
     obs, _ = env.reset(seed=0)
     assert {k: v.shape for k, v in obs.items()} == {f"limb_{i}": (2 + 4 + 6,) for i in range(3)}
     parallel_api_test(AgileEyeParallelEnv(preview=4, residual="torque-pid", episode_steps=50), num_cycles=60)
+
+
+def test_the_clean_reward_target_rewards_against_the_metrics_reference():
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (5, 4, 3, 1))
+    rewards = {}
+    for target in ("shown", "clean"):
+        env = AgileEyeBatchEnv(num_envs=4, seed=3, preview=6, reward_target=target)
+        env.reset(seed=3)
+        got = []
+        for a in actions:
+            shown_next = env.parts["ref"][..., 1].copy()  # the t_k+1 reference the agents see
+            obs, r, _, _, info = env.step(a)
+            theta = info["next_parts"]["achieved"][..., 0]
+            want = info["theta_ref_clean"].reshape(4, 3) if target == "clean" else shown_next
+            np.testing.assert_allclose(r, -np.abs(theta - want), rtol=0, atol=1e-12)
+            got.append(r)
+        rewards[target] = np.array(got)
+    # the IK noise separates the two, and only the reward: the agents see the same observations
+    assert np.abs(rewards["shown"] - rewards["clean"]).max() > 1e-4
+    a = AgileEyeBatchEnv(num_envs=2, seed=1, reward_target="clean").reset(seed=2)
+    b = AgileEyeBatchEnv(num_envs=2, seed=1).reset(seed=2)
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(InvalidValueError, match="reward_target"):
+        AgileEyeBatchEnv(num_envs=1, reward_target="noisy")
+
+
+def test_a_model_keeps_its_reward_target():
+    env = AgileEyeBatchEnv(num_envs=1, reward_target="clean")
+    again = AgileEyeBatchEnv.from_spec_dict(env.spec_dict())
+    assert again.reward_target == "clean"

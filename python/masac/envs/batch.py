@@ -19,7 +19,13 @@ agent commands all three motors and observes ``(theta, thetadot, ref(t_k+1), ref
 of all three legs (18 values; 12 in ``paper`` mode).
 
 Reward of agent i for step k: ``r_i = -scale * |theta_i(t_k+1) - theta_ref_i(t_k+1)|`` (``l1``,
-the paper's Eq. 13) against the reference it was shown, IK noise included.
+the paper's Eq. 13) against the reference it was shown, IK noise included (``reward_target=
+"shown"``, the default). With ``reward_target="clean"`` the reward compares the same angle with
+the noise-free reference of ``t_{k+1}``, the one the tracking metric uses: a training signal only
+(the agents still observe the noisy references). Against the shown reference the best policy
+chases the noise, whose draws it sees, and so cannot track the trajectory much better than the
+noise allows (an RMSE sum near 0.006 rad with the default noise); against the clean one,
+filtering the noise pays.
 """
 
 from __future__ import annotations
@@ -41,6 +47,8 @@ AGENT_GROUPINGS = ("per_limb", "single")
 PREVIEW = (1, 2)
 #: what residual control adds the agents' actions to
 RESIDUAL_BASES = (None, "torque-pid")
+#: which reference the reward compares the motor angles with (see the module docs)
+REWARD_TARGETS = ("shown", "clean")
 
 
 class AgileEyeBatchEnv:
@@ -83,6 +91,10 @@ class AgileEyeBatchEnv:
             Experience Assembling (which relabels the references the PID reads).
         residual_scale: the agents' share of the torque range under ``residual`` (an action of
             1 adds ``residual_scale * torque_limit``); the sum is clipped to the torque limit.
+        reward_target: ``"shown"`` (default, the paper's: the noisy reference the agent was
+            shown) or ``"clean"`` (the noise-free reference the tracking metric uses); see the
+            module docs. Experience Assembling's relabelled rows are rewarded against the
+            achieved states they take as references, which carry no IK noise either way.
 
     Observations carry the motor angles and speeds *as measured* (with the robot's encoder
     noise, if any); rewards, the replay buffer's achieved goals and the metric use the true
@@ -112,6 +124,7 @@ class AgileEyeBatchEnv:
         preview: int = len(PREVIEW),
         residual: str | None = None,
         residual_scale: float = 0.2,
+        reward_target: str = "shown",
     ):
         from masac.sim import AgileEyeSim
 
@@ -125,6 +138,8 @@ class AgileEyeBatchEnv:
             )
         if not (isinstance(residual_scale, (int, float)) and 0 < residual_scale <= 2):
             raise InvalidValueError(f"residual_scale: expected a number in (0, 2], got {residual_scale!r}")
+        if reward_target not in REWARD_TARGETS:
+            raise InvalidValueError(f"reward_target: expected one of {REWARD_TARGETS}, got {reward_target!r}")
         if agents not in AGENT_GROUPINGS:
             raise InvalidValueError(f"agents: expected one of {AGENT_GROUPINGS}, got {agents!r}")
         if observation not in OBSERVATION_MODES:
@@ -151,6 +166,7 @@ class AgileEyeBatchEnv:
             preview=int(preview),
             residual=residual,
             residual_scale=float(residual_scale),
+            reward_target=reward_target,
         )
         self.sim = AgileEyeSim(
             num_envs=num_envs,
@@ -179,6 +195,7 @@ class AgileEyeBatchEnv:
         self.preview = tuple(range(1, int(preview) + 1)) if observation == "tracking" else ()
         self.residual = residual
         self.residual_scale = float(residual_scale)
+        self.reward_target = reward_target
         # per agent: o = (theta, thetadot) of its legs; ref = (theta_ref(t_k), previews...)
         self.own_obs_dim = 2 * L
         self.achieved_dim = L
@@ -348,7 +365,12 @@ class AgileEyeBatchEnv:
         self.sim.advance(commands)
         nxt = self._parts()
         n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
-        target = shown[..., L : 2 * L] if self.preview else nxt["ref"][..., :L]
+        if self.reward_target == "clean":
+            target = self.sim.theta_ref_clean.reshape(n, A, L)  # the instant t_k+1 reached
+        elif self.preview:
+            target = shown[..., L : 2 * L]
+        else:
+            target = nxt["ref"][..., :L]
         rewards = (
             task.reward(
                 nxt["achieved"].reshape(n, A, L, 1).reshape(n * A * L, 1),
