@@ -114,6 +114,8 @@ def test_masac_sweep_on_the_command_line(local_ray, tmp_path, capsys):
         (["sweep", "--algos", "ppo"], "--algos"),
         (["sweep", "--seeds", "-1"], "--seeds"),
         (["sweep", "--cpus-per-trial", "0"], "--cpus-per-trial"),
+        (["sweep", "--seeds", "1", "1"], "--seeds"),
+        (["sweep", "--grid", "learner.batch_size=16,16"], "--grid"),
         (["sweep", "--set", "learner.gamma=high"], "--set"),
     ],
 )

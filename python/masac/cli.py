@@ -267,20 +267,34 @@ def _train(
     progress: bool,
     **learner_kwargs,
 ):
-    from masac.training import env_for, make_controller, write_csv_atomic
+    from masac.training import env_for, make_controller
 
     with _writing():
         out.mkdir(parents=True, exist_ok=True)  # before the work: a folder that cannot be made fails now
     env = env_for(algo, envs, seed=seed, episode_steps=episode_steps)
     model = make_controller(algo, env, seed=seed, **learner_kwargs)
     t0 = time.perf_counter()
-    model.learn(steps, progress_bar=progress, log_interval=max(1000, steps // 25))
+    model.learn(steps, progress_bar=progress, log_interval=_log_interval(steps))
     took = time.perf_counter() - t0
+    _keep(model, algo, steps, out, f"in {took:.0f} s")
+    return model
+
+
+def _log_interval(steps: int) -> int:
+    """How often a training of demo and reproduce makes a log entry (at least 25 in all)."""
+    return max(1000, steps // 25)
+
+
+def _keep(model, algo: str, steps: int, out: Path, how: str) -> None:
+    """Writes a trained learner (``OUT/<algo>.pt``) and its log entries (``<algo>_training.csv``)
+    and says so."""
+    from masac.training import write_csv_atomic
+
     with _writing():
+        out.mkdir(parents=True, exist_ok=True)
         model.save(out / f"{algo}.pt")
         write_csv_atomic(out / f"{algo}_training.csv", model.logs)
-    print(f"{model.name}: {steps} steps, {model.num_updates} updates in {took:.0f} s -> {out / f'{algo}.pt'}")
-    return model
+    print(f"{model.name}: {steps} steps, {model.num_updates} updates {how} -> {out / f'{algo}.pt'}")
 
 
 def _labels(models: list) -> list[tuple[str, str]]:
@@ -580,42 +594,72 @@ def grid_axis(text: str) -> tuple[str, list]:
     return key.strip(), value
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
-    """Learners x seeds x grid points as Ray Tune trials; the table over seeds at the end."""
+def _on_ray(work, command: str, how_to_resume: str):
+    """Runs ``work()``, which runs Ray Tune trials (on a Ray this process starts, without usage
+    reports, unless told otherwise); Ctrl-C ends ``command`` with one line saying how to go
+    on, exit 130."""
     import os
 
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    try:
+        return work()
+    except KeyboardInterrupt:
+        print(f"{command}: interrupted; {how_to_resume}", file=sys.stderr)
+        raise SystemExit(130) from None
+
+
+#: the Ray options of ``masac sweep`` and ``masac reproduce --ray`` (``ray_options`` in
+#: :func:`build_parser`), by the keyword of :func:`masac.workflow.sweep.run_trials` each sets
+RAY_OPTIONS = {"--address": "address", "--cpus-per-trial": "cpus_per_trial", "--num-cpus": "num_cpus"}
+
+
+def _ray_settings(args: argparse.Namespace) -> dict:
+    """The :data:`RAY_OPTIONS` given in ``args``, as keywords of
+    :func:`masac.workflow.sweep.run_trials` (those not given keep its defaults)."""
+    values = {k: getattr(args, k) for k in RAY_OPTIONS.values()}
+    return {k: v for k, v in values.items() if v is not None}
+
+
+def _distinct(args: argparse.Namespace) -> None:
+    """Every trial of a sweep needs a run folder of its own: no learner or seed twice."""
+    for option in ("--algos", "--seeds"):
+        values = getattr(args, option[2:]) or []
+        twice = sorted({str(v) for v in values if values.count(v) > 1})
+        if twice:
+            raise UsageError(
+                option, f"{', '.join(twice)} given twice: each trial needs a run folder of its own"
+            )
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Learners x seeds x grid points as Ray Tune trials; the table over seeds at the end."""
     from masac.errors import ConfigError
-    from masac.workflow.sweep import sweep, trial_config
+    from masac.workflow.sweep import CPUS_PER_TRIAL, grid_points, sweep, trial_config
 
     config = _run_config(args)
+    _distinct(args)
     grid = dict(args.grid or [])
-    from masac.workflow.sweep import grid_points
-
     try:
         for point in grid_points(grid):
-            trial_config(config.to_dict(), config.training.algo, 0, point, args.cpus_per_trial)
+            trial_config(
+                config.to_dict(), config.training.algo, 0, point, args.cpus_per_trial or CPUS_PER_TRIAL
+            )
     except ConfigError as exc:
         raise UsageError("--grid", _message(exc)) from None
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # this process starts Ray: no usage reports
-    try:
-        result = sweep(
+    result = _on_ray(
+        lambda: sweep(
             config,
             args.out,
             algos=args.algos or [config.training.algo],
             seeds=args.seeds or [config.training.seed],
             grid=grid,
             name=args.name,
-            address=args.address,
-            cpus_per_trial=args.cpus_per_trial,
-            num_cpus=args.num_cpus,
             resume=args.resume,
-        )
-    except KeyboardInterrupt:
-        print(
-            f"masac sweep: interrupted; resume with: masac sweep --resume --out {args.out} --name {args.name}",
-            file=sys.stderr,
-        )
-        raise SystemExit(130) from None
+            **_ray_settings(args),
+        ),
+        "masac sweep",
+        f"resume with: masac sweep --resume --out {args.out} --name {args.name}",
+    )
     from masac.evaluation import format_seed_table
 
     if result.summaries:
@@ -697,33 +741,119 @@ def _curves(models: list) -> dict | None:
     return curves or None
 
 
+#: the options of ``masac reproduce`` that set how its trainings run on Ray (with ``--ray``)
+REPRODUCE_RAY_OPTIONS = (*RAY_OPTIONS, "--storage")
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Train every learner with the same budget and hyper-parameters (for each training seed),
-    then evaluate all on the same episodes."""
+    one after the other here or, with ``--ray``, as Ray Tune trials; then evaluate all on the
+    same episodes."""
     out = Path(args.out)
     seeds = args.seeds if args.seeds else [args.seed]
-    models = []
-    for seed in seeds:
-        folder = out if len(seeds) == 1 else out / f"seed{seed}"
-        for algo in args.algos:
-            models.append(
-                _train(
-                    algo,
-                    args.steps,
-                    args.envs,
-                    seed,
-                    folder,
-                    args.episode_steps,
-                    not args.no_progress,
-                    gradient_steps=args.gradient_steps,
-                    target_entropy=args.target_entropy,
+    if args.ray:
+        models = _train_on_ray(args, seeds, out)
+        if models is None:
+            return 1
+    else:
+        given = [o for o in REPRODUCE_RAY_OPTIONS if getattr(args, o[2:].replace("-", "_")) is not None]
+        if given:
+            raise UsageError(given[0], "it sets how the trainings run on Ray: add --ray")
+        models = []
+        for seed in seeds:
+            folder = out if len(seeds) == 1 else out / f"seed{seed}"
+            for algo in args.algos:
+                models.append(
+                    _train(
+                        algo,
+                        args.steps,
+                        args.envs,
+                        seed,
+                        folder,
+                        args.episode_steps,
+                        not args.no_progress,
+                        gradient_steps=args.gradient_steps,
+                        target_entropy=args.target_entropy,
+                    )
                 )
-            )
     results = _evaluate(models, _scenario(args))
     _print_results(results)
     with _writing():
         _write_report(results, out, _curves(models))
     return 0
+
+
+def _training_config(args: argparse.Namespace, algo: str, seed: int):
+    """The run configuration of a training of :func:`_train` with reproduce's options: the same
+    learner, env and budget, the same log entries, no periodic evaluation, a checkpoint at
+    about every ``TrainingSettings.checkpoint_interval`` steps (on a log entry)."""
+    from masac.workflow.config import RunConfig, TrainingSettings
+
+    log = _log_interval(args.steps)
+    learner = {"gradient_steps": args.gradient_steps}
+    if args.target_entropy is not None:
+        learner["target_entropy"] = args.target_entropy
+    return RunConfig.from_dict(
+        {
+            "training": {
+                "algo": algo,
+                "steps": args.steps,
+                "envs": args.envs,
+                "seed": seed,
+                "log_interval": log,
+                "eval_interval": 0,
+                "checkpoint_interval": log * max(1, round(TrainingSettings.checkpoint_interval / log)),
+            },
+            "learner": learner,
+            "env": {} if args.episode_steps is None else {"episode_steps": args.episode_steps},
+        }
+    )
+
+
+def _train_on_ray(args: argparse.Namespace, seeds: list[int], out: Path) -> list | None:
+    """Reproduce's trainings, every learner for every seed as :func:`_train` does them, as Ray
+    Tune trials (:func:`masac.workflow.sweep.run_trials`, the experiment in ``--storage``); the
+    trained learners, loaded back, are kept in OUT (OUT/seed<N>) as the trainings here keep
+    theirs. None when a training failed (each is named on stderr)."""
+    from masac.agents import MASAC
+    from masac.workflow.sweep import run_trials
+
+    _distinct(args)
+    experiment = Path(args.storage if args.storage is not None else out / "ray").absolute()
+    with _writing():
+        out.mkdir(parents=True, exist_ok=True)  # before the work: a folder that cannot be made fails now
+    with _writing("--storage"):
+        experiment.mkdir(parents=True, exist_ok=True)
+    config = _training_config(args, args.algos[0], seeds[0])
+    outcomes = _on_ray(
+        lambda: run_trials(
+            config,
+            experiment.parent,
+            algos=args.algos,
+            seeds=seeds,
+            name=experiment.name,
+            evaluate=False,
+            **_ray_settings(args),
+        ),
+        "masac reproduce",
+        "run the same command again: the finished trainings are kept and the others go on "
+        "from their last checkpoints",
+    )
+    failed = [o for o in outcomes if o.error is not None]
+    for o in failed:
+        print(f"failed: {o.label} seed {o.seed}: {o.error}", file=sys.stderr)
+    if failed:
+        return None
+    trained = {(o.algo, o.seed): o.run_dir for o in outcomes}
+    models = []
+    for seed in seeds:
+        folder = out if len(seeds) == 1 else out / f"seed{seed}"
+        for algo in args.algos:
+            run_dir = trained[(algo, seed)]
+            model = MASAC.load(run_dir / f"{algo}.pt", buffer=False)
+            _keep(model, algo, args.steps, folder, f"on Ray (run folder {run_dir})")
+            models.append(model)
+    return models
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -851,6 +981,29 @@ def build_parser() -> ArgumentParser:
             help="entropy target of each agent (default: -action dimension)",
         )
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    def ray_options(p, storage: str):
+        # storage: the option that names where the trials write (on a cluster: shared storage)
+        from masac.workflow.sweep import CPUS_PER_TRIAL
+
+        p.add_argument(
+            "--address",
+            default=None,
+            help=f"a Ray cluster to run on ('auto': the one this machine belongs to; {storage} must "
+            "then be on storage every node sees); default: a local Ray started for this command",
+        )
+        p.add_argument(
+            "--cpus-per-trial",
+            type=count,
+            default=None,
+            help=f"CPUs (and torch threads) of each trial (default {CPUS_PER_TRIAL})",
+        )
+        p.add_argument(
+            "--num-cpus",
+            type=count,
+            default=None,
+            help="CPUs of the local Ray (default: all of this machine)",
+        )
 
     def scenario(p, episodes: bool = True):
         if episodes:
@@ -994,18 +1147,7 @@ def build_parser() -> ArgumentParser:
         "--out", type=folder, default="sweeps", help="where the sweep's folder goes (default: sweeps)"
     )
     p.add_argument("--name", default="sweep", help="the sweep's folder name under --out (default: sweep)")
-    p.add_argument(
-        "--address",
-        default=None,
-        help="a Ray cluster to run on ('auto': the one this machine belongs to; --out must then "
-        "be on storage every node sees); default: a local Ray for this sweep",
-    )
-    p.add_argument(
-        "--cpus-per-trial", type=count, default=1, help="CPUs (and torch threads) of each trial (default 1)"
-    )
-    p.add_argument(
-        "--num-cpus", type=count, default=None, help="CPUs of the local Ray (default: all of this machine)"
-    )
+    ray_options(p, "--out")
     p.add_argument("--resume", action="store_true", help="go on with the sweep --out/--name (Tuner.restore)")
     for name in ("steps", "envs", "seed", "episode_steps", "gradient_steps", "target_entropy", "algo"):
         p.set_defaults(**{name: None})
@@ -1038,7 +1180,8 @@ def build_parser() -> ArgumentParser:
 
     p = command(
         "reproduce",
-        "the paper's comparison: train every learner, evaluate all with the baselines",
+        "the paper's comparison: train every learner (one after the other, or with --ray as Ray "
+        "Tune trials), evaluate all with the baselines",
         cmd_reproduce,
     )
     p.add_argument(
@@ -1059,6 +1202,20 @@ def build_parser() -> ArgumentParser:
     )
     scenario(p)
     p.add_argument("--out", type=folder, default="results", help="output folder (default: results)")
+    p.add_argument(
+        "--ray",
+        action="store_true",
+        help="run the trainings as Ray Tune trials (a local Ray, or a cluster with --address), "
+        "side by side, each in its run folder under --storage; the report is the same",
+    )
+    p.add_argument(
+        "--storage",
+        type=folder,
+        default=None,
+        help="with --ray: Ray Tune's experiment folder, with the trainings' run folders in "
+        "STORAGE/runs/ (default: OUT/ray); rerunning the command goes on with it",
+    )
+    ray_options(p, "--storage")
 
     p = command("render", "an episode of a saved model or a PID as a GIF or MP4", cmd_render)
     p.add_argument(

@@ -24,7 +24,14 @@ takes ``cpus_per_trial`` CPUs (default 1) and torch runs on as many threads in i
 
 A sweep that stopped (a crash, Ctrl-C, a lost node) goes on with ``resume=True``:
 ``Tuner.restore`` runs the unfinished and failed trials again, and each resumes from its last
-checkpoint (Tune's copy, or its run folder's).
+checkpoint (Tune's copy, or its run folder's); the finished trials stay as they are. A trial
+whose run folder already holds a checkpoint of its very configuration goes on from it in a
+fresh sweep too (a finished run is kept as it is); a run folder of another configuration is
+trained anew.
+
+:func:`run_trials` is the Ray part alone: the trials, each a run in its run folder, with or
+without the final evaluation, and what became of each (``masac reproduce --ray`` trains its
+learners with it, then evaluates them as it does its own trainings).
 """
 
 from __future__ import annotations
@@ -42,9 +49,11 @@ import numpy as np
 from masac.errors import ConfigError, InvalidValueError
 from masac.workflow.config import LEARNERS, RunConfig
 
-__all__ = ["sweep", "SweepResult", "grid_points"]
+__all__ = ["sweep", "SweepResult", "run_trials", "TrialOutcome", "grid_points"]
 
 FINAL = "final_evaluation.json"
+#: CPUs (and torch threads) of a trial, unless told otherwise
+CPUS_PER_TRIAL = 1
 
 
 def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
@@ -54,6 +63,11 @@ def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     for k in keys:
         if isinstance(grid[k], str) or not isinstance(grid[k], Sequence) or not grid[k]:
             raise ConfigError(f"{k}: expected a non-empty list of values, got {grid[k]!r}")
+        twice = [v for i, v in enumerate(grid[k]) if v in list(grid[k])[:i]]
+        if twice:
+            raise ConfigError(
+                f"{k}: the value {twice[0]!r} is given twice (each trial needs a run folder of its own)"
+            )
     return [dict(zip(keys, values, strict=True)) for values in itertools.product(*(grid[k] for k in keys))]
 
 
@@ -83,8 +97,28 @@ def trial_config(
     )
 
 
+def run_dir_of(runs: str | os.PathLike, algo: str, seed: int, point: Mapping[str, Any]) -> Path:
+    """The run folder of one trial under the sweep's ``runs`` folder."""
+    return Path(runs) / _slug(f"{_label(algo, point)}-seed{seed}")
+
+
+def resumable(run_dir: Path, config: RunConfig) -> bool:
+    """Whether ``run_dir`` holds a checkpoint of a run of ``config`` itself (the trial then
+    goes on from it rather than training anew)."""
+    from masac.errors import MasacError
+    from masac.workflow import run
+
+    try:
+        if not run.run_status(run_dir).get("checkpoint"):
+            return False
+        return RunConfig.load(run_dir / "config.toml").to_dict() == config.to_dict()
+    except (MasacError, OSError, ValueError):
+        return False
+
+
 def _trial(params: dict[str, Any]) -> None:
-    """One trial (runs in a Ray worker): train or resume its run, report to Tune, evaluate."""
+    """One trial (runs in a Ray worker): train or resume its run, report to Tune and, unless
+    ``params["evaluate"]`` is False, evaluate it on the fixed evaluation episodes."""
     import torch
     from ray import tune
 
@@ -95,7 +129,7 @@ def _trial(params: dict[str, Any]) -> None:
     torch.set_num_threads(cpus)  # the worker's own process
     algo, seed, point = params["algo"], int(params["seed"]), params["point"]
     config = trial_config(params["base"], algo, seed, point, cpus)
-    run_dir = Path(params["runs"]) / _slug(f"{_label(algo, point)}-seed{seed}")
+    run_dir = run_dir_of(params["runs"], algo, seed, point)
     pending: dict[str, Any] = {}
 
     def on_evaluation(row):
@@ -117,10 +151,14 @@ def _trial(params: dict[str, Any]) -> None:
     if restored is not None:
         with restored.as_directory() as folder:
             model = run.resume(run_dir, checkpoint=folder, **hooks)
-    elif (run_dir / "run.json").is_file() and run.run_status(run_dir).get("checkpoint"):
+    elif resumable(run_dir, config):
         model = run.resume(run_dir, **hooks)
     else:
         model = run.train(config, run_dir, **hooks)
+    pending.setdefault("row", {})["done"] = True
+    if not params.get("evaluate", True):
+        report(model)
+        return
     t = config.training
     evaluator = Evaluator(model, t.eval_episodes, t.eval_seed, t.eval_episode_steps)
     from masac.evaluation import evaluate
@@ -139,8 +177,7 @@ def _trial(params: dict[str, Any]) -> None:
     from masac.training import write_text_atomic
 
     write_text_atomic(run_dir / FINAL, json.dumps(final))
-    pending.setdefault("row", {})
-    pending["row"].update(final_rmse_sum=result.rmse_sum, done=True)
+    pending["row"]["final_rmse_sum"] = result.rmse_sum
     report(model)
 
 
@@ -205,7 +242,24 @@ def _aggregate(path: Path, finals: list[dict[str, Any]], errors: list[str]) -> S
     return SweepResult(path, results, summaries, comparisons, errors)
 
 
-def sweep(
+@dataclass
+class TrialOutcome:
+    """What became of one trial of :func:`run_trials`: its learner, training seed and grid
+    point, its run folder, and Tune's error (None: the trial finished)."""
+
+    algo: str
+    seed: int
+    point: dict[str, Any]
+    run_dir: Path
+    error: str | None
+
+    @property
+    def label(self) -> str:
+        """The trial's group: its learner and grid point."""
+        return _label(self.algo, self.point)
+
+
+def run_trials(
     base: RunConfig,
     out: str | os.PathLike,
     *,
@@ -214,16 +268,17 @@ def sweep(
     grid: Mapping[str, Sequence[Any]] | None = None,
     name: str = "sweep",
     address: str | None = None,
-    cpus_per_trial: int = 1,
+    cpus_per_trial: int = CPUS_PER_TRIAL,
     num_cpus: int | None = None,
     resume: bool = False,
-) -> SweepResult:
-    """Runs the sweep (see the module docs) and returns its aggregated result.
-
-    ``base``: the run configuration every trial starts from; ``algos`` x ``seeds`` x
-    :func:`grid_points` of ``grid`` are the trials. ``address``: a Ray cluster to join (None:
-    a local instance with ``num_cpus`` CPUs, default all; an instance this process already
-    started is used as it is). ``resume``: go on with the sweep ``out/name`` instead."""
+    evaluate: bool = True,
+) -> list[TrialOutcome]:
+    """Runs ``algos`` x ``seeds`` x :func:`grid_points` of ``grid``, each a run of ``base`` in
+    its run folder ``out/name/runs/<learner and grid point>-seed<N>/``, as Ray Tune trials,
+    and returns what became of each. ``evaluate``: each trial ends with an evaluation on its
+    configuration's fixed evaluation episodes (``final_evaluation.json`` in its run folder).
+    The other arguments are :func:`sweep`'s; ``resume`` restores the trials of ``out/name``
+    as they were started (their configurations, their ``evaluate``)."""
     import ray
     from ray import tune
 
@@ -234,6 +289,11 @@ def sweep(
         raise InvalidValueError(f"algos: expected some of {', '.join(LEARNERS)}, got {list(algos)}")
     if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
         raise InvalidValueError(f"seeds: expected integers >= 0, got {list(seeds)}")
+    for what, values in (("algos", list(algos)), ("seeds", list(seeds))):
+        if len(set(values)) < len(values):
+            raise InvalidValueError(
+                f"{what}: expected each once (each trial needs a run folder of its own), got {values}"
+            )
     if isinstance(cpus_per_trial, bool) or not isinstance(cpus_per_trial, int) or cpus_per_trial < 1:
         raise InvalidValueError(f"cpus_per_trial: expected an integer >= 1, got {cpus_per_trial!r}")
     points = grid_points(grid or {})
@@ -241,6 +301,8 @@ def sweep(
         trial_config(base.to_dict(), algo, seeds[0], point, cpus_per_trial)
     storage = Path(out).absolute()
     path = storage / name
+    if resume and not tune.Tuner.can_restore(str(path)):
+        raise InvalidValueError(f"resume: {path} holds no sweep to resume")
     started = False
     if not ray.is_initialized():
         if address is None:
@@ -251,8 +313,6 @@ def sweep(
     try:
         trainable = tune.with_resources(_trial, {"cpu": cpus_per_trial})
         if resume:
-            if not tune.Tuner.can_restore(str(path)):
-                raise InvalidValueError(f"resume: {path} holds no sweep to resume")
             tuner = tune.Tuner.restore(str(path), trainable, resume_unfinished=True, resume_errored=True)
         else:
             param_space = {
@@ -262,6 +322,7 @@ def sweep(
                 "base": base.to_dict(),
                 "cpus": cpus_per_trial,
                 "runs": str(path / "runs"),
+                "evaluate": bool(evaluate),
             }
             tuner = tune.Tuner(
                 trainable,
@@ -277,14 +338,50 @@ def sweep(
     finally:
         if started:
             ray.shutdown()
-    finals, errors = [], []
+    outcomes = []
     for r in grid_result:
         params = r.config
-        run_dir = Path(params["runs"]) / _slug(
-            f"{_label(params['algo'], params['point'])}-seed{params['seed']}"
-        )
-        if r.error is not None or not (run_dir / FINAL).is_file():
-            errors.append(f"{_label(params['algo'], params['point'])} seed {params['seed']}: {r.error}")
+        algo, seed, point = params["algo"], int(params["seed"]), params["point"]
+        run_dir = run_dir_of(params["runs"], algo, seed, point)
+        outcomes.append(TrialOutcome(algo, seed, point, run_dir, None if r.error is None else str(r.error)))
+    return outcomes
+
+
+def sweep(
+    base: RunConfig,
+    out: str | os.PathLike,
+    *,
+    algos: Sequence[str] = ("masac-ea",),
+    seeds: Sequence[int] = (0,),
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    name: str = "sweep",
+    address: str | None = None,
+    cpus_per_trial: int = CPUS_PER_TRIAL,
+    num_cpus: int | None = None,
+    resume: bool = False,
+) -> SweepResult:
+    """Runs the sweep (see the module docs) and returns its aggregated result.
+
+    ``base``: the run configuration every trial starts from; ``algos`` x ``seeds`` x
+    :func:`grid_points` of ``grid`` are the trials. ``address``: a Ray cluster to join (None:
+    a local instance with ``num_cpus`` CPUs, default all; an instance this process already
+    started is used as it is). ``resume``: go on with the sweep ``out/name`` instead."""
+    outcomes = run_trials(
+        base,
+        out,
+        algos=algos,
+        seeds=seeds,
+        grid=grid,
+        name=name,
+        address=address,
+        cpus_per_trial=cpus_per_trial,
+        num_cpus=num_cpus,
+        resume=resume,
+    )
+    finals, errors = [], []
+    for o in outcomes:
+        if o.error is not None or not (o.run_dir / FINAL).is_file():
+            errors.append(f"{o.label} seed {o.seed}: {o.error}")
             continue
-        finals.append(json.loads((run_dir / FINAL).read_text()))
-    return _aggregate(path, finals, errors)
+        finals.append(json.loads((o.run_dir / FINAL).read_text()))
+    return _aggregate(Path(out).absolute() / name, finals, errors)
