@@ -265,3 +265,72 @@ def test_the_functional_adam_step_is_optimizer_step_bit_for_bit(monkeypatch):
     for a, b in zip((fast.actor_opt, fast.critic_opt), (slow.actor_opt, slow.critic_opt), strict=True):
         for sa, sb in zip(a.state.values(), b.state.values(), strict=True):
             assert all(torch.equal(sa[k], sb[k]) for k in ("step", "exp_avg", "exp_avg_sq"))
+
+
+def test_critic_layer_norm_normalises_the_hidden_layers_and_is_saved(tmp_path):
+    from masac.agents.networks import TwinCritics
+
+    g = torch.Generator().manual_seed(0)
+    plain = TwinCritics(3, 12, 3, (16, 16), g)
+    normed = TwinCritics(3, 12, 3, (16, 16), g, layer_norm=True)
+    normed.load_state_dict(plain.state_dict())
+    x, a = torch.randn(5, 12, generator=g), torch.randn(5, 3, generator=g)
+    assert not torch.allclose(plain(x, a), normed(x, a))
+    # LayerNorm makes a critic blind to the scale of its first layer; a plain one is not
+    with torch.no_grad():
+        for net in (plain, normed):
+            first = net.q._linears[0]
+            before = net(x, a).clone()
+            first.weight.mul_(3.0)
+            first.bias.mul_(3.0)
+            same = torch.allclose(net(x, a), before, atol=1e-5)
+            assert same == (net is normed)
+    m = _warm(critic_layer_norm=True)
+    m.learn(40, reset_num_timesteps=False)
+    assert m.num_updates > 0 and m.critic.q.layer_norm
+    m.save(tmp_path / "m.pt")
+    again = MASAC.load(tmp_path / "m.pt")
+    assert again.config.critic_layer_norm and again.critic.q.layer_norm
+    for x, y in zip(m.critic.state_dict().values(), again.critic.state_dict().values(), strict=True):
+        assert torch.equal(x, y)
+
+
+def test_the_pd_prior_starts_the_actors_at_the_pd_command_and_is_saved(tmp_path):
+    import numpy as np
+
+    env = AgileEyeBatchEnv(3, seed=0, preview=4)
+    obs = env.reset(seed=3)
+    m = MASAC(env, seed=1, actor_prior="pd", prior_gains=(30.0, 0.5), hidden=(32, 32))
+    a, _ = m.predict(obs, deterministic=True)
+    theta, speed, ref_next = obs[..., 0], obs[..., 1], obs[..., 2]
+    pd = (30.0 * (ref_next - theta) - 0.5 * speed) / env.action_scale
+    assert np.abs(pd).max() > 0.01  # the check below has something to see
+    # the networks start near zero: the untrained policy is the squashed PD command
+    np.testing.assert_allclose(a[..., 0], np.tanh(pd), atol=5e-3)
+    plain, _ = MASAC(env, seed=1, hidden=(32, 32)).predict(obs, deterministic=True)
+    assert np.abs(plain[..., 0] - np.tanh(pd)).max() > 0.05
+    # the single agent's prior drives its three motors alike
+    single_env = AgileEyeBatchEnv(3, seed=0, agents="single")
+    sobs = single_env.reset(seed=3)
+    s, _ = SAC(single_env, seed=1, actor_prior="pd", hidden=(32, 32)).predict(sobs, deterministic=True)
+    k = single_env.legs_per_agent
+    spd = 20.0 * (sobs[..., 2 * k : 3 * k] - sobs[..., :k]) - 0.2 * sobs[..., k : 2 * k]
+    np.testing.assert_allclose(s, np.tanh(spd / single_env.action_scale), atol=5e-3)
+    m.save(tmp_path / "m.pt")
+    again = MASAC.load(tmp_path / "m.pt")
+    np.testing.assert_array_equal(again.predict(obs, deterministic=True)[0], a)
+
+
+@pytest.mark.parametrize(
+    "kw, said",
+    [
+        (dict(actor_prior="pid"), "actor_prior"),
+        (dict(actor_prior="pd", prior_gains=(1.0,)), "prior_gains"),
+        (dict(actor_prior="pd", prior_gains=(1.0, -2.0)), "prior_gains"),
+    ],
+)
+def test_a_bad_actor_prior_is_named(kw, said):
+    with pytest.raises(InvalidValueError, match=said):
+        MASAC(AgileEyeBatchEnv(1), **kw)
+    with pytest.raises(InvalidValueError, match="actor_prior"):
+        MASAC(AgileEyeBatchEnv(1, control_mode="velocity"), actor_prior="pd")

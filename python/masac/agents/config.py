@@ -50,6 +50,14 @@ class MASACConfig:
     gradient_steps: int = 4
     #: hidden layer widths of every actor and critic
     hidden: tuple[int, ...] = (128, 128)
+    #: LayerNorm on the critics' hidden layers (before each ReLU, no learned scale/shift)
+    critic_layer_norm: bool = False
+    #: a fixed policy each actor's mean starts from, the networks learning a correction:
+    #: None, or ``"pd"``: every motor's PD command on what its agent observes,
+    #: ``kp (theta_ref(t_k+1) - theta) - kd thetadot`` (torque mode; model-free: no robot model)
+    actor_prior: str | None = None
+    #: ``(kp, kd)`` of the ``"pd"`` prior, N*m/rad and N*m*s/rad (the torque PID's gains)
+    prior_gains: tuple[float, float] = (20.0, 0.2)
     #: entropy target of each agent; None: ``-act_dim`` (SAC's default)
     target_entropy: float | None = None
     #: run Experience Assembling every this many environment steps (when it is enabled)
@@ -86,6 +94,7 @@ class MASACConfig:
         if unknown:
             raise ConfigError(f"unknown MASAC option(s) {unknown}; known: {sorted(known)}")
         d = dict(d)
-        if "hidden" in d:
-            d["hidden"] = tuple(d["hidden"])
+        for key in ("hidden", "prior_gains"):
+            if key in d and isinstance(d[key], (list, tuple)):
+                d[key] = tuple(d[key])
         return cls(**d)

@@ -78,6 +78,23 @@ def _crossed(before: int, after: int, every: int) -> bool:
     return after // every > before // every
 
 
+def _actor_prior(env, c: MASACConfig, agents: int) -> torch.Tensor | None:
+    """The actors' fixed prior policy ``(agents, obs_dim, act_dim)`` of ``actor_prior``."""
+    if c.actor_prior is None:
+        return None
+    if c.actor_prior != "pd":
+        raise InvalidValueError(f"actor_prior: expected None or 'pd', got {c.actor_prior!r}")
+    gains = c.prior_gains
+    if (
+        not isinstance(gains, tuple)
+        or len(gains) != 2
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in gains)
+    ):
+        raise InvalidValueError(f"prior_gains: expected two non-negative numbers (kp, kd), got {gains!r}")
+    w = torch.as_tensor(env.pd_prior(float(gains[0]), float(gains[1])), dtype=torch.float32)
+    return w.expand(agents, -1, -1)
+
+
 def _device(device: Any) -> torch.device:
     """The device a ``device`` setting names (``"auto"``: CUDA when torch sees a GPU). CUDA is
     only asked about when the setting is ``"auto"`` or names it."""
@@ -244,9 +261,11 @@ class MASAC:
         joint_act = self.n * self.act_dim
         # Line 2-5: per-agent actor, twin critics and their targets (which draw initial weights
         # of their own before taking the critics').
-        self.actor = SquashedGaussianActors(self.n, self.obs_dim, self.act_dim, c.hidden, g)
-        self.critic = TwinCritics(self.n, joint_obs, joint_act, c.hidden, g)
-        self.critic_target = TwinCritics(self.n, joint_obs, joint_act, c.hidden, g)
+        self.actor = SquashedGaussianActors(
+            self.n, self.obs_dim, self.act_dim, c.hidden, g, _actor_prior(env, c, self.n)
+        )
+        self.critic = TwinCritics(self.n, joint_obs, joint_act, c.hidden, g, c.critic_layer_norm)
+        self.critic_target = TwinCritics(self.n, joint_obs, joint_act, c.hidden, g, c.critic_layer_norm)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         for net in (self.actor, self.critic, self.critic_target):

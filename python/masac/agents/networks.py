@@ -65,7 +65,9 @@ class EnsembleMLP(nn.Sequential):
     input's dtype) and the last layer in float32 on a float32 input, or, with
     ``output_layer=False`` at construction (a body whose last layer is itself hidden, followed
     by the caller's ReLU), every layer in ``compute_dtype``. ``detach=True`` uses the weights
-    without recording their gradients."""
+    without recording their gradients. ``layer_norm=True`` normalises every hidden layer's
+    pre-activations over its units (no learned scale or shift: the next layer's weights do
+    that), which keeps a critic's features of order one as its targets drift."""
 
     def __init__(
         self,
@@ -75,6 +77,7 @@ class EnsembleMLP(nn.Sequential):
         n_out: int,
         generator: torch.Generator | None = None,
         output_layer: bool = True,
+        layer_norm: bool = False,
     ):
         layers: list[nn.Module] = []
         last = n_in
@@ -85,6 +88,7 @@ class EnsembleMLP(nn.Sequential):
         super().__init__(*layers)
         self._linears = tuple(m for m in layers if isinstance(m, EnsembleLinear))
         self._output_layer = output_layer
+        self.layer_norm = bool(layer_norm)
 
     def forward(
         self, x: torch.Tensor, compute_dtype: torch.dtype | None = None, detach: bool = False
@@ -93,7 +97,10 @@ class EnsembleMLP(nn.Sequential):
             x = x.to(compute_dtype)
         *hidden, last = self._linears
         for layer in hidden:
-            x = layer(x, detach).relu_()  # in place: the product is still in the cache
+            x = layer(x, detach)
+            if self.layer_norm:
+                x = nn.functional.layer_norm(x, x.shape[-1:])
+            x = x.relu_()  # in place: the product (or its norm) is still in the cache
         if self._output_layer:
             x = x.float()
         return last(x, detach)
@@ -106,8 +113,9 @@ def ensemble_mlp(
     n_out: int,
     generator: torch.Generator | None = None,
     output_layer: bool = True,
+    layer_norm: bool = False,
 ) -> EnsembleMLP:
-    return EnsembleMLP(k, n_in, hidden, n_out, generator, output_layer)
+    return EnsembleMLP(k, n_in, hidden, n_out, generator, output_layer, layer_norm)
 
 
 class SquashedGaussianActors(nn.Module):
@@ -117,6 +125,8 @@ class SquashedGaussianActors(nn.Module):
     ``(agents, batch, act_dim)`` and their log-probabilities ``(agents, batch)``; the Gaussian
     noise of a stochastic action is ``noise`` (a standard normal tensor of the actions' shape)
     or, without it, drawn from ``generator``. ``compute_dtype``: see the module's docstring.
+    ``prior`` ``(agents, obs_dim, act_dim)``: a fixed linear policy added to every mean before
+    the squashing (the learners' ``actor_prior``), so the networks learn a correction of it.
     """
 
     def __init__(
@@ -126,11 +136,19 @@ class SquashedGaussianActors(nn.Module):
         act_dim: int,
         hidden: tuple[int, ...],
         generator: torch.Generator | None = None,
+        prior: torch.Tensor | None = None,
     ):
         super().__init__()
         self.body = ensemble_mlp(agents, obs_dim, hidden[:-1], hidden[-1], generator, output_layer=False)
         self.head = EnsembleLinear(agents, hidden[-1], 2 * act_dim, generator)
         self.act_dim = act_dim
+        # a fixed linear policy ``x @ prior`` ``(agents, obs_dim, act_dim)`` added to the
+        # Gaussian's mean before the squashing: the network learns what it misses
+        self.register_buffer("prior", None if prior is None else prior.to(torch.float32).clone())
+        if prior is not None:  # start at the prior: the mean's output layer near zero
+            with torch.no_grad():
+                self.head.weight[..., :act_dim].mul_(0.01)
+                self.head.bias[..., :act_dim].mul_(0.01)
 
     def forward(
         self,
@@ -142,6 +160,8 @@ class SquashedGaussianActors(nn.Module):
     ):
         h = self.body(x, compute_dtype).relu_()  # every body layer is a hidden layer
         mean, pre_log_std = self.head(h.float()).split(self.act_dim, dim=-1)
+        if self.prior is not None:
+            mean = mean + torch.bmm(x.float().expand(self.prior.shape[0], -1, -1), self.prior)
         # log_std squashed into [LOG_STD_MIN, LOG_STD_MAX]
         log_std = torch.tanh(pre_log_std) * _LOG_STD_HALF_RANGE + _LOG_STD_MID
         if deterministic:
@@ -165,8 +185,8 @@ class TwinCritics(nn.Module):
     """Two soft Q-functions per agent. Each sees the centralised input (all agents' inputs and all
     agents' actions): ``forward(x, a)`` with ``x (batch, joint_obs)`` and ``a (batch, joint_act)``,
     or one joint action per agent ``(agents, batch, joint_act)`` (agent i's critics then read
-    ``a[i]``), returns ``(2, agents, batch)``. ``compute_dtype`` and ``detach``: see
-    :class:`EnsembleMLP`."""
+    ``a[i]``), returns ``(2, agents, batch)``. ``compute_dtype``, ``detach`` and ``layer_norm``:
+    see :class:`EnsembleMLP`."""
 
     def __init__(
         self,
@@ -175,10 +195,11 @@ class TwinCritics(nn.Module):
         joint_act: int,
         hidden: tuple[int, ...],
         generator: torch.Generator | None = None,
+        layer_norm: bool = False,
     ):
         super().__init__()
         self.agents = agents
-        self.q = ensemble_mlp(2 * agents, joint_obs + joint_act, hidden, 1, generator)
+        self.q = ensemble_mlp(2 * agents, joint_obs + joint_act, hidden, 1, generator, layer_norm=layer_norm)
 
     def forward(
         self,

@@ -273,6 +273,24 @@ class AgileEyeBatchEnv:
             M[base + 3 + j, base + 3 + j] = 0.5
         return M
 
+    def pd_prior(self, kp: float, kd: float) -> np.ndarray:
+        """The matrix ``W`` ``(agent_obs_dim, agent_act_dim)`` for which ``normalize(obs) @ W``
+        is each agent's PD command ``(kp (theta_ref(t_k+1) - theta) - kd thetadot) /
+        torque_limit``, in action units: a learner's actors can start from it (the
+        ``actor_prior`` option) and learn only what a PD misses. Model-free: the gains act on
+        the observed angles, speeds and reference, no robot model is involved."""
+        if self.control_mode != "torque" or self.observation != "tracking":
+            raise InvalidValueError(
+                "actor_prior: a PD prior needs control_mode='torque' and observation='tracking'"
+            )
+        L, D = self.legs_per_agent, self.agent_obs_dim
+        K = np.zeros((L, D))
+        for j in range(L):
+            K[j, 2 * L + j] = kp  # theta_ref(t_k+1), the first preview sample
+            K[j, j] = -kp
+            K[j, L + j] = -kd
+        return (K @ np.linalg.inv(self._feature)).T / self.action_scale
+
     def normalize(self, obs):
         """Network inputs from observations (NumPy or torch, ``(..., agent_obs_dim)``)."""
         try:
