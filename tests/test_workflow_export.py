@@ -19,16 +19,18 @@ ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(hidden=(16, 16), batch_size=32, learning_starts=40, gradient_steps=1, buffer_size=2_000)
 
 
-def _trained(agents: str, folder: Path):
+def _trained(agents: str, folder: Path, **options):
     env = AgileEyeBatchEnv(2, agents=agents, seed=1, episode_steps=30, preview=3)
     cls = MASAC if agents == "per_limb" else SAC
-    m = cls(env, seed=2, **TINY).learn(120, log_interval=60)
+    m = cls(env, seed=2, **TINY, **options).learn(120, log_interval=60)
     return m, m.save(folder / "model.pt")
 
 
-@pytest.fixture(scope="module", params=["per_limb", "single"])
+@pytest.fixture(scope="module", params=["per_limb", "single", "per_limb, PD prior"])
 def model(request, tmp_path_factory):
-    return _trained(request.param, tmp_path_factory.mktemp("model"))
+    agents, _, prior = request.param.partition(", ")
+    options = dict(actor_prior="pd") if prior else {}
+    return _trained(agents, tmp_path_factory.mktemp("model"), **options)
 
 
 @pytest.fixture(scope="module")
