@@ -10,6 +10,11 @@ the same episodes (``results/model_error/baselines.csv``, nominal column), and w
 - ``time_to_beat.png``: RMSE sum against training wall-clock and against steps, mean and
   best-to-worst band over seeds, with the baselines as lines.
 
+With ``--minutes M`` each curve ends at its last evaluation within ``M`` minutes of training (a
+run whose last interval overran its budget on a busy machine is reported at its last point
+inside it). With ``--pair A B`` (recipe tags, repeatable) the final RMSE sums of ``A`` and ``B``
+are compared by training seed (a paired t-test, :mod:`masac.evaluation`'s).
+
     python scripts/time_to_beat.py results/recipes/fast results/recipes/default --out results/recipes
 """
 
@@ -23,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 from masac import plots
+from masac.evaluation import PairedComparison, format_paired_table
 from masac.training import BASELINE_LABELS, write_text_atomic
 
 BASELINES = tuple(BASELINE_LABELS.values())
@@ -49,11 +55,17 @@ def main() -> None:
     p.add_argument("prefixes", nargs="+", help="curve file prefixes (folder/tag)")
     p.add_argument("--baselines", type=Path, default=Path("results/model_error/baselines.csv"))
     p.add_argument("--out", type=Path, default=Path("results/recipes"))
+    p.add_argument("--minutes", type=float, default=None, help="training budget the curves are cut at")
+    p.add_argument("--pair", nargs=2, action="append", default=[], metavar=("A", "B"), help="recipes to pair")
     a = p.parse_args()
     base = {r["controller"]: float(r["nominal"]) for r in csv.DictReader(a.baselines.open())}
     curves = read_curves(a.prefixes)
     if not curves:
         p.error("prefixes: no curve files found")
+    if a.minutes is not None:
+        for seeds in curves.values():
+            for seed, rows in seeds.items():
+                seeds[seed] = [r for r in rows if r["train_wall_s"] <= 60 * a.minutes] or rows[:1]
     beat = [b for b in BASELINES[:3] if b in base]
     head = ["recipe", "seeds", "final RMSE sum (mean ± std)", "final steps", "training min"]
     head += [f"time to beat {b} ({base[b]:.4f})" for b in beat]
@@ -78,6 +90,27 @@ def main() -> None:
             t = np.mean([h["train_wall_s"] for h in got]) / 60
             cells.append(f"{t:.1f} min ({len(got)}/{len(hits)} seeds)")
         lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    lines.append(
+        "Per seed (final RMSE sum): "
+        + "; ".join(
+            f"{tag}: " + ", ".join(f"{s} {rows[-1]['rmse_sum']:.4f}" for s, rows in sorted(seeds.items()))
+            for tag, seeds in curves.items()
+        )
+    )
+    if a.pair:
+        comparisons = []
+        for ta, tb in a.pair:
+            if ta not in curves or tb not in curves:
+                p.error(f"--pair: unknown recipe {ta if ta not in curves else tb!r}")
+            common = sorted(set(curves[ta]) & set(curves[tb]))
+            if len(common) < 2:
+                p.error(
+                    f"--pair: {ta} and {tb} have {len(common)} training seed(s) in common, a paired test needs 2"
+                )
+            diffs = np.array([curves[tb][s][-1]["rmse_sum"] - curves[ta][s][-1]["rmse_sum"] for s in common])
+            comparisons.append(PairedComparison(ta, tb, common, diffs))
+        lines += ["", format_paired_table(comparisons)]
     text = "\n".join(lines)
     write_text_atomic(a.out / "time_to_beat.md", text + "\n")
     print(text)

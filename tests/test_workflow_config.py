@@ -41,8 +41,10 @@ def test_the_presets_hold_what_they_promise():
     assert MASACConfig(**default.learner) == MASACConfig()
     assert EAConfig(**default.ea) == EAConfig()
     fast = RunConfig.preset("fast")
-    assert fast.training.algo == "masac-ea" and fast.env["preview"] == 5
-    assert MASACConfig(**fast.learner) == MASACConfig()
+    assert fast.training.algo == "masac-ea"
+    assert fast.env["preview"] == 10 and fast.env["reward_target"] == "clean"
+    recipe = MASACConfig(**fast.learner)
+    assert (recipe.actor_prior, recipe.critic_layer_norm, recipe.gamma) == ("pd", True, 0.9)
     assert set(PRESETS) == {"paper", "default", "fast"}
 
 

@@ -1,7 +1,8 @@
 """The masac command line.
 
-  masac demo        the main job on a small default: a short MASAC-EA training, then an
-                    evaluation against the PID baselines; prints a table, writes plots
+  masac demo        the main job on a small default: a short MASAC-EA training (the fast
+                    preset's recipe), then an evaluation against the classic and
+                    model-based controllers; prints a table, writes plots
   masac train       train one learner (masac-ea, masac, sac-ea, sac) in a run folder: a
                     configuration file or preset (--config, --set), live logs, checkpoints,
                     --resume
@@ -265,13 +266,14 @@ def _train(
     out: Path,
     episode_steps: int | None,
     progress: bool,
+    env_kwargs: dict | None = None,
     **learner_kwargs,
 ):
     from masac.training import env_for, make_controller
 
     with _writing():
         out.mkdir(parents=True, exist_ok=True)  # before the work: a folder that cannot be made fails now
-    env = env_for(algo, envs, seed=seed, episode_steps=episode_steps)
+    env = env_for(algo, envs, seed=seed, episode_steps=episode_steps, **(env_kwargs or {}))
     model = make_controller(algo, env, seed=seed, **learner_kwargs)
     t0 = time.perf_counter()
     model.learn(steps, progress_bar=progress, log_interval=_log_interval(steps))
@@ -425,7 +427,11 @@ def _write_report(results, out: Path, curves: dict | None = None) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """A short MASAC-EA training and an evaluation against the PIDs (the README's main job)."""
+    """A short training of MASAC-EA with the ``fast`` preset's recipe, and an evaluation
+    against the classic and model-based controllers (the README's main job)."""
+    from masac.workflow.config import PRESETS
+
+    recipe = PRESETS["fast"]
     out = Path(args.out)
     model = _train(
         "masac-ea",
@@ -435,9 +441,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
         out,
         args.episode_steps,
         not args.no_progress,
-        learning_starts=min(5000, args.steps // 4),
-        gradient_steps=args.gradient_steps,
-        target_entropy=args.target_entropy,
+        env_kwargs=recipe.get("env", {}),
+        **{
+            **recipe.get("learner", {}),
+            "learning_starts": min(5000, args.steps // 4),
+            "gradient_steps": args.gradient_steps,
+            "target_entropy": args.target_entropy,
+        },
     )
     results = _evaluate([model], _scenario(args))
     print()
@@ -1028,11 +1038,11 @@ def build_parser() -> ArgumentParser:
 
     p = command(
         "demo",
-        "the main job on a small default: a short MASAC-EA training, then an "
-        "evaluation against the PID baselines",
+        "the main job on a small default: a short MASAC-EA training with the fast "
+        "preset's recipe, then an evaluation against the classic and model-based controllers",
         cmd_demo,
     )
-    common(p, steps=30_000, envs=8)
+    common(p, steps=40_000, envs=8)
     scenario(p)
     p.add_argument("--out", type=folder, default="out", help="output folder (default: out)")
 

@@ -138,10 +138,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         "env": {"observation": "paper", "episode_steps": 2_000},
     },
     "fast": {
-        "description": "the current best recipe, not yet tuned: MASAC-EA with its defaults and a "
-        "reference preview of 5 samples",
+        "description": "the learned-controller recipe (results/recipes): MASAC-EA with a PD prior "
+        "in its actors, LayerNorm critics and gamma 0.9, rewarded against the noise-free "
+        "reference, with a reference preview of 10 samples",
         "training": {"algo": "masac-ea"},
-        "env": {"preview": 5},
+        "learner": {"actor_prior": "pd", "critic_layer_norm": True, "gamma": 0.9},
+        "env": {"preview": 10, "reward_target": "clean"},
     },
 }
 
