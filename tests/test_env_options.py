@@ -99,3 +99,64 @@ def test_a_model_keeps_its_reward_target():
     env = AgileEyeBatchEnv(num_envs=1, reward_target="clean")
     again = AgileEyeBatchEnv.from_spec_dict(env.spec_dict())
     assert again.reward_target == "clean"
+
+
+def test_the_previous_action_is_observed_clipped_and_zero_at_each_episode_start():
+    rng = np.random.default_rng(4)
+    kw = dict(num_envs=3, seed=2, preview=3, episode_steps=4)
+    env = AgileEyeBatchEnv(previous_action=True, **kw)
+    plain = AgileEyeBatchEnv(**kw)
+    obs, ref_obs = env.reset(seed=2), plain.reset(seed=2)
+    assert obs.shape == (3, 3, 2 + 3 + 1 + 6)
+    np.testing.assert_array_equal(obs[..., 5], 0.0)
+    for k in range(10):
+        a = rng.uniform(-1.5, 1.5, (3, 3, 1))
+        obs, r, _, trunc, info = env.step(a)
+        ref_obs, ref_r, *_ = plain.step(a)
+        # the robot, the reward and every other component are those of the env without it
+        np.testing.assert_array_equal(np.delete(obs, 5, axis=-1), ref_obs)
+        np.testing.assert_array_equal(r, ref_r)
+        # the replay buffer's next state carries the action just taken, clipped
+        np.testing.assert_array_equal(info["next_parts"]["obs"][..., 2:], np.clip(a, -1, 1))
+        if trunc.any():  # autoreset: a new episode starts with no last action
+            np.testing.assert_array_equal(obs[trunc][..., 5], 0.0)
+            np.testing.assert_array_equal(info["final_obs"][..., 5], np.clip(a, -1, 1)[trunc][..., 0])
+        else:
+            np.testing.assert_array_equal(obs[..., 5], np.clip(a, -1, 1)[..., 0])
+    assert k >= 4  # at least one autoreset was checked
+    single = AgileEyeBatchEnv(num_envs=2, seed=0, agents="single", previous_action=True)
+    assert single.reset(seed=1).shape == (2, 1, 3 * 2 + 3 * 2 + 3 + 6)
+    with pytest.raises(InvalidValueError, match="previous_action"):
+        AgileEyeBatchEnv(num_envs=1, previous_action="yes")
+
+
+def test_the_previous_action_is_restored_with_the_episode_state():
+    env = AgileEyeBatchEnv(num_envs=2, seed=5, previous_action=True)
+    env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (2, 6, 3, 1))
+    for t in range(6):
+        obs = env.step(acts[:, t])[0]
+    again = AgileEyeBatchEnv(num_envs=2, seed=5, previous_action=True)
+    np.testing.assert_array_equal(again.restore_episode_state(env.episode_state(), acts), obs)
+
+
+def test_the_wrappers_and_the_pd_prior_know_the_previous_action():
+    from gymnasium.utils.env_checker import check_env
+    from masac.envs import AgileEyeEnv
+    from pettingzoo.test import parallel_api_test
+
+    penv = AgileEyeParallelEnv(preview=3, previous_action=True, episode_steps=30)
+    obs, _ = penv.reset(seed=0)
+    assert penv.observation_space("limb_0").contains(obs["limb_0"]) and obs["limb_0"].shape == (12,)
+    obs, *_ = penv.step({a: np.array([0.5], dtype=np.float32) for a in penv.agents})
+    assert obs["limb_1"][5] == 0.5 and penv.state()[3 * 5 : 3 * 6].tolist() == [0.5] * 3
+    parallel_api_test(AgileEyeParallelEnv(previous_action=True, episode_steps=30), num_cycles=40)
+    genv = AgileEyeEnv(previous_action=True, episode_steps=30)
+    check_env(genv, skip_render_check=True)
+    # the PD prior reads (theta, thetadot, ref(t_k+1)), wherever the last action sits
+    env = AgileEyeBatchEnv(2, seed=0, previous_action=True)
+    env.reset(seed=1)
+    obs = env.step(np.full((2, 3, 1), 0.7))[0]
+    pd = (20.0 * (obs[..., 2] - obs[..., 0]) - 0.2 * obs[..., 1]) / env.action_scale
+    np.testing.assert_allclose((env.normalize(obs) @ env.pd_prior(20.0, 0.2))[..., 0], pd, atol=1e-12)

@@ -81,6 +81,9 @@ def test_the_observation_layout_names_every_component():
     single = AgileEyeBatchEnv(1, agents="single", observation="paper")
     assert observation_layout(single)[:6] == [f"{q}_m{j}" for q in ("theta", "thetadot") for j in (1, 2, 3)]
     assert len(observation_layout(single)) == single.agent_obs_dim
+    with_action = AgileEyeBatchEnv(1, preview=2, previous_action=True)
+    assert observation_layout(with_action)[:5] == ["theta", "thetadot", "ref[t+1]", "ref[t+2]", "last_action"]
+    assert observation_layout(with_action)[5] == "bed_roll"
 
 
 def test_a_residual_policy_is_refused(tmp_path):

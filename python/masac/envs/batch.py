@@ -13,7 +13,9 @@ Observation of agent i at control step k (``observation="tracking"``, the defaul
 
 the agent's motor angle and speed, its reference for the instant it steers to and the one after
 (a short preview, so the reference's rate is visible), and the shared dynamic state ``s_d``: the
-bed's (roll, pitch, yaw) and their rates. ``observation="paper"`` drops the two reference values,
+bed's (roll, pitch, yaw) and their rates. With ``previous_action=True`` the agent's own last
+action ``a_i(t_{k-1})`` (clipped to [-1, 1]; zero at an episode's first step) comes between the
+preview and ``s_d``: under actuation delay the motors act on it, so the state stays Markov. ``observation="paper"`` drops the two reference values,
 as in the paper (whose agents are "not aware" of the reference). With ``agents="single"`` one
 agent commands all three motors and observes ``(theta, thetadot, ref(t_k+1), ref(t_k+2), s_d)``
 of all three legs (18 values; 12 in ``paper`` mode).
@@ -91,6 +93,10 @@ class AgileEyeBatchEnv:
             Experience Assembling (which relabels the references the PID reads).
         residual_scale: the agents' share of the torque range under ``residual`` (an action of
             1 adds ``residual_scale * torque_limit``); the sum is clipped to the torque limit.
+        previous_action: add each agent's last action to its observation (default False; see
+            the module docs). A policy can then learn the delay between its command and the
+            motors' torque, which a robot with actuation delay (``perturb="delay"``, or
+            ``randomize``) needs.
         reward_target: ``"shown"`` (default, the paper's: the noisy reference the agent was
             shown) or ``"clean"`` (the noise-free reference the tracking metric uses); see the
             module docs. Experience Assembling's relabelled rows are rewarded against the
@@ -125,6 +131,7 @@ class AgileEyeBatchEnv:
         residual: str | None = None,
         residual_scale: float = 0.2,
         reward_target: str = "shown",
+        previous_action: bool = False,
     ):
         from masac.sim import AgileEyeSim
 
@@ -140,6 +147,8 @@ class AgileEyeBatchEnv:
             raise InvalidValueError(f"residual_scale: expected a number in (0, 2], got {residual_scale!r}")
         if reward_target not in REWARD_TARGETS:
             raise InvalidValueError(f"reward_target: expected one of {REWARD_TARGETS}, got {reward_target!r}")
+        if not isinstance(previous_action, (bool, np.bool_)):
+            raise InvalidValueError(f"previous_action: expected True or False, got {previous_action!r}")
         if agents not in AGENT_GROUPINGS:
             raise InvalidValueError(f"agents: expected one of {AGENT_GROUPINGS}, got {agents!r}")
         if observation not in OBSERVATION_MODES:
@@ -167,6 +176,7 @@ class AgileEyeBatchEnv:
             residual=residual,
             residual_scale=float(residual_scale),
             reward_target=reward_target,
+            previous_action=bool(previous_action),
         )
         self.sim = AgileEyeSim(
             num_envs=num_envs,
@@ -196,13 +206,18 @@ class AgileEyeBatchEnv:
         self.residual = residual
         self.residual_scale = float(residual_scale)
         self.reward_target = reward_target
-        # per agent: o = (theta, thetadot) of its legs; ref = (theta_ref(t_k), previews...)
-        self.own_obs_dim = 2 * L
+        self.previous_action = bool(previous_action)
+        # per agent: o = (theta, thetadot[, last action]) of its legs; ref = (theta_ref(t_k),
+        # previews...); o is what the replay buffer stores as the agent's own observation
+        self.own_obs_dim = (3 if self.previous_action else 2) * L
         self.achieved_dim = L
         self.ref_dim = L * (1 + len(self.preview))
         self.dyn_dim = 6
         self.agent_obs_dim = self.own_obs_dim + L * len(self.preview) + self.dyn_dim
         self.agent_act_dim = L
+        #: each robot's last actions, clipped (zero at an episode's start); observed only with
+        #: ``previous_action``
+        self._last_action = np.zeros((self.num_envs, self.num_agents, L))
         self.autoreset = bool(autoreset)
         self._seed = seed
         #: episodes started by each robot under the current seed (None: none yet)
@@ -227,7 +242,10 @@ class AgileEyeBatchEnv:
         theta = self.sim.theta  # (n, 3), true
         seen, seen_rate = self.sim.measured_theta, self.sim.measured_thetadot  # as measured
         ref = self.sim.reference_window([0, *self.preview])  # (n, P+1, 3)
-        o = np.concatenate([seen.reshape(n, A, L), seen_rate.reshape(n, A, L)], axis=-1)
+        own = [seen.reshape(n, A, L), seen_rate.reshape(n, A, L)]
+        if self.previous_action:
+            own.append(self._last_action.copy())
+        o = np.concatenate(own, axis=-1)
         ref_a = ref.reshape(n, -1, A, L).transpose(0, 2, 1, 3).reshape(n, A, -1)
         dyn = np.concatenate([self.sim.bed_euler, self.sim.bed_rates], axis=-1)  # (n, 6)
         return {"obs": o, "achieved": theta.reshape(n, A, L).copy(), "ref": ref_a, "dyn": dyn}
@@ -247,12 +265,15 @@ class AgileEyeBatchEnv:
         B, A = o.shape[0], o.shape[1]
         preview = ref[..., self.achieved_dim :]
         d = np.broadcast_to(np.asarray(dyn).reshape(B, 1, -1), (B, A, self.dyn_dim))
-        return np.concatenate([o, preview, d], axis=-1).astype(np.float64, copy=False)
+        L2 = 2 * self.legs_per_agent  # (theta, thetadot); the last action, if any, follows
+        pieces = [o[..., :L2], preview, o[..., L2:], d] if self.previous_action else [o, preview, d]
+        return np.concatenate(pieces, axis=-1).astype(np.float64, copy=False)
 
     def _feature_matrix(self) -> np.ndarray:
         """A fixed linear map of observations to network inputs of order one: speeds / 10, the
         reference preview as tracking errors (ref - theta) x 10 and its step-to-step change x 100
-        (a rate in rad/s), the bed's angles x 5 and rates x 0.5."""
+        (a rate in rad/s), the last action (if observed) as it is, the bed's angles x 5 and
+        rates x 0.5."""
         L, P = self.legs_per_agent, len(self.preview)
         D = self.agent_obs_dim
         M = np.zeros((D, D))
@@ -268,6 +289,10 @@ class AgileEyeBatchEnv:
                     M[row, row] = 100.0
                     M[row, row - L] = -100.0
         base = 2 * L + P * L
+        if self.previous_action:
+            for j in range(L):
+                M[base + j, base + j] = 1.0
+            base += L
         for j in range(3):
             M[base + j, base + j] = 5.0
             M[base + 3 + j, base + 3 + j] = 0.5
@@ -345,6 +370,7 @@ class AgileEyeBatchEnv:
         self.episode_id = np.arange(self._episode_counter, self._episode_counter + self.num_envs)
         self._episode_counter += self.num_envs
         self.step_in_episode[:] = 0
+        self._last_action[:] = 0.0
         self._current = self._parts()
         return self.compose(self._current)
 
@@ -381,6 +407,7 @@ class AgileEyeBatchEnv:
         shown = self._current["ref"]  # the references shown at t_k
         # AgileEyeSim.step would also build an observation that _parts reads anew
         self.sim.advance(commands)
+        self._last_action = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
         nxt = self._parts()
         n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
         if self.reward_target == "clean":
@@ -427,6 +454,7 @@ class AgileEyeBatchEnv:
             self.episode_id[done] = np.arange(self._episode_counter, self._episode_counter + len(done))
             self._episode_counter += len(done)
             self.step_in_episode[done] = 0
+            self._last_action[done] = 0.0
             # info["next_parts"] keeps the finished transitions; the new state starts new episodes
             self._current = self._parts()
             obs = self.compose(self._current)
@@ -551,6 +579,9 @@ class AgileEyeBatchEnv:
             a[on] = acts[np.flatnonzero(on), t - start[on]]
             self.sim.advance(self._commands(a))
         self.step_in_episode = k.copy()
+        self._last_action = np.zeros((n, A, L))
+        has = np.flatnonzero(k > 0)
+        self._last_action[has] = np.clip(acts[has, k[has] - 1], -1.0, 1.0)
         self._current = self._parts()
         return self.compose(self._current)
 

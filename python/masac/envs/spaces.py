@@ -11,13 +11,15 @@ ANGLE_BOUND = np.pi
 SPEED_BOUND = 1.0e3
 
 
-def observation_box(legs: int, preview: int, dtype=np.float64) -> spaces.Box:
-    """``(theta x legs, thetadot x legs, preview refs x legs, bed angles x 3, bed rates x 3)``."""
+def observation_box(legs: int, preview: int, previous_action: bool = False, dtype=np.float64) -> spaces.Box:
+    """``(theta x legs, thetadot x legs, preview refs x legs[, last actions x legs], bed angles
+    x 3, bed rates x 3)``."""
     high = np.concatenate(
         [
             np.full(legs, ANGLE_BOUND),
             np.full(legs, SPEED_BOUND),
             np.full(legs * preview, ANGLE_BOUND),
+            np.full(legs if previous_action else 0, 1.0),
             np.full(3, ANGLE_BOUND),
             np.full(3, SPEED_BOUND),
         ]

@@ -40,7 +40,7 @@ METADATA_FORMAT = "masac-policy-v1"
 
 def observation_layout(env) -> list[str]:
     """The names of one agent's observation components, in order (``theta``, ``thetadot``,
-    the reference preview ``ref[t+k]``, the bed's angles and rates), with the motor for
+    the reference preview ``ref[t+k]``, the last action if observed, the bed's angles and rates), with the motor for
     agents of several legs (``theta_m1``)."""
     L = env.legs_per_agent
 
@@ -50,6 +50,8 @@ def observation_layout(env) -> list[str]:
     names = legs("theta") + legs("thetadot")
     for k in env.preview:
         names += legs(f"ref[t+{k}]")
+    if env.previous_action:
+        names += legs("last_action")
     names += ["bed_roll", "bed_pitch", "bed_yaw", "bed_roll_rate", "bed_pitch_rate", "bed_yaw_rate"]
     assert len(names) == env.agent_obs_dim
     return names
