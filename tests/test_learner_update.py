@@ -327,9 +327,11 @@ def test_the_pd_prior_starts_the_actors_at_the_pd_command_and_is_saved(tmp_path)
         (dict(actor_prior="pid"), "actor_prior"),
         (dict(actor_prior="pd", prior_gains=(1.0,)), "prior_gains"),
         (dict(actor_prior="pd", prior_gains=(1.0, -2.0)), "prior_gains"),
+        (dict(critic_layer_norm="yes"), "critic_layer_norm"),
+        (dict(critic_layer_norm=1), "critic_layer_norm"),
     ],
 )
-def test_a_bad_actor_prior_is_named(kw, said):
+def test_a_bad_actor_prior_or_critic_option_is_named(kw, said):
     with pytest.raises(InvalidValueError, match=said):
         MASAC(AgileEyeBatchEnv(1), **kw)
     with pytest.raises(InvalidValueError, match="actor_prior"):

@@ -117,6 +117,11 @@ def test_masac_sweep_on_the_command_line(local_ray, tmp_path, capsys):
         (["sweep", "--seeds", "1", "1"], "--seeds"),
         (["sweep", "--grid", "learner.batch_size=16,16"], "--grid"),
         (["sweep", "--set", "learner.gamma=high"], "--set"),
+        # nothing listens on port 1 of the loopback: named at once, not after ray.init's wait
+        (["sweep", "--address", "127.0.0.1:1"], "--address"),
+        (["sweep", "--address", "ray://127.0.0.1:1"], "--address"),
+        (["sweep", "--address", "127.0.0.1:port"], "--address"),
+        (["reproduce", "--ray", "--address", "127.0.0.1:1"], "--address"),
     ],
 )
 def test_a_mistake_in_masac_sweep_is_one_line_naming_the_argument(
@@ -129,3 +134,20 @@ def test_a_mistake_in_masac_sweep_is_one_line_naming_the_argument(
     (line,) = capsys.readouterr().err.splitlines()
     assert f"argument {argument}" in line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_unreachable_ray_address_is_named_by_the_api_too(tmp_path):
+    import socket
+
+    from masac.errors import InvalidValueError
+    from masac.workflow.config import RunConfig
+    from masac.workflow.sweep import ray_address_problem, sweep
+
+    assert ray_address_problem("auto") is None
+    assert "127.0.0.1:1" in ray_address_problem("127.0.0.1:1")
+    with socket.socket() as listening:  # something that answers
+        listening.bind(("127.0.0.1", 0))
+        listening.listen()
+        assert ray_address_problem(f"127.0.0.1:{listening.getsockname()[1]}") is None
+    with pytest.raises(InvalidValueError, match="address"):
+        sweep(RunConfig(), tmp_path, address="127.0.0.1:1")

@@ -626,7 +626,11 @@ RAY_OPTIONS = {"--address": "address", "--cpus-per-trial": "cpus_per_trial", "--
 def _ray_settings(args: argparse.Namespace) -> dict:
     """The :data:`RAY_OPTIONS` given in ``args``, as keywords of
     :func:`masac.workflow.sweep.run_trials` (those not given keep its defaults)."""
+    from masac.workflow.sweep import ray_address_problem
+
     values = {k: getattr(args, k) for k in RAY_OPTIONS.values()}
+    if values["address"] is not None and (problem := ray_address_problem(values["address"])):
+        raise UsageError("--address", problem)
     return {k: v for k, v in values.items() if v is not None}
 
 
@@ -656,6 +660,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
     except ConfigError as exc:
         raise UsageError("--grid", _message(exc)) from None
+    ray_settings = _ray_settings(args)
     result = _on_ray(
         lambda: sweep(
             config,
@@ -665,7 +670,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             grid=grid,
             name=args.name,
             resume=args.resume,
-            **_ray_settings(args),
+            **ray_settings,
         ),
         "masac sweep",
         f"resume with: masac sweep --resume --out {args.out} --name {args.name}",
@@ -829,6 +834,7 @@ def _train_on_ray(args: argparse.Namespace, seeds: list[int], out: Path) -> list
     from masac.workflow.sweep import run_trials
 
     _distinct(args)
+    ray_settings = _ray_settings(args)
     experiment = Path(args.storage if args.storage is not None else out / "ray").absolute()
     with _writing():
         out.mkdir(parents=True, exist_ok=True)  # before the work: a folder that cannot be made fails now
@@ -843,7 +849,7 @@ def _train_on_ray(args: argparse.Namespace, seeds: list[int], out: Path) -> list
             seeds=seeds,
             name=experiment.name,
             evaluate=False,
-            **_ray_settings(args),
+            **ray_settings,
         ),
         "masac reproduce",
         "run the same command again: the finished trainings are kept and the others go on "

@@ -243,8 +243,9 @@ class MASAC:
         c = self.config
         if c.precision not in _COMPUTE_DTYPES:
             raise InvalidValueError(f"precision: expected 'fp32' or 'bf16', got {c.precision!r}")
-        if not isinstance(c.compile, bool):
-            raise InvalidValueError(f"compile: expected True or False, got {c.compile!r}")
+        for flag in ("compile", "critic_layer_norm"):
+            if not isinstance(getattr(c, flag), bool):
+                raise InvalidValueError(f"{flag}: expected True or False, got {getattr(c, flag)!r}")
         #: where the networks live (from ``device``)
         self.device = _device(c.device)
         self._compute_dtype = _COMPUTE_DTYPES[c.precision]

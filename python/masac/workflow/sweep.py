@@ -259,6 +259,35 @@ class TrialOutcome:
         return _label(self.algo, self.point)
 
 
+def ray_address_problem(address: str, timeout: float = 3.0) -> str | None:
+    """Why nothing answers at the Ray cluster ``address``, or ``None`` when something does (or
+    when ``address`` is ``"auto"``/``"local"``, which Ray resolves itself). ``ray.init`` waits
+    minutes for an address where no cluster runs; a TCP connection tells in seconds.
+    ``host:port`` is a cluster's GCS (port 6379 if none is given), ``ray://host:port`` a Ray
+    client server (port 10001)."""
+    import socket
+
+    if not isinstance(address, str) or not address.strip():
+        return f"expected 'auto' or HOST:PORT, got {address!r}"
+    if address in ("auto", "local"):
+        return None
+    rest, default_port = address, 6379
+    if rest.startswith("ray://"):
+        rest, default_port = rest[len("ray://") :], 10001
+    host, colon, port_text = rest.rpartition(":")
+    if not colon:
+        host, port_text = rest, str(default_port)
+    try:
+        port = int(port_text)
+    except ValueError:
+        return f"expected HOST:PORT with a numeric port, got {address!r}"
+    try:
+        with socket.create_connection((host.strip("[]"), port), timeout=timeout):
+            return None
+    except OSError as exc:
+        return f"no Ray cluster answers at {address} ({exc.strerror or type(exc).__name__})"
+
+
 def run_trials(
     base: RunConfig,
     out: str | os.PathLike,
@@ -308,6 +337,9 @@ def run_trials(
         if address is None:
             ray.init(num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1")
         else:
+            problem = ray_address_problem(address)
+            if problem is not None:
+                raise InvalidValueError(f"address: {problem}")
             ray.init(address=address)
         started = True
     try:
