@@ -13,7 +13,10 @@ the same episodes (``results/model_error/baselines.csv``, nominal column), and w
 With ``--minutes M`` each curve ends at its last evaluation within ``M`` minutes of training (a
 run whose last interval overran its budget on a busy machine is reported at its last point
 inside it). With ``--pair A B`` (recipe tags, repeatable) the final RMSE sums of ``A`` and ``B``
-are compared by training seed (a paired t-test, :mod:`masac.evaluation`'s).
+are compared by training seed (a paired t-test, :mod:`masac.evaluation`'s). ``--steps N`` cuts
+each curve at its last evaluation within ``N`` training steps instead (runs compared at equal
+data, whatever the machine's load did to their wall-clock); ``--name`` sets the output files'
+stem (``time_to_beat``), so that several comparisons can sit in one folder.
 
     python scripts/time_to_beat.py results/recipes/fast results/recipes/default --out results/recipes
 """
@@ -56,16 +59,29 @@ def main() -> None:
     p.add_argument("--baselines", type=Path, default=Path("results/model_error/baselines.csv"))
     p.add_argument("--out", type=Path, default=Path("results/recipes"))
     p.add_argument("--minutes", type=float, default=None, help="training budget the curves are cut at")
+    p.add_argument("--steps", type=int, default=None, help="training steps the curves are cut at")
+    p.add_argument("--name", default="time_to_beat", help="stem of the .md and .png written")
     p.add_argument("--pair", nargs=2, action="append", default=[], metavar=("A", "B"), help="recipes to pair")
     a = p.parse_args()
     base = {r["controller"]: float(r["nominal"]) for r in csv.DictReader(a.baselines.open())}
     curves = read_curves(a.prefixes)
     if not curves:
         p.error("prefixes: no curve files found")
-    if a.minutes is not None:
+    if a.minutes is not None and a.steps is not None:
+        p.error("--steps: cut the curves at --minutes or at --steps, not both")
+    if a.steps is not None and a.steps < 1:
+        p.error(f"--steps: expected an integer >= 1, got {a.steps}")
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", a.name):
+        p.error(f"--name: expected a file stem (letters, digits, _ . -), got {a.name!r}")
+    for key, limit in (
+        ("train_wall_s", None if a.minutes is None else 60 * a.minutes),
+        ("timesteps", a.steps),
+    ):
+        if limit is None:
+            continue
         for seeds in curves.values():
             for seed, rows in seeds.items():
-                seeds[seed] = [r for r in rows if r["train_wall_s"] <= 60 * a.minutes] or rows[:1]
+                seeds[seed] = [r for r in rows if r[key] <= limit] or rows[:1]
     beat = [b for b in BASELINES[:3] if b in base]
     head = ["recipe", "seeds", "final RMSE sum (mean ± std)", "final steps", "training min"]
     head += [f"time to beat {b} ({base[b]:.4f})" for b in beat]
@@ -112,7 +128,7 @@ def main() -> None:
             comparisons.append(PairedComparison(ta, tb, common, diffs))
         lines += ["", format_paired_table(comparisons)]
     text = "\n".join(lines)
-    write_text_atomic(a.out / "time_to_beat.md", text + "\n")
+    write_text_atomic(a.out / f"{a.name}.md", text + "\n")
     print(text)
 
     fig, axes = plots.subplots(1, 2, figsize=(11, 4))
@@ -134,8 +150,8 @@ def main() -> None:
     axes[0].set_xlabel("training wall-clock (min, evaluation excluded)")
     axes[1].set_xlabel("training steps")
     axes[0].legend(fontsize=8)
-    plots.save_figure(fig, a.out / "time_to_beat.png")
-    print(f"wrote {a.out}/time_to_beat.md, time_to_beat.png")
+    plots.save_figure(fig, a.out / f"{a.name}.png")
+    print(f"wrote {a.out}/{a.name}.md, {a.name}.png")
 
 
 if __name__ == "__main__":

@@ -76,3 +76,25 @@ def test_time_to_beat_reads_the_first_crossing_cuts_at_the_budget_and_pairs_seed
         "one",
     )
     assert r.returncode == 2 and "--pair" in r.stderr
+
+
+def test_time_to_beat_cuts_at_equal_steps_under_a_name_of_its_own(tmp_path):
+    base = tmp_path / "baselines.csv"
+    base.write_text("controller,nominal\nPID (velocity),0.03\n")
+    _curve(tmp_path / "a_seed0_curve.csv", [(10_000, 100, 0.02), (20_000, 200, 0.010), (30_000, 300, 0.001)])
+    _curve(tmp_path / "a_seed1_curve.csv", [(10_000, 100, 0.02), (20_000, 900, 0.012), (30_000, 999, 0.001)])
+    out = tmp_path / "out"
+    args = [str(tmp_path / "a"), "--baselines", str(base), "--out", str(out)]
+    r = _run(*args, "--steps", "20000", "--name", "ablations")
+    assert r.returncode == 0, r.stderr
+    # both seeds end at 20,000 steps, however long the second one took
+    row = next(line for line in (out / "ablations.md").read_text().splitlines() if line.startswith("| a "))
+    assert "0.0110 ± 0.0014" in row and "| 20,000 |" in row
+    assert (out / "ablations.png").is_file() and not (out / "time_to_beat.md").exists()
+    for bad, option in (
+        (["--steps", "0"], "--steps"),
+        (["--steps", "1", "--minutes", "1"], "--steps"),
+        (["--name", "../x"], "--name"),
+    ):
+        r = _run(*args, *bad)
+        assert r.returncode == 2 and option in r.stderr.strip().splitlines()[-1]
