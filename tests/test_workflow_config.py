@@ -11,6 +11,7 @@ from masac import cli
 from masac.agents.config import MASACConfig
 from masac.agents.masac import MASAC
 from masac.buffer import EAConfig
+from masac.envs import AgileEyeBatchEnv
 from masac.errors import ConfigError
 from masac.workflow.config import PRESETS, RunConfig
 
@@ -45,7 +46,15 @@ def test_the_presets_hold_what_they_promise():
     assert fast.env["preview"] == 10 and fast.env["reward_target"] == "clean"
     recipe = MASACConfig(**fast.learner)
     assert (recipe.actor_prior, recipe.critic_layer_norm, recipe.gamma) == ("pd", True, 0.9)
-    assert set(PRESETS) == {"paper", "default", "fast"}
+    robust = RunConfig.preset("robust")
+    assert MASACConfig(**robust.learner) == recipe
+    assert {k: v for k, v in robust.env.items() if k not in ("randomize", "previous_action")} == {
+        k: v for k, v in fast.env.items() if k not in ("randomize", "previous_action")
+    }
+    assert robust.env["randomize"] == "default" and robust.env["previous_action"] is True
+    env = AgileEyeBatchEnv(2, **robust.env)
+    assert env.randomized and env.previous_action
+    assert set(PRESETS) == {"paper", "default", "fast", "robust"}
 
 
 @pytest.mark.parametrize("name", list(PRESETS))

@@ -145,6 +145,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         "learner": {"actor_prior": "pd", "critic_layer_norm": True, "gamma": 0.9},
         "env": {"preview": 10, "reward_target": "clean"},
     },
+    "robust": {
+        "description": "the fast recipe trained for model error (results/recipes): a new "
+        "perturbed robot each episode (randomize 'default', actuation delay included) and each "
+        "agent's last action in its observation",
+        "training": {"algo": "masac-ea"},
+        "learner": {"actor_prior": "pd", "critic_layer_norm": True, "gamma": 0.9},
+        "env": {"preview": 10, "reward_target": "clean", "randomize": "default", "previous_action": True},
+    },
 }
 
 
