@@ -136,7 +136,7 @@ def test_a_mistake_in_masac_sweep_is_one_line_naming_the_argument(
     assert list(tmp_path.iterdir()) == []
 
 
-def test_an_unreachable_ray_address_is_named_by_the_api_too(tmp_path):
+def test_an_unreachable_ray_address_is_named_by_the_api_too(tmp_path, local_ray):
     import socket
 
     from masac.errors import InvalidValueError
@@ -149,5 +149,9 @@ def test_an_unreachable_ray_address_is_named_by_the_api_too(tmp_path):
         listening.bind(("127.0.0.1", 0))
         listening.listen()
         assert ray_address_problem(f"127.0.0.1:{listening.getsockname()[1]}") is None
+    # named before any work, also where this process runs a Ray already (local_ray)
+    assert ray.is_initialized()
+    tiny = RunConfig().with_overrides(["training.steps=64", "learner.learning_starts=32"])
     with pytest.raises(InvalidValueError, match="address"):
-        sweep(RunConfig(), tmp_path, address="127.0.0.1:1")
+        sweep(tiny, tmp_path, address="127.0.0.1:1")
+    assert not (tmp_path / "sweep").exists()

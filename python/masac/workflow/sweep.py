@@ -332,14 +332,15 @@ def run_trials(
     path = storage / name
     if resume and not tune.Tuner.can_restore(str(path)):
         raise InvalidValueError(f"resume: {path} holds no sweep to resume")
+    # a wrong address is named before any work, whether or not a Ray is running already
+    problem = None if address is None else ray_address_problem(address)
+    if problem is not None:
+        raise InvalidValueError(f"address: {problem}")
     started = False
     if not ray.is_initialized():
         if address is None:
             ray.init(num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1")
         else:
-            problem = ray_address_problem(address)
-            if problem is not None:
-                raise InvalidValueError(f"address: {problem}")
             ray.init(address=address)
         started = True
     try:
