@@ -125,6 +125,13 @@ class TrainingSettings:
                 )
 
 
+#: the learned-controller recipe's sections (results/recipes), shared by ``fast`` and ``robust``
+_FAST_RECIPE: dict[str, dict[str, Any]] = {
+    "training": {"algo": "masac-ea"},
+    "learner": {"actor_prior": "pd", "critic_layer_norm": True, "gamma": 0.9},
+    "env": {"preview": 10, "reward_target": "clean"},
+}
+
 #: Shipped presets: overrides of the defaults, by section (``masac configs`` lists them).
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {
@@ -141,17 +148,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         "description": "the learned-controller recipe (results/recipes): MASAC-EA with a PD prior "
         "in its actors, LayerNorm critics and gamma 0.9, rewarded against the noise-free "
         "reference, with a reference preview of 10 samples",
-        "training": {"algo": "masac-ea"},
-        "learner": {"actor_prior": "pd", "critic_layer_norm": True, "gamma": 0.9},
-        "env": {"preview": 10, "reward_target": "clean"},
+        **{section: dict(values) for section, values in _FAST_RECIPE.items()},
     },
     "robust": {
         "description": "the fast recipe trained for model error (results/recipes): a new "
         "perturbed robot each episode (randomize 'default', actuation delay included) and each "
         "agent's last action in its observation",
-        "training": {"algo": "masac-ea"},
-        "learner": {"actor_prior": "pd", "critic_layer_norm": True, "gamma": 0.9},
-        "env": {"preview": 10, "reward_target": "clean", "randomize": "default", "previous_action": True},
+        **{section: dict(values) for section, values in _FAST_RECIPE.items()},
+        "env": {**_FAST_RECIPE["env"], "randomize": "default", "previous_action": True},
     },
 }
 
