@@ -15,10 +15,11 @@ the agent's motor angle and speed, its reference for the instant it steers to an
 (a short preview, so the reference's rate is visible), and the shared dynamic state ``s_d``: the
 bed's (roll, pitch, yaw) and their rates. With ``previous_action=True`` the agent's own last
 action ``a_i(t_{k-1})`` (clipped to [-1, 1]; zero at an episode's first step) comes between the
-preview and ``s_d``: under actuation delay the motors act on it, so the state stays Markov. ``observation="paper"`` drops the two reference values,
-as in the paper (whose agents are "not aware" of the reference). With ``agents="single"`` one
-agent commands all three motors and observes ``(theta, thetadot, ref(t_k+1), ref(t_k+2), s_d)``
-of all three legs (18 values; 12 in ``paper`` mode).
+preview and ``s_d``: under actuation delay the motors act on it, so the state stays Markov.
+``observation="paper"`` drops the two reference values, as in the paper (whose agents are "not
+aware" of the reference). With ``agents="single"`` one agent commands all three motors and
+observes ``(theta, thetadot, ref(t_k+1), ref(t_k+2), s_d)`` of all three legs (18 values; 12 in
+``paper`` mode).
 
 Reward of agent i for step k: ``r_i = -scale * |theta_i(t_k+1) - theta_ref_i(t_k+1)|`` (``l1``,
 the paper's Eq. 13) against the reference it was shown, IK noise included (``reward_target=
@@ -244,7 +245,7 @@ class AgileEyeBatchEnv:
         ref = self.sim.reference_window([0, *self.preview])  # (n, P+1, 3)
         own = [seen.reshape(n, A, L), seen_rate.reshape(n, A, L)]
         if self.previous_action:
-            own.append(self._last_action.copy())
+            own.append(self._last_action)  # concatenate copies it
         o = np.concatenate(own, axis=-1)
         ref_a = ref.reshape(n, -1, A, L).transpose(0, 2, 1, 3).reshape(n, A, -1)
         dyn = np.concatenate([self.sim.bed_euler, self.sim.bed_rates], axis=-1)  # (n, 6)
