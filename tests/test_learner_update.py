@@ -174,6 +174,9 @@ def test_bf16_resumes_bit_for_bit(tmp_path):
         ("compile", "yes", "compile: expected True or False"),
         ("device", "tpu", "device: expected 'cpu', 'cuda' or 'auto'"),
         ("device", 3, "device: expected 'cpu', 'cuda' or 'auto'"),
+        ("hidden", (32, 0), "hidden: expected a non-empty list of positive ints"),
+        ("critic_hidden", (), "critic_hidden: expected a non-empty list of positive ints"),
+        ("critic_hidden", (64.0,), "critic_hidden: expected a non-empty list of positive ints"),
     ],
 )
 def test_bad_precision_compile_or_device_is_named(option, value, said):
@@ -293,6 +296,22 @@ def test_critic_layer_norm_normalises_the_hidden_layers_and_is_saved(tmp_path):
     assert again.config.critic_layer_norm and again.critic.q.layer_norm
     for x, y in zip(m.critic.state_dict().values(), again.critic.state_dict().values(), strict=True):
         assert torch.equal(x, y)
+
+
+def test_critic_hidden_widens_the_critics_alone_and_is_saved(tmp_path):
+    m = _warm(critic_hidden=(48, 40))
+    assert [lin.weight.shape[-1] for lin in m.critic.q._linears] == [48, 40, 1]
+    assert [lin.weight.shape[-1] for lin in m.critic_target.q._linears] == [48, 40, 1]
+    assert m.actor.body._linears[0].weight.shape[-1] == 32  # the actors keep ``hidden``
+    m.learn(40, reset_num_timesteps=False)
+    assert m.num_updates > 0
+    m.save(tmp_path / "m.pt")
+    again = MASAC.load(tmp_path / "m.pt")
+    assert again.config.critic_hidden == (48, 40)
+    for x, y in zip(m.critic.state_dict().values(), again.critic.state_dict().values(), strict=True):
+        assert torch.equal(x, y)
+    # the default: the critics as wide as the actors
+    assert [lin.weight.shape[-1] for lin in _warm().critic.q._linears] == [32, 32, 1]
 
 
 def test_the_pd_prior_starts_the_actors_at_the_pd_command_and_is_saved(tmp_path):

@@ -48,8 +48,11 @@ class MASACConfig:
     #: gradient steps per batch step of the robots (with 8 robots: an update-to-data ratio
     #: of 0.5)
     gradient_steps: int = 4
-    #: hidden layer widths of every actor and critic
+    #: hidden layer widths of every actor and (unless ``critic_hidden`` says otherwise) critic
     hidden: tuple[int, ...] = (128, 128)
+    #: hidden layer widths of the critics; None: ``hidden``. Wider critics than actors are a
+    #: common remedy for value estimates that lag the policy (the critics see all agents)
+    critic_hidden: tuple[int, ...] | None = None
     #: LayerNorm on the critics' hidden layers (before each ReLU, no learned scale/shift)
     critic_layer_norm: bool = False
     #: a fixed policy each actor's mean starts from, the networks learning a correction:
@@ -94,7 +97,7 @@ class MASACConfig:
         if unknown:
             raise ConfigError(f"unknown MASAC option(s) {unknown}; known: {sorted(known)}")
         d = dict(d)
-        for key in ("hidden", "prior_gains"):
+        for key in ("hidden", "critic_hidden", "prior_gains"):
             if key in d and isinstance(d[key], (list, tuple)):
                 d[key] = tuple(d[key])
         return cls(**d)

@@ -243,6 +243,16 @@ class MASAC:
         c = self.config
         if c.precision not in _COMPUTE_DTYPES:
             raise InvalidValueError(f"precision: expected 'fp32' or 'bf16', got {c.precision!r}")
+        for key in ("hidden", "critic_hidden"):
+            widths = getattr(c, key)
+            if key == "critic_hidden" and widths is None:
+                continue
+            if not (
+                isinstance(widths, tuple)
+                and widths
+                and all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths)
+            ):
+                raise InvalidValueError(f"{key}: expected a non-empty list of positive ints, got {widths!r}")
         for flag in ("compile", "critic_layer_norm"):
             if not isinstance(getattr(c, flag), bool):
                 raise InvalidValueError(f"{flag}: expected True or False, got {getattr(c, flag)!r}")
@@ -265,8 +275,9 @@ class MASAC:
         self.actor = SquashedGaussianActors(
             self.n, self.obs_dim, self.act_dim, c.hidden, g, _actor_prior(env, c, self.n)
         )
-        self.critic = TwinCritics(self.n, joint_obs, joint_act, c.hidden, g, c.critic_layer_norm)
-        self.critic_target = TwinCritics(self.n, joint_obs, joint_act, c.hidden, g, c.critic_layer_norm)
+        critic_hidden = c.hidden if c.critic_hidden is None else c.critic_hidden
+        self.critic = TwinCritics(self.n, joint_obs, joint_act, critic_hidden, g, c.critic_layer_norm)
+        self.critic_target = TwinCritics(self.n, joint_obs, joint_act, critic_hidden, g, c.critic_layer_norm)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         for net in (self.actor, self.critic, self.critic_target):
