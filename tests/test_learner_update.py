@@ -175,6 +175,7 @@ def test_bf16_resumes_bit_for_bit(tmp_path):
         ("device", "tpu", "device: expected 'cpu', 'cuda' or 'auto'"),
         ("device", 3, "device: expected 'cpu', 'cuda' or 'auto'"),
         ("hidden", (32, 0), "hidden: expected a non-empty list of positive ints"),
+        ("crossq", 1, "crossq: expected True or False"),
         ("critic_hidden", (), "critic_hidden: expected a non-empty list of positive ints"),
         ("critic_hidden", (64.0,), "critic_hidden: expected a non-empty list of positive ints"),
     ],
@@ -296,6 +297,54 @@ def test_critic_layer_norm_normalises_the_hidden_layers_and_is_saved(tmp_path):
     assert again.config.critic_layer_norm and again.critic.q.layer_norm
     for x, y in zip(m.critic.state_dict().values(), again.critic.state_dict().values(), strict=True):
         assert torch.equal(x, y)
+
+
+def test_batch_renorm_normalises_over_the_batch_in_training_and_by_running_statistics_in_evaluation():
+    from masac.agents.networks import EnsembleBatchRenorm
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(2, 64, 4, generator=g) * 3.0 + 5.0
+    bn = EnsembleBatchRenorm(2, 4, momentum=0.1)
+    y = bn(x)
+    assert torch.allclose(y.mean(1), torch.zeros(2, 4), atol=1e-5)
+    assert torch.allclose(y.var(1, correction=0), torch.ones(2, 4), atol=1e-3)
+    var, mean = torch.var_mean(x, dim=1, keepdim=True, correction=0)
+    assert torch.allclose(bn.running_mean, 0.1 * mean) and torch.allclose(bn.running_var, 0.9 + 0.1 * var)
+    assert int(bn.steps) == 1
+    bn.eval()
+    expected = (x - bn.running_mean) / (bn.running_var + bn.eps).sqrt()
+    assert torch.allclose(bn(x), expected) and int(bn.steps) == 1  # evaluation leaves the statistics
+    # after the warm-up the batch's normalisation is pulled towards the running one, clipped
+    bn.train()
+    bn.warmup, bn.r_max, bn.d_max = 0, 1.5, 0.5
+    rm, rs = bn.running_mean.clone(), (bn.running_var + bn.eps).sqrt()
+    std = (var + bn.eps).sqrt()
+    r, d = (std / rs).clamp(1 / 1.5, 1.5), ((mean - rm) / rs).clamp(-0.5, 0.5)
+    assert torch.allclose(bn(x), (x - mean) / std * r + d, atol=1e-5)
+
+
+def test_crossq_trains_without_target_critics_and_resumes_bit_for_bit(tmp_path):
+    whole, half = _warm(crossq=True), _warm(crossq=True)
+    target = [t.clone() for t in whole.critic_target.state_dict().values()]
+    whole.learn(200, reset_num_timesteps=False, log_interval=50)
+    norms = whole.critic.q._norms
+    assert len(norms) == 2 and all(int(n.steps) == whole.num_updates > 0 for n in norms)
+    assert all(n.running_mean.abs().max() > 0 for n in norms)  # the statistics moved
+    # the target critics are never read nor averaged
+    assert all(torch.equal(a, b) for a, b in zip(target, whole.critic_target.state_dict().values(), strict=True))
+    half.learn(100, reset_num_timesteps=False, log_interval=50)
+    resumed = MASAC.load(half.save(tmp_path / "m.pt", include_buffer=True))
+    assert resumed.config.crossq
+    resumed.learn(100, reset_num_timesteps=False, log_interval=50)
+    for x, y in zip(whole.critic.state_dict().values(), resumed.critic.state_dict().values(), strict=True):
+        assert torch.equal(x, y)  # weights and running statistics alike
+    for x, y in zip(_state(whole), _state(resumed), strict=True):
+        assert torch.equal(x, y)
+
+
+def test_crossq_excludes_layer_norm():
+    with pytest.raises(InvalidValueError, match="crossq: .*critic_layer_norm=False"):
+        MASAC(AgileEyeBatchEnv(1), crossq=True, critic_layer_norm=True)
 
 
 def test_critic_hidden_widens_the_critics_alone_and_is_saved(tmp_path):

@@ -55,6 +55,13 @@ class MASACConfig:
     critic_hidden: tuple[int, ...] | None = None
     #: LayerNorm on the critics' hidden layers (before each ReLU, no learned scale/shift)
     critic_layer_norm: bool = False
+    #: CrossQ's critics (Bhatt et al., ICLR 2024): batch renormalisation in every critic's
+    #: hidden layers and no target critics; the current and the next state-action pairs go
+    #: through the critics as one batch (so the statistics cover both) and the target uses
+    #: the critics' own next values, the actor loss reads the running statistics. ``tau`` is
+    #: then unused; not with ``critic_layer_norm``. Unlike the paper: no policy delay, Adam's
+    #: default betas, critics as wide as ``critic_hidden`` says
+    crossq: bool = False
     #: a fixed policy each actor's mean starts from, the networks learning a correction:
     #: None, or ``"pd"``: every motor's PD command on what its agent observes,
     #: ``kp (theta_ref(t_k+1) - theta) - kd thetadot`` (torque mode; model-free: no robot model)

@@ -253,9 +253,11 @@ class MASAC:
                 and all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths)
             ):
                 raise InvalidValueError(f"{key}: expected a non-empty list of positive ints, got {widths!r}")
-        for flag in ("compile", "critic_layer_norm"):
+        for flag in ("compile", "critic_layer_norm", "crossq"):
             if not isinstance(getattr(c, flag), bool):
                 raise InvalidValueError(f"{flag}: expected True or False, got {getattr(c, flag)!r}")
+        if c.crossq and c.critic_layer_norm:
+            raise InvalidValueError("crossq: its critics are batch-renormalised; set critic_layer_norm=False")
         #: where the networks live (from ``device``)
         self.device = _device(c.device)
         self._compute_dtype = _COMPUTE_DTYPES[c.precision]
@@ -276,8 +278,10 @@ class MASAC:
             self.n, self.obs_dim, self.act_dim, c.hidden, g, _actor_prior(env, c, self.n)
         )
         critic_hidden = c.hidden if c.critic_hidden is None else c.critic_hidden
-        self.critic = TwinCritics(self.n, joint_obs, joint_act, critic_hidden, g, c.critic_layer_norm)
-        self.critic_target = TwinCritics(self.n, joint_obs, joint_act, critic_hidden, g, c.critic_layer_norm)
+        norms = (c.critic_layer_norm, c.crossq)  # (layer_norm, batch_renorm)
+        self.critic = TwinCritics(self.n, joint_obs, joint_act, critic_hidden, g, *norms)
+        # with ``crossq`` the target critics are kept (a checkpoint has them) but never read
+        self.critic_target = TwinCritics(self.n, joint_obs, joint_act, critic_hidden, g, *norms)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         for net in (self.actor, self.critic, self.critic_target):
@@ -573,12 +577,23 @@ class MASAC:
         # Eq. 8: soft target with the target critics and the next actions of every agent.
         with torch.no_grad():
             a2, logp2 = self.actor(s2, noise=noise[0], compute_dtype=dt)  # (N, B, act), (N, B)
-            q2 = self.critic_target(x2, a2.transpose(0, 1).reshape(B, -1), dt)
+            a2 = a2.transpose(0, 1).reshape(B, -1)
+        if self.config.crossq:
+            # CrossQ: the critics themselves on (s, a) and (s', a') as one batch, whose
+            # statistics normalise both halves; the next values are held fixed
+            self.critic.train()
+            q_both = self.critic(torch.cat([x, x2]), torch.cat([action, a2]), dt)  # (2, N, 2B)
+            q, q2 = q_both[..., :B], q_both[..., B:].detach()
+        else:
+            with torch.no_grad():
+                q2 = self.critic_target(x2, a2, dt)
+        with torch.no_grad():
             soft_q2 = torch.minimum(q2[0], q2[1]) - alpha[:, None] * logp2  # (N, B)
             y = torch.addcmul(reward.T, discount, soft_q2)
-        # Eqs. 4-6: both critics of every agent on the stored actions; the loss sums over
-        # agents and critics the mean over the batch of 0.5 (Q - y)^2.
-        q = self.critic(x, action, dt)  # (2, N, B)
+        if not self.config.crossq:
+            # Eqs. 4-6: both critics of every agent on the stored actions
+            q = self.critic(x, action, dt)  # (2, N, B)
+        # the loss sums over agents and critics the mean over the batch of 0.5 (Q - y)^2
         critic_loss = nn_functional.mse_loss(q, y.expand_as(q), reduction="sum") * (0.5 / B)
         return critic_loss, q.detach()
 
@@ -594,7 +609,10 @@ class MASAC:
             # current policies but held fixed
             joint = torch.where(self._own_action, joint, joint.detach())  # (N, B, N * act)
         # the critics only pass gradients through to the actions here (detach=True: their
-        # weights' gradients would be discarded, so autograd skips them)
+        # weights' gradients would be discarded, so autograd skips them); CrossQ's critics
+        # normalise with their running statistics here
+        if self.config.crossq:
+            self.critic.eval()
         q = self.critic(x, joint, dt, detach=True)
         q_pi = torch.minimum(q[0], q[1])  # (N, B)
         actor_loss = (alpha[:, None] * logp - q_pi).sum() / B
@@ -652,8 +670,9 @@ class MASAC:
             _adam_step(self.alpha_opt)
 
         # Line 32: Polyak averaging of the target critics.
-        with torch.no_grad():
-            torch._foreach_lerp_(self._target_params, self._critic_params, c.tau)
+        if not c.crossq:
+            with torch.no_grad():
+                torch._foreach_lerp_(self._target_params, self._critic_params, c.tau)
         self.num_updates += 1
         # the statistics (the means of alpha and q are taken when they are read)
         return {

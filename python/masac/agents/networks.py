@@ -57,6 +57,61 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(b, x, w)
 
 
+class EnsembleBatchRenorm(nn.Module):
+    """Batch renormalisation (Ioffe, 2017) of ``k`` ensemble members' units, the normalisation
+    of CrossQ's critics (Bhatt et al., ICLR 2024): inputs ``(k, batch, n)``, statistics per
+    member and unit over the batch.
+
+    In training mode a unit is normalised with its batch's mean and standard deviation, and the
+    running statistics move towards them by ``momentum``; after ``warmup`` training calls the
+    batch's normalisation is corrected towards the running one (``r`` clipped to
+    ``[1/r_max, r_max]``, ``d`` to ``[-d_max, d_max]``, no gradient through either), so that
+    training and evaluation see the same function. In evaluation mode the running statistics
+    normalise. A learned scale and shift per member and unit follow (a unit of a plain
+    normalised layer would be active on half of every batch). The defaults are CrossQ's."""
+
+    def __init__(
+        self,
+        k: int,
+        n: int,
+        momentum: float = 0.01,
+        eps: float = 1e-3,
+        warmup: int = 100_000,
+        r_max: float = 3.0,
+        d_max: float = 5.0,
+    ):
+        super().__init__()
+        self.momentum, self.eps, self.warmup, self.r_max, self.d_max = momentum, eps, warmup, r_max, d_max
+        self.weight = nn.Parameter(torch.ones(k, 1, n))
+        self.bias = nn.Parameter(torch.zeros(k, 1, n))
+        self.register_buffer("running_mean", torch.zeros(k, 1, n))
+        self.register_buffer("running_var", torch.ones(k, 1, n))
+        #: training calls so far (the warm-up counts these)
+        self.register_buffer("steps", torch.zeros((), dtype=torch.int64))
+
+    def forward(self, x: torch.Tensor, detach: bool = False) -> torch.Tensor:
+        """``detach=True``: the scale and shift without recording their gradients."""
+        dt = x.dtype
+        x = x.float()
+        running_std = (self.running_var + self.eps).sqrt()
+        if self.training:
+            var, mean = torch.var_mean(x, dim=1, keepdim=True, correction=0)
+            std = (var + self.eps).sqrt()
+            x_hat = (x - mean) / std
+            if int(self.steps) >= self.warmup:
+                r = (std.detach() / running_std).clamp(1.0 / self.r_max, self.r_max)
+                d = ((mean.detach() - self.running_mean) / running_std).clamp(-self.d_max, self.d_max)
+                x_hat = x_hat * r + d
+            with torch.no_grad():
+                self.running_mean.lerp_(mean.detach(), self.momentum)
+                self.running_var.lerp_(var.detach(), self.momentum)
+                self.steps += 1
+        else:
+            x_hat = (x - self.running_mean) / running_std
+        w, b = (self.weight.detach(), self.bias.detach()) if detach else (self.weight, self.bias)
+        return torch.addcmul(b, x_hat, w).to(dt)
+
+
 class EnsembleMLP(nn.Sequential):
     """``k`` independent MLPs (``EnsembleLinear`` layers with ReLUs between them, none after the
     last): ``(k, batch, in)`` or ``(batch, in)`` -> ``(k, batch, out)``.
@@ -67,7 +122,9 @@ class EnsembleMLP(nn.Sequential):
     by the caller's ReLU), every layer in ``compute_dtype``. ``detach=True`` uses the weights
     without recording their gradients. ``layer_norm=True`` normalises every hidden layer's
     pre-activations over its units (no learned scale or shift: the next layer's weights do
-    that), which keeps a critic's features of order one as its targets drift."""
+    that), which keeps a critic's features of order one as its targets drift.
+    ``batch_renorm=True`` normalises them over the batch instead (:class:`EnsembleBatchRenorm`,
+    batch statistics in training mode, running ones in evaluation mode)."""
 
     def __init__(
         self,
@@ -78,17 +135,25 @@ class EnsembleMLP(nn.Sequential):
         generator: torch.Generator | None = None,
         output_layer: bool = True,
         layer_norm: bool = False,
+        batch_renorm: bool = False,
     ):
+        if layer_norm and batch_renorm:
+            raise ValueError("layer_norm and batch_renorm exclude each other")
         layers: list[nn.Module] = []
         last = n_in
         for h in hidden:
-            layers += [EnsembleLinear(k, last, h, generator), nn.ReLU()]
+            layers.append(EnsembleLinear(k, last, h, generator))
+            if batch_renorm:
+                layers.append(EnsembleBatchRenorm(k, h))
+            layers.append(nn.ReLU())
             last = h
         layers.append(EnsembleLinear(k, last, n_out, generator))
         super().__init__(*layers)
         self._linears = tuple(m for m in layers if isinstance(m, EnsembleLinear))
+        self._norms = tuple(m for m in layers if isinstance(m, EnsembleBatchRenorm))
         self._output_layer = output_layer
         self.layer_norm = bool(layer_norm)
+        self.batch_renorm = bool(batch_renorm)
 
     def forward(
         self, x: torch.Tensor, compute_dtype: torch.dtype | None = None, detach: bool = False
@@ -96,10 +161,12 @@ class EnsembleMLP(nn.Sequential):
         if compute_dtype is not None:
             x = x.to(compute_dtype)
         *hidden, last = self._linears
-        for layer in hidden:
+        for i, layer in enumerate(hidden):
             x = layer(x, detach)
             if self.layer_norm:
                 x = nn.functional.layer_norm(x, x.shape[-1:])
+            elif self.batch_renorm:
+                x = self._norms[i](x, detach)
             x = x.relu_()  # in place: the product (or its norm) is still in the cache
         if self._output_layer:
             x = x.float()
@@ -114,8 +181,9 @@ def ensemble_mlp(
     generator: torch.Generator | None = None,
     output_layer: bool = True,
     layer_norm: bool = False,
+    batch_renorm: bool = False,
 ) -> EnsembleMLP:
-    return EnsembleMLP(k, n_in, hidden, n_out, generator, output_layer, layer_norm)
+    return EnsembleMLP(k, n_in, hidden, n_out, generator, output_layer, layer_norm, batch_renorm)
 
 
 class SquashedGaussianActors(nn.Module):
@@ -185,8 +253,8 @@ class TwinCritics(nn.Module):
     """Two soft Q-functions per agent. Each sees the centralised input (all agents' inputs and all
     agents' actions): ``forward(x, a)`` with ``x (batch, joint_obs)`` and ``a (batch, joint_act)``,
     or one joint action per agent ``(agents, batch, joint_act)`` (agent i's critics then read
-    ``a[i]``), returns ``(2, agents, batch)``. ``compute_dtype``, ``detach`` and ``layer_norm``:
-    see :class:`EnsembleMLP`."""
+    ``a[i]``), returns ``(2, agents, batch)``. ``compute_dtype``, ``detach``, ``layer_norm`` and
+    ``batch_renorm``: see :class:`EnsembleMLP`."""
 
     def __init__(
         self,
@@ -196,10 +264,13 @@ class TwinCritics(nn.Module):
         hidden: tuple[int, ...],
         generator: torch.Generator | None = None,
         layer_norm: bool = False,
+        batch_renorm: bool = False,
     ):
         super().__init__()
         self.agents = agents
-        self.q = ensemble_mlp(2 * agents, joint_obs + joint_act, hidden, 1, generator, layer_norm=layer_norm)
+        self.q = ensemble_mlp(
+            2 * agents, joint_obs + joint_act, hidden, 1, generator, layer_norm=layer_norm, batch_renorm=batch_renorm
+        )
 
     def forward(
         self,
