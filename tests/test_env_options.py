@@ -160,3 +160,66 @@ def test_the_wrappers_and_the_pd_prior_know_the_previous_action():
     obs = env.step(np.full((2, 3, 1), 0.7))[0]
     pd = (20.0 * (obs[..., 2] - obs[..., 0]) - 0.2 * obs[..., 1]) / env.action_scale
     np.testing.assert_allclose((env.normalize(obs) @ env.pd_prior(20.0, 0.2))[..., 0], pd, atol=1e-12)
+
+
+def test_the_history_shows_the_references_of_the_present_and_the_past_as_they_were_shown():
+    kw = dict(num_envs=2, seed=3, preview=2, episode_steps=6)
+    env, plain = AgileEyeBatchEnv(history=3, **kw), AgileEyeBatchEnv(**kw)
+    obs, ref_obs = env.reset(seed=3), plain.reset(seed=3)
+    assert env.reference_offsets == (1, 2, 0, -1, -2) and obs.shape == (2, 3, 2 + 2 + 3 + 6)
+    first = env.sim.reference_window([0])[:, 0]  # (n, 3)
+    # at an episode's start the past is its first reference
+    for h in range(3):
+        np.testing.assert_array_equal(obs[..., 4 + h], first)
+    shown = [first]
+    rng = np.random.default_rng(1)
+    for k in range(8):
+        a = rng.uniform(-0.3, 0.3, (2, 3, 1))
+        obs, r, _, trunc, info = env.step(a)
+        ref_obs, ref_r, *_ = plain.step(a)
+        # the robot, the reward and every other component are those of the env without it
+        np.testing.assert_array_equal(np.delete(obs, [4, 5, 6], axis=-1), ref_obs)
+        np.testing.assert_array_equal(r, ref_r)
+        if trunc.any():
+            assert trunc.all()  # same-length episodes: the check starts over
+            shown = [env.sim.reference_window([0])[:, 0]]
+            continue
+        shown.append(env.sim.reference_window([0])[:, 0])
+        for h in range(3):  # ref(t_k - h), bit for bit what was shown h steps ago
+            np.testing.assert_array_equal(obs[..., 4 + h], shown[max(len(shown) - 1 - h, 0)])
+    assert k == 7
+    # the network inputs: each history sample as its change to the next newer sample, x 100
+    x = env.normalize(obs)
+    np.testing.assert_allclose(x[..., 4], 100 * (obs[..., 2] - obs[..., 4]), rtol=1e-12)
+    np.testing.assert_allclose(x[..., 5], 100 * (obs[..., 4] - obs[..., 5]), rtol=1e-12)
+    # the PD prior still reads (theta, thetadot, ref(t_k+1))
+    pd = (20.0 * (obs[..., 2] - obs[..., 0]) - 0.2 * obs[..., 1]) / env.action_scale
+    np.testing.assert_allclose((x @ env.pd_prior(20.0, 0.2))[..., 0], pd, atol=1e-12)
+    single = AgileEyeBatchEnv(num_envs=2, seed=0, agents="single", history=2, previous_action=True)
+    assert single.reset(seed=1).shape == (2, 1, 3 * 2 + 3 * (2 + 2) + 3 + 6)
+    for bad in (-1, 51, 2.0, True):
+        with pytest.raises(InvalidValueError, match="history: expected an int in 0..50"):
+            AgileEyeBatchEnv(num_envs=1, history=bad)
+    with pytest.raises(InvalidValueError, match="history: the 'paper' observation"):
+        AgileEyeBatchEnv(num_envs=1, history=2, observation="paper")
+
+
+def test_the_wrappers_the_buffer_and_the_export_know_the_history():
+    from gymnasium.utils.env_checker import check_env
+    from masac.envs import AgileEyeEnv
+    from masac.workflow.export import observation_layout
+    from pettingzoo.test import parallel_api_test
+
+    penv = AgileEyeParallelEnv(history=2, previous_action=True, episode_steps=30)
+    obs, _ = penv.reset(seed=0)
+    assert penv.observation_space("limb_0").contains(obs["limb_0"]) and obs["limb_0"].shape == (13,)
+    assert penv.state().shape == penv.state_space.shape == (3 * (2 + 4 + 1) + 6,)
+    parallel_api_test(AgileEyeParallelEnv(history=2, episode_steps=30), num_cycles=40)
+    check_env(AgileEyeEnv(history=2, episode_steps=30), skip_render_check=True)
+    env = AgileEyeBatchEnv(2, seed=0, history=2, previous_action=True)
+    assert observation_layout(env)[2:7] == ["ref[t+1]", "ref[t+2]", "ref[t]", "ref[t-1]", "last_action"]
+    # the buffer's relabelled rows compose the same observations (the history travels with the
+    # reference it belongs to)
+    env.reset(seed=1)
+    obs, _, _, _, info = env.step(np.zeros((2, 3, 1)))
+    np.testing.assert_array_equal(env.compose(info["next_parts"]), obs)

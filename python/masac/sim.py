@@ -23,6 +23,7 @@ Run ``python -m masac.sim --plot out.png`` for a picture of a simulated trajecto
 
 from __future__ import annotations
 
+import operator
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -312,10 +313,15 @@ class AgileEyeSim:
 
     def reference_window(self, offsets: Sequence[int], clean: bool = False) -> np.ndarray:
         """Motor references ``(num_envs, len(offsets), 3)`` at control instants ``k + offset``
-        (``k`` now; offsets >= 0), IK noise included unless ``clean``."""
-        offs = [int(o) for o in offsets]
-        if any(o < 0 for o in offs):
-            raise InvalidValueError(f"offsets: must be >= 0, got {offs}")
+        (``k`` now), IK noise included unless ``clean``. A negative offset reads the past of
+        the episode: the reference shown then (its noise is drawn once), or, before the
+        episode's start, its first reference."""
+        try:
+            offs = [operator.index(o) for o in offsets]
+        except TypeError:
+            raise InvalidValueError(f"offsets: expected integers, got {list(offsets)!r}") from None
+        if any(abs(o) > 2**62 for o in offs):
+            raise InvalidValueError(f"offsets: out of range, got {offs}")
         return self._native.reference_window(offs, bool(clean))
 
     def bed_signal(self, env: int, times) -> np.ndarray:

@@ -846,25 +846,28 @@ impl Batch {
         self.gather3(|e| e.bed_state(&self.cfg).1)
     }
     /// Noisy motor references at the control instants `k + offset` (k the current one), flat
-    /// `(num_envs, len(offsets), 3)`.
-    pub fn reference_window(&mut self, offsets: &[u64]) -> Vec<f64> {
+    /// `(num_envs, len(offsets), 3)`. A negative offset reaches back into the episode; an
+    /// instant before its start gives the episode's first reference (what a controller that
+    /// has just started would remember). The IK noise of an instant is drawn once, so a past
+    /// reference is the one that was shown then.
+    pub fn reference_window(&mut self, offsets: &[i64]) -> Vec<f64> {
         let cfg = self.cfg.clone();
         let mut out = Vec::with_capacity(self.envs.len() * offsets.len() * 3);
         for e in self.envs.iter_mut() {
             let k = e.control_step();
             for &o in offsets {
-                out.extend_from_slice(&e.theta_ref_at(&cfg, k + o));
+                out.extend_from_slice(&e.theta_ref_at(&cfg, shifted(k, o)));
             }
         }
         out
     }
     /// Noise-free references at the same instants.
-    pub fn reference_window_clean(&self, offsets: &[u64]) -> Vec<f64> {
+    pub fn reference_window_clean(&self, offsets: &[i64]) -> Vec<f64> {
         let mut out = Vec::with_capacity(self.envs.len() * offsets.len() * 3);
         for e in self.envs.iter() {
             let k = e.control_step();
             for &o in offsets {
-                out.extend_from_slice(&e.theta_ref_clean_at(&self.cfg, k + o));
+                out.extend_from_slice(&e.theta_ref_clean_at(&self.cfg, shifted(k, o)));
             }
         }
         out
@@ -909,6 +912,11 @@ pub fn reference_from_euler(euler: &[f64]) -> SimResult<Vec<M3>> {
 pub fn reference_from_rotations(rs: &[f64]) -> SimResult<Vec<M3>> {
     let n = crate::kinematics::check_rotations("reference", rs)?;
     Ok((0..n).map(|k| crate::kinematics::mat_at(rs, k)).collect())
+}
+
+/// The control instant `k + offset`, held at the episode's first instant (0).
+fn shifted(k: u64, offset: i64) -> u64 {
+    k.saturating_add_signed(offset)
 }
 
 #[cfg(test)]

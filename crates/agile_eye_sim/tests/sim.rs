@@ -184,6 +184,42 @@ fn trajectories_are_deterministic_and_independent_of_batch_size() {
 
 /// rollout equals repeated step.
 #[test]
+fn a_past_reference_is_the_one_shown_then_and_the_first_before_the_episode() {
+    let mut b = Batch::new(config(ControlMode::Torque, true), 2, 9, 1).unwrap();
+    let first = b.reference_window(&[0]);
+    // before the episode's start: its first reference, noise included
+    assert_eq!(b.reference_window(&[-3, -1, 0]), window_of(&first, 3));
+    let mut shown = vec![b.reference_window(&[0])];
+    let hold = vec![0.0; 6];
+    for _ in 0..5 {
+        b.step(&hold).unwrap();
+        shown.push(b.reference_window(&[0]));
+    }
+    // five steps later, offsets -5..=0 read back what was shown at each step, bit for bit
+    let back = b.reference_window(&[-5, -4, -3, -2, -1, 0]);
+    for env in 0..2 {
+        for (m, seen) in shown.iter().enumerate() {
+            assert_eq!(
+                back[env * 18 + 3 * m..env * 18 + 3 * m + 3],
+                seen[3 * env..3 * env + 3]
+            );
+        }
+    }
+    assert_ne!(shown[0], shown[5]);
+    // the clean references follow the same instants
+    let clean_back = b.reference_window_clean(&[-5, 0]);
+    assert_ne!(clean_back[..3], clean_back[3..6]);
+}
+
+/// `first` (one reference per env, 3 values each) repeated `times` per env, as a window.
+fn window_of(first: &[f64], times: usize) -> Vec<f64> {
+    first
+        .chunks(3)
+        .flat_map(|r| std::iter::repeat_n(r, times).flatten().copied())
+        .collect()
+}
+
+#[test]
 fn rollout_equals_steps() {
     let n = 4;
     let cmds = random_commands(3, 30, n);

@@ -337,12 +337,13 @@ impl PySimBatch {
     fn beyond_position_limit(&self) -> Vec<bool> {
         self.inner.beyond_position_limit()
     }
-    /// Motor references at control instants k + offsets (k = now): (num_envs, len, 3).
+    /// Motor references at control instants k + offsets (k = now; before the episode's start:
+    /// its first reference): (num_envs, len, 3).
     #[pyo3(signature = (offsets, clean = false))]
     fn reference_window<'py>(
         &mut self,
         py: Python<'py>,
-        offsets: Vec<u64>,
+        offsets: Vec<i64>,
         clean: bool,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let p = offsets.len();

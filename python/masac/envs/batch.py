@@ -16,6 +16,10 @@ the agent's motor angle and speed, its reference for the instant it steers to an
 bed's (roll, pitch, yaw) and their rates. With ``previous_action=True`` the agent's own last
 action ``a_i(t_{k-1})`` (clipped to [-1, 1]; zero at an episode's first step) comes between the
 preview and ``s_d``: under actuation delay the motors act on it, so the state stays Markov.
+With ``history=H`` the references of the current and the ``H - 1`` previous instants
+(``theta_ref_i(t_k)``, ..., ``theta_ref_i(t_k-H+1)``, as they were shown, IK noise included)
+follow the preview: with samples on both sides of ``t_k+1`` a policy can estimate the clean
+reference from the noisy ones.
 ``observation="paper"`` drops the two reference values, as in the paper (whose agents are "not
 aware" of the reference). With ``agents="single"`` one agent commands all three motors and
 observes ``(theta, thetadot, ref(t_k+1), ref(t_k+2), s_d)`` of all three legs (18 values; 12 in
@@ -87,6 +91,9 @@ class AgileEyeBatchEnv:
         preview: reference samples ahead in the ``tracking`` observation (``t_{k+1}`` ..
             ``t_{k+preview}``, >= 2; default 2). A longer preview lets a policy anticipate the
             trajectory and average the references' IK noise away.
+        history: reference samples of the present and the past in the ``tracking``
+            observation, after the preview: ``t_k``, ``t_k-1`` .. ``t_k-history+1`` (0..50;
+            default 0, none). Before an episode's start its first reference stands in.
         residual: ``None``, or ``"torque-pid"``: residual control, model-free: the agents'
             actions are added to masac's torque PID (:class:`~masac.agents.pid.TorquePID` with
             its default gains, run inside the env on the observation it shows), so learning
@@ -133,11 +140,18 @@ class AgileEyeBatchEnv:
         residual_scale: float = 0.2,
         reward_target: str = "shown",
         previous_action: bool = False,
+        history: int = 0,
     ):
         from masac.sim import AgileEyeSim
 
         if isinstance(preview, bool) or not isinstance(preview, (int, np.integer)) or not 2 <= preview <= 50:
             raise InvalidValueError(f"preview: expected an int in 2..50, got {preview!r}")
+        if isinstance(history, bool) or not isinstance(history, (int, np.integer)) or not 0 <= history <= 50:
+            raise InvalidValueError(f"history: expected an int in 0..50, got {history!r}")
+        if history and observation != "tracking":
+            raise InvalidValueError(
+                "history: the 'paper' observation shows no reference; use observation='tracking'"
+            )
         if residual not in RESIDUAL_BASES:
             raise InvalidValueError(f"residual: expected one of {RESIDUAL_BASES}, got {residual!r}")
         if residual is not None and (control_mode != "torque" or observation != "tracking"):
@@ -178,6 +192,7 @@ class AgileEyeBatchEnv:
             residual_scale=float(residual_scale),
             reward_target=reward_target,
             previous_action=bool(previous_action),
+            history=int(history),
         )
         self.sim = AgileEyeSim(
             num_envs=num_envs,
@@ -204,17 +219,23 @@ class AgileEyeBatchEnv:
         self.legs_per_agent = 1 if agents == "per_limb" else 3
         L = self.legs_per_agent
         self.preview = tuple(range(1, int(preview) + 1)) if observation == "tracking" else ()
+        #: offsets of the observed present and past references (0, -1, ...; empty by default)
+        self.history = tuple(range(0, -int(history), -1))
+        #: offsets of every reference sample an agent observes, in order: preview, then history
+        self.reference_offsets = (*self.preview, *self.history)
         self.residual = residual
         self.residual_scale = float(residual_scale)
         self.reward_target = reward_target
         self.previous_action = bool(previous_action)
         # per agent: o = (theta, thetadot[, last action]) of its legs; ref = (theta_ref(t_k),
-        # previews...); o is what the replay buffer stores as the agent's own observation
+        # previews..., history...); o is what the replay buffer stores as the agent's own
+        # observation
         self.own_obs_dim = (3 if self.previous_action else 2) * L
         self.achieved_dim = L
-        self.ref_dim = L * (1 + len(self.preview))
+        W = len(self.reference_offsets)
+        self.ref_dim = L * (1 + W)
         self.dyn_dim = 6
-        self.agent_obs_dim = self.own_obs_dim + L * len(self.preview) + self.dyn_dim
+        self.agent_obs_dim = self.own_obs_dim + L * W + self.dyn_dim
         self.agent_act_dim = L
         #: each robot's last actions, clipped (zero at an episode's start); observed only with
         #: ``previous_action``
@@ -242,7 +263,7 @@ class AgileEyeBatchEnv:
         n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
         theta = self.sim.theta  # (n, 3), true
         seen, seen_rate = self.sim.measured_theta, self.sim.measured_thetadot  # as measured
-        ref = self.sim.reference_window([0, *self.preview])  # (n, P+1, 3)
+        ref = self.sim.reference_window([0, *self.reference_offsets])  # (n, 1 + P + H, 3)
         own = [seen.reshape(n, A, L), seen_rate.reshape(n, A, L)]
         if self.previous_action:
             own.append(self._last_action)  # concatenate copies it
@@ -264,7 +285,7 @@ class AgileEyeBatchEnv:
         p = "next_" if next else ""
         o, ref, dyn = parts[p + "obs"], parts[p + "ref"], parts[p + "dyn"]
         B, A = o.shape[0], o.shape[1]
-        preview = ref[..., self.achieved_dim :]
+        preview = ref[..., self.achieved_dim :]  # the preview and the history
         d = np.broadcast_to(np.asarray(dyn).reshape(B, 1, -1), (B, A, self.dyn_dim))
         L2 = 2 * self.legs_per_agent  # (theta, thetadot); the last action, if any, follows
         pieces = [o[..., :L2], preview, o[..., L2:], d] if self.previous_action else [o, preview, d]
@@ -273,9 +294,10 @@ class AgileEyeBatchEnv:
     def _feature_matrix(self) -> np.ndarray:
         """A fixed linear map of observations to network inputs of order one: speeds / 10, the
         reference preview as tracking errors (ref - theta) x 10 and its step-to-step change x 100
-        (a rate in rad/s), the last action (if observed) as it is, the bed's angles x 5 and
-        rates x 0.5."""
-        L, P = self.legs_per_agent, len(self.preview)
+        (a rate in rad/s), the history (if observed) as the step-to-step change x 100 from each
+        sample to the next newer one (``ref(t_k+1) - ref(t_k)``, ``ref(t_k) - ref(t_k-1)``, ...),
+        the last action (if observed) as it is, the bed's angles x 5 and rates x 0.5."""
+        L, P, H = self.legs_per_agent, len(self.preview), len(self.history)
         D = self.agent_obs_dim
         M = np.zeros((D, D))
         for j in range(L):
@@ -289,7 +311,13 @@ class AgileEyeBatchEnv:
                 else:  # ref(t_k+1+k) - ref(t_k+k)
                     M[row, row] = 100.0
                     M[row, row - L] = -100.0
-        base = 2 * L + P * L
+        for h in range(H):
+            for j in range(L):
+                row = 2 * L + (P + h) * L + j
+                newer = 2 * L + j if h == 0 else row - L  # ref(t_k+1) for the present sample
+                M[row, newer] = 100.0
+                M[row, row] = -100.0
+        base = 2 * L + (P + H) * L
         if self.previous_action:
             for j in range(L):
                 M[base + j, base + j] = 1.0

@@ -36,7 +36,9 @@ class AgileEyeEnv(RenderingMixin, gym.Env):
         # Gymnasium seeds through reset(seed=...): a seed given here seeds the first reset
         self._initial_seed = kwargs.pop("seed", None)
         self._batch = AgileEyeBatchEnv(1, agents="single", autoreset=False, **kwargs)
-        self.observation_space = observation_box(3, len(self._batch.preview), self._batch.previous_action)
+        self.observation_space = observation_box(
+            3, len(self._batch.reference_offsets), self._batch.previous_action
+        )
         self.action_space = action_box(3)
         self._window = HumanWindow() if render_mode == "human" else None
         self._needs_reset = True

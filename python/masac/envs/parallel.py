@@ -49,8 +49,8 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
         self.possible_agents = [f"limb_{i}" for i in range(3)]
         self.agents: list[str] = []
         b = self._batch
-        self._obs_space = observation_box(1, len(b.preview), b.previous_action)
-        self.state_space = observation_box(3, len(b.preview), b.previous_action)
+        self._obs_space = observation_box(1, len(b.reference_offsets), b.previous_action)
+        self.state_space = observation_box(3, len(b.reference_offsets), b.previous_action)
         self._act_space = action_box(1)
         self._window = HumanWindow() if render_mode == "human" else None
         self._needs_reset = True
@@ -131,7 +131,7 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
         if p is None:
             raise InvalidValueError("state: call reset() first")
         o = p["obs"][0]  # (3, 2 or 3): theta_i, thetadot_i[, last action_i]
-        preview = p["ref"][0][:, 1:]  # (3, P)
+        preview = p["ref"][0][:, 1:]  # (3, P + H): the preview and the history
         parts = [o[:, 0], o[:, 1]] + [preview[:, k] for k in range(preview.shape[1])]
         parts += [o[:, 2]] if self._batch.previous_action else []
         parts += [p["dyn"][0]]

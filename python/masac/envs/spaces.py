@@ -12,8 +12,9 @@ SPEED_BOUND = 1.0e3
 
 
 def observation_box(legs: int, preview: int, previous_action: bool = False, dtype=np.float64) -> spaces.Box:
-    """``(theta x legs, thetadot x legs, preview refs x legs[, last actions x legs], bed angles
-    x 3, bed rates x 3)``."""
+    """``(theta x legs, thetadot x legs, reference samples x legs[, last actions x legs], bed
+    angles x 3, bed rates x 3)``; ``preview``: the reference samples observed (the preview and
+    the history)."""
     high = np.concatenate(
         [
             np.full(legs, ANGLE_BOUND),

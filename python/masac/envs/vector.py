@@ -31,7 +31,7 @@ class AgileEyeVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.single_observation_space = observation_box(
-            3, len(self._batch.preview), self._batch.previous_action
+            3, len(self._batch.reference_offsets), self._batch.previous_action
         )
         self.single_action_space = action_box(3)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

@@ -40,7 +40,8 @@ METADATA_FORMAT = "masac-policy-v1"
 
 def observation_layout(env) -> list[str]:
     """The names of one agent's observation components, in order (``theta``, ``thetadot``,
-    the reference preview ``ref[t+k]``, the last action if observed, the bed's angles and
+    the reference preview ``ref[t+k]``, the history ``ref[t]``, ``ref[t-k]`` if observed, the
+    last action if observed, the bed's angles and
     rates), with the motor for agents of several legs (``theta_m1``)."""
     L = env.legs_per_agent
 
@@ -48,8 +49,8 @@ def observation_layout(env) -> list[str]:
         return [name] if L == 1 else [f"{name}_m{j + 1}" for j in range(L)]
 
     names = legs("theta") + legs("thetadot")
-    for k in env.preview:
-        names += legs(f"ref[t+{k}]")
+    for k in env.reference_offsets:
+        names += legs(f"ref[t{k:+d}]" if k else "ref[t]")
     if env.previous_action:
         names += legs("last_action")
     names += ["bed_roll", "bed_pitch", "bed_yaw", "bed_roll_rate", "bed_pitch_rate", "bed_yaw_rate"]
