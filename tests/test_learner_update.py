@@ -331,7 +331,9 @@ def test_crossq_trains_without_target_critics_and_resumes_bit_for_bit(tmp_path):
     assert len(norms) == 2 and all(int(n.steps) == whole.num_updates > 0 for n in norms)
     assert all(n.running_mean.abs().max() > 0 for n in norms)  # the statistics moved
     # the target critics are never read nor averaged
-    assert all(torch.equal(a, b) for a, b in zip(target, whole.critic_target.state_dict().values(), strict=True))
+    assert all(
+        torch.equal(a, b) for a, b in zip(target, whole.critic_target.state_dict().values(), strict=True)
+    )
     half.learn(100, reset_num_timesteps=False, log_interval=50)
     resumed = MASAC.load(half.save(tmp_path / "m.pt", include_buffer=True))
     assert resumed.config.crossq

@@ -269,7 +269,13 @@ class TwinCritics(nn.Module):
         super().__init__()
         self.agents = agents
         self.q = ensemble_mlp(
-            2 * agents, joint_obs + joint_act, hidden, 1, generator, layer_norm=layer_norm, batch_renorm=batch_renorm
+            2 * agents,
+            joint_obs + joint_act,
+            hidden,
+            1,
+            generator,
+            layer_norm=layer_norm,
+            batch_renorm=batch_renorm,
         )
 
     def forward(
