@@ -106,6 +106,26 @@ def test_overrides_by_section_key_bare_key_and_text():
         RunConfig.preset("default").with_overrides(["learner.gamma=high"])
 
 
+def test_the_new_levers_are_settings_of_a_run_and_build_what_they_say():
+    c = RunConfig.preset("fast").with_overrides(
+        [
+            "env.history=4",
+            "learner.crossq=true",
+            "learner.critic_layer_norm=false",
+            "learner.critic_hidden=[48, 40]",
+        ]
+    )
+    assert c.env["history"] == 4 and c.learner["crossq"] is True and c.learner["critic_hidden"] == (48, 40)
+    again = RunConfig.from_dict(tomllib.loads(c.to_toml()))  # a saved run file reads back the same
+    assert again.env["history"] == 4 and again.learner["critic_hidden"] == (48, 40)
+    env = c.make_env(num_envs=1, seed=0)
+    assert env.reference_offsets == (*range(1, 11), 0, -1, -2, -3)
+    model = c.make_model(env)
+    assert model.config.crossq and [lin.weight.shape[-1] for lin in model.critic.q._linears] == [48, 40, 1]
+    with pytest.raises(ConfigError, match="^env.history: expected an integer"):
+        RunConfig.preset("fast").with_overrides(["env.history=2.5"])
+
+
 def _tiny_file(tmp_path):
     c = RunConfig.from_dict(TINY)
     return c, c.save(tmp_path / "tiny.toml")
