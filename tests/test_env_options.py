@@ -130,14 +130,15 @@ def test_the_previous_action_is_observed_clipped_and_zero_at_each_episode_start(
         AgileEyeBatchEnv(num_envs=1, previous_action="yes")
 
 
-def test_the_previous_action_is_restored_with_the_episode_state():
-    env = AgileEyeBatchEnv(num_envs=2, seed=5, previous_action=True)
+def test_the_previous_action_and_the_history_are_restored_with_the_episode_state():
+    kw = dict(num_envs=2, seed=5, previous_action=True, history=4)
+    env = AgileEyeBatchEnv(**kw)
     env.reset(seed=5)
     rng = np.random.default_rng(0)
     acts = rng.uniform(-1, 1, (2, 6, 3, 1))
     for t in range(6):
         obs = env.step(acts[:, t])[0]
-    again = AgileEyeBatchEnv(num_envs=2, seed=5, previous_action=True)
+    again = AgileEyeBatchEnv(**kw)
     np.testing.assert_array_equal(again.restore_episode_state(env.episode_state(), acts), obs)
 
 
