@@ -61,6 +61,24 @@ def test_reset_starts_at_the_clean_reference_and_platform_is_fk():
     assert np.all(np.abs(clean) < 1.3)
 
 
+def test_a_negative_offset_reads_the_past_and_a_bad_offset_is_named():
+    sim = AgileEyeSim(num_envs=2, seed=4)
+    first = sim.reference_window([0])
+    np.testing.assert_array_equal(sim.reference_window([-7, 0]), np.concatenate([first, first], axis=1))
+    shown = [sim.reference_window([0])]
+    for _ in range(3):
+        sim.step(np.zeros((2, 3)))
+        shown.append(sim.reference_window([0]))
+    np.testing.assert_array_equal(sim.reference_window([-3, -2, -1, 0]), np.concatenate(shown, axis=1))
+    np.testing.assert_array_equal(
+        sim.reference_window([-3], clean=True),
+        AgileEyeSim(num_envs=2, seed=4).reference_window([0], clean=True),
+    )
+    for bad in ([0.5], ["1"], [2**63]):
+        with pytest.raises(errors.InvalidValueError, match="offsets"):
+            sim.reference_window(bad)
+
+
 def test_given_state_is_consistent():
     sim = AgileEyeSim(num_envs=2, bed=False, seed=3)
     th = np.array([[0.1, -0.2, 0.3], [0.0, 0.4, -0.1]])
