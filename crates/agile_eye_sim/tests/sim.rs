@@ -182,7 +182,6 @@ fn trajectories_are_deterministic_and_independent_of_batch_size() {
     assert_ne!(r0[..9], r0[9..18]);
 }
 
-/// rollout equals repeated step.
 #[test]
 fn a_past_reference_is_the_one_shown_then_and_the_first_before_the_episode() {
     let mut b = Batch::new(config(ControlMode::Torque, true), 2, 9, 1).unwrap();
@@ -219,6 +218,7 @@ fn window_of(first: &[f64], times: usize) -> Vec<f64> {
         .collect()
 }
 
+/// rollout equals repeated step.
 #[test]
 fn rollout_equals_steps() {
     let n = 4;

@@ -153,7 +153,6 @@ class EnsembleMLP(nn.Sequential):
         self._norms = tuple(m for m in layers if isinstance(m, EnsembleBatchRenorm))
         self._output_layer = output_layer
         self.layer_norm = bool(layer_norm)
-        self.batch_renorm = bool(batch_renorm)
 
     def forward(
         self, x: torch.Tensor, compute_dtype: torch.dtype | None = None, detach: bool = False
@@ -165,7 +164,7 @@ class EnsembleMLP(nn.Sequential):
             x = layer(x, detach)
             if self.layer_norm:
                 x = nn.functional.layer_norm(x, x.shape[-1:])
-            elif self.batch_renorm:
+            elif self._norms:
                 x = self._norms[i](x, detach)
             x = x.relu_()  # in place: the product (or its norm) is still in the cache
         if self._output_layer:

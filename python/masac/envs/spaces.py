@@ -11,15 +11,17 @@ ANGLE_BOUND = np.pi
 SPEED_BOUND = 1.0e3
 
 
-def observation_box(legs: int, preview: int, previous_action: bool = False, dtype=np.float64) -> spaces.Box:
-    """``(theta x legs, thetadot x legs, reference samples x legs[, last actions x legs], bed
-    angles x 3, bed rates x 3)``; ``preview``: the reference samples observed (the preview and
-    the history)."""
+def observation_box(
+    legs: int, references: int, previous_action: bool = False, dtype=np.float64
+) -> spaces.Box:
+    """``(theta x legs, thetadot x legs, references x (reference samples x legs)[, last actions x
+    legs], bed angles x 3, bed rates x 3)``; ``references``: how many reference samples an agent
+    observes (the preview and the history)."""
     high = np.concatenate(
         [
             np.full(legs, ANGLE_BOUND),
             np.full(legs, SPEED_BOUND),
-            np.full(legs * preview, ANGLE_BOUND),
+            np.full(legs * references, ANGLE_BOUND),
             np.full(legs if previous_action else 0, 1.0),
             np.full(3, ANGLE_BOUND),
             np.full(3, SPEED_BOUND),

@@ -41,8 +41,8 @@ METADATA_FORMAT = "masac-policy-v1"
 def observation_layout(env) -> list[str]:
     """The names of one agent's observation components, in order (``theta``, ``thetadot``,
     the reference preview ``ref[t+k]``, the history ``ref[t]``, ``ref[t-k]`` if observed, the
-    last action if observed, the bed's angles and
-    rates), with the motor for agents of several legs (``theta_m1``)."""
+    last action if observed, the bed's angles and rates), with the motor for agents of several
+    legs (``theta_m1``)."""
     L = env.legs_per_agent
 
     def legs(name: str) -> list[str]:
