@@ -48,6 +48,9 @@ MISTAKES = [
     (["fly"], "COMMAND", "fly"),
     (["train", "sac", "--out", "a_file/runs"], "--out", "a_file"),
     (["render", "pid-torque", "--out", "a_file/e.gif"], "--out", "a_file"),
+    (["train", "masac-ea", "--set", "learner.n_step=3"], "--set", "learner.n_step"),
+    (["train", "masac", "--config", "fast", "--set", "learner.crossq=true"], "--set", "learner.crossq"),
+    (["sweep", "--algos", "masac-ea", "--grid", "learner.n_step=1,3"], "--grid", "Experience Assembling"),
 ]
 
 

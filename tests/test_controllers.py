@@ -44,6 +44,16 @@ def test_model_based_controllers_track_better_than_the_torque_pid():
     assert ct < 0.006
 
 
+def test_pd_gravity_on_the_filtered_reference_tracks_better_than_on_the_shown_one():
+    # the standard episodes (8 of 20 s, seed 2024): the figures docs/learners.md quotes
+    env = AgileEyeBatchEnv(num_envs=8, autoreset=False, seed=0)
+    shown = evaluate(PDGravity(env), env, seed=2024).rmse_sum
+    filtered = PDGravity(env, window=20)
+    assert filtered.name == "PD+gravity(kp=20, kd=0.22, window=20)"
+    fit = evaluate(filtered, env, seed=2024).rmse_sum
+    assert round(shown, 4) == 0.0066 and round(fit, 4) == 0.0048, (shown, fit)
+
+
 def test_model_error_hurts_the_model_based_controller():
     nominal = evaluate(ComputedTorque(short_env()), short_env(), seed=7)
     env = short_env(perturb="mismatch")

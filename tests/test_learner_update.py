@@ -391,6 +391,36 @@ def test_the_pd_prior_starts_the_actors_at_the_pd_command_and_is_saved(tmp_path)
     np.testing.assert_array_equal(again.predict(obs, deterministic=True)[0], a)
 
 
+def test_the_filtered_pd_prior_reads_a_quadratic_fit_of_the_samples_the_agent_sees(tmp_path):
+    import numpy as np
+    from masac.controllers.reference_filter import fit_weights
+
+    env = AgileEyeBatchEnv(3, seed=0, preview=4, history=5)
+    obs = env.reset(seed=3)
+    for _ in range(8):  # past the episode's first instant, so the history holds distinct samples
+        obs, *_ = env.step(np.zeros((3, 3, 1)))
+    m = MASAC(env, seed=1, actor_prior="pd-filtered", prior_gains=(30.0, 0.5), hidden=(32, 32))
+    a, _ = m.predict(obs, deterministic=True)
+    offsets = np.asarray(env.reference_offsets)
+    assert list(offsets) == [1, 2, 3, 4, 0, -1, -2, -3, -4]
+    refs = obs[..., 2 : 2 + len(offsets)]  # per agent: its motor's reference samples
+    w = fit_weights(offsets - 1)[0]
+    # the weights reproduce a quadratic exactly at t_k+1 and average noise (gain < 1)
+    np.testing.assert_allclose(w @ (0.3 + 0.2 * (offsets - 1) - 0.05 * (offsets - 1.0) ** 2), 0.3, atol=1e-12)
+    assert np.linalg.norm(w) < 0.6
+    # with the preview of 10 and a history of 10 the noise gain is 0.34 (docs/learners.md)
+    assert round(float(np.linalg.norm(fit_weights(np.r_[1:11, 0:-10:-1] - 1)[0])), 2) == 0.34
+    theta, speed = obs[..., 0], obs[..., 1]
+    pd = (30.0 * (refs @ w - theta) - 0.5 * speed) / env.action_scale
+    np.testing.assert_allclose(a[..., 0], np.tanh(pd), atol=5e-3)
+    plain, _ = MASAC(env, seed=1, actor_prior="pd", prior_gains=(30.0, 0.5), hidden=(32, 32)).predict(obs)
+    assert np.abs(plain[..., 0] - a[..., 0]).max() > 1e-3  # a different reference than the first sample
+    m.save(tmp_path / "m.pt")
+    np.testing.assert_array_equal(MASAC.load(tmp_path / "m.pt").predict(obs, deterministic=True)[0], a)
+    with pytest.raises(InvalidValueError, match="actor_prior: 'pd-filtered' .* at least 3"):
+        MASAC(AgileEyeBatchEnv(1, preview=2), actor_prior="pd-filtered")
+
+
 @pytest.mark.parametrize(
     "kw, said",
     [

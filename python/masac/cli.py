@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import sys
 import time
 from pathlib import Path
@@ -483,9 +484,11 @@ def _given_options(args: argparse.Namespace) -> dict[str, object]:
     return {k: v for k, v in values.items() if v is not None}
 
 
-def _run_config(args: argparse.Namespace):
+def _run_config(args: argparse.Namespace, learner: bool = True):
     """The run configuration of ``masac train``: the preset or file of ``--config`` (default:
-    ``default``), then every ``--set``, then the options (each mistake names its argument)."""
+    ``default``), then every ``--set``, then the options (each mistake names its argument);
+    ``learner``: check the learner's settings against the learner too (a sweep, whose
+    learners come from ``--algos``, checks every trial's)."""
     from masac.errors import ConfigError
     from masac.workflow.config import RunConfig, _toml_scalar
 
@@ -502,6 +505,13 @@ def _run_config(args: argparse.Namespace):
             config = config.with_overrides([f"{TRAIN_OPTIONS[option]}={_toml_scalar(value)}"])
         except ConfigError as exc:
             raise UsageError(option, _message(exc)) from None
+    if learner:
+        try:
+            config.check_learner()
+        except ConfigError as exc:
+            raise UsageError(
+                "--set" if args.set else "--config" if args.config else "algo", _message(exc)
+            ) from None
     return config
 
 
@@ -650,7 +660,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from masac.errors import ConfigError
     from masac.workflow.sweep import CPUS_PER_TRIAL, grid_points, sweep, trial_config
 
-    config = _run_config(args)
+    config = _run_config(args, learner=False)
     _distinct(args)
     grid = dict(args.grid or [])
     try:
@@ -660,6 +670,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
     except ConfigError as exc:
         raise UsageError("--grid", _message(exc)) from None
+    try:  # every trial's learner settings fit its learner
+        for algo, point in itertools.product(args.algos or [config.training.algo], grid_points(grid)):
+            trial_config(
+                config.to_dict(), algo, 0, point, args.cpus_per_trial or CPUS_PER_TRIAL
+            ).check_learner()
+    except ConfigError as exc:
+        raise UsageError("--grid" if grid else "--set" if args.set else "--config", _message(exc)) from None
     ray_settings = _ray_settings(args)
     result = _on_ray(
         lambda: sweep(

@@ -17,9 +17,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from masac.errors import ConfigError
+from masac.errors import ConfigError, InvalidValueError
 
-__all__ = ["MASACConfig"]
+__all__ = ["MASACConfig", "PRECISIONS", "ACTOR_PRIORS"]
+
+#: the ``precision`` settings
+PRECISIONS = ("fp32", "bf16")
+#: the ``actor_prior`` settings
+ACTOR_PRIORS = (None, "pd", "pd-filtered")
 
 
 @dataclass
@@ -37,6 +42,11 @@ class MASACConfig:
     #: rows per gradient step
     batch_size: int = 256
     gamma: float = 0.99
+    #: steps per transition of the critics' targets: 1 (SAC's one-step target) or ``n > 1``:
+    #: the rewards of ``n`` steps summed with ``gamma`` and the bootstrap discounted by
+    #: ``gamma ** n`` (:mod:`masac.n_step`; the later actions' policies are not corrected
+    #: for). Not with Experience Assembling, whose assembled rows are one-step transitions
+    n_step: int = 1
     #: Polyak averaging rate of the target critics
     tau: float = 0.005
     #: initial entropy temperature of every agent; tuned towards ``target_entropy``
@@ -64,7 +74,10 @@ class MASACConfig:
     crossq: bool = False
     #: a fixed policy each actor's mean starts from, the networks learning a correction:
     #: None, or ``"pd"``: every motor's PD command on what its agent observes,
-    #: ``kp (theta_ref(t_k+1) - theta) - kd thetadot`` (torque mode; model-free: no robot model)
+    #: ``kp (theta_ref(t_k+1) - theta) - kd thetadot`` (torque mode; model-free: no robot
+    #: model), or ``"pd-filtered"``: the same with ``theta_ref(t_k+1)`` read from a
+    #: least-squares quadratic through every reference sample the agent sees (the preview and
+    #: ``env.history``), which averages the reference's noise away (at least 3 samples)
     actor_prior: str | None = None
     #: ``(kp, kd)`` of the ``"pd"`` prior, N*m/rad and N*m*s/rad (the torque PID's gains)
     prior_gains: tuple[float, float] = (20.0, 0.2)
@@ -94,6 +107,42 @@ class MASACConfig:
     #: buffer and the random generators stay on the CPU (results on a GPU are not
     #: bit-identical to the CPU's).
     device: str = "cpu"
+
+    def check(self, experience_assembling: bool, episode_steps: int) -> None:
+        """The values beyond their types, for a learner with or without Experience Assembling
+        in episodes of ``episode_steps``; a bad one raises
+        :class:`~masac.errors.InvalidValueError` naming it."""
+        if self.actor_prior not in ACTOR_PRIORS:
+            raise InvalidValueError(
+                f"actor_prior: expected None, 'pd' or 'pd-filtered', got {self.actor_prior!r}"
+            )
+        if self.precision not in PRECISIONS:
+            raise InvalidValueError(f"precision: expected 'fp32' or 'bf16', got {self.precision!r}")
+        for key in ("hidden", "critic_hidden"):
+            widths = getattr(self, key)
+            if key == "critic_hidden" and widths is None:
+                continue
+            if not (
+                isinstance(widths, tuple)
+                and widths
+                and all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths)
+            ):
+                raise InvalidValueError(f"{key}: expected a non-empty list of positive ints, got {widths!r}")
+        for flag in ("compile", "critic_layer_norm", "crossq"):
+            if not isinstance(getattr(self, flag), bool):
+                raise InvalidValueError(f"{flag}: expected True or False, got {getattr(self, flag)!r}")
+        n = self.n_step
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n < episode_steps:
+            raise InvalidValueError(
+                f"n_step: expected an integer from 1 to episode_steps - 1 ({episode_steps - 1}), got {n!r}"
+            )
+        if n > 1 and experience_assembling:
+            raise InvalidValueError(
+                "n_step: n-step returns need a learner without Experience Assembling (its "
+                "assembled rows are one-step transitions): masac or sac, or ea=None"
+            )
+        if self.crossq and self.critic_layer_norm:
+            raise InvalidValueError("crossq: its critics are batch-renormalised; set critic_layer_norm=False")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> MASACConfig:

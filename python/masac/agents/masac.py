@@ -46,9 +46,11 @@ import torch
 from torch.nn import functional as nn_functional
 from torch.optim.adam import adam as functional_adam
 
-from masac.agents.config import MASACConfig
+from masac.agents.config import ACTOR_PRIORS, PRECISIONS, MASACConfig
 from masac.agents.networks import SquashedGaussianActors, TwinCritics
+from masac.controllers.reference_filter import fit_weights
 from masac.errors import CorruptFileError, InvalidValueError, MasacIOError
+from masac.n_step import NStepWriter
 
 __all__ = ["MASAC", "SAC", "MASACConfig"]
 
@@ -82,8 +84,8 @@ def _actor_prior(env, c: MASACConfig, agents: int) -> torch.Tensor | None:
     """The actors' fixed prior policy ``(agents, obs_dim, act_dim)`` of ``actor_prior``."""
     if c.actor_prior is None:
         return None
-    if c.actor_prior != "pd":
-        raise InvalidValueError(f"actor_prior: expected None or 'pd', got {c.actor_prior!r}")
+    if c.actor_prior not in ACTOR_PRIORS:
+        raise InvalidValueError(f"actor_prior: expected None, 'pd' or 'pd-filtered', got {c.actor_prior!r}")
     gains = c.prior_gains
     if (
         not isinstance(gains, tuple)
@@ -91,7 +93,16 @@ def _actor_prior(env, c: MASACConfig, agents: int) -> torch.Tensor | None:
         or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in gains)
     ):
         raise InvalidValueError(f"prior_gains: expected two non-negative numbers (kp, kd), got {gains!r}")
-    w = torch.as_tensor(env.pd_prior(float(gains[0]), float(gains[1])), dtype=torch.float32)
+    weights = None
+    if c.actor_prior == "pd-filtered":
+        offsets = np.asarray(env.reference_offsets)
+        if len(offsets) < 3:
+            raise InvalidValueError(
+                "actor_prior: 'pd-filtered' fits a quadratic to the reference samples the agents "
+                f"see, which needs at least 3 (env.preview + env.history), got {len(offsets)}"
+            )
+        weights = fit_weights(offsets - 1)[0]  # the fit's position at t_k+1
+    w = torch.as_tensor(env.pd_prior(float(gains[0]), float(gains[1]), weights), dtype=torch.float32)
     return w.expand(agents, -1, -1)
 
 
@@ -116,7 +127,7 @@ def _device(device: Any) -> torch.device:
 
 
 #: the dtype of the hidden layers for each ``precision`` setting (None: float32 throughout)
-_COMPUTE_DTYPES = {"fp32": None, "bf16": torch.bfloat16}
+_COMPUTE_DTYPES = dict(zip(PRECISIONS, (None, torch.bfloat16), strict=True))
 
 
 def _adam(params, lr: float) -> torch.optim.Adam:
@@ -241,23 +252,7 @@ class MASAC:
         self.env = env
         self.ea = _ea_config(ea)
         c = self.config
-        if c.precision not in _COMPUTE_DTYPES:
-            raise InvalidValueError(f"precision: expected 'fp32' or 'bf16', got {c.precision!r}")
-        for key in ("hidden", "critic_hidden"):
-            widths = getattr(c, key)
-            if key == "critic_hidden" and widths is None:
-                continue
-            if not (
-                isinstance(widths, tuple)
-                and widths
-                and all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths)
-            ):
-                raise InvalidValueError(f"{key}: expected a non-empty list of positive ints, got {widths!r}")
-        for flag in ("compile", "critic_layer_norm", "crossq"):
-            if not isinstance(getattr(c, flag), bool):
-                raise InvalidValueError(f"{flag}: expected True or False, got {getattr(c, flag)!r}")
-        if c.crossq and c.critic_layer_norm:
-            raise InvalidValueError("crossq: its critics are batch-renormalised; set critic_layer_norm=False")
+        c.check(experience_assembling=self.ea is not None, episode_steps=env.episode_steps)
         #: where the networks live (from ``device``)
         self.device = _device(c.device)
         self._compute_dtype = _COMPUTE_DTYPES[c.precision]
@@ -310,6 +305,10 @@ class MASAC:
         self._pending_stats: dict[str, torch.Tensor] | None = None
         # Line 1: the replay buffer D.
         self.buffer = env.make_buffer(capacity=c.buffer_size, ea=self.ea, seed=int(self.rng.integers(2**62)))
+        # what stores the robots' transitions in it: n-step windows (n = 1: each as it comes)
+        self._writer = NStepWriter(self.buffer, c.n_step, c.gamma)
+        #: the discount of a (non-terminal) row's bootstrap
+        self._bootstrap = float(c.gamma) ** c.n_step
         #: environment steps (summed over the robots) of training so far
         self.num_timesteps = 0
         #: gradient steps so far
@@ -434,7 +433,10 @@ class MASAC:
         try:
             if self._rollout is None:
                 self._rollout = _Rollout(env, env.reset(seed=int(self.rng.integers(2**31))))
+                self._writer.clear()
             ro = self._rollout
+            writer = self._writer
+            writer.buffer = self.buffer  # load() may have put in the saved buffer
             robots = np.arange(env.num_envs)
             while self.num_timesteps < target:
                 # Lines 8-11: every agent acts on its own input (uniformly at random while the
@@ -447,7 +449,7 @@ class MASAC:
                 ro.actions[robots, env.step_in_episode] = actions
                 # Lines 12-13: step the robots and store the transitions.
                 ro.obs, rewards, terminated, truncated, info = env.step(actions)
-                env.store(self.buffer, actions, rewards, terminated, truncated, info)
+                env.store(writer, actions, rewards, terminated, truncated, info)
                 self._buffer_steps += env.num_envs
                 ro.ep_returns += rewards.sum(axis=1)
                 ro.interval_reward += float(rewards.sum())
@@ -518,6 +520,7 @@ class MASAC:
                 )
             else:
                 self._rollout = _Rollout.from_state(env, saved["state"])
+                self._writer.restore(saved["state"].get("n_step"))
         if losses:
             warnings.warn("resuming training without " + "; ".join(losses) + ".", stacklevel=3)
 
@@ -557,8 +560,8 @@ class MASAC:
             "inputs": inputs,
             "action": torch.from_numpy(b["action"]).reshape(B, -1),  # (B, N * act)
             "reward": torch.from_numpy(b["reward"]),  # (B, N)
-            # gamma (1 - terminated): truncations bootstrap
-            "discount": torch.from_numpy(np.multiply(~b["terminated"], c.gamma, out=self._discount)),
+            # gamma^n (1 - terminated): truncations bootstrap
+            "discount": torch.from_numpy(np.multiply(~b["terminated"], self._bootstrap, out=self._discount)),
             "noise": noise,
         }
         if self.device.type != "cpu":
@@ -744,6 +747,7 @@ class MASAC:
         rollout = None
         if self._rollout is not None and self._rollout.matches(self.env):
             rollout = self._rollout.to_state(self.env)
+            rollout["n_step"] = self._writer.state()
         state = {
             "format": FORMAT,
             "name": self.name,

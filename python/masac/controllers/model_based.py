@@ -114,17 +114,34 @@ class PDGravity(_ModelBased):
         env: a tracking-observation, torque-mode :class:`~masac.envs.AgileEyeBatchEnv`.
         kp: proportional gain (N m / rad).
         kd: derivative gain on the measured motor speed (N m s / rad).
+        window: None (the default, the published baseline): the error is taken against the
+            reference of ``t_{k+1}`` as shown; an int (>= 3): against the position at
+            ``t_{k+1}`` of a :class:`~masac.controllers.reference_filter.ReferenceFilter` over
+            the last ``window`` samples shown (computed torque's filter), which averages the
+            IK noise away.
         robot: the model's robot description (``None``: the nominal robot).
     """
 
-    def __init__(self, env, kp: float = 20.0, kd: float = 0.22, robot: Any = None):
-        self.kp, self.kd = float(kp), float(kd)
-        self.name = f"PD+gravity(kp={kp:g}, kd={kd:g})"
+    def __init__(self, env, kp: float = 20.0, kd: float = 0.22, window: int | None = None, robot: Any = None):
+        self.kp, self.kd, self.window = float(kp), float(kd), window
+        self.name = (
+            f"PD+gravity(kp={kp:g}, kd={kd:g}" + ("" if window is None else f", window={window}") + ")"
+        )
         super().__init__(env, robot)
+
+    def bind(self, env) -> None:
+        if self.window is not None:
+            self.filter = ReferenceFilter(env.num_envs, env.sim.control_period, self.window)
+        super().bind(env)
+
+    def _restart(self, mask):
+        if self.window is not None:
+            self.filter.restart(mask)
 
     def torques(self, s, new):
         g = self.model.gravity(s["theta"], s["bed"])
-        return self.kp * (s["ref_next"] - s["theta"]) - self.kd * s["thetadot"] + g
+        ref = s["ref_next"] if self.window is None else self.filter.update(s["ref_next"], s["ref_after"])[0]
+        return self.kp * (ref - s["theta"]) - self.kd * s["thetadot"] + g
 
 
 class ComputedTorque(_ModelBased):

@@ -327,20 +327,29 @@ class AgileEyeBatchEnv:
             M[base + 3 + j, base + 3 + j] = 0.5
         return M
 
-    def pd_prior(self, kp: float, kd: float) -> np.ndarray:
+    def pd_prior(self, kp: float, kd: float, reference_weights=None) -> np.ndarray:
         """The matrix ``W`` ``(agent_obs_dim, agent_act_dim)`` for which ``normalize(obs) @ W``
         is each agent's PD command ``(kp (theta_ref(t_k+1) - theta) - kd thetadot) /
         torque_limit``, in action units: a learner's actors can start from it (the
         ``actor_prior`` option) and learn only what a PD misses. Model-free: the gains act on
-        the observed angles, speeds and reference, no robot model is involved."""
+        the observed angles, speeds and reference, no robot model is involved.
+
+        ``reference_weights`` ``(len(reference_offsets),)``: ``theta_ref(t_k+1)`` is then the
+        weighted sum of the observed reference samples (in :attr:`reference_offsets`' order; a
+        fit that filters their noise, say); None: the first preview sample alone."""
         if self.control_mode != "torque" or self.observation != "tracking":
             raise InvalidValueError(
                 "actor_prior: a PD prior needs control_mode='torque' and observation='tracking'"
             )
         L, D = self.legs_per_agent, self.agent_obs_dim
+        R = len(self.reference_offsets)
+        w = np.eye(R)[0] if reference_weights is None else np.asarray(reference_weights, dtype=np.float64)
+        if w.shape != (R,) or not np.isfinite(w).all():
+            raise ShapeError(f"reference_weights: expected {R} finite numbers, got shape {w.shape}")
         K = np.zeros((L, D))
         for j in range(L):
-            K[j, 2 * L + j] = kp  # theta_ref(t_k+1), the first preview sample
+            for i in range(R):  # the reference samples, first preview sample (t_k+1) first
+                K[j, 2 * L + i * L + j] = kp * w[i]
             K[j, j] = -kp
             K[j, L + j] = -kd
         return (K @ np.linalg.inv(self._feature)).T / self.action_scale

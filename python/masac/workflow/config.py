@@ -402,6 +402,22 @@ class RunConfig:
             except (MasacError, ValueError, TypeError) as exc:
                 raise ConfigError(f"ea: {exc}") from None
 
+    def check_learner(self) -> None:
+        """The learner's settings against the learner and the env it trains in (n-step returns
+        need a learner without Experience Assembling, say), without building it: a
+        :class:`~masac.errors.ConfigError` naming the key. Not part of :meth:`check`, since
+        ``--set`` and the learner of a command line may come in either order."""
+        from masac.agents.config import MASACConfig
+        from masac.errors import InvalidValueError
+
+        try:
+            MASACConfig.from_dict(dict(self.learner)).check(
+                experience_assembling=self.training.algo.endswith("-ea"),
+                episode_steps=self.make_env(num_envs=1).episode_steps,
+            )
+        except InvalidValueError as exc:
+            raise ConfigError(f"learner.{exc}") from None
+
     @property
     def agents(self) -> str:
         """The env's agent grouping that the learner needs."""

@@ -102,11 +102,12 @@ def train(
     trial reports)."""
     if not isinstance(config, RunConfig):
         raise InvalidValueError(f"config: expected a RunConfig, got {type(config).__name__}")
+    config.check_learner()
+    env = config.make_env()
+    model = config.make_model(env)  # before anything is written: a bad setting leaves no run folder
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     config.save(run_dir / "config.toml")
-    env = config.make_env()
-    model = config.make_model(env)
     ckpt.write_run_state(
         run_dir,
         status="running",

@@ -327,7 +327,7 @@ def run_trials(
         raise InvalidValueError(f"cpus_per_trial: expected an integer >= 1, got {cpus_per_trial!r}")
     points = grid_points(grid or {})
     for algo, point in itertools.product(algos, points):  # every trial's configuration is valid
-        trial_config(base.to_dict(), algo, seeds[0], point, cpus_per_trial)
+        trial_config(base.to_dict(), algo, seeds[0], point, cpus_per_trial).check_learner()
     storage = Path(out).absolute()
     path = storage / name
     if resume and not tune.Tuner.can_restore(str(path)):
