@@ -224,3 +224,51 @@ def test_the_wrappers_the_buffer_and_the_export_know_the_history():
     env.reset(seed=1)
     obs, _, _, _, info = env.step(np.zeros((2, 3, 1)))
     np.testing.assert_array_equal(env.compose(info["next_parts"]), obs)
+
+
+def test_fitted_reference_features_read_a_smooth_reference_exactly_and_invert():
+    env = AgileEyeBatchEnv(1, seed=0, preview=6, history=5, reference_features="fit")
+    steps = AgileEyeBatchEnv(1, seed=0, preview=6, history=5)
+    assert env.spec_dict()["reference_features"] == "fit"
+    dt = env.sim.control_period
+    o = np.asarray(env.reference_offsets, dtype=float)  # steps after t_k
+    theta, speed, ref_next, vel, acc = 0.05, 0.3, 0.2, -0.7, 2.5
+    tau = (o - 1) * dt  # seconds after t_k+1
+    refs = ref_next + vel * tau + 0.5 * acc * tau**2  # a noise-free quadratic reference
+    obs = np.zeros((1, 3, env.agent_obs_dim))
+    obs[..., 0], obs[..., 1], obs[..., 2 : 2 + len(o)] = theta, speed, refs
+    x = env.normalize(obs)[0, 0]
+    np.testing.assert_allclose(x[2:5], [10 * (ref_next - theta), vel, 0.1 * acc], atol=1e-9)
+    np.testing.assert_allclose(x[5 : 2 + len(o)], 0.0, atol=1e-9)  # no residual on a quadratic
+    np.testing.assert_allclose(x[:2], env.normalize(obs)[0, 0, :2])  # theta and speed as before
+    assert not np.allclose(x, steps.normalize(obs)[0, 0])
+    # a basis change, not a loss: the map is invertible, so the PD prior still fits in it
+    assert np.linalg.cond(env._feature) < 1e4
+    w = env.pd_prior(20.0, 0.2)
+    np.testing.assert_allclose(
+        env.normalize(obs)[0, 0] @ w, steps.normalize(obs)[0, 0] @ steps.pd_prior(20.0, 0.2)
+    )
+    with pytest.raises(InvalidValueError, match="reference_features: 'fit' .* >= 3, got 2"):
+        AgileEyeBatchEnv(1, reference_features="fit")
+    with pytest.raises(InvalidValueError, match="reference_features: expected one of"):
+        AgileEyeBatchEnv(1, reference_features="smooth")
+
+
+def test_a_learner_on_fitted_features_trains_saves_and_exports(tmp_path):
+    from masac.agents import MASAC
+    from masac.workflow.export import export_policy
+
+    env = AgileEyeBatchEnv(2, seed=0, preview=4, history=4, reference_features="fit", episode_steps=40)
+    m = MASAC(env, seed=1, actor_prior="pd-filtered", hidden=(16, 16), batch_size=32, learning_starts=40)
+    m.learn(120, log_interval=40)
+    assert m.num_updates > 0
+    again = MASAC.load(m.save(tmp_path / "m.pt"))
+    assert again.env.spec_dict()["reference_features"] == "fit"
+    obs = env.reset(seed=5)
+    np.testing.assert_array_equal(
+        again.predict(obs, deterministic=True)[0], m.predict(obs, deterministic=True)[0]
+    )
+    from masac.workflow.export import load_policy
+
+    policy = load_policy(export_policy(m, tmp_path / "policy.onnx"))  # the fitted features inside
+    np.testing.assert_allclose(policy(obs)[0], m.predict(obs, deterministic=True)[0], atol=1e-5)

@@ -48,9 +48,9 @@ from torch.optim.adam import adam as functional_adam
 
 from masac.agents.config import ACTOR_PRIORS, PRECISIONS, MASACConfig
 from masac.agents.networks import SquashedGaussianActors, TwinCritics
-from masac.controllers.reference_filter import fit_weights
 from masac.errors import CorruptFileError, InvalidValueError, MasacIOError
 from masac.n_step import NStepWriter
+from masac.reference_fit import fit_weights
 
 __all__ = ["MASAC", "SAC", "MASACConfig"]
 

@@ -17,24 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from masac.errors import InvalidValueError
-
-
-def fit_weights(times, degree: int = 2) -> np.ndarray:
-    """``(3, m)``: the weights that give the position, velocity and acceleration at time 0 of
-    the least-squares polynomial of degree ``degree`` (at most ``m - 1``) through samples taken
-    at ``times`` (seconds, or steps for the position alone). A weighted sum of the samples is
-    then the estimate: a linear filter, whose noise gain is the norm of its row."""
-    tau = np.asarray(times, dtype=np.float64)
-    deg = min(degree, len(tau) - 1)
-    V = np.vander(tau, deg + 1, increasing=True)  # columns 1, tau, tau^2
-    P = np.linalg.pinv(V)  # (deg+1, m): coefficients from samples
-    W = np.zeros((3, len(tau)))
-    W[0] = P[0]
-    if deg >= 1:
-        W[1] = P[1]
-    if deg >= 2:
-        W[2] = 2.0 * P[2]
-    return W
+from masac.reference_fit import fit_weights
 
 
 def _weights(m: int, dt: float, degree: int, at: float) -> np.ndarray:

@@ -44,6 +44,7 @@ import numpy as np
 from masac import task
 from masac._arrays import as_f64
 from masac.errors import ConfigError, InvalidValueError, NonFiniteError, ShapeError
+from masac.reference_fit import fit_weights
 
 #: Why an episode was truncated, by the integer code that the environments report
 #: (``info["reason"]`` of the batch env, ``truncation_reason`` in the infos of the others).
@@ -56,6 +57,8 @@ PREVIEW = (1, 2)
 RESIDUAL_BASES = (None, "torque-pid")
 #: which reference the reward compares the motor angles with (see the module docs)
 REWARD_TARGETS = ("shown", "clean")
+#: how the observed reference samples become network inputs (``reference_features``)
+REFERENCE_FEATURES = ("steps", "fit")
 
 
 class AgileEyeBatchEnv:
@@ -94,6 +97,13 @@ class AgileEyeBatchEnv:
         history: reference samples of the present and the past in the ``tracking``
             observation, after the preview: ``t_k``, ``t_k-1`` .. ``t_k-history+1`` (0..50;
             default 0, none). Before an episode's start its first reference stands in.
+        reference_features: how the observed reference samples become network inputs
+            (:meth:`normalize`; the observation itself is the same): ``"steps"`` (default) the
+            first preview sample as a tracking error and every other as its change from its
+            neighbour; ``"fit"``: a least-squares quadratic through all of them, as its
+            position (a tracking error), velocity and acceleration at ``t_k+1``, then the fit's
+            residuals, so that the networks start from the reference with its noise averaged
+            away (needs ``preview + history >= 3``).
         residual: ``None``, or ``"torque-pid"``: residual control, model-free: the agents'
             actions are added to masac's torque PID (:class:`~masac.agents.pid.TorquePID` with
             its default gains, run inside the env on the observation it shows), so learning
@@ -141,6 +151,7 @@ class AgileEyeBatchEnv:
         reward_target: str = "shown",
         previous_action: bool = False,
         history: int = 0,
+        reference_features: str = "steps",
     ):
         from masac.sim import AgileEyeSim
 
@@ -151,6 +162,15 @@ class AgileEyeBatchEnv:
         if history and observation != "tracking":
             raise InvalidValueError(
                 "history: the 'paper' observation shows no reference; use observation='tracking'"
+            )
+        if reference_features not in REFERENCE_FEATURES:
+            raise InvalidValueError(
+                f"reference_features: expected one of {REFERENCE_FEATURES}, got {reference_features!r}"
+            )
+        if reference_features == "fit" and (observation != "tracking" or int(preview) + int(history) < 3):
+            raise InvalidValueError(
+                "reference_features: 'fit' fits a quadratic to the observed reference samples, which "
+                f"needs the tracking observation and preview + history >= 3, got {int(preview) + int(history)}"
             )
         if residual not in RESIDUAL_BASES:
             raise InvalidValueError(f"residual: expected one of {RESIDUAL_BASES}, got {residual!r}")
@@ -193,6 +213,7 @@ class AgileEyeBatchEnv:
             reward_target=reward_target,
             previous_action=bool(previous_action),
             history=int(history),
+            reference_features=reference_features,
         )
         self.sim = AgileEyeSim(
             num_envs=num_envs,
@@ -317,6 +338,13 @@ class AgileEyeBatchEnv:
                 newer = 2 * L + j if h == 0 else row - L  # ref(t_k+1) for the present sample
                 M[row, newer] = 100.0
                 M[row, row] = -100.0
+        if self._settings["reference_features"] == "fit":
+            F = self._fit_features()
+            for j in range(L):
+                rows = 2 * L + np.arange(P + H) * L + j
+                M[np.ix_(rows, rows)] = F
+                M[rows, j] = 0.0
+                M[rows[0], j] = -10.0  # fitted ref(t_k+1) - theta
         base = 2 * L + (P + H) * L
         if self.previous_action:
             for j in range(L):
@@ -326,6 +354,26 @@ class AgileEyeBatchEnv:
             M[base + j, base + j] = 5.0
             M[base + 3 + j, base + 3 + j] = 0.5
         return M
+
+    def _fit_features(self) -> np.ndarray:
+        """``(R, R)``, R the observed reference samples: their features with
+        ``reference_features="fit"``. The first three are a least-squares quadratic's position
+        (x 10, as a tracking error with theta), velocity (rad/s x 1) and acceleration
+        (rad/s^2 x 0.1) at ``t_k+1`` (:func:`masac.reference_fit.fit_weights`); the others are
+        the residuals of the fit at the samples from the fourth on (x 10), small where the
+        reference is smooth, so that the map stays invertible (the networks could still learn
+        to read the noise, but do not start from it)."""
+        offsets = np.asarray(self.reference_offsets, dtype=np.float64) - 1.0  # steps from t_k+1
+        R = len(offsets)
+        W = fit_weights(offsets)  # per step, per step^2
+        dt = self.sim.control_period
+        fitted = np.vander(offsets, 3, increasing=True) @ np.stack([W[0], W[1], W[2] / 2.0])
+        F = np.zeros((R, R))
+        F[0] = 10.0 * W[0]
+        F[1] = W[1] / dt
+        F[2] = 0.1 * W[2] / dt**2
+        F[3:] = 10.0 * (np.eye(R) - fitted)[3:]
+        return F
 
     def pd_prior(self, kp: float, kd: float, reference_weights=None) -> np.ndarray:
         """The matrix ``W`` ``(agent_obs_dim, agent_act_dim)`` for which ``normalize(obs) @ W``
