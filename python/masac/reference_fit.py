@@ -10,7 +10,7 @@ observation's fitted features (``reference_features="fit"``) and the model-based
 >>> import numpy as np
 >>> from masac.reference_fit import fit_weights
 >>> w = fit_weights([-2, -1, 0, 1, 2])
->>> round(float(w[0] @ np.array([4.0, 1.0, 0.0, 1.0, 4.0])), 12)  # t^2 at t = 0
+>>> abs(round(float(w[0] @ np.array([4.0, 1.0, 0.0, 1.0, 4.0])), 12))  # t^2 at t = 0
 0.0
 >>> round(float(w[2] @ np.array([4.0, 1.0, 0.0, 1.0, 4.0])), 12)  # its second derivative
 2.0
