@@ -9,11 +9,12 @@ def test_demo_trains_evaluates_prints_and_writes_plots(tmp_path, capsys):
     assert main(["demo", "--steps", "1200", "--episodes", "1", "--out", str(tmp_path), "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "MASAC-EA (torque)" in out and "PID (velocity)" in out and "paper: MASAC-EA" in out
-    # the demo trains the fast preset's recipe
+    # the demo trains the fast-swept preset's recipe
     from masac.agents import MASAC
 
     model = MASAC.load(tmp_path / "masac-ea.pt")
-    assert model.config.actor_prior == "pd" and model.config.gamma == 0.9
+    assert model.config.actor_prior == "pd" and model.config.gamma == 0.8
+    assert model.config.learning_rate == 1e-3
     assert model.env.preview == tuple(range(1, 11)) and model.env.reward_target == "clean"
     for name in [
         "rmse.md",

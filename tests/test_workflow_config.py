@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 
 import pytest
@@ -54,7 +55,10 @@ def test_the_presets_hold_what_they_promise():
     assert robust.env["randomize"] == "default" and robust.env["previous_action"] is True
     env = AgileEyeBatchEnv(2, **robust.env)
     assert env.randomized and env.previous_action
-    assert set(PRESETS) == {"paper", "default", "fast", "robust"}
+    swept = RunConfig.preset("fast-swept")  # the sweep's best point: only gamma and the rate differ
+    assert swept.env == fast.env and swept.training == fast.training
+    assert MASACConfig(**swept.learner) == dataclasses.replace(recipe, gamma=0.8, learning_rate=1e-3)
+    assert set(PRESETS) == {"paper", "default", "fast", "fast-swept", "robust"}
 
 
 @pytest.mark.parametrize("name", list(PRESETS))

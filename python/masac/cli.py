@@ -1,7 +1,7 @@
 """The masac command line.
 
-  masac demo        the main job on a small default: a short MASAC-EA training (the fast
-                    preset's recipe), then an evaluation against the classic and
+  masac demo        the main job on a small default: a short MASAC-EA training (the
+                    fast-swept preset's recipe), then an evaluation against the classic and
                     model-based controllers; prints a table, writes plots
   masac train       train one learner (masac-ea, masac, sac-ea, sac) in a run folder: a
                     configuration file or preset (--config, --set), live logs, checkpoints,
@@ -428,11 +428,12 @@ def _write_report(results, out: Path, curves: dict | None = None) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """A short training of MASAC-EA with the ``fast`` preset's recipe, and an evaluation
-    against the classic and model-based controllers (the README's main job)."""
+    """A short training of MASAC-EA with the ``fast-swept`` preset's recipe (the one that learns
+    fastest per step), and an evaluation against the classic and model-based controllers (the
+    README's main job)."""
     from masac.workflow.config import PRESETS
 
-    recipe = PRESETS["fast"]
+    recipe = PRESETS["fast-swept"]
     out = Path(args.out)
     model = _train(
         "masac-ea",
@@ -1061,7 +1062,7 @@ def build_parser() -> ArgumentParser:
 
     p = command(
         "demo",
-        "the main job on a small default: a short MASAC-EA training with the fast "
+        "the main job on a small default: a short MASAC-EA training with the fast-swept "
         "preset's recipe, then an evaluation against the classic and model-based controllers",
         cmd_demo,
     )

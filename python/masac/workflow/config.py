@@ -150,6 +150,13 @@ PRESETS: dict[str, dict[str, Any]] = {
         "reference, with a reference preview of 10 samples",
         **{section: dict(values) for section, values in _FAST_RECIPE.items()},
     },
+    "fast-swept": {
+        "description": "the fast recipe with the horizon and learning rate a sweep on training "
+        "seeds found (gamma 0.8, learning rate 1e-3; results/recipes): better than fast on every "
+        "seed at 60,000 steps, not yet measured over 15 minutes; masac demo trains it",
+        **{section: dict(values) for section, values in _FAST_RECIPE.items()},
+        "learner": {**_FAST_RECIPE["learner"], "gamma": 0.8, "learning_rate": 1e-3},
+    },
     "robust": {
         "description": "the fast recipe trained for model error (results/recipes): a new "
         "perturbed robot each episode (randomize 'default', actuation delay included) and each "
