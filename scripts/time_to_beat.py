@@ -149,6 +149,9 @@ def main() -> None:
         ax.grid(alpha=0.3)
     axes[0].set_xlabel("training wall-clock (min, evaluation excluded)")
     axes[1].set_xlabel("training steps")
+    from matplotlib.ticker import FuncFormatter  # after plots.subplots chose the backend
+
+    axes[1].xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k"))  # no crowded labels
     axes[0].legend(fontsize=8)
     plots.save_figure(fig, a.out / f"{a.name}.png")
     print(f"wrote {a.out}/{a.name}.md, {a.name}.png")
