@@ -6,8 +6,8 @@ A one-step transition ``(s_t, a_t, r_t, s_t+1)`` teaches a critic through a boot
 ``R_t = r_t + gamma r_t+1 + ... + gamma^(n-1) r_t+n-1`` bootstraps on ``Q(s_t+n, .)`` with the
 discount ``gamma^n``, so the reward reaches the critic ``n`` times faster and the target leans
 less on the critic's own (early, wrong) estimates. The price is a bias: the ``n - 1`` later
-actions were taken by older policies (no correction for that here, as in Rainbow, DrQ-v2 and
-TD-MPC), and the entropy bonus of the intermediate steps is left out of ``R_t``.
+actions were taken by older policies (no correction for that here, as in Rainbow and DrQ-v2),
+and the entropy bonus of the intermediate steps is left out of ``R_t``.
 
 :class:`NStepWriter` stands where a replay buffer's ``add`` is called (``env.store(writer,
 ...)``) and writes to the buffer, per robot, the n-step transition that starts ``n - 1`` steps
