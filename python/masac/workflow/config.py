@@ -153,7 +153,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "fast-swept": {
         "description": "the fast recipe with the horizon and learning rate a sweep on training "
         "seeds found (gamma 0.8, learning rate 1e-3; results/recipes): better than fast on every "
-        "seed at 60,000 steps and over 15 minutes (two seeds); masac demo trains it",
+        "seed at 60,000 steps and over 15 minutes (three seeds); masac demo trains it",
         **{section: dict(values) for section, values in _FAST_RECIPE.items()},
         "learner": {**_FAST_RECIPE["learner"], "gamma": 0.8, "learning_rate": 1e-3},
     },
