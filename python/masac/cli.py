@@ -665,19 +665,21 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     _distinct(args)
     grid = dict(args.grid or [])
     try:
-        for point in grid_points(grid):
-            trial_config(
-                config.to_dict(), config.training.algo, 0, point, args.cpus_per_trial or CPUS_PER_TRIAL
-            )
+        points = grid_points(grid)
     except ConfigError as exc:
         raise UsageError("--grid", _message(exc)) from None
-    try:  # every trial's learner settings fit its learner
-        for algo, point in itertools.product(args.algos or [config.training.algo], grid_points(grid)):
-            trial_config(
-                config.to_dict(), algo, 0, point, args.cpus_per_trial or CPUS_PER_TRIAL
-            ).check_learner()
-    except ConfigError as exc:
-        raise UsageError("--grid" if grid else "--set" if args.set else "--config", _message(exc)) from None
+    # every trial's configuration is valid, and its learner settings fit its learner
+    for algo, point in itertools.product(args.algos or [config.training.algo], points):
+        try:
+            trial = trial_config(config.to_dict(), algo, 0, point, args.cpus_per_trial or CPUS_PER_TRIAL)
+        except ConfigError as exc:
+            raise UsageError("--grid", _message(exc)) from None
+        try:
+            trial.check_learner()
+        except ConfigError as exc:
+            raise UsageError(
+                "--grid" if grid else "--set" if args.set else "--config", _message(exc)
+            ) from None
     ray_settings = _ray_settings(args)
     result = _on_ray(
         lambda: sweep(

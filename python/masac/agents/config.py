@@ -116,6 +116,13 @@ class MASACConfig:
             raise InvalidValueError(
                 f"actor_prior: expected None, 'pd' or 'pd-filtered', got {self.actor_prior!r}"
             )
+        gains = self.prior_gains
+        if (
+            not isinstance(gains, tuple)
+            or len(gains) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in gains)
+        ):
+            raise InvalidValueError(f"prior_gains: expected two non-negative numbers (kp, kd), got {gains!r}")
         if self.precision not in PRECISIONS:
             raise InvalidValueError(f"precision: expected 'fp32' or 'bf16', got {self.precision!r}")
         for key in ("hidden", "critic_hidden"):

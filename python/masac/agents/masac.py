@@ -46,7 +46,7 @@ import torch
 from torch.nn import functional as nn_functional
 from torch.optim.adam import adam as functional_adam
 
-from masac.agents.config import ACTOR_PRIORS, PRECISIONS, MASACConfig
+from masac.agents.config import PRECISIONS, MASACConfig
 from masac.agents.networks import SquashedGaussianActors, TwinCritics
 from masac.errors import CorruptFileError, InvalidValueError, MasacIOError
 from masac.n_step import NStepWriter
@@ -84,15 +84,7 @@ def _actor_prior(env, c: MASACConfig, agents: int) -> torch.Tensor | None:
     """The actors' fixed prior policy ``(agents, obs_dim, act_dim)`` of ``actor_prior``."""
     if c.actor_prior is None:
         return None
-    if c.actor_prior not in ACTOR_PRIORS:
-        raise InvalidValueError(f"actor_prior: expected None, 'pd' or 'pd-filtered', got {c.actor_prior!r}")
-    gains = c.prior_gains
-    if (
-        not isinstance(gains, tuple)
-        or len(gains) != 2
-        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in gains)
-    ):
-        raise InvalidValueError(f"prior_gains: expected two non-negative numbers (kp, kd), got {gains!r}")
+    gains = c.prior_gains  # checked by MASACConfig.check, like actor_prior
     weights = None
     if c.actor_prior == "pd-filtered":
         offsets = np.asarray(env.reference_offsets)
