@@ -170,7 +170,7 @@ def test_bf16_resumes_bit_for_bit(tmp_path):
 @pytest.mark.parametrize(
     ("option", "value", "said"),
     [
-        ("precision", "fp16", "precision: expected 'fp32' or 'bf16'"),
+        ("precision", "fp16", "precision: expected 'fp32', 'bf16' or 'bf16-fused'"),
         ("compile", "yes", "compile: expected True or False"),
         ("device", "tpu", "device: expected 'cpu', 'cuda' or 'auto'"),
         ("device", 3, "device: expected 'cpu', 'cuda' or 'auto'"),

@@ -1,11 +1,12 @@
 //! `masac._native`: the Python bindings of masac's Rust core.
 //!
-//! One crate wraps the pure crates (`agile_eye_sim`, `ea_buffer`, `tracking_task`). Shapes are
+//! One crate wraps the pure crates (`agile_eye_sim`, `ea_buffer`, `ensemble_mlp`, `tracking_task`). Shapes are
 //! checked here, values in the core; every error goes through [`errors::enter_native`] or the
 //! `From<NativeError> for PyErr` conversion, which raise classes of `masac.errors`.
 
 mod buffer;
 mod dynamics;
+mod ensemble_mlp;
 mod errors;
 mod kinematics;
 mod sim;
@@ -19,6 +20,8 @@ mod _native {
     use super::buffer::PyEABuffer;
     #[pymodule_export]
     use super::dynamics::PyRobotDynamics;
+    #[pymodule_export]
+    use super::ensemble_mlp::{ensemble_mlp_kernel, PyEnsembleMlp};
     #[pymodule_export]
     use super::kinematics::{
         cam_matrix, closure_residual, euler_to_r, fk, ik, jacobian, joint_axes, r_to_euler,

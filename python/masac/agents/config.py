@@ -22,7 +22,7 @@ from masac.errors import ConfigError, InvalidValueError
 __all__ = ["MASACConfig", "PRECISIONS", "ACTOR_PRIORS"]
 
 #: the ``precision`` settings
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "bf16-fused")
 #: the ``actor_prior`` settings
 ACTOR_PRIORS = (None, "pd", "pd-filtered")
 
@@ -93,10 +93,13 @@ class MASACConfig:
     #: two threads made every learner (SB3's SAC too) 3-5x slower while other jobs ran, and
     #: MASAC at most ~7 % faster when the second core was nearly idle (BENCHMARKS.md).
     torch_threads: int | None = 1
-    #: the arithmetic of the networks: ``"fp32"`` (float32 throughout) or ``"bf16"`` (the
+    #: the arithmetic of the networks: ``"fp32"`` (float32 throughout), ``"bf16"`` (the
     #: hidden layers' matrix products, biases and ReLUs in bfloat16; output layers, losses,
-    #: targets, temperatures, weights, gradients and optimiser states float32: see
-    #: ``docs/learners.md`` for what it costs and gains)
+    #: targets, temperatures, weights, gradients and optimiser states float32) or
+    #: ``"bf16-fused"`` (masac's own fused network passes: bfloat16 products on AMX tiles with
+    #: float32 sums, float32 biases, ReLUs and output layers; CPU only, plain ReLU networks,
+    #: portable but slow on a CPU without AMX); see ``docs/learners.md`` for what each costs
+    #: and gains
     precision: str = "fp32"
     #: compile the losses (forward and backward) with ``torch.compile`` on the first gradient
     #: step (which then takes tens of seconds); where compiling fails (no C++ compiler, say)
@@ -124,7 +127,9 @@ class MASACConfig:
         ):
             raise InvalidValueError(f"prior_gains: expected two non-negative numbers (kp, kd), got {gains!r}")
         if self.precision not in PRECISIONS:
-            raise InvalidValueError(f"precision: expected 'fp32' or 'bf16', got {self.precision!r}")
+            raise InvalidValueError(
+                f"precision: expected 'fp32', 'bf16' or 'bf16-fused', got {self.precision!r}"
+            )
         for key in ("hidden", "critic_hidden"):
             widths = getattr(self, key)
             if key == "critic_hidden" and widths is None:
@@ -150,6 +155,17 @@ class MASACConfig:
             )
         if self.crossq and self.critic_layer_norm:
             raise InvalidValueError("crossq: its critics are batch-renormalised; set critic_layer_norm=False")
+        if self.precision == "bf16-fused":
+            for flag, why in (
+                ("critic_layer_norm", "normalised critics"),
+                ("crossq", "batch-renormalised critics"),
+                ("compile", "compiled losses (its passes are fused already)"),
+            ):
+                if getattr(self, flag):
+                    raise InvalidValueError(
+                        f"precision: 'bf16-fused' runs plain ReLU networks on the CPU, without "
+                        f"{why}; set {flag}=False or another precision"
+                    )
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> MASACConfig:

@@ -47,6 +47,7 @@ from torch.nn import functional as nn_functional
 from torch.optim.adam import adam as functional_adam
 
 from masac.agents.config import PRECISIONS, MASACConfig
+from masac.agents.native_mlp import FUSED
 from masac.agents.networks import SquashedGaussianActors, TwinCritics
 from masac.errors import CorruptFileError, InvalidValueError, MasacIOError
 from masac.n_step import NStepWriter
@@ -119,7 +120,7 @@ def _device(device: Any) -> torch.device:
 
 
 #: the dtype of the hidden layers for each ``precision`` setting (None: float32 throughout)
-_COMPUTE_DTYPES = dict(zip(PRECISIONS, (None, torch.bfloat16), strict=True))
+_COMPUTE_DTYPES = dict(zip(PRECISIONS, (None, torch.bfloat16, FUSED), strict=True))
 
 
 def _adam(params, lr: float) -> torch.optim.Adam:
@@ -247,6 +248,11 @@ class MASAC:
         c.check(experience_assembling=self.ea is not None, episode_steps=env.episode_steps)
         #: where the networks live (from ``device``)
         self.device = _device(c.device)
+        if c.precision == "bf16-fused" and self.device.type != "cpu":
+            raise InvalidValueError(
+                f"precision: 'bf16-fused' runs on the CPU only, got device={c.device!r}; "
+                "use 'bf16' or 'fp32' on a GPU"
+            )
         self._compute_dtype = _COMPUTE_DTYPES[c.precision]
         self.rng = np.random.default_rng(c.seed)
         # Three seeds, drawn in this order: the generator of predict(), the one of the initial

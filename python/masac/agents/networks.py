@@ -5,6 +5,9 @@ Every agent has its own weights, but all agents run in one batched matrix produc
 agents: all agents' actors are one :class:`SquashedGaussianActors`, all agents' twin critics
 one :class:`TwinCritics`. With one agent they are the ordinary SAC networks.
 
+Fused passes: ``forward(..., compute_dtype="bf16-fused")`` runs a whole network (actor or
+critics) as masac's native fused passes (:mod:`masac.agents.native_mlp`).
+
 Mixed precision: ``forward(..., compute_dtype=torch.bfloat16)`` runs the hidden layers (every
 layer but the output layer: their matrix products, biases and ReLUs) in bfloat16 on bfloat16
 copies of the float32 weights, and the output layer and everything after it (the actors'
@@ -24,6 +27,9 @@ import math
 
 import torch
 from torch import nn
+
+from masac.agents.native_mlp import FUSED, _Workspaces
+from masac.agents.native_mlp import ensemble_mlp as _fused_mlp
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 _LOG_STD_MID, _LOG_STD_HALF_RANGE = 0.5 * (LOG_STD_MAX + LOG_STD_MIN), 0.5 * (LOG_STD_MAX - LOG_STD_MIN)
@@ -153,10 +159,17 @@ class EnsembleMLP(nn.Sequential):
         self._norms = tuple(m for m in layers if isinstance(m, EnsembleBatchRenorm))
         self._output_layer = output_layer
         self.layer_norm = bool(layer_norm)
+        self._workspaces = _Workspaces()
 
     def forward(
-        self, x: torch.Tensor, compute_dtype: torch.dtype | None = None, detach: bool = False
+        self, x: torch.Tensor, compute_dtype: torch.dtype | str | None = None, detach: bool = False
     ) -> torch.Tensor:
+        if compute_dtype == FUSED:
+            if self.layer_norm or self._norms or not self._output_layer:
+                raise ValueError(
+                    "precision 'bf16-fused' runs plain ReLU MLPs (no layer or batch normalisation)"
+                )
+            return _fused_mlp(self._linears, self._workspaces, x, detach)
         if compute_dtype is not None:
             x = x.to(compute_dtype)
         *hidden, last = self._linears
@@ -223,10 +236,14 @@ class SquashedGaussianActors(nn.Module):
         deterministic: bool = False,
         generator: torch.Generator | None = None,
         noise: torch.Tensor | None = None,
-        compute_dtype: torch.dtype | None = None,
+        compute_dtype: torch.dtype | str | None = None,
     ):
-        h = self.body(x, compute_dtype).relu_()  # every body layer is a hidden layer
-        mean, pre_log_std = self.head(h.float()).split(self.act_dim, dim=-1)
+        if compute_dtype == FUSED:  # body and head as one network
+            out = _fused_mlp((*self.body._linears, self.head), self.body._workspaces, x)
+        else:
+            h = self.body(x, compute_dtype).relu_()  # every body layer is a hidden layer
+            out = self.head(h.float())
+        mean, pre_log_std = out.split(self.act_dim, dim=-1)
         if self.prior is not None:
             mean = mean + torch.bmm(x.float().expand(self.prior.shape[0], -1, -1), self.prior)
         # log_std squashed into [LOG_STD_MIN, LOG_STD_MAX]

@@ -1,0 +1,18 @@
+//! Fused forward and backward passes of ensembles of small ReLU MLPs, the networks of masac's
+//! learners (every agent's actor, every agent's twin critics), on one CPU core.
+//!
+//! torch runs such a network as a chain of separate kernels (a batched product, a bias, a ReLU,
+//! a cast to bfloat16 and back) that each pass over activations larger than a core's cache;
+//! here each layer is one product on Intel AMX tiles ([`gemm`]) followed by one pass that adds
+//! the bias, applies the ReLU and rounds to bfloat16 while the product is still in the cache
+//! ([`mlp`]). On a CPU without AMX the same passes run with portable loops (slowly).
+//!
+//! The crate is pure Rust (no Python, no torch); `masac._native` wraps it for the learners.
+
+pub mod bf16;
+pub mod gemm;
+pub mod layout;
+pub mod mlp;
+
+pub use gemm::Kernel;
+pub use mlp::{Keep, MlpError, MlpShape, ParamGrads, Workspace};

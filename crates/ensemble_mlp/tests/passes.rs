@@ -1,0 +1,333 @@
+//! The fused passes against a plain float64 reference with the same bfloat16 roundings, on
+//! both kernels, at shapes that need padding and at the learners' own.
+
+use ensemble_mlp::{bf16, Keep, Kernel, MlpError, MlpShape, ParamGrads, Workspace};
+
+/// A small deterministic generator (the tests need no statistical quality).
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f32 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+    fn vec(&mut self, n: usize, scale: f32) -> Vec<f32> {
+        (0..n).map(|_| self.next() * scale).collect()
+    }
+}
+
+struct Net {
+    w: Vec<Vec<f32>>,
+    b: Vec<Vec<f32>>,
+}
+
+fn net(shape: &MlpShape, rng: &mut Lcg) -> Net {
+    let layers = shape.dims.len() - 1;
+    let w = (0..layers)
+        .map(|l| {
+            rng.vec(
+                shape.members * shape.weight_len(l),
+                1.0 / (shape.dims[l] as f32).sqrt(),
+            )
+        })
+        .collect();
+    let b = (0..layers)
+        .map(|l| rng.vec(shape.members * shape.dims[l + 1], 0.1))
+        .collect();
+    Net { w, b }
+}
+
+/// Forward and backward of member `m` in float64 with the fused passes' roundings: bfloat16
+/// inputs, weights, activations and hidden-layer gradients.
+fn reference(
+    shape: &MlpShape,
+    net: &Net,
+    x: &[f32],
+    shared: bool,
+    dy: &[f32],
+    m: usize,
+) -> (Vec<f64>, Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let (batch, dims) = (shape.batch, &shape.dims);
+    let l_out = dims.len() - 2;
+    let r = |v: f64| bf16::round(v as f32) as f64;
+    let w = |l: usize, i: usize, o: usize| {
+        net.w[l][m * dims[l] * dims[l + 1] + i * dims[l + 1] + o] as f64
+    };
+    let b = |l: usize, o: usize| net.b[l][m * dims[l + 1] + o] as f64;
+    let xm = if shared { 0 } else { m };
+    let mut hs: Vec<Vec<f64>> = vec![(0..batch * dims[0])
+        .map(|i| r(x[xm * batch * dims[0] + i] as f64))
+        .collect()];
+    for l in 0..l_out {
+        let h = &hs[l];
+        let mut next = vec![0.0; batch * dims[l + 1]];
+        for bi in 0..batch {
+            for o in 0..dims[l + 1] {
+                let s: f64 = (0..dims[l])
+                    .map(|i| h[bi * dims[l] + i] * r(w(l, i, o)))
+                    .sum::<f64>()
+                    + b(l, o);
+                next[bi * dims[l + 1] + o] = r(s.max(0.0));
+            }
+        }
+        hs.push(next);
+    }
+    let (n_in, n_o) = (dims[l_out], dims[l_out + 1]);
+    let h = &hs[l_out];
+    let y: Vec<f64> = (0..batch * n_o)
+        .map(|k| {
+            let (bi, o) = (k / n_o, k % n_o);
+            (0..n_in)
+                .map(|i| h[bi * n_in + i] * w(l_out, i, o))
+                .sum::<f64>()
+                + b(l_out, o)
+        })
+        .collect();
+    let dym = &dy[m * batch * n_o..(m + 1) * batch * n_o];
+    let mut gw = vec![vec![]; l_out + 1];
+    let mut gb = vec![vec![]; l_out + 1];
+    gw[l_out] = (0..n_in * n_o)
+        .map(|k| {
+            (0..batch)
+                .map(|bi| h[bi * n_in + k / n_o] * dym[bi * n_o + k % n_o] as f64)
+                .sum()
+        })
+        .collect();
+    gb[l_out] = (0..n_o)
+        .map(|o| (0..batch).map(|bi| dym[bi * n_o + o] as f64).sum())
+        .collect();
+    let mut dh: Vec<f64> = (0..batch * n_in)
+        .map(|k| {
+            (0..n_o)
+                .map(|o| dym[(k / n_in) * n_o + o] as f64 * w(l_out, k % n_in, o))
+                .sum()
+        })
+        .collect();
+    for l in (0..l_out).rev() {
+        let (ni, no) = (dims[l], dims[l + 1]);
+        let dz: Vec<f64> = (0..batch * no)
+            .map(|k| if hs[l + 1][k] > 0.0 { dh[k] } else { 0.0 })
+            .collect();
+        gb[l] = (0..no)
+            .map(|o| (0..batch).map(|bi| dz[bi * no + o]).sum())
+            .collect();
+        let dzr: Vec<f64> = dz.iter().map(|&v| r(v)).collect();
+        gw[l] = (0..ni * no)
+            .map(|k| {
+                (0..batch)
+                    .map(|bi| hs[l][bi * ni + k / no] * dzr[bi * no + k % no])
+                    .sum()
+            })
+            .collect();
+        dh = (0..batch * ni)
+            .map(|k| {
+                (0..no)
+                    .map(|o| dzr[(k / ni) * no + o] * r(w(l, k % ni, o)))
+                    .sum()
+            })
+            .collect();
+    }
+    (y, dh, gw, gb)
+}
+
+fn close(what: &str, got: &[f32], want: &[f64]) {
+    assert_eq!(got.len(), want.len(), "{what}: lengths");
+    let scale = want.iter().fold(1e-6f64, |a, &v| a.max(v.abs()));
+    for (k, (&g, &w)) in got.iter().zip(want).enumerate() {
+        // float32 sums against float64 ones; a rare activation may round to the neighbouring
+        // bfloat16 value, a relative change of 2^-8 of one term
+        assert!(
+            (g as f64 - w).abs() <= 2e-3 * scale,
+            "{what}[{k}]: {g} vs {w} (scale {scale})"
+        );
+    }
+}
+
+fn check(kernel: Kernel, members: usize, batch: usize, dims: &[usize], shared: bool) {
+    let shape = MlpShape::new(members, batch, dims.to_vec()).unwrap();
+    let mut rng = Lcg(members as u64 * 1000 + batch as u64 + dims[1] as u64);
+    let net = net(&shape, &mut rng);
+    let inputs = if shared { 1 } else { members };
+    let x = rng.vec(inputs * batch * dims[0], 1.0);
+    let n_out = *dims.last().unwrap();
+    let dy = rng.vec(members * batch * n_out, 1.0);
+    let layers = dims.len() - 1;
+    let mut ws = Workspace::new(shape.clone(), kernel);
+    let mut y = vec![f32::NAN; members * batch * n_out];
+    let w: Vec<&[f32]> = net.w.iter().map(|v| v.as_slice()).collect();
+    let b: Vec<&[f32]> = net.b.iter().map(|v| v.as_slice()).collect();
+    ws.forward(
+        &x,
+        shared,
+        &w,
+        &b,
+        &mut y,
+        Keep {
+            param_grad: true,
+            input_grad: true,
+        },
+    )
+    .unwrap();
+    let mut gx = vec![f32::NAN; inputs * batch * dims[0]];
+    let mut gw: Vec<Vec<f32>> = (0..layers)
+        .map(|l| vec![f32::NAN; members * shape.weight_len(l)])
+        .collect();
+    let mut gb: Vec<Vec<f32>> = (0..layers)
+        .map(|l| vec![f32::NAN; members * dims[l + 1]])
+        .collect();
+    {
+        let grads = ParamGrads {
+            weights: gw.iter_mut().map(|v| v.as_mut_slice()).collect(),
+            biases: gb.iter_mut().map(|v| v.as_mut_slice()).collect(),
+        };
+        ws.backward(&dy, Some(&mut gx), Some(grads)).unwrap();
+    }
+    let mut gx_want = vec![0.0f64; gx.len()];
+    for m in 0..members {
+        let (yr, dxr, gwr, gbr) = reference(&shape, &net, &x, shared, &dy, m);
+        let ctx = format!(
+            "{kernel:?} members {members} batch {batch} dims {dims:?} shared {shared} member {m}"
+        );
+        close(
+            &format!("{ctx} y"),
+            &y[m * batch * n_out..(m + 1) * batch * n_out],
+            &yr,
+        );
+        for l in 0..layers {
+            let n = shape.weight_len(l);
+            close(
+                &format!("{ctx} grad w{l}"),
+                &gw[l][m * n..(m + 1) * n],
+                &gwr[l],
+            );
+            let n = dims[l + 1];
+            close(
+                &format!("{ctx} grad b{l}"),
+                &gb[l][m * n..(m + 1) * n],
+                &gbr[l],
+            );
+        }
+        let xm = if shared { 0 } else { m };
+        for (k, v) in dxr.iter().enumerate() {
+            gx_want[xm * batch * dims[0] + k] += v;
+        }
+    }
+    close(&format!("{kernel:?} {dims:?} grad x"), &gx, &gx_want);
+}
+
+fn kernels() -> Vec<Kernel> {
+    let mut k = vec![Kernel::Portable];
+    if Kernel::detect() == Kernel::Amx {
+        k.push(Kernel::Amx);
+    }
+    k
+}
+
+#[test]
+fn passes_match_the_reference_at_padded_shapes() {
+    for kernel in kernels() {
+        check(kernel, 1, 5, &[3, 20, 2], false);
+        check(kernel, 2, 37, &[33, 48, 40, 1], true);
+        check(kernel, 3, 33, &[10, 64, 64, 4], false);
+    }
+}
+
+#[test]
+fn passes_match_the_reference_at_the_learners_shapes() {
+    for kernel in kernels() {
+        check(kernel, 6, 256, &[33, 128, 128, 1], true); // twin critics of three agents
+        check(kernel, 3, 256, &[10, 128, 128, 4], false); // three actors
+    }
+}
+
+#[test]
+fn amx_and_portable_kernels_agree() {
+    if Kernel::detect() != Kernel::Amx {
+        assert_eq!(Kernel::detect(), Kernel::Portable);
+        return;
+    }
+    let shape = MlpShape::new(2, 64, vec![12, 64, 32, 3]).unwrap();
+    let mut rng = Lcg(7);
+    let net = net(&shape, &mut rng);
+    let x = rng.vec(2 * 64 * 12, 1.0);
+    let w: Vec<&[f32]> = net.w.iter().map(|v| v.as_slice()).collect();
+    let b: Vec<&[f32]> = net.b.iter().map(|v| v.as_slice()).collect();
+    let mut ys = vec![];
+    for kernel in [Kernel::Amx, Kernel::Portable] {
+        let mut ws = Workspace::new(shape.clone(), kernel);
+        let mut y = vec![0.0; 2 * 64 * 3];
+        ws.forward(&x, false, &w, &b, &mut y, Keep::NOTHING)
+            .unwrap();
+        ys.push(y);
+    }
+    let want: Vec<f64> = ys[1].iter().map(|&v| v as f64).collect();
+    close("amx vs portable", &ys[0], &want);
+}
+
+#[test]
+fn backward_without_a_saved_forward_is_an_error() {
+    let shape = MlpShape::new(1, 4, vec![2, 32, 1]).unwrap();
+    let mut ws = Workspace::new(shape, Kernel::Portable);
+    assert_eq!(
+        ws.backward(&[0.0; 4], None, None),
+        Err(MlpError::NothingSaved)
+    );
+    let x = [0.5f32; 8];
+    let (w0, b0, w1, b1) = ([0.1f32; 64], [0.0f32; 32], [0.1f32; 32], [0.0f32; 1]);
+    let mut y = [0.0f32; 4];
+    ws.forward(&x, false, &[&w0, &w1], &[&b0, &b1], &mut y, Keep::NOTHING)
+        .unwrap();
+    assert_eq!(
+        ws.backward(&[0.0; 4], None, None),
+        Err(MlpError::NothingSaved)
+    );
+}
+
+#[test]
+fn wrong_lengths_and_shapes_are_errors_naming_the_argument() {
+    assert!(MlpShape::new(1, 4, vec![2, 1]).is_err());
+    assert!(MlpShape::new(0, 4, vec![2, 8, 1]).is_err());
+    let shape = MlpShape::new(1, 4, vec![2, 32, 1]).unwrap();
+    let mut ws = Workspace::new(shape, Kernel::Portable);
+    let (w0, b0, w1, b1) = ([0.1f32; 64], [0.0f32; 32], [0.1f32; 32], [0.0f32; 1]);
+    let mut y = [0.0f32; 4];
+    let err = ws
+        .forward(
+            &[0.0; 7],
+            false,
+            &[&w0, &w1],
+            &[&b0, &b1],
+            &mut y,
+            Keep::NOTHING,
+        )
+        .unwrap_err();
+    assert!(err.to_string().starts_with("x:"), "{err}");
+    let err = ws
+        .forward(
+            &[0.0; 8],
+            false,
+            &[&w0, &w1[..31]],
+            &[&b0, &b1],
+            &mut y,
+            Keep::NOTHING,
+        )
+        .unwrap_err();
+    assert!(err.to_string().starts_with("weights[1]:"), "{err}");
+    ws.forward(
+        &[0.0; 8],
+        false,
+        &[&w0, &w1],
+        &[&b0, &b1],
+        &mut y,
+        Keep {
+            param_grad: true,
+            input_grad: false,
+        },
+    )
+    .unwrap();
+    let mut gx = [0.0f32; 8];
+    let err = ws.backward(&[0.0; 4], Some(&mut gx), None).unwrap_err();
+    assert!(err.to_string().starts_with("grad_x:"), "{err}");
+}

@@ -1,0 +1,134 @@
+"""The learners' networks through masac's fused native passes (``precision="bf16-fused"``).
+
+torch runs a small MLP as a chain of kernels (a batched product, a bias, a ReLU, casts), each a
+pass over activations larger than a core's cache, plus autograd's bookkeeping between them.
+The Rust crate ``ensemble_mlp`` runs each layer as one product on Intel AMX tiles (bfloat16
+operands, float32 sums) followed by one pass for the bias and the ReLU, and the backward pass
+the same way; on a CPU without AMX it runs portable loops (correct, slow). This module wraps
+those passes as one ``torch.autograd.Function`` per network call, so that the losses, the
+policies' squashing and the optimisers stay ordinary torch code.
+
+The arithmetic: the hidden layers' products take bfloat16 operands (inputs, activations and
+weights rounded to bfloat16) with float32 sums; biases, ReLUs and the output layer are float32
+(the output layer reads the bfloat16 activations). Gradients of the hidden layers are rounded
+to bfloat16 for their products; weights, gradients and optimiser states stay float32.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+from masac import _native
+
+#: the sentinel ``compute_dtype`` that routes a network through these passes
+FUSED = "bf16-fused"
+
+
+def native_kernel() -> str:
+    """The kernel the fused passes use on this machine: ``"amx"`` or ``"portable"``."""
+    return _native.ensemble_mlp_kernel()
+
+
+class _Workspaces:
+    """The native buffers of one network, one set per (batch, shared input) shape: a forward
+    pass that keeps data for a backward pass takes its own until that backward pass returns
+    it, so that two graphs in flight never share buffers."""
+
+    def __init__(self):
+        self._free: dict[tuple[int, bool], list] = {}
+
+    def __deepcopy__(self, memo):  # a copied network (a target critic) gets buffers of its own
+        return _Workspaces()
+
+    def __getstate__(self):  # buffers are not state: a pickled network starts without them
+        return {}
+
+    def __setstate__(self, state):
+        self._free = {}
+
+    def take(self, members: int, batch: int, dims: list[int], shared: bool):
+        free = self._free.get((batch, shared))
+        if free:
+            ws = free.pop()
+            if ws.shape == (members, batch, dims):
+                return ws
+        return _native.EnsembleMlpWorkspace(members, batch, dims)
+
+    def give(self, ws, shared: bool) -> None:
+        self._free.setdefault((ws.shape[1], shared), []).append(ws)
+
+
+def _array(t: torch.Tensor):
+    return t.detach().contiguous().numpy()
+
+
+class _EnsembleMLPFunction(torch.autograd.Function):
+    """``(x, workspaces, W_0, b_0, W_1, b_1, ...) -> out (members, batch, out)``."""
+
+    @staticmethod
+    def forward(ctx, x, workspaces, *params):
+        weights, biases = params[0::2], params[1::2]
+        members = weights[0].shape[0]
+        shared = x.dim() == 2
+        batch = x.shape[-2]
+        dims = [weights[0].shape[1], *(w.shape[2] for w in weights)]
+        need_x, need_params = ctx.needs_input_grad[0], any(ctx.needs_input_grad[2:])
+        ws = workspaces.take(members, batch, dims, shared)
+        out = torch.empty((members, batch, dims[-1]), dtype=torch.float32)
+        ws.forward(
+            _array(x),
+            [_array(w) for w in weights],
+            [_array(b) for b in biases],
+            out.numpy(),
+            shared,
+            need_params,
+            need_x,
+        )
+        if need_x or need_params:
+            ctx.ws, ctx.workspaces, ctx.shared, ctx.x_shape = ws, workspaces, shared, x.shape
+            ctx.param_shapes = [(w.shape, b.shape) for w, b in zip(weights, biases, strict=True)]
+        else:
+            workspaces.give(ws, shared)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        ws = ctx.ws
+        if ws is None:
+            raise RuntimeError("backward through a fused network pass twice (retain_graph is not supported)")
+        need_x, need_params = ctx.needs_input_grad[0], any(ctx.needs_input_grad[2:])
+        grad_x = torch.empty(ctx.x_shape, dtype=torch.float32) if need_x else None
+        gw = [torch.empty(ws_, dtype=torch.float32) for ws_, _ in ctx.param_shapes] if need_params else None
+        gb = [torch.empty(bs, dtype=torch.float32) for _, bs in ctx.param_shapes] if need_params else None
+        ws.backward(
+            _array(grad_out),
+            None if grad_x is None else grad_x.numpy(),
+            None if gw is None else [g.numpy() for g in gw],
+            None if gb is None else [g.numpy() for g in gb],
+        )
+        ctx.workspaces.give(ws, ctx.shared)
+        ctx.ws = None
+        grads = [None] * (2 * len(ctx.param_shapes))
+        if need_params:
+            grads[0::2], grads[1::2] = gw, gb
+        return (grad_x, None, *grads)
+
+
+def ensemble_mlp(
+    layers: Sequence, workspaces: _Workspaces, x: torch.Tensor, detach: bool = False
+) -> torch.Tensor:
+    """The ensemble MLP of ``layers`` (``EnsembleLinear``, ReLUs between them, none after the
+    last) on ``x`` ``(members, batch, in)`` or ``(batch, in)`` (one input for every member),
+    through the fused passes: ``(members, batch, out)`` float32. ``detach=True``: gradients
+    flow to ``x`` only."""
+    if x.device.type != "cpu":
+        raise ValueError("the fused network passes run on the CPU only (precision='bf16-fused')")
+    params = []
+    for layer in layers:
+        w, b = layer.weight, layer.bias
+        if detach:
+            w, b = w.detach(), b.detach()
+        params += [w, b]
+    return _EnsembleMLPFunction.apply(x.float(), workspaces, *params)

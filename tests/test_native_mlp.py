@@ -1,0 +1,154 @@
+"""The fused native network passes (``precision="bf16-fused"``): the same functions and
+gradients as float32 networks within bfloat16 rounding, both kernels alike, and a learner on
+them reproducible, resumable and close to the float32 one."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from masac import _native
+from masac.agents import MASAC
+from masac.agents.native_mlp import FUSED, native_kernel
+from masac.agents.networks import EnsembleMLP, SquashedGaussianActors
+from masac.envs import AgileEyeBatchEnv
+from masac.errors import InvalidValueError, ShapeError
+
+from tests.test_learner_update import _mlp, _state, _train, _warm
+
+
+def _close(got, want, rel):
+    scale = want.abs().max().item()
+    assert (got - want).abs().max().item() <= rel * scale, ((got - want).abs().max().item(), scale)
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_fused_passes_are_as_close_to_float32_as_torch_bfloat16_is(shared):
+    g = torch.Generator().manual_seed(3)
+    net = EnsembleMLP(4, 13, (48, 40), 3, generator=g)
+    x = torch.randn((37, 13) if shared else (4, 37, 13), generator=g, requires_grad=True)
+    dy = torch.randn(4, 37, 3, generator=g)
+
+    def outputs_and_grads(compute):
+        x.grad = None
+        net.zero_grad()
+        out = _mlp(net._linears, x) if compute == "reference" else net(x, compute)
+        (out * dy).sum().backward()
+        return [out.detach(), x.grad.clone()] + [p.grad.clone() for p in net.parameters()]
+
+    want = outputs_and_grads("reference")  # float32
+    fused = outputs_and_grads(FUSED)
+    torch_bf16 = outputs_and_grads(torch.bfloat16)
+    for got, bf, ref in zip(fused, torch_bf16, want, strict=True):
+        assert got.shape == ref.shape
+        err, err_bf16 = (got - ref).abs().max().item(), (bf - ref).abs().max().item()
+        # the same rounding of the operands as torch's bfloat16 path, fewer roundings of sums
+        assert err <= 1.25 * err_bf16 + 1e-6 * ref.abs().max().item(), (err, err_bf16)
+    _close(fused[0], want[0], 1e-2)
+    assert not torch.equal(fused[0], want[0])  # and they are not float32: the rounding shows
+
+
+def test_detached_weights_get_no_gradient_and_the_input_still_does():
+    g = torch.Generator().manual_seed(4)
+    net = EnsembleMLP(2, 6, (32,), 1, generator=g)
+    x = torch.randn(2, 16, 6, generator=g, requires_grad=True)
+    net(x, FUSED, detach=True).sum().backward()
+    assert all(p.grad is None for p in net.parameters())
+    assert x.grad is not None and x.grad.abs().sum() > 0
+
+
+def test_the_actor_runs_body_and_head_as_one_fused_network():
+    g = torch.Generator().manual_seed(5)
+    actor = SquashedGaussianActors(3, 10, 1, (64, 64), generator=g)
+    s = torch.randn(3, 20, 10, generator=g)
+    noise = torch.randn(3, 20, 1, generator=g)
+    a, logp = actor(s, noise=noise, compute_dtype=FUSED)
+    a32, logp32 = actor(s, noise=noise)
+    _close(a, a32, 2e-2)
+    _close(logp, logp32, 2e-2)
+
+
+def test_portable_and_native_kernels_compute_the_same_passes():
+    kernels = ["portable"] + (["amx"] if native_kernel() == "amx" else [])
+    rng = np.random.default_rng(0)
+    dims = [7, 64, 32, 2]
+    w = [rng.normal(size=(3, dims[i], dims[i + 1])).astype(np.float32) * 0.3 for i in range(3)]
+    b = [rng.normal(size=(3, 1, dims[i + 1])).astype(np.float32) * 0.1 for i in range(3)]
+    x = rng.normal(size=(3, 40, 7)).astype(np.float32)
+    outs = []
+    for kernel in kernels:
+        ws = _native.EnsembleMlpWorkspace(3, 40, dims, kernel=kernel)
+        assert ws.kernel == kernel
+        out = np.empty((3, 40, 2), np.float32)
+        ws.forward(x, w, b, out, False, False, False)
+        outs.append(out)
+    for out in outs[1:]:
+        np.testing.assert_allclose(out, outs[0], rtol=1e-3, atol=1e-3 * np.abs(outs[0]).max())
+
+
+def test_bad_arrays_and_a_second_backward_are_clear_errors():
+    ws = _native.EnsembleMlpWorkspace(1, 4, [2, 32, 1])
+    w = [np.zeros((1, 2, 32), np.float32), np.zeros((1, 32, 1), np.float32)]
+    b = [np.zeros((1, 1, 32), np.float32), np.zeros((1, 1, 1), np.float32)]
+    out = np.empty((1, 4, 1), np.float32)
+    with pytest.raises(ShapeError, match="x: expected 8 values"):
+        ws.forward(np.zeros((1, 3, 2), np.float32), w, b, out, False, False, False)
+    with pytest.raises(ShapeError, match=r"weights\[1\]"):
+        ws.forward(np.zeros((1, 4, 2), np.float32), [w[0], w[0]], b, out, False, False, False)
+    with pytest.raises(ShapeError, match="backward: no forward pass"):
+        ws.backward(np.zeros((1, 4, 1), np.float32))
+    with pytest.raises(InvalidValueError, match="kernel: expected 'amx' or 'portable'"):
+        _native.EnsembleMlpWorkspace(1, 4, [2, 32, 1], kernel="gpu")
+    with pytest.raises(ShapeError, match="dims"):
+        _native.EnsembleMlpWorkspace(1, 4, [2, 1])
+    net = EnsembleMLP(1, 2, (32,), 1)
+    y = net(torch.zeros(1, 4, 2), FUSED).sum()
+    y.backward(retain_graph=True)
+    with pytest.raises(RuntimeError, match="twice"):
+        y.backward()
+
+
+def test_fused_learner_is_reproducible_and_stays_near_the_float32_one():
+    a, b = _train(precision="bf16-fused"), _train(precision="bf16-fused")
+    for x, y in zip(_state(a), _state(b), strict=True):
+        assert torch.equal(x, y)
+    assert all(t.dtype == torch.float32 for t in _state(a))
+    f, start = _train(precision="fp32"), _warm(precision="fp32")
+    assert not all(torch.equal(x, y) for x, y in zip(_state(a), _state(f), strict=True))
+    moved = max((x - y).abs().max() for x, y in zip(_state(f), _state(start), strict=True))
+    apart = max((x - y).abs().max() for x, y in zip(_state(a), _state(f), strict=True))
+    assert apart < 0.25 * moved, (apart, moved)
+
+
+def test_fused_learner_resumes_bit_for_bit(tmp_path):
+    whole, half = _warm(precision="bf16-fused"), _warm(precision="bf16-fused")
+    whole.learn(200, reset_num_timesteps=False, log_interval=50)
+    half.learn(100, reset_num_timesteps=False, log_interval=50)
+    resumed = MASAC.load(half.save(tmp_path / "m.pt", include_buffer=True))
+    assert resumed.config.precision == "bf16-fused"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        resumed.learn(100, reset_num_timesteps=False, log_interval=50)
+    for x, y in zip(_state(whole), _state(resumed), strict=True):
+        assert torch.equal(x, y)
+
+
+@pytest.mark.parametrize(
+    ("option", "said"),
+    [
+        ("critic_layer_norm", "critic_layer_norm=False"),
+        ("crossq", "crossq=False"),
+        ("compile", "compile=False"),
+    ],
+)
+def test_fused_precision_refuses_what_it_cannot_run(option, said):
+    with pytest.raises(InvalidValueError, match=f"precision: 'bf16-fused'.*{said}"):
+        MASAC(AgileEyeBatchEnv(1), precision="bf16-fused", **{option: True})
+
+
+def test_fused_precision_refuses_a_gpu(monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    with pytest.raises(InvalidValueError, match="precision: 'bf16-fused' runs on the CPU only"):
+        MASAC(AgileEyeBatchEnv(1), precision="bf16-fused", device="cuda")
