@@ -39,6 +39,9 @@ fn net(shape: &MlpShape, rng: &mut Lcg) -> Net {
     Net { w, b }
 }
 
+/// Output, input gradient, weight and bias gradients of one member.
+type Reference = (Vec<f64>, Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>);
+
 /// Forward and backward of member `m` in float64 with the fused passes' roundings: bfloat16
 /// inputs, weights, activations and hidden-layer gradients.
 fn reference(
@@ -48,7 +51,7 @@ fn reference(
     shared: bool,
     dy: &[f32],
     m: usize,
-) -> (Vec<f64>, Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>) {
+) -> Reference {
     let (batch, dims) = (shape.batch, &shape.dims);
     let l_out = dims.len() - 2;
     let r = |v: f64| bf16::round(v as f32) as f64;
