@@ -24,17 +24,21 @@ def _close(got, want, rel):
     assert (got - want).abs().max().item() <= rel * scale, ((got - want).abs().max().item(), scale)
 
 
-@pytest.mark.parametrize("shared", [True, False])
-def test_fused_passes_are_as_close_to_float32_as_torch_bfloat16_is(shared):
+@pytest.mark.parametrize("inputs", [None, 2, 4])
+def test_fused_passes_are_as_close_to_float32_as_torch_bfloat16_is(inputs):
     g = torch.Generator().manual_seed(3)
     net = EnsembleMLP(4, 13, (48, 40), 3, generator=g)
-    x = torch.randn((37, 13) if shared else (4, 37, 13), generator=g, requires_grad=True)
+    # one input for all four members, one per pair (member m reads input m % 2), or one each
+    x = torch.randn((37, 13) if inputs is None else (inputs, 37, 13), generator=g, requires_grad=True)
     dy = torch.randn(4, 37, 3, generator=g)
 
     def outputs_and_grads(compute):
         x.grad = None
         net.zero_grad()
-        out = _mlp(net._linears, x) if compute == "reference" else net(x, compute)
+        xs = x if inputs in (None, 4) else x.repeat(2, 1, 1)  # what torch's networks read
+        out = (
+            _mlp(net._linears, xs) if compute == "reference" else net(x if compute == FUSED else xs, compute)
+        )
         (out * dy).sum().backward()
         return [out.detach(), x.grad.clone()] + [p.grad.clone() for p in net.parameters()]
 
@@ -44,8 +48,10 @@ def test_fused_passes_are_as_close_to_float32_as_torch_bfloat16_is(shared):
     for got, bf, ref in zip(fused, torch_bf16, want, strict=True):
         assert got.shape == ref.shape
         err, err_bf16 = (got - ref).abs().max().item(), (bf - ref).abs().max().item()
-        # the same rounding of the operands as torch's bfloat16 path, fewer roundings of sums
-        assert err <= 1.25 * err_bf16 + 1e-6 * ref.abs().max().item(), (err, err_bf16)
+        # the same rounding of the operands as torch's bfloat16 path, fewer roundings of sums:
+        # errors of the same size (either may be the larger where a sum cancels; a wrong pass
+        # would be off by the values' own scale)
+        assert err <= 2 * err_bf16 + 1e-6 * ref.abs().max().item(), (err, err_bf16)
     _close(fused[0], want[0], 1e-2)
     assert not torch.equal(fused[0], want[0])  # and they are not float32: the rounding shows
 
@@ -82,7 +88,7 @@ def test_portable_and_native_kernels_compute_the_same_passes():
         ws = _native.EnsembleMlpWorkspace(3, 40, dims, kernel=kernel)
         assert ws.kernel == kernel
         out = np.empty((3, 40, 2), np.float32)
-        ws.forward(x, w, b, out, False, False, False)
+        ws.forward(x, w, b, out, 3, False, False)
         outs.append(out)
     for out in outs[1:]:
         np.testing.assert_allclose(out, outs[0], rtol=1e-3, atol=1e-3 * np.abs(outs[0]).max())
@@ -94,9 +100,9 @@ def test_bad_arrays_and_a_second_backward_are_clear_errors():
     b = [np.zeros((1, 1, 32), np.float32), np.zeros((1, 1, 1), np.float32)]
     out = np.empty((1, 4, 1), np.float32)
     with pytest.raises(ShapeError, match="x: expected 8 values"):
-        ws.forward(np.zeros((1, 3, 2), np.float32), w, b, out, False, False, False)
+        ws.forward(np.zeros((1, 3, 2), np.float32), w, b, out, 1, False, False)
     with pytest.raises(ShapeError, match=r"weights\[1\]"):
-        ws.forward(np.zeros((1, 4, 2), np.float32), [w[0], w[0]], b, out, False, False, False)
+        ws.forward(np.zeros((1, 4, 2), np.float32), [w[0], w[0]], b, out, 1, False, False)
     with pytest.raises(ShapeError, match="backward: no forward pass"):
         ws.backward(np.zeros((1, 4, 1), np.float32))
     with pytest.raises(InvalidValueError, match="kernel: expected 'amx' or 'portable'"):

@@ -1,10 +1,10 @@
-//! Times one forward and backward pass of the learners' networks on each kernel:
+//! Times (the fastest of 7 rounds) one forward and backward pass of the learners' networks on each kernel:
 //! `cargo run --release -p ensemble_mlp --example pass_timing`.
 
 use ensemble_mlp::{Keep, Kernel, MlpShape, ParamGrads, Workspace};
 use std::time::Instant;
 
-fn time(kernel: Kernel, members: usize, dims: &[usize], shared: bool) -> (f64, f64) {
+fn time(kernel: Kernel, members: usize, dims: &[usize], inputs: usize) -> (f64, f64) {
     let batch = 256;
     let shape = MlpShape::new(members, batch, dims.to_vec()).unwrap();
     let layers = dims.len() - 1;
@@ -16,39 +16,42 @@ fn time(kernel: Kernel, members: usize, dims: &[usize], shared: bool) -> (f64, f
         .collect();
     let wr: Vec<&[f32]> = w.iter().map(|v| v.as_slice()).collect();
     let br: Vec<&[f32]> = b.iter().map(|v| v.as_slice()).collect();
-    let inputs = if shared { 1 } else { members };
     let x = vec![0.5f32; inputs * batch * dims[0]];
     let mut y = vec![0.0f32; members * batch * dims[layers]];
     let dy = vec![0.1f32; y.len()];
     let mut gw: Vec<Vec<f32>> = w.clone();
     let mut gb: Vec<Vec<f32>> = b.clone();
     let mut ws = Workspace::new(shape, kernel);
-    let n = if kernel == Kernel::Amx { 500 } else { 5 };
-    let t = Instant::now();
-    for _ in 0..n {
-        ws.forward(
-            &x,
-            shared,
-            &wr,
-            &br,
-            &mut y,
-            Keep {
-                param_grad: true,
-                input_grad: false,
-            },
-        )
-        .unwrap();
+    let n = if kernel == Kernel::Amx { 100 } else { 2 };
+    let (mut fwd, mut bwd) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..7 {
+        let t = Instant::now();
+        for _ in 0..n {
+            ws.forward(
+                &x,
+                inputs,
+                &wr,
+                &br,
+                &mut y,
+                Keep {
+                    param_grad: true,
+                    input_grad: false,
+                },
+            )
+            .unwrap();
+        }
+        fwd = fwd.min(t.elapsed().as_secs_f64() / n as f64 * 1e6);
+        let t = Instant::now();
+        for _ in 0..n {
+            let grads = ParamGrads {
+                weights: gw.iter_mut().map(|v| v.as_mut_slice()).collect(),
+                biases: gb.iter_mut().map(|v| v.as_mut_slice()).collect(),
+            };
+            ws.backward(&dy, None, Some(grads)).unwrap();
+        }
+        bwd = bwd.min(t.elapsed().as_secs_f64() / n as f64 * 1e6);
     }
-    let fwd = t.elapsed().as_secs_f64() / n as f64 * 1e6;
-    let t = Instant::now();
-    for _ in 0..n {
-        let grads = ParamGrads {
-            weights: gw.iter_mut().map(|v| v.as_mut_slice()).collect(),
-            biases: gb.iter_mut().map(|v| v.as_mut_slice()).collect(),
-        };
-        ws.backward(&dy, None, Some(grads)).unwrap();
-    }
-    (fwd, t.elapsed().as_secs_f64() / n as f64 * 1e6)
+    (fwd, bwd)
 }
 
 fn main() {
@@ -56,12 +59,12 @@ fn main() {
     if kernel == Kernel::Amx {
         gemm_only();
     }
-    let (f, b) = time(kernel, 6, &[33, 128, 128, 1], true);
+    let (f, b) = time(kernel, 6, &[33, 128, 128, 1], 1);
     println!(
         "{} critics (6 x [33, 128, 128, 1]), batch 256: forward {f:.0} us, backward {b:.0} us",
         kernel.name()
     );
-    let (f, b) = time(kernel, 3, &[10, 128, 128, 4], false);
+    let (f, b) = time(kernel, 3, &[10, 128, 128, 4], 3);
     println!(
         "{} actors (3 x [10, 128, 128, 4]), batch 256: forward {f:.0} us, backward {b:.0} us",
         kernel.name()

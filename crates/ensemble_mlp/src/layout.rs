@@ -13,6 +13,13 @@ pub fn as_u16(words: &[u32]) -> &[u16] {
     unsafe { std::slice::from_raw_parts(words.as_ptr() as *const u16, words.len() * 2) }
 }
 
+/// The bfloat16 bits of a word buffer, to write.
+#[inline(always)]
+pub fn as_u16_mut(words: &mut [u32]) -> &mut [u16] {
+    // SAFETY: as in `as_u16`, and the borrow is exclusive
+    unsafe { std::slice::from_raw_parts_mut(words.as_mut_ptr() as *mut u16, words.len() * 2) }
+}
+
 /// Two bfloat16 values in one word (`lo` first in memory).
 #[inline(always)]
 fn pair(lo: u16, hi: u16) -> u32 {

@@ -11,15 +11,16 @@
 //!
 //! A [`Workspace`] holds what the backward pass needs from the forward pass (the activations,
 //! transposed for the weights' gradients, and the weights packed for the products), so that
-//! one forward with `save = true` is followed by any number of backward calls.
+//! one forward pass that keeps them is followed by any number of backward calls.
 //!
-//! Array layouts, all row-major float32: inputs `(members or 1, batch, dims[0])` (one input can
-//! feed every member), weights of layer `l` `(members, dims[l], dims[l+1])`, biases
+//! Array layouts, all row-major float32: inputs `(inputs, batch, dims[0])`, `inputs` a divisor
+//! of `members`, member `m` reading input `m % inputs` (one input can feed every member, or
+//! each agent's input both of its critics), weights of layer `l` `(members, dims[l], dims[l+1])`, biases
 //! `(members, dims[l+1])`, outputs `(members, batch, dims[L+1])`.
 
 use crate::bf16;
 use crate::gemm::{gemm, Kernel, TILE};
-use crate::layout::{as_u16, pair_rows, pair_rows_f32, transpose_u32};
+use crate::layout::{as_u16, as_u16_mut, pair_rows, pair_rows_f32, transpose_u32};
 
 /// An error in the shapes handed to a pass.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -87,9 +88,9 @@ pub struct Workspace {
     pd: Vec<usize>,
     /// per member and layer `l in 0..=L`: the bfloat16 input rows of layer `l` `(pb, pd[l])`
     rows: Vec<Vec<u16>>,
-    /// per member and hidden layer `l`: its input rows paired `(pb / 2, pd[l])`, for the weights'
-    /// gradient
-    x_pairs: Vec<Vec<u32>>,
+    /// per member and hidden layer `l`: its input transposed `(pd[l], pb)` (bfloat16, stored
+    /// as words), for the weights' gradient
+    cols: Vec<Vec<u32>>,
     /// per member and hidden layer `l`: `W_l^T` paired `(pd[l+1] / 2, pd[l])`, for the input's
     /// gradient
     wt_pairs: Vec<Vec<u32>>,
@@ -98,21 +99,19 @@ pub struct Workspace {
     w_out: Vec<f32>,
     /// scratch
     w_pairs: Vec<u32>,
-    w_pad: Vec<f32>,
-    w_pad_t: Vec<f32>,
+    w_rows: Vec<u32>,
+    x_pairs: Vec<u32>,
     c: Vec<f32>,
     c_next: Vec<f32>,
-    c_t: Vec<f32>,
     dz_rows: Vec<u16>,
-    dz_t: Vec<u16>,
+    dz_pairs: Vec<u32>,
     g: Vec<f32>,
-    g_t: Vec<f32>,
     saved: Option<Saved>,
 }
 
 #[derive(Clone, Copy)]
 struct Saved {
-    shared_input: bool,
+    inputs: usize,
     param_grad: bool,
     input_grad: bool,
 }
@@ -141,16 +140,6 @@ impl Keep {
     };
 }
 
-fn f32_bits(x: &[f32]) -> &[u32] {
-    // SAFETY: same size and alignment
-    unsafe { std::slice::from_raw_parts(x.as_ptr() as *const u32, x.len()) }
-}
-
-fn f32_bits_mut(x: &mut [f32]) -> &mut [u32] {
-    // SAFETY: same size and alignment
-    unsafe { std::slice::from_raw_parts_mut(x.as_mut_ptr() as *mut u32, x.len()) }
-}
-
 impl Workspace {
     /// Buffers for `shape`, computing with `kernel` ([`Kernel::detect`] for the fastest).
     pub fn new(shape: MlpShape, kernel: Kernel) -> Workspace {
@@ -159,13 +148,13 @@ impl Workspace {
         let pd: Vec<usize> = shape.dims[..=l_out].iter().map(|&d| round_up(d)).collect();
         let members = shape.members;
         let widest = *pd.iter().max().unwrap();
-        let (mut rows, mut x_pairs, mut wt_pairs) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut rows, mut cols, mut wt_pairs) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..members {
             for &p in &pd {
                 rows.push(vec![0u16; pb * p]);
             }
             for l in 0..l_out {
-                x_pairs.push(vec![0u32; pb / 2 * pd[l]]);
+                cols.push(vec![0u32; pd[l] * pb / 2]);
                 wt_pairs.push(vec![0u32; pd[l + 1] / 2 * pd[l]]);
             }
         }
@@ -174,19 +163,18 @@ impl Workspace {
             kernel,
             pb,
             rows,
-            x_pairs,
+            cols,
             wt_pairs,
             w_out: vec![0.0; members * out_len],
             w_pairs: vec![0; widest * widest / 2],
-            w_pad: vec![0.0; widest * widest],
-            w_pad_t: vec![0.0; widest * widest],
+            w_rows: vec![0; widest * widest / 2],
+            x_pairs: vec![0; pb * widest / 2],
             c: vec![0.0; pb * widest],
             c_next: vec![0.0; pb * widest],
-            c_t: vec![0.0; pb * widest],
+
             dz_rows: vec![0; pb * widest],
-            dz_t: vec![0; pb * widest],
+            dz_pairs: vec![0; pb * widest / 2],
             g: vec![0.0; (widest * widest).max(out_len)],
-            g_t: vec![0.0; widest * widest],
             saved: None,
             pd,
             shape,
@@ -214,12 +202,13 @@ impl Workspace {
     }
 
     /// The forward pass: `out` `(members, batch, dims[L+1])` from `x` (`(1 or members, batch,
-    /// dims[0])`; one input feeds every member when `shared_input`), keeping what the backward
+    /// dims[0])` with `inputs` dividing `members`: member `m` reads input `m % inputs`),
+    /// keeping what the backward
     /// passes named in `keep` need.
     pub fn forward(
         &mut self,
         x: &[f32],
-        shared_input: bool,
+        inputs: usize,
         weights: &[&[f32]],
         biases: &[&[f32]],
         out: &mut [f32],
@@ -234,11 +223,13 @@ impl Workspace {
                 biases.len()
             )));
         }
-        Self::check_len(
-            "x",
-            x.len(),
-            if shared_input { 1 } else { s.members } * s.batch * s.dims[0],
-        )?;
+        if inputs == 0 || !s.members.is_multiple_of(inputs) {
+            return Err(MlpError::Shape(format!(
+                "inputs: expected a divisor of members ({}), got {inputs}",
+                s.members
+            )));
+        }
+        Self::check_len("x", x.len(), inputs * s.batch * s.dims[0])?;
         for l in 0..layers {
             Self::check_len(
                 &format!("weights[{l}]"),
@@ -255,10 +246,10 @@ impl Workspace {
         #[cfg(target_arch = "x86_64")]
         if self.kernel == Kernel::Amx {
             // SAFETY: AMX implies AVX-512 (Kernel::detect checks both)
-            unsafe { self.forward_avx512(x, shared_input, weights, biases, out, keep) };
+            unsafe { self.forward_avx512(x, inputs, weights, biases, out, keep) };
             return Ok(());
         }
-        self.forward_loops(x, shared_input, weights, biases, out, keep, false);
+        self.forward_loops(x, inputs, weights, biases, out, keep, false);
         Ok(())
     }
 
@@ -267,13 +258,13 @@ impl Workspace {
     unsafe fn forward_avx512(
         &mut self,
         x: &[f32],
-        shared_input: bool,
+        inputs: usize,
         weights: &[&[f32]],
         biases: &[&[f32]],
         out: &mut [f32],
         keep: Keep,
     ) {
-        self.forward_loops(x, shared_input, weights, biases, out, keep, true)
+        self.forward_loops(x, inputs, weights, biases, out, keep, true)
     }
 
     /// The loops of [`Workspace::forward`] (checked arguments), inlined into a copy compiled
@@ -283,7 +274,7 @@ impl Workspace {
     fn forward_loops(
         &mut self,
         x: &[f32],
-        shared_input: bool,
+        inputs: usize,
         weights: &[&[f32]],
         biases: &[&[f32]],
         out: &mut [f32],
@@ -296,17 +287,23 @@ impl Workspace {
         let (pb, kernel) = (self.pb, self.kernel);
         let pd = self.pd.clone();
         self.saved = None;
-        let inputs = if shared_input { 1 } else { members };
         for m in 0..inputs {
             let xm = &x[m * batch * dims[0]..(m + 1) * batch * dims[0]];
             let rows0 = &mut self.rows[m * (l_out + 1)];
             to_bf16_rows(rows0, xm, batch, dims[0], pd[0]);
             if keep.param_grad {
-                pair_rows(&mut self.x_pairs[m * l_out], rows0, pd[0], pb, pd[0]);
+                transposed_rows(
+                    &mut self.cols[m * l_out],
+                    &mut self.x_pairs,
+                    rows0,
+                    pb,
+                    pd[0],
+                    avx512,
+                );
             }
         }
         for m in 0..members {
-            let src = if shared_input { 0 } else { m };
+            let src = m % inputs;
             for l in 0..l_out {
                 let (n_in, n_o) = (dims[l], dims[l + 1]);
                 let w = &weights[l][m * n_in * n_o..(m + 1) * n_in * n_o];
@@ -330,39 +327,15 @@ impl Workspace {
                 let next = &mut self.rows[m * (l_out + 1) + l + 1];
                 bias_relu_to_bf16(next, &self.c, b, pb, pd[l + 1], n_o);
                 if keep.param_grad && l + 1 < l_out {
-                    pair_rows(
-                        &mut self.x_pairs[m * l_out + l + 1],
-                        next,
-                        pd[l + 1],
-                        pb,
-                        pd[l + 1],
-                    );
+                    let cols = &mut self.cols[m * l_out + l + 1];
+                    transposed_rows(cols, &mut self.x_pairs, next, pb, pd[l + 1], avx512);
                 }
                 if keep.input_grad || (keep.param_grad && l > 0) {
-                    // W^T paired: W padded, transposed (as 32-bit words), rounded and paired
+                    // W^T paired over its rows is W's bfloat16 rows, as words, transposed
                     let (p_in, p_o) = (pd[l], pd[l + 1]);
-                    let wp = &mut self.w_pad[..p_in * p_o];
-                    wp.fill(0.0);
-                    for i in 0..n_in {
-                        wp[i * p_o..i * p_o + n_o].copy_from_slice(&w[i * n_o..(i + 1) * n_o]);
-                    }
-                    transpose_u32(
-                        f32_bits_mut(&mut self.w_pad_t),
-                        p_in,
-                        f32_bits(&self.w_pad),
-                        p_o,
-                        p_in,
-                        p_o,
-                        avx512,
-                    );
-                    pair_rows_f32(
-                        &mut self.wt_pairs[m * l_out + l],
-                        &self.w_pad_t[..p_o * p_in],
-                        p_o,
-                        p_in,
-                        p_o,
-                        p_in,
-                    );
+                    to_bf16_rows(as_u16_mut(&mut self.w_rows), w, n_in, n_o, p_o);
+                    let wt = &mut self.wt_pairs[m * l_out + l];
+                    transpose_u32(wt, p_in, &self.w_rows, p_o / 2, p_in, p_o / 2, avx512);
                 }
             }
             // the output layer in float32 on the widened last activations
@@ -377,7 +350,7 @@ impl Workspace {
         }
         if keep.param_grad || keep.input_grad {
             self.saved = Some(Saved {
-                shared_input,
+                inputs,
                 param_grad: keep.param_grad,
                 input_grad: keep.input_grad,
             });
@@ -386,7 +359,7 @@ impl Workspace {
 
     /// The backward pass of the last forward pass, for the output gradient `d_out`
     /// `(members, batch, dims[L+1])`: the input's gradient into `grad_x` (shaped like the input;
-    /// a shared input gets the sum over members) and the parameters' gradients into `grads`,
+    /// an input read by several members gets the sum of their gradients) and the parameters' gradients into `grads`,
     /// each only where asked for and kept by the forward pass.
     pub fn backward(
         &mut self,
@@ -404,11 +377,7 @@ impl Workspace {
                     "grad_x: the forward pass did not keep what the input's gradient needs".into(),
                 ));
             }
-            Self::check_len(
-                "grad_x",
-                gx.len(),
-                if saved.shared_input { 1 } else { s.members } * s.batch * s.dims[0],
-            )?;
+            Self::check_len("grad_x", gx.len(), saved.inputs * s.batch * s.dims[0])?;
         }
         if let Some(g) = grads.as_ref() {
             if !saved.param_grad {
@@ -439,7 +408,7 @@ impl Workspace {
             unsafe { self.backward_avx512(d_out, grad_x, grads, saved) };
             return Ok(());
         }
-        self.backward_loops(d_out, grad_x, grads, saved, false);
+        self.backward_loops(d_out, grad_x, grads, saved);
         Ok(())
     }
 
@@ -452,7 +421,7 @@ impl Workspace {
         grads: Option<ParamGrads<'_>>,
         saved: Saved,
     ) {
-        self.backward_loops(d_out, grad_x, grads, saved, true)
+        self.backward_loops(d_out, grad_x, grads, saved)
     }
 
     /// The loops of [`Workspace::backward`] (checked arguments), inlined into a copy compiled
@@ -464,7 +433,6 @@ impl Workspace {
         mut grad_x: Option<&mut [f32]>,
         mut grads: Option<ParamGrads<'_>>,
         saved: Saved,
-        avx512: bool,
     ) {
         let (members, batch) = (self.shape.members, self.shape.batch);
         let dims = self.shape.dims.clone();
@@ -475,7 +443,7 @@ impl Workspace {
             gx.fill(0.0);
         }
         for m in 0..members {
-            let src = if saved.shared_input { 0 } else { m };
+            let src = m % saved.inputs;
             let (n_in, n_o) = (dims[l_out], dims[l_out + 1]);
             let dy = &d_out[m * batch * n_o..(m + 1) * batch * n_o];
             let h = &self.rows[m * (l_out + 1) + l_out];
@@ -502,7 +470,7 @@ impl Workspace {
                 let bias_grad = grads
                     .as_mut()
                     .map(|g| &mut g.biases[l][m * n_o..(m + 1) * n_o]);
-                // dz = dh * relu'(z): float32 in place, bfloat16 rows for the input's gradient
+                // dz = dh * relu'(z) as bfloat16 rows (the bias gradient summed in float32)
                 relu_grad(
                     &mut self.dz_rows,
                     &mut self.c,
@@ -514,47 +482,26 @@ impl Workspace {
                     bias_grad,
                 );
                 if let Some(g) = grads.as_mut() {
-                    // dW^T (p_o, p_in) = dz^T (p_o, pb) . x (pb, p_in), paired over the batch
-                    transpose_u32(
-                        f32_bits_mut(&mut self.c_t),
-                        pb,
-                        f32_bits(&self.c),
-                        p_o,
-                        pb,
-                        p_o,
-                        avx512,
-                    );
-                    for (d, &v) in self.dz_t[..p_o * pb].iter_mut().zip(&self.c_t[..p_o * pb]) {
-                        *d = bf16::from_f32(v);
-                    }
-                    let a_pairs = if l == 0 {
-                        &self.x_pairs[src * l_out]
+                    // dW (p_in, p_o) = x^T (p_in, pb) . dz (pb, p_o), dz paired over the batch
+                    pair_rows(&mut self.dz_pairs, &self.dz_rows, p_o, pb, p_o);
+                    let cols = if l == 0 {
+                        &self.cols[src * l_out]
                     } else {
-                        &self.x_pairs[m * l_out + l]
+                        &self.cols[m * l_out + l]
                     };
                     gemm(
                         kernel,
                         &mut self.g,
-                        &self.dz_t,
+                        as_u16(cols),
                         pb,
-                        as_u16(a_pairs),
-                        p_o,
+                        as_u16(&self.dz_pairs),
                         p_in,
+                        p_o,
                         pb,
-                    );
-                    transpose_u32(
-                        f32_bits_mut(&mut self.g_t),
-                        p_o,
-                        f32_bits(&self.g),
-                        p_in,
-                        p_o,
-                        p_in,
-                        avx512,
                     );
                     let gw = &mut g.weights[l][m * n_in * n_o..(m + 1) * n_in * n_o];
                     for i in 0..n_in {
-                        gw[i * n_o..(i + 1) * n_o]
-                            .copy_from_slice(&self.g_t[i * p_o..i * p_o + n_o]);
+                        gw[i * n_o..(i + 1) * n_o].copy_from_slice(&self.g[i * p_o..i * p_o + n_o]);
                     }
                 }
                 if l > 0 || grad_x.is_some() {
@@ -601,6 +548,21 @@ fn to_bf16_rows(dst: &mut [u16], x: &[f32], batch: usize, n: usize, pn: usize) {
             *d = bf16::from_f32(v);
         }
     }
+}
+
+/// `cols (pn, pb)` = the bfloat16 `rows (pb, pn)` transposed: the rows paired (into
+/// `scratch`), then transposed as words, each word being two consecutive rows' entries.
+#[inline(always)]
+fn transposed_rows(
+    cols: &mut [u32],
+    scratch: &mut [u32],
+    rows: &[u16],
+    pb: usize,
+    pn: usize,
+    avx512: bool,
+) {
+    pair_rows(scratch, rows, pn, pb, pn);
+    transpose_u32(cols, pb / 2, scratch, pn, pb / 2, pn, avx512);
 }
 
 /// `dst = bf16(relu(c + bias))` over `(pb, pn)`; columns beyond `n` stay zero.
@@ -729,7 +691,7 @@ fn output_layer_input_grad(
 #[inline(always)]
 fn relu_grad(
     dz: &mut [u16],
-    dh: &mut [f32],
+    dh: &[f32],
     h: &[u16],
     pb: usize,
     pn: usize,
@@ -743,22 +705,20 @@ fn relu_grad(
     }
     for b in 0..pb {
         let out = &mut dz[b * pn..(b + 1) * pn];
-        let d = &mut dh[b * pn..(b + 1) * pn];
         if b >= batch {
             out.fill(0);
-            d.fill(0.0);
             continue;
         }
+        let d = &dh[b * pn..(b + 1) * pn];
         let hb = &h[b * pn..(b + 1) * pn];
-        for ((o, g), &hv) in out.iter_mut().zip(d.iter_mut()).zip(hb) {
-            // h is a ReLU output: positive bits (sign clear, nonzero) mean h > 0
-            let v = if hv != 0 && hv & 0x8000 == 0 { *g } else { 0.0 };
-            *g = v;
-            *o = bf16::from_f32(v);
+        // h is a ReLU output: positive bits (sign clear, nonzero) mean h > 0
+        let active = |hv: u16| hv != 0 && hv & 0x8000 == 0;
+        for ((o, &g), &hv) in out.iter_mut().zip(d).zip(hb) {
+            *o = bf16::from_f32(if active(hv) { g } else { 0.0 });
         }
         if let Some(gb) = bias_grad.as_deref_mut() {
-            for (s, &g) in gb.iter_mut().zip(&d[..n]) {
-                *s += g;
+            for ((s, &g), &hv) in gb.iter_mut().zip(&d[..n]).zip(&hb[..n]) {
+                *s += if active(hv) { g } else { 0.0 };
             }
         }
     }

@@ -48,7 +48,7 @@ fn reference(
     shape: &MlpShape,
     net: &Net,
     x: &[f32],
-    shared: bool,
+    inputs: usize,
     dy: &[f32],
     m: usize,
 ) -> Reference {
@@ -59,7 +59,7 @@ fn reference(
         net.w[l][m * dims[l] * dims[l + 1] + i * dims[l + 1] + o] as f64
     };
     let b = |l: usize, o: usize| net.b[l][m * dims[l + 1] + o] as f64;
-    let xm = if shared { 0 } else { m };
+    let xm = m % inputs;
     let mut hs: Vec<Vec<f64>> = vec![(0..batch * dims[0])
         .map(|i| r(x[xm * batch * dims[0] + i] as f64))
         .collect()];
@@ -148,11 +148,10 @@ fn close(what: &str, got: &[f32], want: &[f64]) {
     }
 }
 
-fn check(kernel: Kernel, members: usize, batch: usize, dims: &[usize], shared: bool) {
+fn check(kernel: Kernel, members: usize, batch: usize, dims: &[usize], inputs: usize) {
     let shape = MlpShape::new(members, batch, dims.to_vec()).unwrap();
     let mut rng = Lcg(members as u64 * 1000 + batch as u64 + dims[1] as u64);
     let net = net(&shape, &mut rng);
-    let inputs = if shared { 1 } else { members };
     let x = rng.vec(inputs * batch * dims[0], 1.0);
     let n_out = *dims.last().unwrap();
     let dy = rng.vec(members * batch * n_out, 1.0);
@@ -163,7 +162,7 @@ fn check(kernel: Kernel, members: usize, batch: usize, dims: &[usize], shared: b
     let b: Vec<&[f32]> = net.b.iter().map(|v| v.as_slice()).collect();
     ws.forward(
         &x,
-        shared,
+        inputs,
         &w,
         &b,
         &mut y,
@@ -189,9 +188,9 @@ fn check(kernel: Kernel, members: usize, batch: usize, dims: &[usize], shared: b
     }
     let mut gx_want = vec![0.0f64; gx.len()];
     for m in 0..members {
-        let (yr, dxr, gwr, gbr) = reference(&shape, &net, &x, shared, &dy, m);
+        let (yr, dxr, gwr, gbr) = reference(&shape, &net, &x, inputs, &dy, m);
         let ctx = format!(
-            "{kernel:?} members {members} batch {batch} dims {dims:?} shared {shared} member {m}"
+            "{kernel:?} members {members} batch {batch} dims {dims:?} inputs {inputs} member {m}"
         );
         close(
             &format!("{ctx} y"),
@@ -212,7 +211,7 @@ fn check(kernel: Kernel, members: usize, batch: usize, dims: &[usize], shared: b
                 &gbr[l],
             );
         }
-        let xm = if shared { 0 } else { m };
+        let xm = m % inputs;
         for (k, v) in dxr.iter().enumerate() {
             gx_want[xm * batch * dims[0] + k] += v;
         }
@@ -231,17 +230,19 @@ fn kernels() -> Vec<Kernel> {
 #[test]
 fn passes_match_the_reference_at_padded_shapes() {
     for kernel in kernels() {
-        check(kernel, 1, 5, &[3, 20, 2], false);
-        check(kernel, 2, 37, &[33, 48, 40, 1], true);
-        check(kernel, 3, 33, &[10, 64, 64, 4], false);
+        check(kernel, 1, 5, &[3, 20, 2], 1);
+        check(kernel, 2, 37, &[33, 48, 40, 1], 1);
+        check(kernel, 4, 19, &[9, 32, 3], 2); // two inputs, each read by two members
+        check(kernel, 3, 33, &[10, 64, 64, 4], 3);
     }
 }
 
 #[test]
 fn passes_match_the_reference_at_the_learners_shapes() {
     for kernel in kernels() {
-        check(kernel, 6, 256, &[33, 128, 128, 1], true); // twin critics of three agents
-        check(kernel, 3, 256, &[10, 128, 128, 4], false); // three actors
+        check(kernel, 6, 256, &[33, 128, 128, 1], 1); // twin critics of three agents
+        check(kernel, 6, 256, &[33, 128, 128, 1], 3); // ... on each agent's joint action
+        check(kernel, 3, 256, &[10, 128, 128, 4], 3); // three actors
     }
 }
 
@@ -261,8 +262,7 @@ fn amx_and_portable_kernels_agree() {
     for kernel in [Kernel::Amx, Kernel::Portable] {
         let mut ws = Workspace::new(shape.clone(), kernel);
         let mut y = vec![0.0; 2 * 64 * 3];
-        ws.forward(&x, false, &w, &b, &mut y, Keep::NOTHING)
-            .unwrap();
+        ws.forward(&x, 2, &w, &b, &mut y, Keep::NOTHING).unwrap();
         ys.push(y);
     }
     let want: Vec<f64> = ys[1].iter().map(|&v| v as f64).collect();
@@ -280,7 +280,7 @@ fn backward_without_a_saved_forward_is_an_error() {
     let x = [0.5f32; 8];
     let (w0, b0, w1, b1) = ([0.1f32; 64], [0.0f32; 32], [0.1f32; 32], [0.0f32; 1]);
     let mut y = [0.0f32; 4];
-    ws.forward(&x, false, &[&w0, &w1], &[&b0, &b1], &mut y, Keep::NOTHING)
+    ws.forward(&x, 1, &[&w0, &w1], &[&b0, &b1], &mut y, Keep::NOTHING)
         .unwrap();
     assert_eq!(
         ws.backward(&[0.0; 4], None, None),
@@ -299,7 +299,7 @@ fn wrong_lengths_and_shapes_are_errors_naming_the_argument() {
     let err = ws
         .forward(
             &[0.0; 7],
-            false,
+            1,
             &[&w0, &w1],
             &[&b0, &b1],
             &mut y,
@@ -310,7 +310,7 @@ fn wrong_lengths_and_shapes_are_errors_naming_the_argument() {
     let err = ws
         .forward(
             &[0.0; 8],
-            false,
+            1,
             &[&w0, &w1[..31]],
             &[&b0, &b1],
             &mut y,
@@ -320,7 +320,7 @@ fn wrong_lengths_and_shapes_are_errors_naming_the_argument() {
     assert!(err.to_string().starts_with("weights[1]:"), "{err}");
     ws.forward(
         &[0.0; 8],
-        false,
+        1,
         &[&w0, &w1],
         &[&b0, &b1],
         &mut y,
@@ -333,4 +333,15 @@ fn wrong_lengths_and_shapes_are_errors_naming_the_argument() {
     let mut gx = [0.0f32; 8];
     let err = ws.backward(&[0.0; 4], Some(&mut gx), None).unwrap_err();
     assert!(err.to_string().starts_with("grad_x:"), "{err}");
+    let err = ws
+        .forward(
+            &[0.0; 16],
+            2,
+            &[&w0, &w1],
+            &[&b0, &b1],
+            &mut y,
+            Keep::NOTHING,
+        )
+        .unwrap_err();
+    assert!(err.to_string().starts_with("inputs:"), "{err}");
 }

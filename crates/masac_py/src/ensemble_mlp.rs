@@ -81,10 +81,10 @@ impl PyEnsembleMlp {
         (s.members, s.batch, s.dims.clone())
     }
 
-    /// Writes the outputs into `out`; keeps what the gradients named by `param_grad` and
-    /// `input_grad` need.
+    /// Writes the outputs into `out` from `x` (`inputs` of them, member `m` reading input
+    /// `m % inputs`); keeps what the gradients named by `param_grad` and `input_grad` need.
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (x, weights, biases, out, shared_input, param_grad, input_grad))]
+    #[pyo3(signature = (x, weights, biases, out, inputs, param_grad, input_grad))]
     fn forward(
         &mut self,
         py: Python<'_>,
@@ -92,7 +92,7 @@ impl PyEnsembleMlp {
         weights: Vec<PyReadonlyArrayDyn<'_, f32>>,
         biases: Vec<PyReadonlyArrayDyn<'_, f32>>,
         mut out: PyReadwriteArrayDyn<'_, f32>,
-        shared_input: bool,
+        inputs: usize,
         param_grad: bool,
         input_grad: bool,
     ) -> PyResult<()> {
@@ -112,7 +112,7 @@ impl PyEnsembleMlp {
         enter_native(py, || {
             ws.forward(
                 x,
-                shared_input,
+                inputs,
                 &w,
                 &b,
                 out,

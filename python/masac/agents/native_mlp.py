@@ -32,12 +32,12 @@ def native_kernel() -> str:
 
 
 class _Workspaces:
-    """The native buffers of one network, one set per (batch, shared input) shape: a forward
+    """The native buffers of one network, one set per (batch, inputs) shape: a forward
     pass that keeps data for a backward pass takes its own until that backward pass returns
     it, so that two graphs in flight never share buffers."""
 
     def __init__(self):
-        self._free: dict[tuple[int, bool], list] = {}
+        self._free: dict[tuple[int, int], list] = {}
 
     def __deepcopy__(self, memo):  # a copied network (a target critic) gets buffers of its own
         return _Workspaces()
@@ -48,16 +48,16 @@ class _Workspaces:
     def __setstate__(self, state):
         self._free = {}
 
-    def take(self, members: int, batch: int, dims: list[int], shared: bool):
-        free = self._free.get((batch, shared))
+    def take(self, members: int, batch: int, dims: list[int], inputs: int):
+        free = self._free.get((batch, inputs))
         if free:
             ws = free.pop()
             if ws.shape == (members, batch, dims):
                 return ws
         return _native.EnsembleMlpWorkspace(members, batch, dims)
 
-    def give(self, ws, shared: bool) -> None:
-        self._free.setdefault((ws.shape[1], shared), []).append(ws)
+    def give(self, ws, inputs: int) -> None:
+        self._free.setdefault((ws.shape[1], inputs), []).append(ws)
 
 
 def _array(t: torch.Tensor):
@@ -71,26 +71,26 @@ class _EnsembleMLPFunction(torch.autograd.Function):
     def forward(ctx, x, workspaces, *params):
         weights, biases = params[0::2], params[1::2]
         members = weights[0].shape[0]
-        shared = x.dim() == 2
+        inputs = 1 if x.dim() == 2 else x.shape[0]  # member m reads input m % inputs
         batch = x.shape[-2]
         dims = [weights[0].shape[1], *(w.shape[2] for w in weights)]
         need_x, need_params = ctx.needs_input_grad[0], any(ctx.needs_input_grad[2:])
-        ws = workspaces.take(members, batch, dims, shared)
+        ws = workspaces.take(members, batch, dims, inputs)
         out = torch.empty((members, batch, dims[-1]), dtype=torch.float32)
         ws.forward(
             _array(x),
             [_array(w) for w in weights],
             [_array(b) for b in biases],
             out.numpy(),
-            shared,
+            inputs,
             need_params,
             need_x,
         )
         if need_x or need_params:
-            ctx.ws, ctx.workspaces, ctx.shared, ctx.x_shape = ws, workspaces, shared, x.shape
+            ctx.ws, ctx.workspaces, ctx.inputs, ctx.x_shape = ws, workspaces, inputs, x.shape
             ctx.param_shapes = [(w.shape, b.shape) for w, b in zip(weights, biases, strict=True)]
         else:
-            workspaces.give(ws, shared)
+            workspaces.give(ws, inputs)
         return out
 
     @staticmethod
@@ -108,7 +108,7 @@ class _EnsembleMLPFunction(torch.autograd.Function):
             None if gw is None else [g.numpy() for g in gw],
             None if gb is None else [g.numpy() for g in gb],
         )
-        ctx.workspaces.give(ws, ctx.shared)
+        ctx.workspaces.give(ws, ctx.inputs)
         ctx.ws = None
         grads = [None] * (2 * len(ctx.param_shapes))
         if need_params:
@@ -120,7 +120,8 @@ def ensemble_mlp(
     layers: Sequence, workspaces: _Workspaces, x: torch.Tensor, detach: bool = False
 ) -> torch.Tensor:
     """The ensemble MLP of ``layers`` (``EnsembleLinear``, ReLUs between them, none after the
-    last) on ``x`` ``(members, batch, in)`` or ``(batch, in)`` (one input for every member),
+    last) on ``x`` ``(inputs, batch, in)`` (``inputs`` dividing the members: member ``m`` reads
+    input ``m % inputs``) or ``(batch, in)`` (one input for every member),
     through the fused passes: ``(members, batch, out)`` float32. ``detach=True``: gradients
     flow to ``x`` only."""
     if x.device.type != "cpu":

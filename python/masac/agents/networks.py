@@ -304,5 +304,7 @@ class TwinCritics(nn.Module):
         if a.dim() == 2:  # one input (batch, in) for all 2 * agents critics
             xa = torch.cat([x, a], dim=-1)
         else:  # per-agent joint actions: critic j belongs to agent j % agents
-            xa = torch.cat([x.unsqueeze(0).expand(self.agents, -1, -1), a], dim=-1).repeat(2, 1, 1)
+            xa = torch.cat([x.unsqueeze(0).expand(self.agents, -1, -1), a], dim=-1)
+            if compute_dtype != FUSED:  # the fused passes read input j % agents themselves
+                xa = xa.repeat(2, 1, 1)
         return self.q(xa, compute_dtype, detach).squeeze(-1).view(2, self.agents, -1)
