@@ -473,7 +473,7 @@ impl Workspace {
                 // dz = dh * relu'(z) as bfloat16 rows (the bias gradient summed in float32)
                 relu_grad(
                     &mut self.dz_rows,
-                    &mut self.c,
+                    &self.c,
                     h_next,
                     pb,
                     p_o,
