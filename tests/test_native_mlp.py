@@ -158,3 +158,49 @@ def test_fused_precision_refuses_a_gpu(monkeypatch):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     with pytest.raises(InvalidValueError, match="precision: 'bf16-fused' runs on the CPU only"):
         MASAC(AgileEyeBatchEnv(1), precision="bf16-fused", device="cuda")
+
+
+def _optimiser_states(m: MASAC) -> list[torch.Tensor]:
+    out = []
+    for opt in (m.actor_opt, m.critic_opt, m.alpha_opt):
+        for p in opt.param_groups[0]["params"]:
+            st = opt.state.get(p)
+            if st and float(st["step"]) > 0:  # an optimiser that has stepped (alpha's may not)
+                out += [st["exp_avg"], st["exp_avg_sq"], st["step"]]
+    return out
+
+
+@pytest.mark.parametrize(
+    ("agents", "options"),
+    [
+        ("per_limb", {}),
+        ("single", {}),
+        ("per_limb", {"actor_prior": "pd", "autotune_alpha": False, "gamma": 0.8}),
+        ("per_limb", {"n_step": 3, "hidden": (48, 40), "critic_hidden": (64,)}),
+    ],
+)
+def test_native_update_is_the_autograd_update_through_the_same_networks(agents, options):
+    # the same networks' passes either way; the losses, the squashing, Adam and the Polyak
+    # averaging once in Rust, once in torch: equal up to float32 rounding
+    native = _warm(agents, precision="bf16-fused", **options)
+    reference = _warm(agents, precision="bf16-fused", **options)
+    for _ in range(3):
+        got = {k: float(v.mean()) for k, v in native._train_step().items()}
+        want = {k: float(v.mean()) for k, v in reference._train_step_torch(reference._batch()).items()}
+        assert got == pytest.approx(want, rel=1e-4, abs=1e-6)
+    assert native.num_updates == reference.num_updates == 3
+    off = total = 0
+    for x, y in zip(
+        _state(native) + _optimiser_states(native),
+        _state(reference) + _optimiser_states(reference),
+        strict=True,
+    ):
+        # a gradient off by one bfloat16 rounding moves a weight by Adam's normalised step: a
+        # few such elements are allowed, a wrong formula would move most of them
+        torch.testing.assert_close(x, y, rtol=1e-4, atol=2e-5)
+        off += int(((x - y).abs() > 2e-6 + 1e-4 * y.abs()).sum())
+        total += x.numel()
+    assert off < 1e-3 * total, (off, total)
+    # and the update did something: the weights moved
+    start = _warm(agents, precision="bf16-fused", **options)
+    assert max((x - y).abs().max() for x, y in zip(_state(native), _state(start), strict=True)) > 1e-4

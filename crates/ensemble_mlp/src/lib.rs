@@ -7,12 +7,17 @@
 //! the bias, applies the ReLU and rounds to bfloat16 while the product is still in the cache
 //! ([`mlp`]). On a CPU without AMX the same passes run with portable loops (slowly).
 //!
+//! On top of the passes, [`sac`] runs a whole gradient step of masac's (MA)SAC learner in one
+//! call: the losses, the policies' squashing, Adam and the Polyak averaging included.
+//!
 //! The crate is pure Rust (no Python, no torch); `masac._native` wraps it for the learners.
 
 pub mod bf16;
 pub mod gemm;
 pub mod layout;
 pub mod mlp;
+pub mod sac;
 
 pub use gemm::Kernel;
 pub use mlp::{Keep, MlpError, MlpShape, ParamGrads, Workspace};
+pub use sac::{AdamSlots, Batch, Hyper, Params, SacShape, SacUpdate, Stats};

@@ -1,8 +1,11 @@
 //! The learners' fused network passes (`ensemble_mlp`) for `masac.agents.native_mlp`.
 
 use crate::errors::{enter_native, NativeError};
-use ensemble_mlp::{Keep, Kernel, MlpShape, ParamGrads, Workspace};
-use numpy::{PyReadonlyArrayDyn, PyReadwriteArrayDyn};
+use ensemble_mlp::{
+    AdamSlots, Batch, Hyper, Keep, Kernel, MlpShape, ParamGrads, Params, SacShape, SacUpdate,
+    Workspace,
+};
+use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn};
 use pyo3::prelude::*;
 
 impl From<ensemble_mlp::MlpError> for NativeError {
@@ -165,5 +168,177 @@ impl PyEnsembleMlp {
         enter_native(py, || {
             ws.backward(d_out, gx, grads).map_err(NativeError::from)
         })
+    }
+}
+
+/// One optimiser's state arrays: per parameter `exp_avg`, `exp_avg_sq` and the 1-element step.
+type AdamArrays = (
+    Vec<Py<PyArrayDyn<f32>>>,
+    Vec<Py<PyArrayDyn<f32>>>,
+    Vec<Py<PyArrayDyn<f32>>>,
+);
+
+/// A learner's whole gradient step in one native call (`ensemble_mlp::sac`), on the arrays
+/// of its torch tensors (parameters, target critics, temperatures, Adam's states), which it
+/// updates in place. The arrays are held, not copied: they must stay the learner's tensors.
+#[pyclass(name = "SacUpdate", module = "masac._native")]
+pub struct PySacUpdate {
+    update: SacUpdate,
+    hyper: Hyper,
+    actor: Vec<Py<PyArrayDyn<f32>>>,
+    critic: Vec<Py<PyArrayDyn<f32>>>,
+    target: Vec<Py<PyArrayDyn<f32>>>,
+    log_alpha: Py<PyArrayDyn<f32>>,
+    adam: [AdamArrays; 3],
+}
+
+fn slices<'py>(
+    py: Python<'py>,
+    what: &str,
+    arrays: &'py [Py<PyArrayDyn<f32>>],
+) -> Result<Vec<&'py mut [f32]>, NativeError> {
+    arrays
+        .iter()
+        .enumerate()
+        .map(|(k, a)| {
+            // SAFETY: the arrays are distinct (checked at construction) and kept alive by
+            // `self`; nothing else writes them during the step (the learner's own tensors)
+            unsafe { a.bind(py).as_slice_mut() }.map_err(|_| {
+                NativeError::Shape(format!(
+                    "{what}[{k}]: expected a C-contiguous float32 array"
+                ))
+            })
+        })
+        .collect()
+}
+
+#[pymethods]
+impl PySacUpdate {
+    #[new]
+    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (agents, obs, act, batch, actor_hidden, critic_hidden, prior, actor, critic, target, log_alpha, actor_adam, critic_adam, alpha_adam, lr, betas, eps, tau, target_entropy, autotune_alpha))]
+    fn new(
+        py: Python<'_>,
+        agents: usize,
+        obs: usize,
+        act: usize,
+        batch: usize,
+        actor_hidden: Vec<usize>,
+        critic_hidden: Vec<usize>,
+        prior: Option<PyReadonlyArrayDyn<'_, f32>>,
+        actor: Vec<Py<PyArrayDyn<f32>>>,
+        critic: Vec<Py<PyArrayDyn<f32>>>,
+        target: Vec<Py<PyArrayDyn<f32>>>,
+        log_alpha: Py<PyArrayDyn<f32>>,
+        actor_adam: AdamArrays,
+        critic_adam: AdamArrays,
+        alpha_adam: AdamArrays,
+        lr: f64,
+        betas: (f64, f64),
+        eps: f64,
+        tau: f32,
+        target_entropy: f32,
+        autotune_alpha: bool,
+    ) -> PyResult<Self> {
+        let prior = match prior {
+            Some(p) => Some(contiguous("prior", &p)?.to_vec()),
+            None => None,
+        };
+        let shape = SacShape {
+            agents,
+            obs,
+            act,
+            batch,
+            actor_hidden,
+            critic_hidden,
+        };
+        let update = SacUpdate::new(shape, prior, Kernel::detect()).map_err(NativeError::from)?;
+        // every array is written in place: no two may share memory
+        let mut seen = std::collections::HashSet::new();
+        let all = actor
+            .iter()
+            .chain(&critic)
+            .chain(&target)
+            .chain(std::iter::once(&log_alpha));
+        let states = [&actor_adam, &critic_adam, &alpha_adam]
+            .into_iter()
+            .flat_map(|(m, v, s)| m.iter().chain(v).chain(s));
+        for a in all.chain(states) {
+            let ptr = a.bind(py).data() as usize;
+            if !seen.insert(ptr) {
+                return Err(NativeError::Value(
+                    "parameters and optimiser states must be distinct arrays".into(),
+                )
+                .into());
+            }
+        }
+        Ok(PySacUpdate {
+            update,
+            hyper: Hyper {
+                lr,
+                beta1: betas.0,
+                beta2: betas.1,
+                eps,
+                tau,
+                target_entropy,
+                autotune_alpha,
+            },
+            actor,
+            critic,
+            target,
+            log_alpha,
+            adam: [actor_adam, critic_adam, alpha_adam],
+        })
+    }
+
+    /// One step on a batch; returns (critic loss, actor loss, mean Q, mean temperature).
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        inputs: PyReadonlyArrayDyn<'_, f32>,
+        action: PyReadonlyArrayDyn<'_, f32>,
+        reward: PyReadonlyArrayDyn<'_, f32>,
+        discount: PyReadonlyArrayDyn<'_, f32>,
+        noise: PyReadonlyArrayDyn<'_, f32>,
+    ) -> PyResult<(f64, f64, f64, f64)> {
+        let batch = Batch {
+            inputs: contiguous("inputs", &inputs)?,
+            action: contiguous("action", &action)?,
+            reward: contiguous("reward", &reward)?,
+            discount: contiguous("discount", &discount)?,
+            noise: contiguous("noise", &noise)?,
+        };
+        let slots = |k: usize, what: &str| -> Result<AdamSlots<'_>, NativeError> {
+            let (m, v, s) = &self.adam[k];
+            Ok(AdamSlots {
+                exp_avg: slices(py, &format!("{what}.exp_avg"), m)?,
+                exp_avg_sq: slices(py, &format!("{what}.exp_avg_sq"), v)?,
+                step: slices(py, &format!("{what}.step"), s)?,
+            })
+        };
+        let mut params = Params {
+            actor: slices(py, "actor", &self.actor)?,
+            critic: slices(py, "critic", &self.critic)?,
+            target: slices(py, "target", &self.target)?,
+            // SAFETY: as in `slices`
+            log_alpha: unsafe { self.log_alpha.bind(py).as_slice_mut() }.map_err(|_| {
+                NativeError::Shape("log_alpha: expected a C-contiguous float32 array".into())
+            })?,
+            actor_adam: slots(0, "actor_adam")?,
+            critic_adam: slots(1, "critic_adam")?,
+            alpha_adam: slots(2, "alpha_adam")?,
+        };
+        let (update, hyper) = (&mut self.update, self.hyper);
+        let stats = enter_native(py, || {
+            update
+                .step(&mut params, &batch, &hyper)
+                .map_err(NativeError::from)
+        })?;
+        Ok((
+            stats.critic_loss,
+            stats.actor_loss,
+            stats.q_mean,
+            stats.alpha_mean,
+        ))
     }
 }

@@ -300,6 +300,9 @@ class MASAC:
         self._losses = {"critic": self._critic_loss, "actor": self._actor_loss}
         self._compiled: dict[str, Callable] = {}
         self._compile_failed = False
+        # precision "bf16-fused": the whole update in one native call, on the tensors' arrays
+        # (built at the first update, after any checkpoint has been loaded into the tensors)
+        self._native_update = None
         self._pending_stats: dict[str, torch.Tensor] | None = None
         # Line 1: the replay buffer D.
         self.buffer = env.make_buffer(capacity=c.buffer_size, ea=self.ea, seed=int(self.rng.integers(2**62)))
@@ -643,11 +646,79 @@ class MASAC:
         self._compiled[name] = compiled
         return out
 
+    def _native(self):
+        """The native update of ``precision="bf16-fused"``: ``masac._native.SacUpdate`` on the
+        arrays of this learner's tensors, built once (Adam's states created as torch creates
+        them, so that a checkpoint holds them either way)."""
+        if self._native_update is None:
+            from masac import _native
+
+            c = self.config
+
+            def arrays(tensors):
+                return [t.detach().numpy() for t in tensors]
+
+            def adam_states(opt):
+                params = opt.param_groups[0]["params"]
+                for p in params:
+                    if not opt.state.get(p):
+                        opt.state[p] = {
+                            "step": torch.zeros((), dtype=torch.float32),
+                            "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
+                            "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format),
+                        }
+                st = [opt.state[p] for p in params]
+                return (
+                    arrays(s["exp_avg"] for s in st),
+                    arrays(s["exp_avg_sq"] for s in st),
+                    arrays(s["step"].view(1) for s in st),
+                )
+
+            group = self.critic_opt.param_groups[0]
+            prior = self.actor.prior
+            self._native_update = _native.SacUpdate(
+                self.n,
+                self.obs_dim,
+                self.act_dim,
+                c.batch_size,
+                list(c.hidden),
+                list(c.hidden if c.critic_hidden is None else c.critic_hidden),
+                None if prior is None else prior.contiguous().numpy(),
+                arrays(self.actor.parameters()),
+                arrays(self._critic_params),
+                arrays(self._target_params),
+                self.log_alpha.detach().numpy(),
+                adam_states(self.actor_opt),
+                adam_states(self.critic_opt),
+                adam_states(self.alpha_opt),
+                group["lr"],
+                group["betas"],
+                group["eps"],
+                c.tau,
+                self.target_entropy,
+                c.autotune_alpha,
+            )
+        return self._native_update
+
     def _train_step(self) -> dict[str, torch.Tensor]:
         """:meth:`train_step`, its statistics left as tensors (reading them waits for the
         device and costs a conversion: the learning loop reads them when it logs)."""
-        c = self.config
         b = self._batch()
+        if self._compute_dtype == FUSED:
+            # Eqs. 4-11, the temperatures and line 32 in one native call (masac._native.SacUpdate)
+            keys = ("inputs", "action", "reward", "discount", "noise")
+            stats = self._native().step(*(b[k].numpy() for k in keys))
+            self.num_updates += 1
+            return dict(
+                zip(("critic_loss", "actor_loss", "q", "alpha"), map(torch.tensor, stats), strict=True)
+            )
+        return self._train_step_torch(b)
+
+    def _train_step_torch(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The update on batch ``b`` with torch's autograd (every precision; with
+        ``"bf16-fused"`` the networks' passes are the native ones, the rest torch's: the
+        reference the native update is tested against)."""
+        c = self.config
         alpha = self.log_alpha.exp().detach()  # (N,)
 
         # Eqs. 4-8: the critics on the soft Bellman residual.

@@ -1,0 +1,572 @@
+//! One gradient step of (multi-agent) soft actor-critic on the fused passes, in one call.
+//!
+//! The step is masac's MASAC update (with one agent: SAC), line by line what
+//! `masac.agents.MASAC` computes with torch, so that a step costs the networks' passes and a
+//! few element-wise loops instead of hundreds of small torch operations:
+//!
+//! 1. **critics** (soft Bellman residual): the policies' next actions and log-probabilities,
+//!    the target critics on the next state, `y = r + discount * (min(Q'_1, Q'_2) - alpha logp')`,
+//!    the critics on the stored actions, loss `sum 0.5 (Q - y)^2 / batch`, one Adam step;
+//! 2. **actors**: fresh actions, every agent's critics (just updated) on the joint action in
+//!    which only its own action carries a gradient, loss `sum (alpha logp - min(Q_1, Q_2)) /
+//!    batch` (a tie splits the gradient, as torch's `minimum` does), one Adam step;
+//! 3. **temperatures** (when tuned): gradient `-(mean logp + target entropy)`, one Adam step;
+//! 4. **targets**: Polyak averaging `target += tau (critic - target)`.
+//!
+//! Policies are tanh-squashed Gaussians: the actor's output layer gives the mean (plus a fixed
+//! linear prior of the input, when there is one) and `pre`, with
+//! `log_std = tanh(pre) * 3.5 - 1.5` (in `[-5, 2]`), `u = mean + std * noise`, `a = tanh(u)`,
+//! `log pi = sum(-log_std - noise^2 / 2 - log(2 pi) / 2 - 2 (log 2 - u - softplus(-2u)))`.
+//!
+//! Adam is torch's (no weight decay, no AMSGrad): `m = b1 m + (1 - b1) g`,
+//! `v = b2 v + (1 - b2) g^2`, `p -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)`,
+//! its states those of `torch.optim.Adam`, so that checkpoints read the same either way.
+//!
+//! Layouts (row-major float32): `inputs (2, batch, agents, obs)` (the current and the next
+//! state's network inputs), `action (batch, agents * act)`, `reward (batch, agents)`,
+//! `discount (batch)`, `noise (2, agents, batch, act)` (the next and the current state's
+//! policy noise); parameters in torch's order, `[W_0, b_0, W_1, b_1, ...]`.
+
+#![allow(clippy::needless_range_loop)] // the loops index several arrays of one layout alike
+
+use crate::gemm::Kernel;
+use crate::mlp::{Keep, MlpError, MlpShape, ParamGrads, Workspace};
+
+const LOG_STD_MID: f32 = -1.5;
+const LOG_STD_HALF_RANGE: f32 = 3.5;
+const LOG2: f32 = std::f32::consts::LN_2;
+const HALF_LOG_2PI: f32 = 0.918_938_5;
+
+/// The sizes of the learner.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SacShape {
+    pub agents: usize,
+    /// one agent's network input and action widths
+    pub obs: usize,
+    pub act: usize,
+    pub batch: usize,
+    pub actor_hidden: Vec<usize>,
+    pub critic_hidden: Vec<usize>,
+}
+
+impl SacShape {
+    fn actor_dims(&self) -> Vec<usize> {
+        let mut d = vec![self.obs];
+        d.extend(&self.actor_hidden);
+        d.push(2 * self.act);
+        d
+    }
+    fn critic_dims(&self) -> Vec<usize> {
+        let mut d = vec![self.agents * (self.obs + self.act)];
+        d.extend(&self.critic_hidden);
+        d.push(1);
+        d
+    }
+}
+
+/// Adam's settings and the step's other constants.
+#[derive(Clone, Copy, Debug)]
+pub struct Hyper {
+    pub lr: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    pub tau: f32,
+    pub target_entropy: f32,
+    pub autotune_alpha: bool,
+}
+
+/// One optimiser's state per parameter: first and second moments and the step count.
+pub struct AdamSlots<'a> {
+    pub exp_avg: Vec<&'a mut [f32]>,
+    pub exp_avg_sq: Vec<&'a mut [f32]>,
+    pub step: Vec<&'a mut [f32]>,
+}
+
+/// Everything a step reads and updates.
+pub struct Params<'a> {
+    pub actor: Vec<&'a mut [f32]>,
+    pub critic: Vec<&'a mut [f32]>,
+    pub target: Vec<&'a mut [f32]>,
+    /// `(agents)`
+    pub log_alpha: &'a mut [f32],
+    pub actor_adam: AdamSlots<'a>,
+    pub critic_adam: AdamSlots<'a>,
+    pub alpha_adam: AdamSlots<'a>,
+}
+
+/// One batch (see the module's documentation for the layouts).
+pub struct Batch<'a> {
+    pub inputs: &'a [f32],
+    pub action: &'a [f32],
+    pub reward: &'a [f32],
+    pub discount: &'a [f32],
+    pub noise: &'a [f32],
+}
+
+/// What a step reports: both losses, the mean of the critics' values on the stored actions
+/// and the mean temperature (before the step's update).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Stats {
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub q_mean: f64,
+    pub alpha_mean: f64,
+}
+
+/// The buffers of the steps of one learner.
+pub struct SacUpdate {
+    shape: SacShape,
+    /// the actors' fixed linear prior `(agents, obs, act)`, if any
+    prior: Option<Vec<f32>>,
+    actor_ws: Workspace,
+    critic_shared_ws: Workspace,
+    critic_agents_ws: Workspace,
+    actor_grads: Vec<Vec<f32>>,
+    critic_grads: Vec<Vec<f32>>,
+    // scratch
+    s: Vec<f32>,
+    head: Vec<f32>,
+    act_out: Vec<f32>,
+    logp: Vec<f32>,
+    std: Vec<f32>,
+    tpre: Vec<f32>,
+    xa: Vec<f32>,
+    xa_agents: Vec<f32>,
+    q: Vec<f32>,
+    y: Vec<f32>,
+    dq: Vec<f32>,
+    dxa: Vec<f32>,
+    dhead: Vec<f32>,
+}
+
+fn lens(dims: &[usize], members: usize) -> Vec<usize> {
+    (0..dims.len() - 1)
+        .flat_map(|l| [members * dims[l] * dims[l + 1], members * dims[l + 1]])
+        .collect()
+}
+
+fn check(what: &str, got: &[&mut [f32]], want: &[usize]) -> Result<(), MlpError> {
+    if got.len() != want.len() {
+        return Err(MlpError::Shape(format!(
+            "{what}: expected {} tensors, got {}",
+            want.len(),
+            got.len()
+        )));
+    }
+    for (k, (g, &w)) in got.iter().zip(want).enumerate() {
+        if g.len() != w {
+            return Err(MlpError::Shape(format!(
+                "{what}[{k}]: expected {w} values, got {}",
+                g.len()
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn check_slots(what: &str, slots: &AdamSlots<'_>, want: &[usize]) -> Result<(), MlpError> {
+    check(&format!("{what}.exp_avg"), &slots.exp_avg, want)?;
+    check(&format!("{what}.exp_avg_sq"), &slots.exp_avg_sq, want)?;
+    check(&format!("{what}.step"), &slots.step, &vec![1; want.len()])
+}
+
+fn split_params<'p>(params: &'p [&mut [f32]]) -> (Vec<&'p [f32]>, Vec<&'p [f32]>) {
+    let w = params.iter().step_by(2).map(|p| &**p).collect();
+    let b = params.iter().skip(1).step_by(2).map(|p| &**p).collect();
+    (w, b)
+}
+
+/// torch's Adam step on every parameter of one optimiser.
+fn adam(params: &mut [&mut [f32]], grads: &[Vec<f32>], slots: &mut AdamSlots<'_>, h: &Hyper) {
+    for (k, p) in params.iter_mut().enumerate() {
+        adam_one(
+            p,
+            &grads[k],
+            slots.exp_avg[k],
+            slots.exp_avg_sq[k],
+            &mut slots.step[k][0],
+            h,
+        );
+    }
+}
+
+#[inline(always)]
+fn adam_one(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], step: &mut f32, h: &Hyper) {
+    *step += 1.0;
+    let t = *step as f64;
+    let step_size = (h.lr / (1.0 - h.beta1.powf(t))) as f32;
+    let bc2_sqrt = (1.0 - h.beta2.powf(t)).sqrt() as f32;
+    let (b1, b2, eps) = (h.beta1 as f32, h.beta2 as f32, h.eps as f32);
+    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        *m = b1 * *m + (1.0 - b1) * g;
+        *v = b2 * *v + (1.0 - b2) * g * g;
+        *p -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
+    }
+}
+
+fn softplus(x: f32) -> f32 {
+    // torch's softplus (beta 1, threshold 20)
+    if x > 20.0 {
+        x
+    } else {
+        x.exp().ln_1p()
+    }
+}
+
+impl SacUpdate {
+    /// Buffers for `shape` (`prior`: `(agents, obs, act)`), computing with `kernel`.
+    pub fn new(
+        shape: SacShape,
+        prior: Option<Vec<f32>>,
+        kernel: Kernel,
+    ) -> Result<SacUpdate, MlpError> {
+        let (n, b) = (shape.agents, shape.batch);
+        if n == 0 || shape.obs == 0 || shape.act == 0 {
+            return Err(MlpError::Shape(
+                "agents, obs and act must be positive".into(),
+            ));
+        }
+        if let Some(p) = &prior {
+            if p.len() != n * shape.obs * shape.act {
+                return Err(MlpError::Shape(format!(
+                    "prior: expected {} values, got {}",
+                    n * shape.obs * shape.act,
+                    p.len()
+                )));
+            }
+        }
+        let ad = shape.actor_dims();
+        let cd = shape.critic_dims();
+        let actor_ws = Workspace::new(MlpShape::new(n, b, ad.clone())?, kernel);
+        let critic_shared_ws = Workspace::new(MlpShape::new(2 * n, b, cd.clone())?, kernel);
+        let critic_agents_ws = Workspace::new(MlpShape::new(2 * n, b, cd.clone())?, kernel);
+        let (obs, act, cin) = (shape.obs, shape.act, cd[0]);
+        Ok(SacUpdate {
+            prior,
+            actor_ws,
+            critic_shared_ws,
+            critic_agents_ws,
+            actor_grads: lens(&ad, n).into_iter().map(|l| vec![0.0; l]).collect(),
+            critic_grads: lens(&cd, 2 * n).into_iter().map(|l| vec![0.0; l]).collect(),
+            s: vec![0.0; n * b * obs],
+            head: vec![0.0; n * b * 2 * act],
+            act_out: vec![0.0; n * b * act],
+            logp: vec![0.0; n * b],
+            std: vec![0.0; n * b * act],
+            tpre: vec![0.0; n * b * act],
+            xa: vec![0.0; b * cin],
+            xa_agents: vec![0.0; n * b * cin],
+            q: vec![0.0; 2 * n * b],
+            y: vec![0.0; n * b],
+            dq: vec![0.0; 2 * n * b],
+            dxa: vec![0.0; n * b * cin],
+            dhead: vec![0.0; n * b * 2 * act],
+            shape,
+        })
+    }
+
+    /// The sizes these buffers are for.
+    pub fn shape(&self) -> &SacShape {
+        &self.shape
+    }
+
+    /// The policies at state `which` (0 current, 1 next) with noise `noise[1 - which]`: actions
+    /// into `act_out (agents, batch, act)`, log-probabilities into `logp (agents, batch)`,
+    /// what the backward pass needs into `std`, `tpre`; with `keep`, the actor's pass is kept.
+    fn policy(
+        &mut self,
+        p: &Params<'_>,
+        batch: &Batch<'_>,
+        which: usize,
+        keep: bool,
+    ) -> Result<(), MlpError> {
+        let SacShape {
+            agents: n,
+            obs,
+            act,
+            batch: b,
+            ..
+        } = self.shape;
+        // the agents' inputs (agents, batch, obs) from (batch, agents, obs)
+        let x = &batch.inputs[which * b * n * obs..(which + 1) * b * n * obs];
+        for i in 0..n {
+            for r in 0..b {
+                self.s[(i * b + r) * obs..(i * b + r + 1) * obs]
+                    .copy_from_slice(&x[(r * n + i) * obs..(r * n + i + 1) * obs]);
+            }
+        }
+        let (w, bias) = split_params(&p.actor);
+        let k = Keep {
+            param_grad: keep,
+            input_grad: false,
+        };
+        self.actor_ws
+            .forward(&self.s, n, &w, &bias, &mut self.head, k)?;
+        let e_at = 1 - which; // the next state's noise comes first
+        let noise = &batch.noise[e_at * n * b * act..(e_at + 1) * n * b * act];
+        for i in 0..n {
+            for r in 0..b {
+                let row = i * b + r;
+                let h = &self.head[row * 2 * act..(row + 1) * 2 * act];
+                let mut neg_logp = 0.0f32;
+                for j in 0..act {
+                    let mut mean = h[j];
+                    if let Some(prior) = &self.prior {
+                        let s = &self.s[row * obs..(row + 1) * obs];
+                        mean += (0..obs)
+                            .map(|o| s[o] * prior[(i * obs + o) * act + j])
+                            .sum::<f32>();
+                    }
+                    let tpre = h[act + j].tanh();
+                    let log_std = tpre * LOG_STD_HALF_RANGE + LOG_STD_MID;
+                    let std = log_std.exp();
+                    let e = noise[row * act + j];
+                    let u = mean + std * e;
+                    let a = u.tanh();
+                    neg_logp += log_std + 2.0 * (LOG2 - u - softplus(-2.0 * u)) + 0.5 * e * e;
+                    self.act_out[row * act + j] = a;
+                    self.std[row * act + j] = std;
+                    self.tpre[row * act + j] = tpre;
+                }
+                self.logp[row] = -neg_logp - act as f32 * HALF_LOG_2PI;
+            }
+        }
+        Ok(())
+    }
+
+    /// The critics' input rows `[x | joint action]` for the state `which`, the joint action
+    /// being `(batch, agents * act)` rows or, with `from_policy`, the policies' actions.
+    fn critic_input(&mut self, batch: &Batch<'_>, which: usize, from_policy: bool) {
+        let SacShape {
+            agents: n,
+            obs,
+            act,
+            batch: b,
+            ..
+        } = self.shape;
+        let (jo, ja) = (n * obs, n * act);
+        let x = &batch.inputs[which * b * jo..(which + 1) * b * jo];
+        for r in 0..b {
+            let row = &mut self.xa[r * (jo + ja)..(r + 1) * (jo + ja)];
+            row[..jo].copy_from_slice(&x[r * jo..(r + 1) * jo]);
+            if from_policy {
+                for i in 0..n {
+                    row[jo + i * act..jo + (i + 1) * act]
+                        .copy_from_slice(&self.act_out[(i * b + r) * act..(i * b + r + 1) * act]);
+                }
+            } else {
+                row[jo..].copy_from_slice(&batch.action[r * ja..(r + 1) * ja]);
+            }
+        }
+    }
+
+    /// One gradient step (see the module's documentation); updates `params` in place.
+    pub fn step(
+        &mut self,
+        p: &mut Params<'_>,
+        batch: &Batch<'_>,
+        h: &Hyper,
+    ) -> Result<Stats, MlpError> {
+        let SacShape {
+            agents: n,
+            obs,
+            act,
+            batch: b,
+            ..
+        } = self.shape.clone();
+        let (ad, cd) = (self.shape.actor_dims(), self.shape.critic_dims());
+        let (al, cl) = (lens(&ad, n), lens(&cd, 2 * n));
+        check("actor", &p.actor, &al)?;
+        check("critic", &p.critic, &cl)?;
+        check("target", &p.target, &cl)?;
+        check_slots("actor_adam", &p.actor_adam, &al)?;
+        check_slots("critic_adam", &p.critic_adam, &cl)?;
+        if p.log_alpha.len() != n {
+            return Err(MlpError::Shape(format!(
+                "log_alpha: expected {n} values, got {}",
+                p.log_alpha.len()
+            )));
+        }
+        check_slots("alpha_adam", &p.alpha_adam, &[n])?;
+        let want = [
+            ("inputs", batch.inputs.len(), 2 * b * n * obs),
+            ("action", batch.action.len(), b * n * act),
+            ("reward", batch.reward.len(), b * n),
+            ("discount", batch.discount.len(), b),
+            ("noise", batch.noise.len(), 2 * n * b * act),
+        ];
+        for (what, got, w) in want {
+            if got != w {
+                return Err(MlpError::Shape(format!(
+                    "{what}: expected {w} values, got {got}"
+                )));
+            }
+        }
+        let alpha: Vec<f32> = p.log_alpha.iter().map(|v| v.exp()).collect();
+        let inv_b = 1.0 / b as f32;
+
+        // 1. critics: y = r + discount (min Q'(s', a') - alpha logp(a'|s'))
+        self.policy(p, batch, 1, false)?;
+        self.critic_input(batch, 1, true);
+        let (tw, tb) = split_params(&p.target);
+        self.critic_shared_ws
+            .forward(&self.xa, 1, &tw, &tb, &mut self.q, Keep::NOTHING)?;
+        for i in 0..n {
+            for r in 0..b {
+                let soft = self.q[i * b + r].min(self.q[(n + i) * b + r])
+                    - alpha[i] * self.logp[i * b + r];
+                self.y[i * b + r] = batch.reward[r * n + i] + batch.discount[r] * soft;
+            }
+        }
+        self.critic_input(batch, 0, false);
+        let (cw, cb) = split_params(&p.critic);
+        self.critic_shared_ws.forward(
+            &self.xa,
+            1,
+            &cw,
+            &cb,
+            &mut self.q,
+            Keep {
+                param_grad: true,
+                input_grad: false,
+            },
+        )?;
+        let (mut critic_loss, mut q_sum) = (0.0f64, 0.0f64);
+        for c in 0..2 * n {
+            for r in 0..b {
+                let d = self.q[c * b + r] - self.y[(c % n) * b + r];
+                critic_loss += 0.5 * (d as f64) * (d as f64);
+                q_sum += self.q[c * b + r] as f64;
+                self.dq[c * b + r] = d * inv_b;
+            }
+        }
+        critic_loss /= b as f64;
+        {
+            let (gw, gb) = split_grads(&mut self.critic_grads);
+            self.critic_shared_ws.backward(
+                &self.dq,
+                None,
+                Some(ParamGrads {
+                    weights: gw,
+                    biases: gb,
+                }),
+            )?;
+        }
+        adam(&mut p.critic, &self.critic_grads, &mut p.critic_adam, h);
+
+        // 2. actors: each agent's critics on the joint fresh action, its own action differentiated
+        self.policy(p, batch, 0, true)?;
+        self.critic_input(batch, 0, true);
+        let cin = cd[0];
+        for i in 0..n {
+            self.xa_agents[i * b * cin..(i + 1) * b * cin].copy_from_slice(&self.xa);
+        }
+        let (cw, cb) = split_params(&p.critic);
+        self.critic_agents_ws.forward(
+            &self.xa_agents,
+            n,
+            &cw,
+            &cb,
+            &mut self.q,
+            Keep {
+                param_grad: false,
+                input_grad: true,
+            },
+        )?;
+        let mut actor_loss = 0.0f64;
+        for i in 0..n {
+            for r in 0..b {
+                let (q1, q2) = (self.q[i * b + r], self.q[(n + i) * b + r]);
+                actor_loss += (alpha[i] * self.logp[i * b + r] - q1.min(q2)) as f64;
+                let (g1, g2) = if q1 < q2 {
+                    (-inv_b, 0.0)
+                } else if q1 > q2 {
+                    (0.0, -inv_b)
+                } else {
+                    (-0.5 * inv_b, -0.5 * inv_b)
+                };
+                self.dq[i * b + r] = g1;
+                self.dq[(n + i) * b + r] = g2;
+            }
+        }
+        actor_loss /= b as f64;
+        self.critic_agents_ws
+            .backward(&self.dq, Some(&mut self.dxa), None)?;
+        let jo = n * obs;
+        let noise = &batch.noise[n * b * act..]; // the current state's
+        for i in 0..n {
+            let dlogp = alpha[i] * inv_b;
+            for r in 0..b {
+                let row = i * b + r;
+                for j in 0..act {
+                    let k = row * act + j;
+                    let da = self.dxa[(i * b + r) * cin + jo + i * act + j];
+                    let a = self.act_out[k];
+                    let du = da * (1.0 - a * a) + dlogp * 2.0 * a;
+                    let dlog_std = du * self.std[k] * noise[k] - dlogp;
+                    let tpre = self.tpre[k];
+                    self.dhead[row * 2 * act + j] = du;
+                    self.dhead[row * 2 * act + act + j] =
+                        dlog_std * LOG_STD_HALF_RANGE * (1.0 - tpre * tpre);
+                }
+            }
+        }
+        {
+            let (gw, gb) = split_grads(&mut self.actor_grads);
+            self.actor_ws.backward(
+                &self.dhead,
+                None,
+                Some(ParamGrads {
+                    weights: gw,
+                    biases: gb,
+                }),
+            )?;
+        }
+        adam(&mut p.actor, &self.actor_grads, &mut p.actor_adam, h);
+
+        // 3. temperatures
+        let alpha_mean = alpha.iter().map(|&a| a as f64).sum::<f64>() / n as f64;
+        if h.autotune_alpha {
+            let g: Vec<f32> = (0..n)
+                .map(|i| {
+                    -(self.logp[i * b..(i + 1) * b].iter().sum::<f32>() * inv_b + h.target_entropy)
+                })
+                .collect();
+            adam_one(
+                p.log_alpha,
+                &g,
+                p.alpha_adam.exp_avg[0],
+                p.alpha_adam.exp_avg_sq[0],
+                &mut p.alpha_adam.step[0][0],
+                h,
+            );
+        }
+
+        // 4. target critics
+        for (t, c) in p.target.iter_mut().zip(p.critic.iter()) {
+            for (t, &c) in t.iter_mut().zip(c.iter()) {
+                *t += h.tau * (c - *t);
+            }
+        }
+        Ok(Stats {
+            critic_loss,
+            actor_loss,
+            q_mean: q_sum / (2 * n * b) as f64,
+            alpha_mean,
+        })
+    }
+}
+
+fn split_grads(g: &mut [Vec<f32>]) -> (Vec<&mut [f32]>, Vec<&mut [f32]>) {
+    let mut w = Vec::new();
+    let mut b = Vec::new();
+    for (k, v) in g.iter_mut().enumerate() {
+        if k % 2 == 0 {
+            w.push(v.as_mut_slice());
+        } else {
+            b.push(v.as_mut_slice());
+        }
+    }
+    (w, b)
+}
