@@ -11,9 +11,10 @@ actor and critics), batch 256 and torch on the same number of threads. Two rates
 
 The learners take turns, ``--rounds`` times (the median is reported), so that a change of the
 machine's load during the run hits them all alike. masac runs in each ``--precision`` (and,
-with ``--compile``, with its losses compiled as well). ``--profile`` adds where one MASAC update
+with ``--compile``, with its losses compiled as well). ``--profile`` adds where one update
 spends its time (buffer, forward, backward, optimiser; the kernels' share of each from
-torch.profiler, the rest being dispatch, autograd bookkeeping and Python).
+torch.profiler, the rest being dispatch, autograd bookkeeping and Python; for
+``precision="bf16-fused"`` the native step's own clock of its parts).
 
     python benchmarks/bench_learners.py [--threads 1 2] [--precision fp32 bf16] [--compile]
         [--rounds 5] [--updates 300] [--steps 300] [--profile] [--json FILE]
@@ -185,6 +186,44 @@ def profile_split(model: MASAC, n: int) -> dict[str, float]:
     return out
 
 
+def native_split(model: MASAC, n: int) -> dict[str, float]:
+    """Milliseconds per update of ``precision="bf16-fused"``: the batch (sampled, composed,
+    as tensors), the native step's parts as it clocks them (the networks' passes, Adam and the
+    Polyak averaging, the element-wise rest: inputs, policies, targets, losses, gradients), and
+    the rest (Python and the bindings' argument handling)."""
+    keys = ("inputs", "action", "reward", "discount", "noise")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(model.config.torch_threads or threads)
+    try:
+        for _ in range(10):
+            model._train_step()
+        native = model._native()
+        before, buffer = dict(native.times()), 0.0
+        t0 = time.perf_counter()
+        for _ in range(n):
+            t = time.perf_counter()
+            b = model._batch()
+            buffer += time.perf_counter() - t
+            native.step(*(b[k].numpy() for k in keys))
+        total = time.perf_counter() - t0
+        after = native.times()
+    finally:
+        torch.set_num_threads(threads)
+    d = {k: after[k] - before[k] for k in ("passes", "adam", "polyak", "total")}
+    ms = 1e3 / n
+    return {
+        "buffer (sample, compose, tensors)": buffer * ms,
+        "network passes (native)": d["passes"] * ms,
+        "element-wise: inputs, policies, targets, losses, gradients (native)": (
+            d["total"] - d["passes"] - d["adam"] - d["polyak"]
+        )
+        * ms,
+        "optimiser (Adam, Polyak; native)": (d["adam"] + d["polyak"]) * ms,
+        "Python and bindings": (total - buffer - d["total"]) * ms,
+        "total": total * ms,
+    }
+
+
 def run(args) -> dict:
     rows = []
     for threads in args.threads:
@@ -221,7 +260,8 @@ def run(args) -> dict:
         if args.profile and threads == args.threads[0]:
             split = {}
             for lr in learners[1:]:
-                split[lr.name] = profile_split(lr.model, args.updates)
+                fused = lr.model.config.precision == "bf16-fused"
+                split[lr.name] = (native_split if fused else profile_split)(lr.model, args.updates)
     out = {
         "machine": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),

@@ -20,4 +20,4 @@ pub mod sac;
 
 pub use gemm::Kernel;
 pub use mlp::{Keep, MlpError, MlpShape, ParamGrads, Workspace};
-pub use sac::{AdamSlots, Batch, Hyper, Params, SacShape, SacUpdate, Stats};
+pub use sac::{AdamSlots, Batch, Hyper, Params, SacShape, SacUpdate, Stats, StepTimes};

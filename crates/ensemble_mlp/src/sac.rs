@@ -29,6 +29,8 @@
 
 #![allow(clippy::needless_range_loop)] // the loops index several arrays of one layout alike
 
+use std::time::Instant;
+
 use crate::gemm::Kernel;
 use crate::mlp::{Keep, MlpError, MlpShape, ParamGrads, Workspace};
 
@@ -114,9 +116,24 @@ pub struct Stats {
     pub alpha_mean: f64,
 }
 
+/// Where the steps so far spent their time, in seconds (summed over steps).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepTimes {
+    /// the networks' forward and backward passes
+    pub passes: f64,
+    /// the three Adam steps
+    pub adam: f64,
+    /// the target critics' averaging
+    pub polyak: f64,
+    /// the whole steps (the element-wise work between the passes is the rest)
+    pub total: f64,
+    pub steps: u64,
+}
+
 /// The buffers of the steps of one learner.
 pub struct SacUpdate {
     shape: SacShape,
+    times: StepTimes,
     /// the actors' fixed linear prior `(agents, obs, act)`, if any
     prior: Option<Vec<f32>>,
     actor_ws: Workspace,
@@ -243,6 +260,7 @@ impl SacUpdate {
         let critic_agents_ws = Workspace::new(MlpShape::new(2 * n, b, cd.clone())?, kernel);
         let (obs, act, cin) = (shape.obs, shape.act, cd[0]);
         Ok(SacUpdate {
+            times: StepTimes::default(),
             prior,
             actor_ws,
             critic_shared_ws,
@@ -269,6 +287,11 @@ impl SacUpdate {
     /// The sizes these buffers are for.
     pub fn shape(&self) -> &SacShape {
         &self.shape
+    }
+
+    /// Where the steps so far spent their time.
+    pub fn times(&self) -> StepTimes {
+        self.times
     }
 
     /// The policies at state `which` (0 current, 1 next) with noise `noise[1 - which]`: actions
@@ -301,8 +324,10 @@ impl SacUpdate {
             param_grad: keep,
             input_grad: false,
         };
+        let t_pass = Instant::now();
         self.actor_ws
             .forward(&self.s, n, &w, &bias, &mut self.head, k)?;
+        self.times.passes += t_pass.elapsed().as_secs_f64();
         let e_at = 1 - which; // the next state's noise comes first
         let noise = &batch.noise[e_at * n * b * act..(e_at + 1) * n * b * act];
         for i in 0..n {
@@ -403,6 +428,7 @@ impl SacUpdate {
                 )));
             }
         }
+        let t_step = Instant::now();
         let alpha: Vec<f32> = p.log_alpha.iter().map(|v| v.exp()).collect();
         let inv_b = 1.0 / b as f32;
 
@@ -410,8 +436,10 @@ impl SacUpdate {
         self.policy(p, batch, 1, false)?;
         self.critic_input(batch, 1, true);
         let (tw, tb) = split_params(&p.target);
+        let t_pass = Instant::now();
         self.critic_shared_ws
             .forward(&self.xa, 1, &tw, &tb, &mut self.q, Keep::NOTHING)?;
+        self.times.passes += t_pass.elapsed().as_secs_f64();
         for i in 0..n {
             for r in 0..b {
                 let soft = self.q[i * b + r].min(self.q[(n + i) * b + r])
@@ -421,6 +449,7 @@ impl SacUpdate {
         }
         self.critic_input(batch, 0, false);
         let (cw, cb) = split_params(&p.critic);
+        let t_pass = Instant::now();
         self.critic_shared_ws.forward(
             &self.xa,
             1,
@@ -432,6 +461,7 @@ impl SacUpdate {
                 input_grad: false,
             },
         )?;
+        self.times.passes += t_pass.elapsed().as_secs_f64();
         let (mut critic_loss, mut q_sum) = (0.0f64, 0.0f64);
         for c in 0..2 * n {
             for r in 0..b {
@@ -444,6 +474,7 @@ impl SacUpdate {
         critic_loss /= b as f64;
         {
             let (gw, gb) = split_grads(&mut self.critic_grads);
+            let t_pass = Instant::now();
             self.critic_shared_ws.backward(
                 &self.dq,
                 None,
@@ -452,8 +483,11 @@ impl SacUpdate {
                     biases: gb,
                 }),
             )?;
+            self.times.passes += t_pass.elapsed().as_secs_f64();
         }
+        let t_adam = Instant::now();
         adam(&mut p.critic, &self.critic_grads, &mut p.critic_adam, h);
+        self.times.adam += t_adam.elapsed().as_secs_f64();
 
         // 2. actors: each agent's critics on the joint fresh action, its own action differentiated
         self.policy(p, batch, 0, true)?;
@@ -463,6 +497,7 @@ impl SacUpdate {
             self.xa_agents[i * b * cin..(i + 1) * b * cin].copy_from_slice(&self.xa);
         }
         let (cw, cb) = split_params(&p.critic);
+        let t_pass = Instant::now();
         self.critic_agents_ws.forward(
             &self.xa_agents,
             n,
@@ -474,6 +509,7 @@ impl SacUpdate {
                 input_grad: true,
             },
         )?;
+        self.times.passes += t_pass.elapsed().as_secs_f64();
         let mut actor_loss = 0.0f64;
         for i in 0..n {
             for r in 0..b {
@@ -491,8 +527,10 @@ impl SacUpdate {
             }
         }
         actor_loss /= b as f64;
+        let t_pass = Instant::now();
         self.critic_agents_ws
             .backward(&self.dq, Some(&mut self.dxa), None)?;
+        self.times.passes += t_pass.elapsed().as_secs_f64();
         let jo = n * obs;
         let noise = &batch.noise[n * b * act..]; // the current state's
         for i in 0..n {
@@ -514,6 +552,7 @@ impl SacUpdate {
         }
         {
             let (gw, gb) = split_grads(&mut self.actor_grads);
+            let t_pass = Instant::now();
             self.actor_ws.backward(
                 &self.dhead,
                 None,
@@ -522,8 +561,11 @@ impl SacUpdate {
                     biases: gb,
                 }),
             )?;
+            self.times.passes += t_pass.elapsed().as_secs_f64();
         }
+        let t_adam = Instant::now();
         adam(&mut p.actor, &self.actor_grads, &mut p.actor_adam, h);
+        self.times.adam += t_adam.elapsed().as_secs_f64();
 
         // 3. temperatures
         let alpha_mean = alpha.iter().map(|&a| a as f64).sum::<f64>() / n as f64;
@@ -544,11 +586,15 @@ impl SacUpdate {
         }
 
         // 4. target critics
+        let t_polyak = Instant::now();
         for (t, c) in p.target.iter_mut().zip(p.critic.iter()) {
             for (t, &c) in t.iter_mut().zip(c.iter()) {
                 *t += h.tau * (c - *t);
             }
         }
+        self.times.polyak += t_polyak.elapsed().as_secs_f64();
+        self.times.steps += 1;
+        self.times.total += t_step.elapsed().as_secs_f64();
         Ok(Stats {
             critic_loss,
             actor_loss,

@@ -291,6 +291,20 @@ impl PySacUpdate {
         })
     }
 
+    /// Seconds the steps so far spent in the networks' passes, the Adam steps, the Polyak
+    /// averaging and in all (the element-wise work between the passes is the rest), and the
+    /// number of steps.
+    fn times<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let t = self.update.times();
+        let d = pyo3::types::PyDict::new(py);
+        d.set_item("passes", t.passes)?;
+        d.set_item("adam", t.adam)?;
+        d.set_item("polyak", t.polyak)?;
+        d.set_item("total", t.total)?;
+        d.set_item("steps", t.steps)?;
+        Ok(d)
+    }
+
     /// One step on a batch; returns (critic loss, actor loss, mean Q, mean temperature).
     fn step(
         &mut self,
