@@ -1,5 +1,6 @@
 //! Times (the fastest of 7 rounds) one forward and backward pass of the learners' networks on each kernel:
-//! `cargo run --release -p ensemble_mlp --example pass_timing`.
+//! `cargo run --release -p ensemble_mlp --example pass_timing` (the AMX kernel where it is
+//! usable, and the portable one).
 
 use ensemble_mlp::{Keep, Kernel, MlpShape, ParamGrads, Workspace};
 use std::time::Instant;
@@ -55,20 +56,25 @@ fn time(kernel: Kernel, members: usize, dims: &[usize], inputs: usize) -> (f64, 
 }
 
 fn main() {
-    let kernel = Kernel::detect();
-    if kernel == Kernel::Amx {
+    if Kernel::detect() == Kernel::Amx {
         gemm_only();
     }
-    let (f, b) = time(kernel, 6, &[33, 128, 128, 1], 1);
-    println!(
-        "{} critics (6 x [33, 128, 128, 1]), batch 256: forward {f:.0} us, backward {b:.0} us",
-        kernel.name()
-    );
-    let (f, b) = time(kernel, 3, &[10, 128, 128, 4], 3);
-    println!(
-        "{} actors (3 x [10, 128, 128, 4]), batch 256: forward {f:.0} us, backward {b:.0} us",
-        kernel.name()
-    );
+    let mut kernels = vec![Kernel::detect()];
+    if Kernel::detect() == Kernel::Amx {
+        kernels.push(Kernel::Portable);
+    }
+    for kernel in kernels {
+        let (f, b) = time(kernel, 6, &[33, 128, 128, 1], 1);
+        println!(
+            "{} critics (6 x [33, 128, 128, 1]), batch 256: forward {f:.0} us, backward {b:.0} us",
+            kernel.name()
+        );
+        let (f, b) = time(kernel, 3, &[10, 128, 128, 4], 3);
+        println!(
+            "{} actors (3 x [10, 128, 128, 4]), batch 256: forward {f:.0} us, backward {b:.0} us",
+            kernel.name()
+        );
+    }
 }
 
 fn gemm_only() {
