@@ -204,3 +204,15 @@ def test_native_update_is_the_autograd_update_through_the_same_networks(agents, 
     # and the update did something: the weights moved
     start = _warm(agents, precision="bf16-fused", **options)
     assert max((x - y).abs().max() for x, y in zip(_state(native), _state(start), strict=True)) > 1e-4
+
+
+def test_a_fused_learner_acts_in_float32_as_its_exported_policy(tmp_path):
+    from masac.workflow.export import export_policy, load_policy
+
+    m = _train(precision="bf16-fused")
+    obs = np.random.default_rng(0).normal(size=(64, m.n, m.obs_dim)).astype(np.float32)
+    actions, _ = m.predict(obs, deterministic=True)
+    want, _ = m.actor(m._inputs(obs), deterministic=True)  # float32 torch networks
+    np.testing.assert_array_equal(actions, want.transpose(0, 1).detach().numpy().astype(np.float64))
+    policy = load_policy(export_policy(m, tmp_path / "policy.torchscript.pt", "torchscript"))
+    np.testing.assert_allclose(policy(obs)[0], actions, atol=1e-5, rtol=0)

@@ -341,7 +341,10 @@ class MASAC:
         noise = None
         if not deterministic:
             noise = torch.randn((self.n, x.shape[1], self.act_dim), generator=generator).to(self.device)
-        a, _ = self.actor(x, deterministic=deterministic, noise=noise, compute_dtype=self._compute_dtype)
+        # "bf16-fused" is the arithmetic of the updates; the policy acts in float32, the
+        # arithmetic of an exported policy (so predict() and the export agree)
+        dt = None if self._compute_dtype == FUSED else self._compute_dtype
+        a, _ = self.actor(x, deterministic=deterministic, noise=noise, compute_dtype=dt)
         return a.transpose(0, 1).cpu().numpy().astype(np.float64)
 
     def _observations(self, observation: Any) -> tuple[np.ndarray, bool]:
