@@ -325,7 +325,7 @@ def _write_json(path: str, update: dict) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    p.add_argument("--precision", nargs="+", default=["fp32", "bf16"], choices=list(PRECISIONS))
+    p.add_argument("--precision", nargs="+", default=["fp32", "bf16", "bf16-fused"], choices=list(PRECISIONS))
     p.add_argument("--compile", action="store_true", help="also run masac with compile=True")
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--updates", type=int, default=300, help="updates per learner and round")

@@ -13,7 +13,9 @@ from masac.agents import MASAC, SAC, MASACConfig
 from masac.envs import AgileEyeBatchEnv
 from masac.errors import InvalidValueError
 
-SMALL = dict(hidden=(32, 32), batch_size=64, learning_starts=200, gradient_steps=1, buffer_size=5_000)
+SMALL = dict(
+    hidden=(32, 32), batch_size=64, learning_starts=200, gradient_steps=1, buffer_size=5_000, precision="fp32"
+)
 
 
 def _warm(agents="per_limb", **kw) -> MASAC:
@@ -170,7 +172,7 @@ def test_bf16_resumes_bit_for_bit(tmp_path):
 @pytest.mark.parametrize(
     ("option", "value", "said"),
     [
-        ("precision", "fp16", "precision: expected 'fp32', 'bf16' or 'bf16-fused'"),
+        ("precision", "fp16", "precision: expected 'auto', 'fp32', 'bf16' or 'bf16-fused'"),
         ("compile", "yes", "compile: expected True or False"),
         ("device", "tpu", "device: expected 'cpu', 'cuda' or 'auto'"),
         ("device", 3, "device: expected 'cpu', 'cuda' or 'auto'"),

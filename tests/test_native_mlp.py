@@ -216,3 +216,17 @@ def test_a_fused_learner_acts_in_float32_as_its_exported_policy(tmp_path):
     np.testing.assert_array_equal(actions, want.transpose(0, 1).detach().numpy().astype(np.float64))
     policy = load_policy(export_policy(m, tmp_path / "policy.torchscript.pt", "torchscript"))
     np.testing.assert_allclose(policy(obs)[0], actions, atol=1e-5, rtol=0)
+
+
+def test_auto_precision_is_the_fused_one_where_it_runs_on_amx_and_float32_elsewhere(monkeypatch):
+    import masac.agents.masac as learner_module
+
+    env = AgileEyeBatchEnv(1)
+    assert MASAC(env).config.precision == "auto"
+    amx = native_kernel() == "amx"
+    assert MASAC(env).precision == ("bf16-fused" if amx else "fp32")
+    assert MASAC(env, critic_layer_norm=True).precision == "fp32"
+    assert MASAC(env, crossq=True).precision == "fp32"
+    assert MASAC(env, precision="fp32").precision == "fp32"
+    monkeypatch.setattr(learner_module, "native_kernel", lambda: "portable")
+    assert MASAC(env).precision == "fp32"

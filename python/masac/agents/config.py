@@ -22,7 +22,7 @@ from masac.errors import ConfigError, InvalidValueError
 __all__ = ["MASACConfig", "PRECISIONS", "ACTOR_PRIORS"]
 
 #: the ``precision`` settings
-PRECISIONS = ("fp32", "bf16", "bf16-fused")
+PRECISIONS = ("auto", "fp32", "bf16", "bf16-fused")
 #: the ``actor_prior`` settings
 ACTOR_PRIORS = (None, "pd", "pd-filtered")
 
@@ -93,14 +93,17 @@ class MASACConfig:
     #: two threads made every learner (SB3's SAC too) 3-5x slower while other jobs ran, and
     #: MASAC at most ~7 % faster when the second core was nearly idle (BENCHMARKS.md).
     torch_threads: int | None = 1
-    #: the arithmetic of the networks: ``"fp32"`` (float32 throughout), ``"bf16"`` (the
+    #: the arithmetic of the updates: ``"fp32"`` (float32 throughout), ``"bf16"`` (the
     #: hidden layers' matrix products, biases and ReLUs in bfloat16; output layers, losses,
-    #: targets, temperatures, weights, gradients and optimiser states float32) or
-    #: ``"bf16-fused"`` (masac's own fused network passes: bfloat16 products on AMX tiles with
-    #: float32 sums, float32 biases, ReLUs and output layers; CPU only, plain ReLU networks,
-    #: portable but slow on a CPU without AMX); see ``docs/learners.md`` for what each costs
-    #: and gains
-    precision: str = "fp32"
+    #: targets, temperatures, weights, gradients and optimiser states float32),
+    #: ``"bf16-fused"`` (the whole update native, the networks' hidden layers as bfloat16
+    #: products on AMX tiles with float32 sums, everything else float32; CPU only, plain ReLU
+    #: networks, slow on a CPU without AMX) or ``"auto"``: ``"bf16-fused"`` where it runs on
+    #: AMX (the CPU has it, the device is the CPU, the critics are plain: no
+    #: ``critic_layer_norm``, ``crossq`` or ``compile``), else ``"fp32"``. The learner's
+    #: ``precision`` attribute says which one runs. See ``docs/learners.md`` for what each
+    #: costs and gains
+    precision: str = "auto"
     #: compile the losses (forward and backward) with ``torch.compile`` on the first gradient
     #: step (which then takes tens of seconds); where compiling fails (no C++ compiler, say)
     #: training warns once and goes on uncompiled
@@ -128,7 +131,7 @@ class MASACConfig:
             raise InvalidValueError(f"prior_gains: expected two non-negative numbers (kp, kd), got {gains!r}")
         if self.precision not in PRECISIONS:
             raise InvalidValueError(
-                f"precision: expected 'fp32', 'bf16' or 'bf16-fused', got {self.precision!r}"
+                f"precision: expected 'auto', 'fp32', 'bf16' or 'bf16-fused', got {self.precision!r}"
             )
         for key in ("hidden", "critic_hidden"):
             widths = getattr(self, key)

@@ -46,8 +46,8 @@ import torch
 from torch.nn import functional as nn_functional
 from torch.optim.adam import adam as functional_adam
 
-from masac.agents.config import PRECISIONS, MASACConfig
-from masac.agents.native_mlp import FUSED
+from masac.agents.config import MASACConfig
+from masac.agents.native_mlp import FUSED, native_kernel
 from masac.agents.networks import SquashedGaussianActors, TwinCritics
 from masac.errors import CorruptFileError, InvalidValueError, MasacIOError
 from masac.n_step import NStepWriter
@@ -120,7 +120,15 @@ def _device(device: Any) -> torch.device:
 
 
 #: the dtype of the hidden layers for each ``precision`` setting (None: float32 throughout)
-_COMPUTE_DTYPES = dict(zip(PRECISIONS, (None, torch.bfloat16, FUSED), strict=True))
+_COMPUTE_DTYPES = {"fp32": None, "bf16": torch.bfloat16, "bf16-fused": FUSED}
+
+
+def _resolve_precision(c: MASACConfig, device: torch.device) -> str:
+    """The precision a learner runs (``"auto"`` resolved: see ``MASACConfig.precision``)."""
+    if c.precision != "auto":
+        return c.precision
+    plain = not (c.critic_layer_norm or c.crossq or c.compile)
+    return "bf16-fused" if plain and device.type == "cpu" and native_kernel() == "amx" else "fp32"
 
 
 def _adam(params, lr: float) -> torch.optim.Adam:
@@ -253,7 +261,9 @@ class MASAC:
                 f"precision: 'bf16-fused' runs on the CPU only, got device={c.device!r}; "
                 "use 'bf16' or 'fp32' on a GPU"
             )
-        self._compute_dtype = _COMPUTE_DTYPES[c.precision]
+        #: the precision the updates run in (``config.precision`` with ``"auto"`` resolved)
+        self.precision = _resolve_precision(c, self.device)
+        self._compute_dtype = _COMPUTE_DTYPES[self.precision]
         self.rng = np.random.default_rng(c.seed)
         # Three seeds, drawn in this order: the generator of predict(), the one of the initial
         # weights and of the noise of training, and the buffer's sampler.
