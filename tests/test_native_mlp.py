@@ -24,10 +24,12 @@ def _close(got, want, rel):
     assert (got - want).abs().max().item() <= rel * scale, ((got - want).abs().max().item(), scale)
 
 
-@pytest.mark.parametrize("inputs", [None, 2, 4])
-def test_fused_passes_are_as_close_to_float32_as_torch_bfloat16_is(inputs):
+@pytest.mark.parametrize(
+    ("inputs", "layer_norm"), [(None, False), (2, False), (4, False), (None, True), (2, True)]
+)
+def test_fused_passes_are_as_close_to_float32_as_torch_bfloat16_is(inputs, layer_norm):
     g = torch.Generator().manual_seed(3)
-    net = EnsembleMLP(4, 13, (48, 40), 3, generator=g)
+    net = EnsembleMLP(4, 13, (48, 40), 3, generator=g, layer_norm=layer_norm)
     # one input for all four members, one per pair (member m reads input m % 2), or one each
     x = torch.randn((37, 13) if inputs is None else (inputs, 37, 13), generator=g, requires_grad=True)
     dy = torch.randn(4, 37, 3, generator=g)
@@ -36,9 +38,10 @@ def test_fused_passes_are_as_close_to_float32_as_torch_bfloat16_is(inputs):
         x.grad = None
         net.zero_grad()
         xs = x if inputs in (None, 4) else x.repeat(2, 1, 1)  # what torch's networks read
-        out = (
-            _mlp(net._linears, xs) if compute == "reference" else net(x if compute == FUSED else xs, compute)
-        )
+        if compute == "reference":  # float32: a plain loop, or torch's layer-normalised network
+            out = net(xs) if layer_norm else _mlp(net._linears, xs)
+        else:
+            out = net(x if compute == FUSED else xs, compute)
         (out * dy).sum().backward()
         return [out.detach(), x.grad.clone()] + [p.grad.clone() for p in net.parameters()]
 
@@ -144,7 +147,6 @@ def test_fused_learner_resumes_bit_for_bit(tmp_path):
 @pytest.mark.parametrize(
     ("option", "said"),
     [
-        ("critic_layer_norm", "critic_layer_norm=False"),
         ("crossq", "crossq=False"),
         ("compile", "compile=False"),
     ],
@@ -177,6 +179,8 @@ def _optimiser_states(m: MASAC) -> list[torch.Tensor]:
         ("single", {}),
         ("per_limb", {"actor_prior": "pd", "autotune_alpha": False, "gamma": 0.8}),
         ("per_limb", {"n_step": 3, "hidden": (48, 40), "critic_hidden": (64,)}),
+        ("per_limb", {"critic_layer_norm": True, "gamma": 0.9, "actor_prior": "pd"}),
+        ("single", {"critic_layer_norm": True}),
     ],
 )
 def test_native_update_is_the_autograd_update_through_the_same_networks(agents, options):
@@ -225,7 +229,7 @@ def test_auto_precision_is_the_fused_one_where_it_runs_on_amx_and_float32_elsewh
     assert MASAC(env).config.precision == "auto"
     amx = native_kernel() == "amx"
     assert MASAC(env).precision == ("bf16-fused" if amx else "fp32")
-    assert MASAC(env, critic_layer_norm=True).precision == "fp32"
+    assert MASAC(env, critic_layer_norm=True).precision == ("bf16-fused" if amx else "fp32")
     assert MASAC(env, crossq=True).precision == "fp32"
     assert MASAC(env, precision="fp32").precision == "fp32"
     monkeypatch.setattr(learner_module, "native_kernel", lambda: "portable")

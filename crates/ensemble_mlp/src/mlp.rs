@@ -42,6 +42,9 @@ pub struct MlpShape {
     pub batch: usize,
     /// Layer widths: input, hidden layers (at least one), output.
     pub dims: Vec<usize>,
+    /// Every hidden layer normalised over its units before the ReLU (no learned scale or
+    /// shift): `(z - mean) / sqrt(var + 1e-5)`, torch's `layer_norm` without weights.
+    pub layer_norm: bool,
 }
 
 impl MlpShape {
@@ -61,7 +64,14 @@ impl MlpShape {
             members,
             batch,
             dims,
+            layer_norm: false,
         })
+    }
+
+    /// The same sizes, with or without layer normalisation.
+    pub fn with_layer_norm(mut self, layer_norm: bool) -> Self {
+        self.layer_norm = layer_norm;
+        self
     }
 
     /// Hidden layers (the layers computed with bfloat16 products).
@@ -106,6 +116,10 @@ pub struct Workspace {
     dz_rows: Vec<u16>,
     dz_pairs: Vec<u32>,
     g: Vec<f32>,
+    /// per member and hidden layer, with layer normalisation: the normalised pre-activations
+    /// `(pb, pd[l+1])` and each row's `1 / std` `(pb)`
+    xhat: Vec<Vec<f32>>,
+    inv_std: Vec<Vec<f32>>,
     saved: Option<Saved>,
 }
 
@@ -175,6 +189,18 @@ impl Workspace {
             dz_rows: vec![0; pb * widest],
             dz_pairs: vec![0; pb * widest / 2],
             g: vec![0.0; (widest * widest).max(out_len)],
+            xhat: if shape.layer_norm {
+                (0..members * l_out)
+                    .map(|k| vec![0.0; pb * pd[k % l_out + 1]])
+                    .collect()
+            } else {
+                Vec::new()
+            },
+            inv_std: if shape.layer_norm {
+                (0..members * l_out).map(|_| vec![0.0; pb]).collect()
+            } else {
+                Vec::new()
+            },
             saved: None,
             pd,
             shape,
@@ -325,7 +351,15 @@ impl Workspace {
                     pd[l],
                 );
                 let next = &mut self.rows[m * (l_out + 1) + l + 1];
-                bias_relu_to_bf16(next, &self.c, b, pb, pd[l + 1], n_o);
+                if self.shape.layer_norm {
+                    let (xhat, inv_std) = (
+                        &mut self.xhat[m * l_out + l],
+                        &mut self.inv_std[m * l_out + l],
+                    );
+                    bias_norm_relu_to_bf16(next, xhat, inv_std, &self.c, b, pb, pd[l + 1], n_o);
+                } else {
+                    bias_relu_to_bf16(next, &self.c, b, pb, pd[l + 1], n_o);
+                }
                 if keep.param_grad && l + 1 < l_out {
                     let cols = &mut self.cols[m * l_out + l + 1];
                     transposed_rows(cols, &mut self.x_pairs, next, pb, pd[l + 1], avx512);
@@ -470,7 +504,24 @@ impl Workspace {
                 let bias_grad = grads
                     .as_mut()
                     .map(|g| &mut g.biases[l][m * n_o..(m + 1) * n_o]);
-                // dz = dh * relu'(z) as bfloat16 rows (the bias gradient summed in float32)
+                // dz = dh * relu'(z) (through the normalisation, if any) as bfloat16 rows, the
+                // bias gradient summed in float32
+                if self.shape.layer_norm {
+                    norm_relu_grad(
+                        &mut self.c,
+                        &self.xhat[m * l_out + l],
+                        &self.inv_std[m * l_out + l],
+                        pb,
+                        p_o,
+                        batch,
+                        n_o,
+                    );
+                }
+                let h_next = if self.shape.layer_norm {
+                    None
+                } else {
+                    Some(h_next.as_slice())
+                };
                 relu_grad(
                     &mut self.dz_rows,
                     &self.c,
@@ -576,6 +627,115 @@ fn bias_relu_to_bf16(dst: &mut [u16], c: &[f32], bias: &[f32], pb: usize, pn: us
         }
         out[n..].fill(0);
     }
+}
+
+/// With layer normalisation: `xhat = (c + bias - mean) / sqrt(var + 1e-5)` over each row's `n`
+/// units, `dst = bf16(relu(xhat))`; `xhat` and each row's `1 / std` are kept for the backward
+/// pass. Columns beyond `n` stay zero.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn bias_norm_relu_to_bf16(
+    dst: &mut [u16],
+    xhat: &mut [f32],
+    inv_std: &mut [f32],
+    c: &[f32],
+    bias: &[f32],
+    pb: usize,
+    pn: usize,
+    n: usize,
+) {
+    for b in 0..pb {
+        let z = &mut xhat[b * pn..(b + 1) * pn];
+        for ((z, &v), &bi) in z[..n].iter_mut().zip(&c[b * pn..b * pn + n]).zip(bias) {
+            *z = v + bi;
+        }
+        let mean = sum16(&z[..n]) / n as f32;
+        for z in z[..n].iter_mut() {
+            *z -= mean;
+        }
+        let var = sum_sq16(&z[..n]) / n as f32;
+        let inv = 1.0 / (var + 1e-5).sqrt();
+        inv_std[b] = inv;
+        let out = &mut dst[b * pn..(b + 1) * pn];
+        for (d, z) in out[..n].iter_mut().zip(z[..n].iter_mut()) {
+            *z *= inv;
+            *d = bf16::from_f32(z.max(0.0));
+        }
+        z[n..].fill(0.0);
+        out[n..].fill(0);
+    }
+}
+
+/// The backward pass of `relu(layer_norm(z))` in place on `dh (pb, pn)`:
+/// `dxhat = dh * (xhat > 0)`, `dz = (dxhat - mean(dxhat) - xhat mean(dxhat xhat)) / std`
+/// over each row's `n` units; rows beyond the batch and columns beyond `n` become zero.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn norm_relu_grad(
+    dh: &mut [f32],
+    xhat: &[f32],
+    inv_std: &[f32],
+    pb: usize,
+    pn: usize,
+    batch: usize,
+    n: usize,
+) {
+    for b in 0..pb {
+        let d = &mut dh[b * pn..(b + 1) * pn];
+        if b >= batch {
+            d.fill(0.0);
+            continue;
+        }
+        let x = &xhat[b * pn..b * pn + n];
+        for (g, &xv) in d[..n].iter_mut().zip(x) {
+            // relu' on the bfloat16 activation: positive exactly where xhat rounds above zero
+            if bf16::from_f32(xv.max(0.0)) == 0 {
+                *g = 0.0;
+            }
+        }
+        let mean_g = sum16(&d[..n]) / n as f32;
+        let mean_gx = dot16(&d[..n], x) / n as f32;
+        let inv = inv_std[b];
+        for (g, &xv) in d[..n].iter_mut().zip(x) {
+            *g = (*g - mean_g - xv * mean_gx) * inv;
+        }
+        d[n..].fill(0.0);
+    }
+}
+
+/// Sums in 16 lanes (vectorised).
+#[inline(always)]
+fn sum16(x: &[f32]) -> f32 {
+    let mut acc = [0f32; 16];
+    let chunks = x.len() / 16;
+    for c in 0..chunks {
+        for k in 0..16 {
+            acc[k] += x[c * 16 + k];
+        }
+    }
+    acc.iter().sum::<f32>() + x[chunks * 16..].iter().sum::<f32>()
+}
+
+#[inline(always)]
+fn sum_sq16(x: &[f32]) -> f32 {
+    dot16(x, x)
+}
+
+#[inline(always)]
+fn dot16(x: &[f32], y: &[f32]) -> f32 {
+    let mut acc = [0f32; 16];
+    let chunks = x.len() / 16;
+    for c in 0..chunks {
+        for k in 0..16 {
+            acc[k] += x[c * 16 + k] * y[c * 16 + k];
+        }
+    }
+    acc.iter().sum::<f32>()
+        + x[chunks * 16..]
+            .iter()
+            .zip(&y[chunks * 16..])
+            .map(|(a, b)| a * b)
+            .sum::<f32>()
 }
 
 /// `w (n_in, n_o)` transposed into `wt (n_o, n_in)`.
@@ -692,7 +852,7 @@ fn output_layer_input_grad(
 fn relu_grad(
     dz: &mut [u16],
     dh: &[f32],
-    h: &[u16],
+    h: Option<&[u16]>,
     pb: usize,
     pn: usize,
     batch: usize,
@@ -710,6 +870,18 @@ fn relu_grad(
             continue;
         }
         let d = &dh[b * pn..(b + 1) * pn];
+        let Some(h) = h else {
+            // the gradient is final already (normalised layers: `norm_relu_grad`)
+            for (o, &g) in out.iter_mut().zip(d) {
+                *o = bf16::from_f32(g);
+            }
+            if let Some(gb) = bias_grad.as_deref_mut() {
+                for (s, &g) in gb.iter_mut().zip(&d[..n]) {
+                    *s += g;
+                }
+            }
+            continue;
+        };
         let hb = &h[b * pn..(b + 1) * pn];
         // h is a ReLU output: positive bits (sign clear, nonzero) mean h > 0
         let active = |hv: u16| hv != 0 && hv & 0x8000 == 0;

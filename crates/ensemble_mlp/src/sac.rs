@@ -49,6 +49,8 @@ pub struct SacShape {
     pub batch: usize,
     pub actor_hidden: Vec<usize>,
     pub critic_hidden: Vec<usize>,
+    /// the critics' hidden layers normalised (see [`MlpShape::layer_norm`])
+    pub critic_layer_norm: bool,
 }
 
 impl SacShape {
@@ -256,8 +258,10 @@ impl SacUpdate {
         let ad = shape.actor_dims();
         let cd = shape.critic_dims();
         let actor_ws = Workspace::new(MlpShape::new(n, b, ad.clone())?, kernel);
-        let critic_shared_ws = Workspace::new(MlpShape::new(2 * n, b, cd.clone())?, kernel);
-        let critic_agents_ws = Workspace::new(MlpShape::new(2 * n, b, cd.clone())?, kernel);
+        let critic_shape =
+            MlpShape::new(2 * n, b, cd.clone())?.with_layer_norm(shape.critic_layer_norm);
+        let critic_shared_ws = Workspace::new(critic_shape.clone(), kernel);
+        let critic_agents_ws = Workspace::new(critic_shape, kernel);
         let (obs, act, cin) = (shape.obs, shape.act, cd[0]);
         Ok(SacUpdate {
             times: StepTimes::default(),

@@ -63,19 +63,41 @@ fn reference(
     let mut hs: Vec<Vec<f64>> = vec![(0..batch * dims[0])
         .map(|i| r(x[xm * batch * dims[0] + i] as f64))
         .collect()];
+    // with layer normalisation: each hidden layer's normalised pre-activations and 1 / std
+    let mut xhats: Vec<Vec<f64>> = vec![];
+    let mut invs: Vec<Vec<f64>> = vec![];
     for l in 0..l_out {
         let h = &hs[l];
-        let mut next = vec![0.0; batch * dims[l + 1]];
+        let no = dims[l + 1];
+        let mut next = vec![0.0; batch * no];
+        let (mut xhat, mut inv) = (vec![0.0; batch * no], vec![0.0; batch]);
         for bi in 0..batch {
-            for o in 0..dims[l + 1] {
-                let s: f64 = (0..dims[l])
-                    .map(|i| h[bi * dims[l] + i] * r(w(l, i, o)))
-                    .sum::<f64>()
-                    + b(l, o);
-                next[bi * dims[l + 1] + o] = r(s.max(0.0));
+            let z: Vec<f64> = (0..no)
+                .map(|o| {
+                    (0..dims[l])
+                        .map(|i| h[bi * dims[l] + i] * r(w(l, i, o)))
+                        .sum::<f64>()
+                        + b(l, o)
+                })
+                .collect();
+            let (mean, mut var) = (z.iter().sum::<f64>() / no as f64, 0.0);
+            for v in &z {
+                var += (v - mean) * (v - mean) / no as f64;
+            }
+            inv[bi] = 1.0 / (var + 1e-5).sqrt();
+            for o in 0..no {
+                let pre = if shape.layer_norm {
+                    (z[o] - mean) * inv[bi]
+                } else {
+                    z[o]
+                };
+                xhat[bi * no + o] = pre;
+                next[bi * no + o] = r(pre.max(0.0));
             }
         }
         hs.push(next);
+        xhats.push(xhat);
+        invs.push(inv);
     }
     let (n_in, n_o) = (dims[l_out], dims[l_out + 1]);
     let h = &hs[l_out];
@@ -110,9 +132,22 @@ fn reference(
         .collect();
     for l in (0..l_out).rev() {
         let (ni, no) = (dims[l], dims[l + 1]);
-        let dz: Vec<f64> = (0..batch * no)
+        let mut dz: Vec<f64> = (0..batch * no)
             .map(|k| if hs[l + 1][k] > 0.0 { dh[k] } else { 0.0 })
             .collect();
+        if shape.layer_norm {
+            for bi in 0..batch {
+                let (g, x) = (
+                    &mut dz[bi * no..(bi + 1) * no],
+                    &xhats[l][bi * no..(bi + 1) * no],
+                );
+                let mean_g = g.iter().sum::<f64>() / no as f64;
+                let mean_gx = g.iter().zip(x).map(|(a, b)| a * b).sum::<f64>() / no as f64;
+                for (gv, &xv) in g.iter_mut().zip(x) {
+                    *gv = (*gv - mean_g - xv * mean_gx) * invs[l][bi];
+                }
+            }
+        }
         gb[l] = (0..no)
             .map(|o| (0..batch).map(|bi| dz[bi * no + o]).sum())
             .collect();
@@ -149,7 +184,16 @@ fn close(what: &str, got: &[f32], want: &[f64]) {
 }
 
 fn check(kernel: Kernel, members: usize, batch: usize, dims: &[usize], inputs: usize) {
-    let shape = MlpShape::new(members, batch, dims.to_vec()).unwrap();
+    check_shape(
+        kernel,
+        MlpShape::new(members, batch, dims.to_vec()).unwrap(),
+        inputs,
+    );
+}
+
+fn check_shape(kernel: Kernel, shape: MlpShape, inputs: usize) {
+    let (members, batch, dims) = (shape.members, shape.batch, shape.dims.clone());
+    let dims = dims.as_slice();
     let mut rng = Lcg(members as u64 * 1000 + batch as u64 + dims[1] as u64);
     let net = net(&shape, &mut rng);
     let x = rng.vec(inputs * batch * dims[0], 1.0);
@@ -243,6 +287,19 @@ fn passes_match_the_reference_at_the_learners_shapes() {
         check(kernel, 6, 256, &[33, 128, 128, 1], 1); // twin critics of three agents
         check(kernel, 6, 256, &[33, 128, 128, 1], 3); // ... on each agent's joint action
         check(kernel, 3, 256, &[10, 128, 128, 4], 3); // three actors
+    }
+}
+
+#[test]
+fn layer_normalised_passes_match_the_reference() {
+    for kernel in kernels() {
+        let ln = |m, b, d: &[usize]| {
+            MlpShape::new(m, b, d.to_vec())
+                .unwrap()
+                .with_layer_norm(true)
+        };
+        check_shape(kernel, ln(2, 37, &[33, 48, 40, 1]), 1);
+        check_shape(kernel, ln(6, 256, &[33, 128, 128, 1]), 3);
     }
 }
 

@@ -46,8 +46,14 @@ pub struct PyEnsembleMlp {
 #[pymethods]
 impl PyEnsembleMlp {
     #[new]
-    #[pyo3(signature = (members, batch, dims, kernel = None))]
-    fn new(members: usize, batch: usize, dims: Vec<usize>, kernel: Option<&str>) -> PyResult<Self> {
+    #[pyo3(signature = (members, batch, dims, kernel = None, layer_norm = false))]
+    fn new(
+        members: usize,
+        batch: usize,
+        dims: Vec<usize>,
+        kernel: Option<&str>,
+        layer_norm: bool,
+    ) -> PyResult<Self> {
         let kernel = match kernel {
             None => Kernel::detect(),
             Some("portable") => Kernel::Portable,
@@ -65,7 +71,9 @@ impl PyEnsembleMlp {
                 .into())
             }
         };
-        let shape = MlpShape::new(members, batch, dims).map_err(NativeError::from)?;
+        let shape = MlpShape::new(members, batch, dims)
+            .map_err(NativeError::from)?
+            .with_layer_norm(layer_norm);
         Ok(PyEnsembleMlp {
             ws: Workspace::new(shape, kernel),
         })
@@ -216,7 +224,7 @@ fn slices<'py>(
 impl PySacUpdate {
     #[new]
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (agents, obs, act, batch, actor_hidden, critic_hidden, prior, actor, critic, target, log_alpha, actor_adam, critic_adam, alpha_adam, lr, betas, eps, tau, target_entropy, autotune_alpha))]
+    #[pyo3(signature = (agents, obs, act, batch, actor_hidden, critic_hidden, prior, actor, critic, target, log_alpha, actor_adam, critic_adam, alpha_adam, lr, betas, eps, tau, target_entropy, autotune_alpha, critic_layer_norm = false))]
     fn new(
         py: Python<'_>,
         agents: usize,
@@ -239,6 +247,7 @@ impl PySacUpdate {
         tau: f32,
         target_entropy: f32,
         autotune_alpha: bool,
+        critic_layer_norm: bool,
     ) -> PyResult<Self> {
         let prior = match prior {
             Some(p) => Some(contiguous("prior", &p)?.to_vec()),
@@ -251,6 +260,7 @@ impl PySacUpdate {
             batch,
             actor_hidden,
             critic_hidden,
+            critic_layer_norm,
         };
         let update = SacUpdate::new(shape, prior, Kernel::detect()).map_err(NativeError::from)?;
         // every array is written in place: no two may share memory

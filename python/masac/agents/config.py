@@ -97,10 +97,10 @@ class MASACConfig:
     #: hidden layers' matrix products, biases and ReLUs in bfloat16; output layers, losses,
     #: targets, temperatures, weights, gradients and optimiser states float32),
     #: ``"bf16-fused"`` (the whole update native, the networks' hidden layers as bfloat16
-    #: products on AMX tiles with float32 sums, everything else float32; CPU only, plain ReLU
-    #: networks, slow on a CPU without AMX) or ``"auto"``: ``"bf16-fused"`` where it runs on
-    #: AMX (the CPU has it, the device is the CPU, the critics are plain: no
-    #: ``critic_layer_norm``, ``crossq`` or ``compile``), else ``"fp32"``. The learner's
+    #: products on AMX tiles with float32 sums, everything else float32; CPU only, ReLU
+    #: networks with or without ``critic_layer_norm``, slow on a CPU without AMX) or
+    #: ``"auto"``: ``"bf16-fused"`` where it runs on AMX (the CPU has it, the device is the
+    #: CPU, no ``crossq`` or ``compile``), else ``"fp32"``. The learner's
     #: ``precision`` attribute says which one runs. See ``docs/learners.md`` for what each
     #: costs and gains
     precision: str = "auto"
@@ -160,13 +160,12 @@ class MASACConfig:
             raise InvalidValueError("crossq: its critics are batch-renormalised; set critic_layer_norm=False")
         if self.precision == "bf16-fused":
             for flag, why in (
-                ("critic_layer_norm", "normalised critics"),
                 ("crossq", "batch-renormalised critics"),
                 ("compile", "compiled losses (its passes are fused already)"),
             ):
                 if getattr(self, flag):
                     raise InvalidValueError(
-                        f"precision: 'bf16-fused' runs plain ReLU networks on the CPU, without "
+                        f"precision: 'bf16-fused' runs ReLU networks on the CPU, without "
                         f"{why}; set {flag}=False or another precision"
                     )
 

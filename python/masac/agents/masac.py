@@ -127,7 +127,7 @@ def _resolve_precision(c: MASACConfig, device: torch.device) -> str:
     """The precision a learner runs (``"auto"`` resolved: see ``MASACConfig.precision``)."""
     if c.precision != "auto":
         return c.precision
-    plain = not (c.critic_layer_norm or c.crossq or c.compile)
+    plain = not (c.crossq or c.compile)
     return "bf16-fused" if plain and device.type == "cpu" and native_kernel() == "amx" else "fp32"
 
 
@@ -710,6 +710,7 @@ class MASAC:
                 c.tau,
                 self.target_entropy,
                 c.autotune_alpha,
+                c.critic_layer_norm,
             )
         return self._native_update
 

@@ -36,16 +36,19 @@ class _Workspaces:
     pass that keeps data for a backward pass takes its own until that backward pass returns
     it, so that two graphs in flight never share buffers."""
 
-    def __init__(self):
+    def __init__(self, layer_norm: bool = False):
+        #: the network's hidden layers are layer-normalised
+        self.layer_norm = layer_norm
         self._free: dict[tuple[int, int], list] = {}
 
     def __deepcopy__(self, memo):  # a copied network (a target critic) gets buffers of its own
-        return _Workspaces()
+        return _Workspaces(self.layer_norm)
 
     def __getstate__(self):  # buffers are not state: a pickled network starts without them
-        return {}
+        return {"layer_norm": self.layer_norm}
 
     def __setstate__(self, state):
+        self.layer_norm = state["layer_norm"]
         self._free = {}
 
     def take(self, members: int, batch: int, dims: list[int], inputs: int):
@@ -54,7 +57,7 @@ class _Workspaces:
             ws = free.pop()
             if ws.shape == (members, batch, dims):
                 return ws
-        return _native.EnsembleMlpWorkspace(members, batch, dims)
+        return _native.EnsembleMlpWorkspace(members, batch, dims, layer_norm=self.layer_norm)
 
     def give(self, ws, inputs: int) -> None:
         self._free.setdefault((ws.shape[1], inputs), []).append(ws)

@@ -159,15 +159,15 @@ class EnsembleMLP(nn.Sequential):
         self._norms = tuple(m for m in layers if isinstance(m, EnsembleBatchRenorm))
         self._output_layer = output_layer
         self.layer_norm = bool(layer_norm)
-        self._workspaces = _Workspaces()
+        self._workspaces = _Workspaces(self.layer_norm)
 
     def forward(
         self, x: torch.Tensor, compute_dtype: torch.dtype | str | None = None, detach: bool = False
     ) -> torch.Tensor:
         if compute_dtype == FUSED:
-            if self.layer_norm or self._norms or not self._output_layer:
+            if self._norms or not self._output_layer:
                 raise ValueError(
-                    "precision 'bf16-fused' runs plain ReLU MLPs (no layer or batch normalisation)"
+                    "precision 'bf16-fused' runs ReLU MLPs with or without layer norm, no batch norm"
                 )
             return _fused_mlp(self._linears, self._workspaces, x, detach)
         if compute_dtype is not None:
