@@ -135,6 +135,7 @@ pub struct StepTimes {
 /// The buffers of the steps of one learner.
 pub struct SacUpdate {
     shape: SacShape,
+    kernel: Kernel,
     times: StepTimes,
     /// the actors' fixed linear prior `(agents, obs, act)`, if any
     prior: Option<Vec<f32>>,
@@ -190,6 +191,7 @@ fn check_slots(what: &str, slots: &AdamSlots<'_>, want: &[usize]) -> Result<(), 
     check(&format!("{what}.step"), &slots.step, &vec![1; want.len()])
 }
 
+#[inline(always)]
 fn split_params<'p>(params: &'p [&mut [f32]]) -> (Vec<&'p [f32]>, Vec<&'p [f32]>) {
     let w = params.iter().step_by(2).map(|p| &**p).collect();
     let b = params.iter().skip(1).step_by(2).map(|p| &**p).collect();
@@ -197,6 +199,7 @@ fn split_params<'p>(params: &'p [&mut [f32]]) -> (Vec<&'p [f32]>, Vec<&'p [f32]>
 }
 
 /// torch's Adam step on every parameter of one optimiser.
+#[inline(always)]
 fn adam(params: &mut [&mut [f32]], grads: &[Vec<f32>], slots: &mut AdamSlots<'_>, h: &Hyper) {
     for (k, p) in params.iter_mut().enumerate() {
         adam_one(
@@ -224,6 +227,7 @@ fn adam_one(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], step: &mut f
     }
 }
 
+#[inline(always)]
 fn softplus(x: f32) -> f32 {
     // torch's softplus (beta 1, threshold 20)
     if x > 20.0 {
@@ -264,6 +268,7 @@ impl SacUpdate {
         let critic_agents_ws = Workspace::new(critic_shape, kernel);
         let (obs, act, cin) = (shape.obs, shape.act, cd[0]);
         Ok(SacUpdate {
+            kernel,
             times: StepTimes::default(),
             prior,
             actor_ws,
@@ -301,6 +306,7 @@ impl SacUpdate {
     /// The policies at state `which` (0 current, 1 next) with noise `noise[1 - which]`: actions
     /// into `act_out (agents, batch, act)`, log-probabilities into `logp (agents, batch)`,
     /// what the backward pass needs into `std`, `tpre`; with `keep`, the actor's pass is kept.
+    #[inline(always)]
     fn policy(
         &mut self,
         p: &Params<'_>,
@@ -366,6 +372,7 @@ impl SacUpdate {
 
     /// The critics' input rows `[x | joint action]` for the state `which`, the joint action
     /// being `(batch, agents * act)` rows or, with `from_policy`, the policies' actions.
+    #[inline(always)]
     fn critic_input(&mut self, batch: &Batch<'_>, which: usize, from_policy: bool) {
         let SacShape {
             agents: n,
@@ -392,6 +399,34 @@ impl SacUpdate {
 
     /// One gradient step (see the module's documentation); updates `params` in place.
     pub fn step(
+        &mut self,
+        p: &mut Params<'_>,
+        batch: &Batch<'_>,
+        h: &Hyper,
+    ) -> Result<Stats, MlpError> {
+        #[cfg(target_arch = "x86_64")]
+        if self.kernel == Kernel::Amx {
+            // SAFETY: AMX implies AVX-512 (Kernel::detect checks both)
+            return unsafe { self.step_avx512(p, batch, h) };
+        }
+        self.step_loops(p, batch, h)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq")]
+    unsafe fn step_avx512(
+        &mut self,
+        p: &mut Params<'_>,
+        batch: &Batch<'_>,
+        h: &Hyper,
+    ) -> Result<Stats, MlpError> {
+        self.step_loops(p, batch, h)
+    }
+
+    /// The loops of [`SacUpdate::step`], inlined into a copy compiled for AVX-512 (the same
+    /// arithmetic: no sum is reordered, no product fused).
+    #[inline(always)]
+    fn step_loops(
         &mut self,
         p: &mut Params<'_>,
         batch: &Batch<'_>,
@@ -608,6 +643,7 @@ impl SacUpdate {
     }
 }
 
+#[inline(always)]
 fn split_grads(g: &mut [Vec<f32>]) -> (Vec<&mut [f32]>, Vec<&mut [f32]>) {
     let mut w = Vec::new();
     let mut b = Vec::new();
