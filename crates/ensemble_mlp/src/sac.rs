@@ -198,6 +198,28 @@ fn split_params<'p>(params: &'p [&mut [f32]]) -> (Vec<&'p [f32]>, Vec<&'p [f32]>
     (w, b)
 }
 
+/// One network's backward pass from its output gradient `d_out` into `grads`, then the Adam
+/// step of its parameters (both clocked).
+#[inline(always)]
+fn descend(
+    ws: &mut Workspace,
+    d_out: &[f32],
+    grads: &mut [Vec<f32>],
+    params: &mut [&mut [f32]],
+    slots: &mut AdamSlots<'_>,
+    h: &Hyper,
+    times: &mut StepTimes,
+) -> Result<(), MlpError> {
+    let t = Instant::now();
+    let (weights, biases) = split_grads(grads);
+    ws.backward(d_out, None, Some(ParamGrads { weights, biases }))?;
+    times.passes += t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    adam(params, grads, slots, h);
+    times.adam += t.elapsed().as_secs_f64();
+    Ok(())
+}
+
 /// torch's Adam step on every parameter of one optimiser.
 #[inline(always)]
 fn adam(params: &mut [&mut [f32]], grads: &[Vec<f32>], slots: &mut AdamSlots<'_>, h: &Hyper) {
@@ -511,22 +533,15 @@ impl SacUpdate {
             }
         }
         critic_loss /= b as f64;
-        {
-            let (gw, gb) = split_grads(&mut self.critic_grads);
-            let t_pass = Instant::now();
-            self.critic_shared_ws.backward(
-                &self.dq,
-                None,
-                Some(ParamGrads {
-                    weights: gw,
-                    biases: gb,
-                }),
-            )?;
-            self.times.passes += t_pass.elapsed().as_secs_f64();
-        }
-        let t_adam = Instant::now();
-        adam(&mut p.critic, &self.critic_grads, &mut p.critic_adam, h);
-        self.times.adam += t_adam.elapsed().as_secs_f64();
+        descend(
+            &mut self.critic_shared_ws,
+            &self.dq,
+            &mut self.critic_grads,
+            &mut p.critic,
+            &mut p.critic_adam,
+            h,
+            &mut self.times,
+        )?;
 
         // 2. actors: each agent's critics on the joint fresh action, its own action differentiated
         self.policy(p, batch, 0, true)?;
@@ -589,22 +604,15 @@ impl SacUpdate {
                 }
             }
         }
-        {
-            let (gw, gb) = split_grads(&mut self.actor_grads);
-            let t_pass = Instant::now();
-            self.actor_ws.backward(
-                &self.dhead,
-                None,
-                Some(ParamGrads {
-                    weights: gw,
-                    biases: gb,
-                }),
-            )?;
-            self.times.passes += t_pass.elapsed().as_secs_f64();
-        }
-        let t_adam = Instant::now();
-        adam(&mut p.actor, &self.actor_grads, &mut p.actor_adam, h);
-        self.times.adam += t_adam.elapsed().as_secs_f64();
+        descend(
+            &mut self.actor_ws,
+            &self.dhead,
+            &mut self.actor_grads,
+            &mut p.actor,
+            &mut p.actor_adam,
+            h,
+            &mut self.times,
+        )?;
 
         // 3. temperatures
         let alpha_mean = alpha.iter().map(|&a| a as f64).sum::<f64>() / n as f64;
