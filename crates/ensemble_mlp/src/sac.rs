@@ -320,6 +320,12 @@ impl SacUpdate {
         &self.shape
     }
 
+    /// (agents, obs, act, batch)
+    fn sizes(&self) -> (usize, usize, usize, usize) {
+        let s = &self.shape;
+        (s.agents, s.obs, s.act, s.batch)
+    }
+
     /// Where the steps so far spent their time.
     pub fn times(&self) -> StepTimes {
         self.times
@@ -336,13 +342,7 @@ impl SacUpdate {
         which: usize,
         keep: bool,
     ) -> Result<(), MlpError> {
-        let SacShape {
-            agents: n,
-            obs,
-            act,
-            batch: b,
-            ..
-        } = self.shape;
+        let (n, obs, act, b) = self.sizes();
         // the agents' inputs (agents, batch, obs) from (batch, agents, obs)
         let x = &batch.inputs[which * b * n * obs..(which + 1) * b * n * obs];
         for i in 0..n {
@@ -396,13 +396,7 @@ impl SacUpdate {
     /// being `(batch, agents * act)` rows or, with `from_policy`, the policies' actions.
     #[inline(always)]
     fn critic_input(&mut self, batch: &Batch<'_>, which: usize, from_policy: bool) {
-        let SacShape {
-            agents: n,
-            obs,
-            act,
-            batch: b,
-            ..
-        } = self.shape;
+        let (n, obs, act, b) = self.sizes();
         let (jo, ja) = (n * obs, n * act);
         let x = &batch.inputs[which * b * jo..(which + 1) * b * jo];
         for r in 0..b {
@@ -454,13 +448,7 @@ impl SacUpdate {
         batch: &Batch<'_>,
         h: &Hyper,
     ) -> Result<Stats, MlpError> {
-        let SacShape {
-            agents: n,
-            obs,
-            act,
-            batch: b,
-            ..
-        } = self.shape.clone();
+        let (n, obs, act, b) = self.sizes();
         let (ad, cd) = (self.shape.actor_dims(), self.shape.critic_dims());
         let (al, cl) = (lens(&ad, n), lens(&cd, 2 * n));
         check("actor", &p.actor, &al)?;
