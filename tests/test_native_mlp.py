@@ -106,7 +106,7 @@ def test_bad_arrays_and_a_second_backward_are_clear_errors():
         ws.forward(np.zeros((1, 3, 2), np.float32), w, b, out, 1, False, False)
     with pytest.raises(ShapeError, match=r"weights\[1\]"):
         ws.forward(np.zeros((1, 4, 2), np.float32), [w[0], w[0]], b, out, 1, False, False)
-    with pytest.raises(ShapeError, match="backward: no forward pass"):
+    with pytest.raises(ShapeError, match="backward: no forward pass kept"):
         ws.backward(np.zeros((1, 4, 1), np.float32))
     with pytest.raises(InvalidValueError, match="kernel: expected 'amx' or 'portable'"):
         _native.EnsembleMlpWorkspace(1, 4, [2, 32, 1], kernel="gpu")

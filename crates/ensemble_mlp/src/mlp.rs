@@ -29,7 +29,9 @@ pub enum MlpError {
     #[error("{0}")]
     Shape(String),
     /// A backward pass without a saved forward pass.
-    #[error("backward: no forward pass with save=true since this workspace was built")]
+    #[error(
+        "backward: no forward pass kept what it needs (the last one kept nothing, or none ran)"
+    )]
     NothingSaved,
 }
 
@@ -227,10 +229,9 @@ impl Workspace {
         Ok(())
     }
 
-    /// The forward pass: `out` `(members, batch, dims[L+1])` from `x` (`(1 or members, batch,
-    /// dims[0])` with `inputs` dividing `members`: member `m` reads input `m % inputs`),
-    /// keeping what the backward
-    /// passes named in `keep` need.
+    /// The forward pass: `out` `(members, batch, dims[L+1])` from `x` `(inputs, batch,
+    /// dims[0])`, `inputs` dividing `members` (member `m` reads input `m % inputs`), keeping
+    /// what the backward passes named in `keep` need.
     pub fn forward(
         &mut self,
         x: &[f32],

@@ -281,6 +281,7 @@ class MASAC:
             self.n, self.obs_dim, self.act_dim, c.hidden, g, _actor_prior(env, c, self.n)
         )
         critic_hidden = c.hidden if c.critic_hidden is None else c.critic_hidden
+        self._critic_hidden = critic_hidden
         norms = (c.critic_layer_norm, c.crossq)  # (layer_norm, batch_renorm)
         self.critic = TwinCritics(self.n, joint_obs, joint_act, critic_hidden, g, *norms)
         # with ``crossq`` the target critics are kept (a checkpoint has them) but never read
@@ -695,7 +696,7 @@ class MASAC:
                 self.act_dim,
                 c.batch_size,
                 list(c.hidden),
-                list(c.hidden if c.critic_hidden is None else c.critic_hidden),
+                list(self._critic_hidden),
                 None if prior is None else prior.contiguous().numpy(),
                 arrays(self.actor.parameters()),
                 arrays(self._critic_params),

@@ -5,8 +5,10 @@ pass over activations larger than a core's cache, plus autograd's bookkeeping be
 The Rust crate ``ensemble_mlp`` runs each layer as one product on Intel AMX tiles (bfloat16
 operands, float32 sums) followed by one pass for the bias and the ReLU, and the backward pass
 the same way; on a CPU without AMX it runs portable loops (correct, slow). This module wraps
-those passes as one ``torch.autograd.Function`` per network call, so that the losses, the
-policies' squashing and the optimisers stay ordinary torch code.
+those passes as one ``torch.autograd.Function`` per network call, for network calls inside
+ordinary torch code: the autograd update that the learners' native step
+(``masac._native.SacUpdate``, which calls the same passes from Rust) is tested against, and
+any loss a user writes around the networks.
 
 The arithmetic: the hidden layers' products take bfloat16 operands (inputs, activations and
 weights rounded to bfloat16) with float32 sums; biases, ReLUs and the output layer are float32
@@ -52,11 +54,10 @@ class _Workspaces:
         self._free = {}
 
     def take(self, members: int, batch: int, dims: list[int], inputs: int):
+        # one network: its members and widths are fixed, the batch and the inputs vary
         free = self._free.get((batch, inputs))
         if free:
-            ws = free.pop()
-            if ws.shape == (members, batch, dims):
-                return ws
+            return free.pop()
         return _native.EnsembleMlpWorkspace(members, batch, dims, layer_norm=self.layer_norm)
 
     def give(self, ws, inputs: int) -> None:
