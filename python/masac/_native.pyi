@@ -139,6 +139,9 @@ class RobotSimBatch:
     def inverse_dynamics(
         self, theta: NDArray[np.float64], thetadot: NDArray[np.float64], thetaddot: NDArray[np.float64]
     ) -> NDArray[np.float64]: ...
+    def body_poses(self) -> NDArray[np.float64]: ...
+    body_names: list[str]
+    body_shapes: list[tuple[str, list[dict[str, Any]]]]
     robot_name: str
     robot_toml: str
     num_envs: int

@@ -21,13 +21,14 @@
 use crate::dynamics::Dynamics;
 use crate::error::SimError;
 use crate::kinematics::{
-    cam, fk, ik, jacobian, rotation_deviation, singularity_index, velocity_matrices,
-    ROTATION_TOLERANCE,
+    cam, elbow_axes, fk, ik, jacobian, platform_axes, rotation_deviation, singularity_index,
+    velocity_matrices, ROTATION_TOLERANCE,
 };
 use crate::mechanism::{self, Mechanism};
 use crate::perturbation::{Perturbation, PRESETS};
 use crate::robot::Robot;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use parallel_robot::bodies::{Body, BodyPose, Shape};
 use parallel_robot::error::check_len;
 use parallel_robot::mechanism::{JointKind, StateLayout, TreeJoint};
 use parallel_robot::{
@@ -291,6 +292,102 @@ impl AgileEyeMechanism {
     }
 }
 
+fn arr(v: V3) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+/// Points on the great-circle arc from direction `a` to `b` (perpendicular unit vectors: the
+/// Agile Eye's joint axes at home) on the sphere of `radius`.
+fn arc(a: &V3, b: &V3, radius: f64) -> Vec<[f64; 3]> {
+    (0..24)
+        .map(|k| {
+            let s = std::f64::consts::FRAC_PI_2 * k as f64 / 23.0;
+            arr(radius * (s.cos() * a + s.sin() * b))
+        })
+        .collect()
+}
+
+/// The drawing of every body of [`mechanism::BODY_NAMES`] for the episode layer, in the body's
+/// frame (every body has its origin at O and is drawn at home, where each joint axis is a base
+/// axis): the motor housings on `u_i` and the plate through them, each proximal link's arc
+/// `u_i -> w_i` on the sphere of `proximal_radius` and its elbow, each distal link's arc
+/// `w_i -> v_i` on the sphere of `distal_radius`, the platform's joint triangle and the payload
+/// when it has a mass. `masac.bodies` draws the same bodies for the Agile Eye's own simulator,
+/// with its disturbance bed (which the episode layer does not simulate).
+fn agile_eye_bodies(robot: &Robot) -> Vec<Body> {
+    let (rp, rd) = (robot.geometry.proximal_radius, robot.geometry.distal_radius);
+    let joint = 0.08 * rp;
+    let u: [V3; 3] = std::array::from_fn(|i| V3::ith(i, 1.0));
+    let w = elbow_axes(&[0.0; 3]);
+    let v = platform_axes(&M3::identity());
+    let mut base: Vec<Shape> = (0..3)
+        .map(|i| {
+            Shape::cylinder(
+                arr(u[i] * (rp + 0.5 * joint)),
+                arr(u[i] * (rp + 3.0 * joint)),
+                1.3 * joint,
+                "motor",
+                Some(i),
+            )
+        })
+        .collect();
+    base.push(Shape::triangle(
+        std::array::from_fn(|i| arr(u[i] * (rp + 3.0 * joint))),
+        "base",
+    ));
+    let mut out = vec![Body {
+        name: mechanism::BODY_NAMES[0].into(),
+        shapes: base,
+    }];
+    for i in 0..3 {
+        out.push(Body {
+            name: mechanism::BODY_NAMES[1 + i].into(),
+            shapes: vec![
+                Shape::tube(arc(&u[i], &w[i], rp), 0.4 * joint, "link", Some(i)),
+                Shape::cylinder(
+                    arr(w[i] * (rd - joint)),
+                    arr(w[i] * (rp + joint)),
+                    0.8 * joint,
+                    "joint",
+                    Some(i),
+                ),
+            ],
+        });
+    }
+    for i in 0..3 {
+        out.push(Body {
+            name: mechanism::BODY_NAMES[4 + i].into(),
+            shapes: vec![
+                Shape::tube(arc(&w[i], &v[i], rd), 0.35 * joint, "link", Some(i)),
+                Shape::cylinder(
+                    arr(v[i] * (rd - joint)),
+                    arr(v[i] * (rd + joint)),
+                    0.7 * joint,
+                    "joint",
+                    Some(i),
+                ),
+            ],
+        });
+    }
+    let mut platform = vec![Shape::triangle(
+        std::array::from_fn(|i| arr(v[i] * rd)),
+        "platform",
+    )];
+    if robot.payload.mass > 0.0 {
+        platform.push(Shape::sphere(
+            robot.payload.offset,
+            1.8 * joint,
+            "payload",
+            None,
+        ));
+    }
+    out.push(Body {
+        name: mechanism::BODY_NAMES[7].into(),
+        shapes: platform,
+    });
+    out
+}
+
 fn layout() -> StateLayout {
     let mut joints = Vec::new();
     for i in 0..3 {
@@ -375,6 +472,10 @@ impl parallel_robot::Mechanism for AgileEyeMechanism {
     fn potential_energy(&self, g: &V3) -> f64 {
         self.inner.potential_energy(g)
     }
+
+    fn body_poses(&mut self) -> Vec<BodyPose> {
+        self.inner.body_poses_rapier().to_vec()
+    }
 }
 
 impl Simulated for Robot {
@@ -388,6 +489,10 @@ impl Simulated for Robot {
             pgs_iterations: s.pgs_iterations,
             projection: s.projection,
         }
+    }
+
+    fn bodies(&self) -> Vec<Body> {
+        agile_eye_bodies(self)
     }
 
     fn build_mechanism(&self, settings: &SolverSettings) -> RobotResult<AgileEyeMechanism> {

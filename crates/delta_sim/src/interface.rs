@@ -12,7 +12,7 @@ use crate::robot::Delta;
 use nalgebra::{DMatrix, DVector, Vector3};
 use parallel_robot::error::check_len;
 use parallel_robot::{
-    Actuation, BaseMotion, ClosedFormDynamics, Limb, ModelError, ModelErrors, ParallelRobot,
+    Actuation, BaseMotion, Body, ClosedFormDynamics, Limb, ModelError, ModelErrors, ParallelRobot,
     RobotError, RobotResult, SensorNoise, Simulated, SolverSettings, TaskSpec, Timing, R3,
 };
 
@@ -173,6 +173,10 @@ impl Simulated for Delta {
 
     fn default_solver(&self) -> SolverSettings {
         default_solver(self)
+    }
+
+    fn bodies(&self) -> Vec<Body> {
+        crate::mechanism::bodies(self)
     }
 
     fn build_mechanism(&self, settings: &SolverSettings) -> RobotResult<DeltaMechanism> {

@@ -44,6 +44,7 @@ use crate::kinematics::{
 };
 use crate::robot::{Delta, Geometry, LumpedMasses};
 use ::nalgebra::{DVector, Matrix3, Rotation3, Unit, Vector3};
+use parallel_robot::bodies::{Body, BodyPose, Shape};
 use parallel_robot::mechanism::{JointKind, StateLayout, TreeJoint};
 use parallel_robot::task_space::rotation_vector;
 use parallel_robot::{BaseMotion, Mechanism, RobotError, RobotResult, SolverSettings};
@@ -92,9 +93,121 @@ pub fn default_solver(robot: &Delta) -> SolverSettings {
     }
 }
 
+/// The rigid bodies of a Delta's world, in the order of [`DeltaMechanism::body_poses`].
+pub const BODY_NAMES: [&str; 8] = [
+    "base",
+    "upper_arm_1",
+    "upper_arm_2",
+    "upper_arm_3",
+    "forearm_1",
+    "forearm_2",
+    "forearm_3",
+    "platform",
+];
+
+fn arr(v: V3) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+/// The drawing of every body of [`BODY_NAMES`], each in its own frame, from the robot file:
+/// the base (the plate, the triangle of the shoulders `A_i = r0 e_i`, a motor housing along each
+/// shoulder axis `u_i`), each upper arm (its frame at `A_i`, turned by the motor: the arm to the
+/// elbow `l1 e_i` at zero angle, the elbow), each forearm (its frame at the elbow, the bar of
+/// length `l2` along its `-z`: the one equivalent bar the mechanism simulates for the
+/// parallelogram, and the platform joint at its end) and the platform (its frame at the centre:
+/// the triangle of its joints `r3 e_i`, a disc, the payload where it has a mass). Joint sizes are
+/// in proportion to the upper arm.
+pub fn bodies(robot: &Delta) -> Vec<Body> {
+    let g = &robot.geometry;
+    let joint = 0.06 * g.upper_arm_length;
+    let z = V3::z();
+    let mut base = vec![
+        Shape::cylinder(
+            arr(1.5 * joint * z),
+            arr(2.5 * joint * z),
+            1.15 * g.base_radius,
+            "base",
+            None,
+        ),
+        Shape::triangle(std::array::from_fn(|i| arr(shoulder(g, i))), "base"),
+    ];
+    for i in 0..3 {
+        let (a, u) = (shoulder(g, i), motor_axis(i));
+        base.push(Shape::cylinder(
+            arr(a + 1.2 * joint * u),
+            arr(a + 4.0 * joint * u),
+            1.5 * joint,
+            "motor",
+            Some(i),
+        ));
+    }
+    let mut out = vec![Body {
+        name: BODY_NAMES[0].into(),
+        shapes: base,
+    }];
+    for i in 0..3 {
+        let (e, u) = (radial(i), motor_axis(i));
+        out.push(Body {
+            name: BODY_NAMES[1 + i].into(),
+            shapes: vec![
+                Shape::cylinder(
+                    arr(-joint * u),
+                    arr(joint * u),
+                    0.9 * joint,
+                    "joint",
+                    Some(i),
+                ),
+                Shape::cylinder(
+                    [0.0; 3],
+                    arr(g.upper_arm_length * e),
+                    0.55 * joint,
+                    "link",
+                    Some(i),
+                ),
+                Shape::sphere(arr(g.upper_arm_length * e), 0.9 * joint, "joint", Some(i)),
+            ],
+        });
+    }
+    for i in 0..3 {
+        let end = g.forearm_length * forearm_axis_local();
+        out.push(Body {
+            name: BODY_NAMES[4 + i].into(),
+            shapes: vec![
+                Shape::cylinder([0.0; 3], arr(end), 0.3 * joint, "link", Some(i)),
+                Shape::sphere(arr(end), 0.7 * joint, "joint", Some(i)),
+            ],
+        });
+    }
+    let r3 = g.platform_radius;
+    let mut platform = vec![
+        Shape::triangle(std::array::from_fn(|i| arr(r3 * radial(i))), "platform"),
+        Shape::cylinder(
+            arr(-0.4 * joint * z),
+            arr(0.4 * joint * z),
+            0.7 * r3,
+            "platform",
+            None,
+        ),
+    ];
+    if robot.payload.mass > 0.0 {
+        platform.push(Shape::sphere(
+            robot.payload.offset,
+            1.5 * joint,
+            "payload",
+            None,
+        ));
+    }
+    out.push(Body {
+        name: BODY_NAMES[7].into(),
+        shapes: platform,
+    });
+    out
+}
+
 /// One Delta in its own rapier world.
 pub struct DeltaMechanism {
     world: PhysicsWorld,
+    base: RigidBodyHandle,
     arms: [RigidBodyHandle; 3],
     forearms: [RigidBodyHandle; 3],
     platform: RigidBodyHandle,
@@ -300,6 +413,7 @@ impl DeltaMechanism {
         }
         let mut mech = Self {
             world,
+            base,
             arms,
             forearms,
             platform,
@@ -582,6 +696,28 @@ impl DeltaMechanism {
         (elbows, self.pose_of(self.platform).1)
     }
 
+    /// Every rigid body's pose in B as rapier holds it, in the order of [`BODY_NAMES`]: its
+    /// origin, then its orientation as a unit quaternion `[w, x, y, z]`. Rapier updates the
+    /// bodies with the tree in every step and [`DeltaMechanism::set_state`] does too, so they
+    /// are read as they are.
+    pub fn body_poses(&self) -> [BodyPose; 8] {
+        let handles = [
+            self.base,
+            self.arms[0],
+            self.arms[1],
+            self.arms[2],
+            self.forearms[0],
+            self.forearms[1],
+            self.forearms[2],
+            self.platform,
+        ];
+        handles.map(|h| {
+            let rb = &self.world.bodies[h];
+            let (t, q) = (rb.translation(), rb.rotation());
+            [t.x, t.y, t.z, q.w, q.x, q.y, q.z]
+        })
+    }
+
     /// The payload's offset (m).
     pub fn payload_offset(&self) -> V3 {
         self.payload_offset
@@ -647,5 +783,9 @@ impl Mechanism for DeltaMechanism {
 
     fn potential_energy(&self, g: &V3) -> f64 {
         DeltaMechanism::potential_energy(self, g)
+    }
+
+    fn body_poses(&mut self) -> Vec<BodyPose> {
+        DeltaMechanism::body_poses(self).to_vec()
     }
 }

@@ -18,7 +18,7 @@ use parallel_robot::{
     ParallelRobot, PoseOf, Robot, RobotError, Seeds, TaskSpace,
 };
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList};
 use rand::SeedableRng;
 use std::sync::Arc;
 
@@ -576,6 +576,45 @@ impl PyRobotSimBatch {
     fn time<'py>(&self, py: Python<'py>) -> PyResult<Array<'py>> {
         let n = self.n();
         to_out(py, with_batch!(&self.inner, b => b.time()), vec![n])
+    }
+    /// Every rigid body's pose in the base frame as rapier holds it: `(num_envs, bodies, 7)` =
+    /// position (x, y, z) then unit quaternion (w, x, y, z), the bodies in the order of
+    /// `body_names` (the layout of `AgileEyeSimBatch.body_poses`). Reading them changes nothing.
+    fn body_poses<'py>(&mut self, py: Python<'py>) -> PyResult<Array<'py>> {
+        let (n, k) = (self.n(), self.body_names().len());
+        to_out(
+            py,
+            with_batch!(&mut self.inner, b => b.body_poses()),
+            vec![n, k, 7],
+        )
+    }
+    /// The names of the rigid bodies, in the order of `body_poses`.
+    #[getter]
+    fn body_names(&self) -> Vec<String> {
+        with_batch!(&self.inner, b => b.bodies().into_iter().map(|x| x.name).collect())
+    }
+    /// What each body looks like in its own frame, from the simulated robot's file: a list of
+    /// `(name, shapes)`, each shape a dict of `kind` ("tube", "cylinder", "sphere", "mesh"),
+    /// `points` (list of `[x, y, z]`, m), `radius`, `faces` (a mesh's triangles), `role` and
+    /// `limb` (None: none); `masac.bodies.shapes_from_native` turns it into `Shape`s.
+    #[getter]
+    fn body_shapes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        let out = PyList::empty(py);
+        for body in with_batch!(&self.inner, b => b.bodies()) {
+            let shapes = PyList::empty(py);
+            for s in body.shapes {
+                let d = PyDict::new(py);
+                d.set_item("kind", s.kind.as_str())?;
+                d.set_item("points", s.points)?;
+                d.set_item("radius", s.radius)?;
+                d.set_item("faces", s.faces)?;
+                d.set_item("role", s.role)?;
+                d.set_item("limb", s.limb)?;
+                shapes.append(d)?;
+            }
+            out.append((body.name, shapes))?;
+        }
+        Ok(out)
     }
     /// The closure error of the current state `(num_envs,)`, in `closure_unit`.
     #[getter]

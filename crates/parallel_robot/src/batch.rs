@@ -50,6 +50,7 @@
 //! unit ([`TaskSpace::UNIT`]: m for the Delta, rad for the Agile Eye) are
 //! [`Batch::tracking_rmse`].
 
+use crate::bodies::{Body, BodyPose};
 use crate::drive::{ControlMode, Drive};
 use crate::error::{check_finite, RobotError, RobotResult};
 use crate::mechanism::{Mechanism, SolverSettings};
@@ -496,6 +497,11 @@ impl<R: Robot> Episode<R> {
     pub fn mechanism(&self) -> &R::Mechanism {
         &self.mech
     }
+    /// Every rigid body's pose in B as rapier holds it ([`Mechanism::body_poses`]); after a
+    /// failure, the bodies of the step that failed.
+    pub fn body_poses(&mut self) -> Vec<BodyPose> {
+        self.mech.body_poses()
+    }
 
     /// Per-motor RMSE against the noise-free reference and the pose RMSE (task-space unit)
     /// over the control instants since the start; NaN before the first step.
@@ -827,6 +833,19 @@ impl<R: Robot> Batch<R> {
             poses.push(p);
         }
         (motors, poses)
+    }
+    /// The simulated robot's rigid bodies and their drawings (its payload included), in the
+    /// order of [`Batch::body_poses`].
+    pub fn bodies(&self) -> Vec<Body> {
+        self.cfg.simulated.bodies()
+    }
+    /// Every env's rigid bodies' poses in B as rapier holds them, flat `(num_envs, bodies, 7)`
+    /// ([`BodyPose`]: position, then the unit quaternion `w, x, y, z`).
+    pub fn body_poses(&mut self) -> Vec<f64> {
+        self.episodes
+            .iter_mut()
+            .flat_map(|e| e.body_poses().into_iter().flatten())
+            .collect()
     }
     /// The simulated robot's drives.
     pub fn actuation(&self) -> Actuation {

@@ -11,6 +11,7 @@
 //!   [`ClosedFormDynamics`], [`Simulated`] and [`ModelErrors`]; [`Robot`] is all of them.
 //! - [`mechanism`]: one robot as a rapier world ([`Mechanism`]) and its [`StateLayout`].
 //! - [`base`]: the motion of the robot's base ([`BaseMotion`]).
+//! - [`bodies`]: what the robot's rigid bodies look like ([`Body`], [`Shape`]), for a viewer.
 //! - [`task`]: the tracking task ([`TaskSpec`]), apart from the geometry.
 //! - [`model_error`]: model error in terms every robot understands ([`ModelError`]).
 //! - [`drive`]: torque and velocity mode, the drives' limits ([`Drive`], [`control_step`]).
@@ -25,6 +26,7 @@
 //! `agile_eye_sim::interface`.
 
 pub mod base;
+pub mod bodies;
 pub mod batch;
 pub mod conformance;
 pub mod drive;
@@ -38,6 +40,7 @@ pub mod task;
 pub mod task_space;
 
 pub use base::BaseMotion;
+pub use bodies::{Body, BodyPose, Shape, ShapeKind};
 pub use batch::{Batch, BatchConfig, EpisodeReference, Failure, PoseReference, Seeds};
 pub use drive::{control_step, ControlMode, Drive};
 pub use error::{RobotError, RobotResult};

@@ -10,6 +10,7 @@
 //! velocity.
 
 use crate::base::BaseMotion;
+use crate::bodies::BodyPose;
 use crate::error::RobotResult;
 use nalgebra::{DVector, Vector3};
 
@@ -120,4 +121,10 @@ pub trait Mechanism: Send {
 
     /// Gravity potential (J) in a uniform field `g` (in B).
     fn potential_energy(&self, g: &Vector3<f64>) -> f64;
+
+    /// Every rigid body's pose in B as rapier holds it, in the order of the robot's
+    /// [`crate::Simulated::bodies`] (what a viewer draws: the simulation's own bodies, not
+    /// poses re-derived from the motor coordinates). `&mut`: a mechanism may first bring
+    /// rapier's poses up to date with its coordinates; reading them changes no state.
+    fn body_poses(&mut self) -> Vec<BodyPose>;
 }

@@ -21,6 +21,7 @@
 //! fit the same interface.
 
 use crate::base::BaseMotion;
+use crate::bodies::Body;
 use crate::error::{RobotError, RobotResult};
 use crate::mechanism::{Mechanism, SolverSettings};
 use crate::model_error::ModelError;
@@ -214,6 +215,10 @@ pub trait Simulated: ParallelRobot {
 
     /// The solver settings the robot is simulated with by default.
     fn default_solver(&self) -> SolverSettings;
+
+    /// The mechanism's rigid bodies, in the order of [`Mechanism::body_poses`], each with its
+    /// drawing in its own frame, from the robot file's geometry (lengths, radii, payload).
+    fn bodies(&self) -> Vec<Body>;
 
     /// Builds the robot at its home pose, at rest.
     fn build_mechanism(&self, settings: &SolverSettings) -> RobotResult<Self::Mechanism>;
