@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from masac import kinematics as kin
 from masac import task
 from masac.errors import InvalidValueError
 
@@ -53,34 +52,61 @@ class Scenario:
 
     def env(self, settings: dict):
         """The batch env (no autoreset, one robot per episode) of a controller trained in
-        ``settings`` (:meth:`~masac.envs.AgileEyeBatchEnv.spec_dict`, as a model file keeps
+        ``settings`` (:meth:`~masac.envs.RobotBatchEnv.spec_dict`, as a model file keeps
         them) in this scenario: the controller's own settings with the scenario's
-        :data:`SCENARIO_SETTINGS` on top. Settings this version does not know raise a
-        ``ConfigError``; invalid ones the env's own error."""
-        from masac.envs import AgileEyeBatchEnv
+        :data:`SCENARIO_SETTINGS` on top (``bed`` only for a robot that has one). Settings this
+        version does not know raise a ``ConfigError``; invalid ones the env's own error."""
+        from masac.envs import RobotBatchEnv
+        from masac.robots import robot_kind
 
-        return AgileEyeBatchEnv.from_spec_dict(
-            settings, num_envs=self.episodes, autoreset=False, bed=self.bed, episode_steps=self.episode_steps
+        bed = self.bed if robot_kind(settings.get("robot")) == "agile_eye" else None
+        return RobotBatchEnv.from_spec_dict(
+            settings, num_envs=self.episodes, autoreset=False, bed=bed, episode_steps=self.episode_steps
         )
 
 
 @dataclass
 class EvalResult:
     name: str
-    rmse: np.ndarray  # (episodes, 3) per-motor RMSE (rad)
+    rmse: np.ndarray  # (episodes, dof) per-motor RMSE (rad)
     completed: np.ndarray  # (episodes,) whether the episode ran to its time limit
     steps: np.ndarray  # (episodes,) control steps actually run
     t: np.ndarray = field(repr=False)  # (N,) times t_1..t_N of episode 0
-    theta: np.ndarray = field(repr=False)  # (N, 3) motor angles of episode 0
-    theta_ref: np.ndarray = field(repr=False)  # (N, 3) clean references of episode 0
-    euler: np.ndarray = field(repr=False)  # (N, 3) camera-frame (yaw, pitch, roll) of episode 0
-    euler_ref: np.ndarray = field(repr=False)
+    theta: np.ndarray = field(repr=False)  # (N, dof) motor angles of episode 0
+    theta_ref: np.ndarray = field(repr=False)  # (N, dof) clean references of episode 0
+    #: (N, 3) the platform's pose of episode 0 in the robot's task coordinates (``pose_name``:
+    #: the Agile Eye's camera-frame (yaw, pitch, roll) in rad, the Delta's position in m)
+    pose: np.ndarray = field(repr=False)
+    pose_ref: np.ndarray = field(repr=False)  # (N, 3) that of the noise-free reference
     group: str | None = None  # the learner (or baseline) the result belongs to
     seed: int | None = None  # its training seed, when known
+    #: (episodes,) the platform's pose RMSE against the noise-free reference, in ``pose_unit``
+    #: (the Agile Eye: the rotation angle to the reference orientation; the Delta: the distance)
+    pose_rmse: np.ndarray | None = field(default=None, repr=False)
+    pose_unit: str = "rad"
+    pose_name: str = "camera_euler"
 
     @property
     def learner(self) -> str:
         return self.group or self.name
+
+    @property
+    def euler(self) -> np.ndarray:
+        """:attr:`pose` of the Agile Eye: its camera-frame (yaw, pitch, roll) (rad)."""
+        return self.pose
+
+    @property
+    def euler_ref(self) -> np.ndarray:
+        return self.pose_ref
+
+    @property
+    def pose_rmse_display(self) -> tuple[float, str]:
+        """The pose RMSE's mean over the episodes, as the tables show it: ``(value, unit)``,
+        millimetres for a position in metres."""
+        if self.pose_rmse is None or not len(self.pose_rmse):
+            return float("nan"), self.pose_unit
+        v = float(np.mean(self.pose_rmse))
+        return (v * 1e3, "mm") if self.pose_unit == "m" else (v, self.pose_unit)
 
     @property
     def rmse_mean(self) -> np.ndarray:
@@ -92,15 +118,19 @@ class EvalResult:
 
     def row(self) -> dict[str, float | str]:
         m = self.rmse_mean
-        return {
-            "controller": self.name,
-            "motor1": m[0],
-            "motor2": m[1],
-            "motor3": m[2],
-            "sum": self.rmse_sum,
-            "sum_std": float(self.rmse.sum(axis=1).std()),
-            "completed": f"{int(self.completed.sum())}/{len(self.completed)}",
-        }
+        row: dict[str, float | str] = {"controller": self.name}
+        row.update({f"motor{i + 1}": v for i, v in enumerate(m)})
+        row.update(
+            {
+                "sum": self.rmse_sum,
+                "sum_std": float(self.rmse.sum(axis=1).std()),
+                "completed": f"{int(self.completed.sum())}/{len(self.completed)}",
+            }
+        )
+        if self.pose_unit != "rad" and self.pose_rmse is not None:
+            value, unit = self.pose_rmse_display
+            row[f"platform_{unit}"] = value
+        return row
 
 
 def evaluate(
@@ -111,25 +141,30 @@ def evaluate(
     group: str | None = None,
     training_seed: int | None = None,
 ) -> EvalResult:
-    """Runs one episode on every robot of ``env`` (an :class:`~masac.envs.AgileEyeBatchEnv` built
+    """Runs one episode on every robot of ``env`` (a :class:`~masac.envs.RobotBatchEnv` built
     with ``autoreset=False``) under ``controller`` (anything with ``predict(obs)``: a learner or
-    a PID) and measures the tracking RMSE. ``group`` and ``training_seed`` label the result for
+    a PID) and measures the tracking RMSE: per motor, and the platform's pose error in the
+    robot's own unit. ``group`` and ``training_seed`` label the result for
     :func:`summarize_seeds`."""
     if hasattr(controller, "bind"):
         controller.bind(env)
-    n, N = env.num_envs, env.episode_steps
+    n, N, dof = env.num_envs, env.episode_steps, env.dof
     obs = env.reset(seed=seed)
-    theta = np.zeros((N, n, 3))
-    ref = np.zeros((N, n, 3))
+    theta = np.zeros((N, n, dof))
+    ref = np.zeros((N, n, dof))
+    pose_error = np.zeros((N, n))
     alive = np.ones(n, bool)
     steps = np.zeros(n, dtype=np.int64)
-    R0 = []
+    poses, pose_refs = [], []
     for k in range(N):
         actions, _ = controller.predict(obs, deterministic=True)
         obs, _, term, trunc, info = env.step(actions)
         theta[k] = env.sim.theta
         ref[k] = info["theta_ref_clean"]
-        R0.append(env.sim.platform_R[0].copy())
+        pose_error[k] = env.sim.pose_error
+        pose, pose_ref = env.sim.task_pose()
+        poses.append(pose[0].copy())
+        pose_refs.append(pose_ref[0].copy())
         steps[alive] += 1
         ended = (term | trunc) & alive
         if k < N - 1 and ended.any():
@@ -138,10 +173,12 @@ def evaluate(
             break
     completed = steps >= N
     rmse = np.stack([task.rmse_per_joint(theta[: steps[i], i], ref[: steps[i], i]) for i in range(n)])
+    # the pose error's RMSE by the same RMSE (of the errors against zero)
+    pose_rmse = np.array(
+        [task.rmse_per_joint(pose_error[: steps[i], i, None], np.zeros((steps[i], 1)))[0] for i in range(n)]
+    )
     s0 = steps[0]
     t = (np.arange(s0) + 1) * env.sim.control_period
-    euler = kin.R_to_camera_euler(np.stack(R0[:s0]))
-    euler_ref = kin.R_to_camera_euler(kin.fk(ref[:s0, 0]))
     return EvalResult(
         name or getattr(controller, "name", type(controller).__name__),
         rmse,
@@ -150,10 +187,13 @@ def evaluate(
         t,
         theta[:s0, 0],
         ref[:s0, 0],
-        euler,
-        euler_ref,
+        np.stack(poses[:s0]),
+        np.stack(pose_refs[:s0]),
         group=group,
         seed=training_seed,
+        pose_rmse=pose_rmse,
+        pose_unit=env.sim.pose_unit,
+        pose_name=env.sim.task_pose_name,
     )
 
 
@@ -164,7 +204,11 @@ class SeedSummary:
     name: str
     seeds: list[int | None]
     sums: np.ndarray
-    per_motor: np.ndarray  # (seeds, 3) per-motor RMSE, averaged over episodes
+    per_motor: np.ndarray  # (seeds, dof) per-motor RMSE, averaged over episodes
+    #: (seeds,) the platform's pose RMSE of each seed as the tables show it (``platform_unit``);
+    #: None for the Agile Eye, whose tables report the motors only
+    platform: np.ndarray | None = None
+    platform_unit: str = "mm"
 
     @property
     def mean(self) -> float:
@@ -177,12 +221,11 @@ class SeedSummary:
 
     def row(self) -> dict[str, float | int | str]:
         m = self.per_motor.mean(axis=0)
-        return {
-            "controller": self.name,
-            "seeds": len(self.sums),
-            "motor1": m[0],
-            "motor2": m[1],
-            "motor3": m[2],
+        row: dict[str, float | int | str] = {"controller": self.name, "seeds": len(self.sums)}
+        row.update({f"motor{i + 1}": v for i, v in enumerate(m)})
+        if self.platform is not None:
+            row[f"platform_{self.platform_unit}"] = float(self.platform.mean())
+        return row | {
             "sum_mean": self.mean,
             "sum_std_over_seeds": self.std,
             "sum_min": float(self.sums.min()),
@@ -205,29 +248,60 @@ def summarize_seeds(results: list[EvalResult]) -> list[SeedSummary]:
             [r.seed for r in rs],
             np.array([r.rmse_sum for r in rs]),
             np.stack([r.rmse_mean for r in rs]),
+            *_platform_column(rs),
         )
         for name, rs in groups.items()
     ]
 
 
+def _platform_column(results: list[EvalResult]) -> tuple[np.ndarray | None, str]:
+    """The pose RMSE the tables show beside the motors' (a robot whose poses are positions: in
+    mm), one value per result; ``(None, unit)`` for the Agile Eye, whose tables (those of the
+    paper) report the motors only."""
+    if not results or any(r.pose_unit == "rad" or r.pose_rmse is None for r in results):
+        return None, "rad"
+    shown = [r.pose_rmse_display for r in results]
+    return np.array([v for v, _ in shown]), shown[0][1]
+
+
+def _motor_headers(dof: int) -> list[str]:
+    return [f"motor {i + 1}" for i in range(dof)]
+
+
 def format_seed_table(summaries: list[SeedSummary]) -> str:
     """A Markdown table of mean ± std over training seeds, with every seed's score."""
     rows = []
+    dof = max((s.per_motor.shape[1] for s in summaries), default=3)
+    platform = summaries and all(s.platform is not None for s in summaries)
     for s in summaries:
         d = s.row()
         rows.append(
             [
                 d["controller"],
                 d["seeds"],
-                *(f"{d[f'motor{i}']:.4f}" for i in (1, 2, 3)),
+                *(f"{d[f'motor{i + 1}']:.4f}" for i in range(dof)),
+                *([f"{s.platform.mean():.2f} ± {_std(s.platform):.2f}"] if platform else []),
                 f"{d['sum_mean']:.4f} ± {d['sum_std_over_seeds']:.4f}",
                 d["per_seed"],
             ]
         )
+    unit = summaries[0].platform_unit if platform else ""
     return markdown_table(
-        ["controller", "seeds", "motor 1", "motor 2", "motor 3", "sum: mean ± std over seeds", "per seed"],
+        [
+            "controller",
+            "seeds",
+            *_motor_headers(dof),
+            *([f"platform ({unit})"] if platform else []),
+            "sum: mean ± std over seeds",
+            "per seed",
+        ],
         rows,
     )
+
+
+def _std(values: np.ndarray) -> float:
+    """Sample standard deviation (0 for one value), as the seed tables report spreads."""
+    return float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
 
 
 def _betainc(a: float, b: float, x: float) -> float:
@@ -349,16 +423,21 @@ def markdown_table(headers: list[str], rows: list[list]) -> str:
 
 
 def format_table(results: list[EvalResult]) -> str:
-    """A Markdown table in the layout of the paper's Table I (RMSE in rad)."""
+    """A Markdown table in the layout of the paper's Table I (RMSE in rad), with the platform's
+    position RMSE (mm) for a robot whose poses are positions."""
     rows = []
-    for r in results:
+    dof = max((r.rmse.shape[1] for r in results), default=3)
+    platform, unit = _platform_column(results)
+    for j, r in enumerate(results):
         d = r.row()
         rows.append(
             [
                 d["controller"],
-                *(f"{d[f'motor{i}']:.4f}" for i in (1, 2, 3)),
+                *(f"{d[f'motor{i + 1}']:.4f}" for i in range(dof)),
+                *([f"{platform[j]:.2f}"] if platform is not None else []),
                 f"{d['sum']:.4f} ± {d['sum_std']:.4f}",
                 d["completed"],
             ]
         )
-    return markdown_table(["controller", "motor 1", "motor 2", "motor 3", "sum", "completed"], rows)
+    headers = ["controller", *_motor_headers(dof), *([f"platform ({unit})"] if platform is not None else [])]
+    return markdown_table([*headers, "sum", "completed"], rows)

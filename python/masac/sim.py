@@ -465,6 +465,34 @@ class AgileEyeSim:
         return np.array(self._native.beyond_position_limit, dtype=bool)
 
     @property
+    def numerical_failure(self) -> np.ndarray:
+        """``(n,)`` bool: :attr:`failed` (a numerical failure; the position limit is
+        :attr:`beyond_position_limit`), under the name every simulator of the envs shares."""
+        return self.failed
+
+    #: what :meth:`task_pose` is, as the envs' infos name it
+    task_pose_name = "camera_euler"
+    #: the unit of :meth:`task_pose` and :meth:`pose_error`
+    pose_unit = "rad"
+
+    def task_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The platform's camera-frame (yaw, pitch, roll) ``(n, 3)`` and that of the noise-free
+        reference of the current instant (forward kinematics of :attr:`theta_ref_clean`)."""
+        from masac import kinematics as kin
+
+        return kin.R_to_camera_euler(self.platform_R), kin.R_to_camera_euler(kin.fk(self.theta_ref_clean))
+
+    @property
+    def pose_error(self) -> np.ndarray:
+        """The angle of the rotation from the platform to its noise-free reference orientation
+        ``(n,)`` (rad), the task-space error the tables report beside the motors'."""
+        from masac import kinematics as kin
+
+        # |R - Rr|_F^2 = 8 sin^2(angle / 2): accurate for small angles, where arccos is not
+        d = np.linalg.norm(self.platform_R - kin.fk(self.theta_ref_clean), axis=(-2, -1))
+        return 2.0 * np.arcsin(np.clip(d / (2.0 * np.sqrt(2.0)), 0.0, 1.0))
+
+    @property
     def truncated(self) -> np.ndarray:
         """``(n,)`` bool: failed or beyond the position limit."""
         return self.failed | self.beyond_position_limit

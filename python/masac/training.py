@@ -88,6 +88,15 @@ def make_controller(
     from masac.controllers import ComputedTorque, PDGravity, PredictiveComputedTorque
     from masac.controllers.robust_gains import ROBUST_CONTROLLERS
 
+    if getattr(env, "robot_name", "agile_eye") != "agile_eye" and algo in CONTROLLERS:
+        from masac.robots.controllers import NAMED_CONTROLLERS, EnvPolicy
+
+        if algo not in NAMED_CONTROLLERS:
+            raise InvalidValueError(
+                f"algo: {algo!r} is tuned for the Agile Eye's model error only; the {env.robot_name} "
+                f"has {', '.join(NAMED_CONTROLLERS)}"
+            )
+        return EnvPolicy(NAMED_CONTROLLERS[algo](), name=BASELINE_LABELS[algo])
     if algo in ROBUST_CONTROLLERS:
         cls, gains = ROBUST_CONTROLLERS[algo]
         return cls(env, **gains)

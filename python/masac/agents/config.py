@@ -80,8 +80,10 @@ class MASACConfig:
     #: least-squares quadratic through every reference sample the agent sees (the preview and
     #: ``env.history``), which averages the reference's noise away (at least 3 samples)
     actor_prior: str | None = None
-    #: ``(kp, kd)`` of the ``"pd"`` prior, N*m/rad and N*m*s/rad (the torque PID's gains)
-    prior_gains: tuple[float, float] = (20.0, 0.2)
+    #: ``(kp, kd)`` of the ``"pd"`` prior, N*m/rad and N*m*s/rad; None: the robot's own
+    #: (``env.default_prior_gains``: the Agile Eye's torque PID gains (20, 0.2), the Delta's
+    #: PD + gravity gains (8000, 80), its torques being a hundred times larger)
+    prior_gains: tuple[float, float] | None = None
     #: entropy target of each agent; None: ``-act_dim`` (SAC's default)
     target_entropy: float | None = None
     #: run Experience Assembling every this many environment steps (when it is enabled)
@@ -128,7 +130,7 @@ class MASACConfig:
                 f"actor_prior: expected None, 'pd' or 'pd-filtered', got {self.actor_prior!r}"
             )
         gains = self.prior_gains
-        if (
+        if gains is not None and (
             not isinstance(gains, tuple)
             or len(gains) != 2
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in gains)

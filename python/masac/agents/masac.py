@@ -85,7 +85,8 @@ def _actor_prior(env, c: MASACConfig, agents: int) -> torch.Tensor | None:
     """The actors' fixed prior policy ``(agents, obs_dim, act_dim)`` of ``actor_prior``."""
     if c.actor_prior is None:
         return None
-    gains = c.prior_gains  # checked by MASACConfig.check, like actor_prior
+    # checked by MASACConfig.check, like actor_prior; None: the robot's own gains
+    gains = env.default_prior_gains if c.prior_gains is None else c.prior_gains
     weights = None
     if c.actor_prior == "pd-filtered":
         offsets = np.asarray(env.reference_offsets)

@@ -1,7 +1,14 @@
-"""The batched tracking task: many simulated Agile Eyes, one agent axis, no Python loop over envs.
+"""The batched tracking task: many simulated parallel robots, one agent axis, no Python loop over
+envs.
 
-:class:`AgileEyeBatchEnv` is what the learners train on and what the PettingZoo, Gymnasium and
-vector environments are built from. One call of :meth:`step` advances every robot by one control
+:class:`RobotBatchEnv` (also named :class:`AgileEyeBatchEnv`, its default robot) is what the
+learners train on and what the PettingZoo, Gymnasium and vector environments are built from. Its
+``robot`` is the Agile Eye (``None``, ``"agile_eye"`` or an Agile Eye robot file: the Agile Eye's
+own simulator :class:`masac.sim.AgileEyeSim`, with its disturbance bed) or any other robot of
+:mod:`masac.robots` (``"delta"`` or a Delta robot file: the generic episode layer,
+:func:`masac.robots.make_batch`); above the simulator nothing here names a robot: the agents
+are one per motor (``dof`` of them), the shared dynamic state ``s_d`` is the simulator's (the
+Agile Eye's bed; empty for a robot on a fixed base). One call of :meth:`step` advances every robot by one control
 period through one call of the Rust simulator, computes every agent's reward with the task's
 reward function (Rust), and resets finished robots in the same step (Gymnasium's ``SAME_STEP``
 autoreset: the observation returned for a finished robot is the first of its next episode, and
@@ -13,7 +20,7 @@ Observation of agent i at control step k (``observation="tracking"``, the defaul
 
 the agent's motor angle and speed, its reference for the instant it steers to and the one after
 (a short preview, so the reference's rate is visible), and the shared dynamic state ``s_d``: the
-bed's (roll, pitch, yaw) and their rates. With ``previous_action=True`` the agent's own last
+Agile Eye's bed's (roll, pitch, yaw) and their rates (nothing for a robot on a fixed base). With ``previous_action=True`` the agent's own last
 action ``a_i(t_{k-1})`` (clipped to [-1, 1]; zero at an episode's first step) comes between the
 preview and ``s_d``: under actuation delay the motors act on it, so the state stays Markov.
 With ``history=H`` the references of the current and the ``H - 1`` previous instants
@@ -61,24 +68,39 @@ REWARD_TARGETS = ("shown", "clean")
 REFERENCE_FEATURES = ("steps", "fit")
 
 
-class AgileEyeBatchEnv:
-    """``num_envs`` Agile Eyes tracking references, with an agent axis.
+def _pd_gains(robot_name: str) -> tuple[float, float]:
+    """The PD + gravity gains of a robot of :mod:`masac.robots` (tuned for the Delta)."""
+    from masac.robots.controllers import PDGravity
+
+    pd = PDGravity()
+    return (pd.kp, pd.kd)
+
+
+class RobotBatchEnv:
+    """``num_envs`` parallel robots tracking references, with an agent axis.
 
     Args:
         num_envs: robots simulated side by side (one Rust call steps them all).
-        agents: ``"per_limb"`` (three agents, one per motor: MASAC) or ``"single"`` (one agent
-            commanding the three motors: SAC).
+        agents: ``"per_limb"`` (one agent per motor, three for the Agile Eye and the Delta:
+            MASAC) or ``"single"`` (one agent commanding every motor: SAC).
         observation: ``"tracking"`` (default) or ``"paper"``; see the module docs.
         control_mode: ``"torque"`` (actions scale ``torque_limit``) or ``"velocity"``
             (actions scale ``velocity_limit``; the motor's servo tracks that speed).
-        bed: whether the disturbance bed moves.
-        reference: ``"random"`` (a random smooth trajectory per episode), or a user trajectory
-            of camera-frame Euler angles ``(T, 3)`` or rotation matrices ``(T, 3, 3)`` sampled at
-            the control period.
+        bed: whether the Agile Eye's disturbance bed moves (``None``: the robot's default,
+            moving for the Agile Eye; a robot without a bed refuses ``True``).
+        reference: ``"random"`` (a random smooth trajectory per episode); for the Agile Eye a
+            user trajectory of camera-frame Euler angles ``(T, 3)`` or rotation matrices
+            ``(T, 3, 3)`` sampled at the control period; for another robot a named path of its
+            own (the Delta: ``"home"``, ``"adept"``, ``"circle"``, ``"figure_eight"``).
         episode_steps: control steps per episode (default: the robot file's ``episode_steps``).
         reward: ``"l1"`` (paper Eq. 13) or ``"l2"``; ``reward_scale`` multiplies it.
         seed: seed of the whole batch (env ``i`` of episode ``e`` is seeded from it).
-        robot, physics_dt, control_period: passed to :class:`masac.sim.AgileEyeSim`.
+        robot: which robot (:func:`masac.robots.robot_kind`): ``None`` (the Agile Eye of the
+            package's robot file), a name of :func:`masac.robots.available_robots`
+            (``"agile_eye"``, ``"delta"``), or a robot file (a path; for the Agile Eye also TOML
+            text or a dict).
+        physics_dt, control_period: the Agile Eye's overrides of its robot file's periods
+            (passed to :class:`masac.sim.AgileEyeSim`); other robots keep their file's.
         autoreset: reset finished robots inside :meth:`step` (``SAME_STEP``); with ``False`` a
             finished robot keeps its last state until :meth:`reset`.
         num_threads: threads of the simulator spreading the robots (1: the calling thread,
@@ -132,7 +154,7 @@ class AgileEyeBatchEnv:
         agents: str = "per_limb",
         observation: str = "tracking",
         control_mode: str = "torque",
-        bed: bool = True,
+        bed: bool | None = None,
         reference: Any = "random",
         episode_steps: int | None = None,
         reward: str = "l1",
@@ -153,6 +175,7 @@ class AgileEyeBatchEnv:
         history: int = 0,
         reference_features: str = "steps",
     ):
+        from masac.robots import make_batch, robot_kind
         from masac.sim import AgileEyeSim
 
         if isinstance(preview, bool) or not isinstance(preview, (int, np.integer)) or not 2 <= preview <= 50:
@@ -215,30 +238,60 @@ class AgileEyeBatchEnv:
             history=int(history),
             reference_features=reference_features,
         )
-        self.sim = AgileEyeSim(
-            num_envs=num_envs,
-            control_mode=control_mode,
-            bed=bed,
-            reference=reference,
-            seed=seed,
-            robot=robot,
-            physics_dt=physics_dt,
-            control_period=control_period,
-            num_threads=int(num_threads),
-            perturb=perturb,
-            randomize=randomize,
-        )
+        self.robot_name = robot_kind(robot)
+        if self.robot_name == "agile_eye":
+            bed = True if bed is None else bool(bed)
+            self.sim = AgileEyeSim(
+                num_envs=num_envs,
+                control_mode=control_mode,
+                bed=bed,
+                reference=reference,
+                seed=seed,
+                robot=robot,
+                physics_dt=physics_dt,
+                control_period=control_period,
+                num_threads=int(num_threads),
+                perturb=perturb,
+                randomize=randomize,
+            )
+        else:
+            self._refuse_agile_eye_options(
+                bed=bed, physics_dt=physics_dt, control_period=control_period, randomize=randomize, residual=residual
+            )
+            if not isinstance(reference, str):
+                raise InvalidValueError(
+                    f"reference: the {self.robot_name} takes a reference name ('random' or a named path), "
+                    f"got {type(reference).__name__}"
+                )
+            bed = False
+            self.sim = make_batch(
+                robot,
+                num_envs=num_envs,
+                control_mode=control_mode,
+                reference=reference,
+                seed=seed,
+                perturb=perturb,
+                num_threads=int(num_threads),
+            )
+        self._settings["bed"] = bed
+        #: ``(kp, kd)`` of a learner's PD prior (``actor_prior``) on this robot: the Agile Eye's
+        #: torque PID gains, another robot's PD + gravity gains (:mod:`masac.robots.controllers`)
+        self.default_prior_gains = (20.0, 0.2) if self.robot_name == "agile_eye" else _pd_gains(self.robot_name)
         self.randomized = randomize is not None and randomize is not False
         self.num_envs = int(num_envs)
         self.control_mode = control_mode
         limits = self.sim.limits
-        self.action_scale = limits["torque_limit"] if control_mode == "torque" else limits["velocity_limit"]
+        scale = np.asarray(limits["torque_limit" if control_mode == "torque" else "velocity_limit"], dtype=np.float64)
+        #: what an action of 1 commands (N m or rad/s): one number, or one per motor where they differ
+        self.action_scale = float(scale.flat[0]) if np.all(scale == scale.flat[0]) else scale
         # 0 is not "the default" (None is): a length of 0 is refused like any other below 1
         self.episode_steps = int(self.sim.episode_steps if episode_steps is None else episode_steps)
         if self.episode_steps < 1:
             raise InvalidValueError(f"episode_steps: expected an integer >= 1, got {episode_steps}")
-        self.num_agents = 3 if agents == "per_limb" else 1
-        self.legs_per_agent = 1 if agents == "per_limb" else 3
+        #: motors of the robot (one agent each with ``agents="per_limb"``)
+        self.dof = int(self.sim.theta.shape[1])
+        self.num_agents = self.dof if agents == "per_limb" else 1
+        self.legs_per_agent = 1 if agents == "per_limb" else self.dof
         L = self.legs_per_agent
         self.preview = tuple(range(1, int(preview) + 1)) if observation == "tracking" else ()
         #: offsets of the observed present and past references (0, -1, ...; empty by default)
@@ -256,7 +309,7 @@ class AgileEyeBatchEnv:
         self.achieved_dim = L
         W = len(self.reference_offsets)
         self.ref_dim = L * (1 + W)
-        self.dyn_dim = 6
+        self.dyn_dim = int(self.sim.s_d.shape[1])
         self.agent_obs_dim = self.own_obs_dim + L * W + self.dyn_dim
         self.agent_act_dim = L
         #: each robot's last actions, clipped (zero at an episode's start); observed only with
@@ -277,21 +330,34 @@ class AgileEyeBatchEnv:
 
             self._base = TorquePID(self)
 
+    def _refuse_agile_eye_options(self, **given: Any) -> None:
+        """Options only the Agile Eye's simulator has, refused for another robot by name."""
+        why = {
+            "bed": "has no disturbance bed",
+            "physics_dt": "keeps its robot file's physics step",
+            "control_period": "keeps its robot file's control period",
+            "randomize": "has no domain randomization yet (use perturb= for a model-error preset)",
+            "residual": "has no residual base controller in the env (use its baselines in masac.robots.controllers)",
+        }
+        for name, value in given.items():
+            if value is not None and value is not False:
+                raise InvalidValueError(f"{name}: the {self.robot_name} {why[name]}, got {value!r}")
+
     # -----------------------------------------------------------------------------------------
     # observation layout
     # -----------------------------------------------------------------------------------------
     def _parts(self) -> dict[str, np.ndarray]:
         """The current state split as the buffer stores it (agent axis first after envs)."""
         n, A, L = self.num_envs, self.num_agents, self.legs_per_agent
-        theta = self.sim.theta  # (n, 3), true
+        theta = self.sim.theta  # (n, dof), true
         seen, seen_rate = self.sim.measured_theta, self.sim.measured_thetadot  # as measured
-        ref = self.sim.reference_window([0, *self.reference_offsets])  # (n, 1 + P + H, 3)
+        ref = self.sim.reference_window([0, *self.reference_offsets])  # (n, 1 + P + H, dof)
         own = [seen.reshape(n, A, L), seen_rate.reshape(n, A, L)]
         if self.previous_action:
             own.append(self._last_action)  # concatenate copies it
         o = np.concatenate(own, axis=-1)
         ref_a = ref.reshape(n, -1, A, L).transpose(0, 2, 1, 3).reshape(n, A, -1)
-        dyn = np.concatenate([self.sim.bed_euler, self.sim.bed_rates], axis=-1)  # (n, 6)
+        dyn = self.sim.s_d  # (n, dyn_dim): the Agile Eye's bed angles and rates; empty for a fixed base
         return {"obs": o, "achieved": theta.reshape(n, A, L).copy(), "ref": ref_a, "dyn": dyn}
 
     @property
@@ -318,7 +384,8 @@ class AgileEyeBatchEnv:
         reference preview as tracking errors (ref - theta) x 10 and its step-to-step change x 100
         (a rate in rad/s), the history (if observed) as the step-to-step change x 100 from each
         sample to the next newer one (``ref(t_k+1) - ref(t_k)``, ``ref(t_k) - ref(t_k-1)``, ...),
-        the last action (if observed) as it is, the bed's angles x 5 and rates x 0.5."""
+        the last action (if observed) as it is, the bed's angles x 5 and rates x 0.5 (the
+        shared dynamic state ``s_d``: angles, then their rates)."""
         L, P, H = self.legs_per_agent, len(self.preview), len(self.history)
         D = self.agent_obs_dim
         M = np.zeros((D, D))
@@ -351,9 +418,10 @@ class AgileEyeBatchEnv:
             for j in range(L):
                 M[base + j, base + j] = 1.0
             base += L
-        for j in range(3):
+        half = self.dyn_dim // 2
+        for j in range(half):
             M[base + j, base + j] = 5.0
-            M[base + 3 + j, base + 3 + j] = 0.5
+            M[base + half + j, base + half + j] = 0.5
         return M
 
     def _fit_features(self) -> np.ndarray:
@@ -469,7 +537,7 @@ class AgileEyeBatchEnv:
         if not np.isfinite(a).all():
             bad = np.argwhere(~np.isfinite(a))[0]
             raise NonFiniteError(f"actions: non-finite value for env {bad[0]}, agent {bad[1]}")
-        return np.clip(a, -1.0, 1.0).reshape(self.num_envs, 3) * self.action_scale
+        return np.clip(a, -1.0, 1.0).reshape(self.num_envs, self.dof) * self.action_scale
 
     def step(self, actions):
         """Advances every robot one control period.
@@ -490,7 +558,7 @@ class AgileEyeBatchEnv:
             base, _ = self._base.predict(self.compose(self._current))
             a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
             total = np.clip(base + self.residual_scale * a, -1.0, 1.0)
-            commands = total.reshape(self.num_envs, 3) * self.action_scale
+            commands = total.reshape(self.num_envs, self.dof) * self.action_scale
         shown = self._current["ref"]  # the references shown at t_k
         # AgileEyeSim.step would also build an observation that _parts reads anew
         self.sim.advance(commands)
@@ -517,7 +585,7 @@ class AgileEyeBatchEnv:
         reason = np.zeros(n, dtype=np.int8)
         reason[self.step_in_episode >= self.episode_steps] = 1
         reason[self.sim.beyond_position_limit] = 2
-        reason[self.sim.failed] = 3
+        reason[self.sim.numerical_failure] = 3
         truncated = reason > 0
         terminated = np.zeros(n, dtype=bool)
         info: dict[str, Any] = {
@@ -692,3 +760,8 @@ class AgileEyeBatchEnv:
                 f"env settings: unknown setting(s) {unknown}; this version of masac knows {sorted(known)}"
             )
         return cls(num_envs=num_envs, seed=seed, **settings)
+
+
+#: The batch env under the name of its default robot (the Agile Eye), as saved models and the
+#: paper's scripts call it.
+AgileEyeBatchEnv = RobotBatchEnv

@@ -1,4 +1,5 @@
-"""``AgileEyeEnv``: the Agile Eye as a Gymnasium ``Env``, one agent commanding all three motors."""
+"""``RobotEnv``: a parallel robot as a Gymnasium ``Env``, one agent commanding every motor
+(``AgileEyeEnv`` by its default robot's name)."""
 
 from __future__ import annotations
 
@@ -6,23 +7,26 @@ from typing import Any
 
 import gymnasium as gym
 
-from masac import kinematics as kin
 from masac._arrays import as_f64
 from masac.envs._render_mixin import HumanWindow, RenderingMixin
-from masac.envs.batch import AgileEyeBatchEnv
+from masac.envs.batch import RobotBatchEnv
 from masac.envs.spaces import action_box, observation_box
 from masac.errors import InvalidValueError, ShapeError
 
 
-class AgileEyeEnv(RenderingMixin, gym.Env):
-    """Observation ``(theta x3, thetadot x3, ref(t_k+1) x3, ref(t_k+2) x3, bed angles, bed rates)``
-    (``paper`` mode: without the references), action ``[-1, 1]^3``, reward the sum of the three
-    motors' rewards. Registered as ``gymnasium.make("masac/AgileEye-v0", ...)``; every keyword of
-    :class:`~masac.envs.AgileEyeBatchEnv` is accepted.
+class RobotEnv(RenderingMixin, gym.Env):
+    """Observation ``(theta x dof, thetadot x dof, ref(t_k+1) x dof, ref(t_k+2) x dof, s_d)``
+    (``paper`` mode: without the references; ``s_d`` the Agile Eye's bed angles and rates,
+    nothing for the Delta), action ``[-1, 1]^dof``, reward the sum of the motors' rewards.
+    Registered as ``gymnasium.make("masac/AgileEye-v0", ...)`` and
+    ``gymnasium.make("masac/Delta-v0", ...)``; every keyword of
+    :class:`~masac.envs.RobotBatchEnv` is accepted.
 
-    The info holds the same numeric fields on every step: ``theta_ref_clean`` ``(3,)``,
-    ``camera_euler`` and ``camera_euler_ref`` ``(3,)`` and ``truncation_reason`` (int: 0 while
-    the episode runs, else a code of :data:`masac.envs.TRUNCATION_REASONS`).
+    The info holds the same numeric fields on every step: ``theta_ref_clean`` ``(dof,)``, the
+    platform's pose and its clean reference ``(3,)`` (the Agile Eye: ``camera_euler`` and
+    ``camera_euler_ref``; the Delta: ``platform_position`` and ``platform_position_ref``, in
+    m) and ``truncation_reason`` (int: 0 while the episode runs, else a code of
+    :data:`masac.envs.TRUNCATION_REASONS`).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
@@ -35,24 +39,23 @@ class AgileEyeEnv(RenderingMixin, gym.Env):
         self.render_mode = render_mode
         # Gymnasium seeds through reset(seed=...): a seed given here seeds the first reset
         self._initial_seed = kwargs.pop("seed", None)
-        self._batch = AgileEyeBatchEnv(1, agents="single", autoreset=False, **kwargs)
+        self._batch = b = RobotBatchEnv(1, agents="single", autoreset=False, **kwargs)
         self.observation_space = observation_box(
-            3, len(self._batch.reference_offsets), self._batch.previous_action
+            b.dof, len(b.reference_offsets), b.previous_action, dyn_dim=b.dyn_dim
         )
-        self.action_space = action_box(3)
+        self.action_space = action_box(b.dof)
         self._window = HumanWindow() if render_mode == "human" else None
         self._needs_reset = True
 
     def _info(self, reason: int = 0) -> dict[str, Any]:
         sim = self._batch.sim
-        ref_clean = sim.theta_ref_clean[0].copy()
-        info = {
-            "theta_ref_clean": ref_clean,
-            "camera_euler": kin.R_to_camera_euler(sim.platform_R[0]),
-            "camera_euler_ref": kin.R_to_camera_euler(kin.fk(ref_clean)),
+        pose, pose_ref = (p[0].copy() for p in sim.task_pose())
+        return {
+            "theta_ref_clean": sim.theta_ref_clean[0].copy(),
+            sim.task_pose_name: pose,
+            sim.task_pose_name + "_ref": pose_ref,
             "truncation_reason": int(reason),
         }
-        return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is None:
@@ -71,9 +74,10 @@ class AgileEyeEnv(RenderingMixin, gym.Env):
         if self._needs_reset:
             raise InvalidValueError("step: the episode is over (or never started); call reset()")
         a = as_f64("action", action)
-        if a.shape != (3,):
-            raise ShapeError(f"action: expected shape (3,), got {a.shape}")
-        obs, rew, term, trunc, binfo = self._batch.step(a.reshape(1, 1, 3))
+        dof = self._batch.dof
+        if a.shape != (dof,):
+            raise ShapeError(f"action: expected shape ({dof},), got {a.shape}")
+        obs, rew, term, trunc, binfo = self._batch.step(a.reshape(1, 1, dof))
         if trunc[0]:
             obs = binfo["final_obs"]
             self._needs_reset = True
@@ -81,3 +85,12 @@ class AgileEyeEnv(RenderingMixin, gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs[0, 0].copy(), float(rew[0, 0]), bool(term[0]), bool(trunc[0]), info
+
+
+#: The Gymnasium env under the name of its default robot (the Agile Eye).
+AgileEyeEnv = RobotEnv
+
+
+def delta_env(render_mode: str | None = None, **kwargs: Any) -> RobotEnv:
+    """``gymnasium.make("masac/Delta-v0", ...)``'s entry point: :class:`RobotEnv` of the Delta."""
+    return RobotEnv(render_mode=render_mode, robot=kwargs.pop("robot", "delta"), **kwargs)

@@ -1,4 +1,5 @@
-"""``AgileEyeParallelEnv``: the Agile Eye as a PettingZoo ``ParallelEnv``, one agent per limb."""
+"""``RobotParallelEnv``: a parallel robot as a PettingZoo ``ParallelEnv``, one agent per limb
+(``AgileEyeParallelEnv`` by its default robot's name)."""
 
 from __future__ import annotations
 
@@ -8,27 +9,28 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from masac import kinematics as kin
 from masac._arrays import as_f64
 from masac.envs._render_mixin import HumanWindow, RenderingMixin
-from masac.envs.batch import AgileEyeBatchEnv
+from masac.envs.batch import RobotBatchEnv
 from masac.envs.spaces import action_box, observation_box
 from masac.errors import InvalidValueError, NonFiniteError, ShapeError
 
 
-class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
-    """Three agents ``limb_0..limb_2``; agent i commands motor i with an action in ``[-1, 1]``.
+class RobotParallelEnv(RenderingMixin, ParallelEnv):
+    """One agent per motor, ``limb_0..limb_{dof-1}`` (three for the Agile Eye and the Delta);
+    agent i commands motor i with an action in ``[-1, 1]``.
 
-    Every keyword of :class:`~masac.envs.AgileEyeBatchEnv` is accepted (``observation``,
-    ``control_mode``, ``bed``, ``reference``, ``episode_steps``, ``reward``, ``reward_scale``,
-    ``seed``, ``robot``, ``physics_dt``, ``control_period``). ``state()`` is the joint state for
-    centralised critics (the single-agent observation of all three limbs).
+    Every keyword of :class:`~masac.envs.RobotBatchEnv` is accepted (``robot``,
+    ``observation``, ``control_mode``, ``bed``, ``reference``, ``episode_steps``, ``reward``,
+    ``reward_scale``, ``seed``, ``physics_dt``, ``control_period``). ``state()`` is the joint
+    state for centralised critics (the single-agent observation of all the limbs).
 
     Infos of every agent hold the same numeric fields on every step (a client can preallocate
     them from the reset's infos): ``theta_ref_clean`` (float: its noise-free reference at the
-    current instant), ``camera_euler`` and ``camera_euler_ref`` (arrays ``(3,)``: the platform's
-    camera-frame (yaw, pitch, roll) and their clean reference) and ``truncation_reason`` (int:
-    0 while the episode runs, else why it was truncated: 1 time limit, 2 position limit,
+    current instant), the platform's pose and its clean reference (arrays ``(3,)``; the Agile
+    Eye: ``camera_euler`` and ``camera_euler_ref``, its camera-frame (yaw, pitch, roll); the
+    Delta: ``platform_position`` and ``platform_position_ref``, in m) and ``truncation_reason``
+    (int: 0 while the episode runs, else why it was truncated: 1 time limit, 2 position limit,
     3 numerical failure; names in :data:`masac.envs.TRUNCATION_REASONS`).
     """
 
@@ -45,12 +47,14 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
                 f"render_mode: expected one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self._batch = AgileEyeBatchEnv(1, agents="per_limb", autoreset=False, **kwargs)
-        self.possible_agents = [f"limb_{i}" for i in range(3)]
-        self.agents: list[str] = []
+        self._batch = RobotBatchEnv(1, agents="per_limb", autoreset=False, **kwargs)
         b = self._batch
-        self._obs_space = observation_box(1, len(b.reference_offsets), b.previous_action)
-        self.state_space = observation_box(3, len(b.reference_offsets), b.previous_action)
+        self.metadata = {**self.metadata, "name": f"{b.robot_name}_v0"}
+        self.possible_agents = [f"limb_{i}" for i in range(b.dof)]
+        self.agents: list[str] = []
+        refs = len(b.reference_offsets)
+        self._obs_space = observation_box(1, refs, b.previous_action, dyn_dim=b.dyn_dim)
+        self.state_space = observation_box(b.dof, refs, b.previous_action, dyn_dim=b.dyn_dim)
         self._act_space = action_box(1)
         self._window = HumanWindow() if render_mode == "human" else None
         self._needs_reset = True
@@ -67,14 +71,14 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
     def _infos(self, reason: int = 0) -> dict[str, dict[str, Any]]:
         sim = self._batch.sim
         ref_clean = sim.theta_ref_clean[0]
-        cam = kin.R_to_camera_euler(sim.platform_R[0])
-        cam_ref = kin.R_to_camera_euler(kin.fk(ref_clean))
+        pose, pose_ref = (p[0] for p in sim.task_pose())
+        name = sim.task_pose_name
         out = {}
         for i, a in enumerate(self.possible_agents):
             out[a] = {
                 "theta_ref_clean": float(ref_clean[i]),
-                "camera_euler": cam.copy(),
-                "camera_euler_ref": cam_ref.copy(),
+                name: pose.copy(),
+                name + "_ref": pose_ref.copy(),
                 "truncation_reason": int(reason),
             }
         return out
@@ -96,7 +100,7 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
         unknown = [a for a in actions if a not in self.possible_agents]
         if missing or unknown:
             raise InvalidValueError(f"actions: missing agents {missing}, unknown agents {unknown}")
-        out = np.zeros((1, 3, 1))
+        out = np.zeros((1, self._batch.dof, 1))
         for i, a in enumerate(self.possible_agents):
             x = as_f64(f"actions[{a!r}]", actions[a])
             if x.size != 1 or x.ndim > 1:
@@ -130,9 +134,13 @@ class AgileEyeParallelEnv(RenderingMixin, ParallelEnv):
         p = self._batch.parts
         if p is None:
             raise InvalidValueError("state: call reset() first")
-        o = p["obs"][0]  # (3, 2 or 3): theta_i, thetadot_i[, last action_i]
-        preview = p["ref"][0][:, 1:]  # (3, P + H): the preview and the history
+        o = p["obs"][0]  # (dof, 2 or 3): theta_i, thetadot_i[, last action_i]
+        preview = p["ref"][0][:, 1:]  # (dof, P + H): the preview and the history
         parts = [o[:, 0], o[:, 1]] + [preview[:, k] for k in range(preview.shape[1])]
         parts += [o[:, 2]] if self._batch.previous_action else []
         parts += [p["dyn"][0]]
         return np.concatenate(parts).astype(np.float64)
+
+
+#: The PettingZoo env under the name of its default robot (the Agile Eye).
+AgileEyeParallelEnv = RobotParallelEnv

@@ -1,5 +1,6 @@
-"""``AgileEyeVectorEnv``: a Gymnasium ``VectorEnv`` of single-agent Agile Eyes, one Rust call per
-step for all of them (no Python loop over envs).
+"""``RobotVectorEnv``: a Gymnasium ``VectorEnv`` of single-agent parallel robots, one Rust call per
+step for all of them (no Python loop over envs); ``AgileEyeVectorEnv`` by its default robot's
+name.
 
 Autoreset mode: ``SAME_STEP`` (``metadata["autoreset_mode"]``). When a robot's episode ends, the
 observation returned for it is the first of its next episode; the last observation of the ended
@@ -16,24 +17,25 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from masac.envs.batch import AgileEyeBatchEnv
+from masac.envs.batch import RobotBatchEnv
 from masac.envs.render import frame_of
 from masac.envs.spaces import action_box, observation_box
 
 
-class AgileEyeVectorEnv(VectorEnv):
-    """``num_envs`` single-agent Agile Eyes; keywords as :class:`~masac.envs.AgileEyeBatchEnv`."""
+class RobotVectorEnv(VectorEnv):
+    """``num_envs`` single-agent robots; keywords as :class:`~masac.envs.RobotBatchEnv`
+    (``robot="delta"`` for the Delta: ``gymnasium.make_vec("masac/Delta-v0", num_envs=16)``)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25, "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any):
-        self._batch = AgileEyeBatchEnv(num_envs, agents="single", autoreset=True, **kwargs)
+        self._batch = b = RobotBatchEnv(num_envs, agents="single", autoreset=True, **kwargs)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.single_observation_space = observation_box(
-            3, len(self._batch.reference_offsets), self._batch.previous_action
+            b.dof, len(b.reference_offsets), b.previous_action, dyn_dim=b.dyn_dim
         )
-        self.single_action_space = action_box(3)
+        self.single_action_space = action_box(b.dof)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
@@ -43,9 +45,10 @@ class AgileEyeVectorEnv(VectorEnv):
         return obs.copy(), {}
 
     def step(self, actions):
+        dof = self._batch.dof
         a = (
-            np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 1, 3)
-            if np.shape(actions) == (self.num_envs, 3)
+            np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 1, dof)
+            if np.shape(actions) == (self.num_envs, dof)
             else actions
         )
         obs, rew, term, trunc, binfo = self._batch.step(a)
@@ -64,3 +67,12 @@ class AgileEyeVectorEnv(VectorEnv):
 
     def render(self):
         return frame_of(self._batch, 0) if self.render_mode == "rgb_array" else None
+
+
+#: The vector env under the name of its default robot (the Agile Eye).
+AgileEyeVectorEnv = RobotVectorEnv
+
+
+def delta_vector_env(num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> RobotVectorEnv:
+    """``gymnasium.make_vec("masac/Delta-v0", ...)``'s entry point: the Delta's vector env."""
+    return RobotVectorEnv(num_envs, render_mode=render_mode, robot=kwargs.pop("robot", "delta"), **kwargs)

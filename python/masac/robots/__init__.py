@@ -34,7 +34,7 @@ from masac._arrays import as_f64, as_finite_f64
 from masac.errors import InvalidValueError, ShapeError
 from masac.sim import _options_text, _seed_u64, reset_targets
 
-__all__ = ["available_robots", "robot_file_text", "make_batch", "RobotSim"]
+__all__ = ["available_robots", "robot_file_text", "robot_kind", "make_batch", "RobotSim"]
 
 
 def available_robots() -> tuple[str, ...]:
@@ -49,6 +49,36 @@ def robot_file_text(robot: str) -> str:
     return _native.robot_file_text(robot)
 
 
+def robot_kind(robot: Any) -> str:
+    """Which built-in robot ``robot`` is an instance of: ``"agile_eye"`` or ``"delta"``.
+
+    ``robot``: ``None`` (the Agile Eye of the package's own file), a name of
+    :func:`available_robots`, or a robot file (a path, TOML text or a dict shaped like the file),
+    read as a Delta when its ``[geometry]`` has ``forearm_length`` (as the core reads it),
+    otherwise as an Agile Eye. The envs use it to pick the simulator: the Agile Eye's own (with
+    its disturbance bed and domain randomization) or the generic one of :func:`make_batch`."""
+    import tomllib
+
+    from masac.sim import robot_toml_text
+
+    if robot is None:
+        return "agile_eye"
+    if isinstance(robot, str) and robot in available_robots():
+        return robot
+    if isinstance(robot, str) and "\n" not in robot and not (
+        os.path.exists(robot) or robot.endswith(".toml") or os.sep in robot
+    ):
+        raise InvalidValueError(
+            f"robot: unknown robot {robot!r}; expected one of {list(available_robots())} or a path to a robot file"
+        )
+    text = robot_toml_text(robot)
+    try:
+        geometry = tomllib.loads(text).get("geometry", {})
+    except tomllib.TOMLDecodeError as exc:
+        raise InvalidValueError(f"robot: the robot file is not valid TOML ({exc})") from None
+    return "delta" if isinstance(geometry, dict) and "forearm_length" in geometry else "agile_eye"
+
+
 def _robot_arg(robot: Any) -> str:
     """A built-in name as it is, a robot file as its absolute path."""
     if isinstance(robot, str) and robot in available_robots():
@@ -60,12 +90,15 @@ def _robot_arg(robot: Any) -> str:
     raise InvalidValueError(f"robot: expected a robot name or a path, got {type(robot).__name__}")
 
 
+#: The failure reason of an episode stopped by a motor's position limit (``failure_reasons``).
+POSITION_LIMIT_REASON = "motor beyond its position limit"
+
 #: The read-only state and description :class:`RobotSim` forwards from the native batch.
 _FORWARDED = frozenset(
     """robot_name robot_toml num_envs dof limbs task_space pose_unit closure_unit reference
     reference_names model_error_presets control_mode physics_dt control_period episode_steps
     closure_threshold limits theta thetadot measured_theta measured_thetadot motor_torque pose
-    reference_pose pose_error time closure_error max_drift failed failure_reasons""".split()
+    reference_pose pose_error time closure_error max_drift failed failure_reasons body_names""".split()
 )
 
 
@@ -117,6 +150,58 @@ class RobotSim:
         in velocity mode). Non-finite commands raise ``NonFiniteError`` before anything moves;
         failed envs stay frozen until their reset."""
         self._native.step(self._motors("command", command, self.num_envs))
+
+    def advance(self, command: Any) -> None:
+        """:meth:`step` (the name the batch env calls on every simulator)."""
+        self.step(command)
+
+    @property
+    def theta_ref_clean(self) -> np.ndarray:
+        """The noise-free motor reference of the current instant ``(num_envs, dof)``."""
+        return self._native.reference_window([0], True)[:, 0]
+
+    @property
+    def s_d(self) -> np.ndarray:
+        """The shared dynamic state the agents observe ``(num_envs, 0)``: the generic robots
+        stand on a fixed base, so there is none (the Agile Eye's bed angles and rates are
+        :attr:`masac.sim.AgileEyeSim.s_d`)."""
+        return np.zeros((self.num_envs, 0))
+
+    @property
+    def beyond_position_limit(self) -> np.ndarray:
+        """``(num_envs,)`` bool: the episode stopped because a motor left its position limits."""
+        return np.array([r == POSITION_LIMIT_REASON for r in self._native.failure_reasons], dtype=bool)
+
+    @property
+    def numerical_failure(self) -> np.ndarray:
+        """``(num_envs,)`` bool: the episode stopped for a numerical reason (a non-finite state,
+        closure error above the threshold, a singular configuration), not a position limit."""
+        return np.array(self._native.failed, dtype=bool) & ~self.beyond_position_limit
+
+    @property
+    def task_pose_name(self) -> str:
+        """What :meth:`task_pose` is, as info keys name it (``"platform_position"``,
+        ``"platform_rotation"``)."""
+        return "platform_position" if self.task_space == "R^3" else "platform_rotation"
+
+    def task_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The platform's pose and its noise-free reference, ``(num_envs, *pose_shape)`` each,
+        in the robot's own coordinates (:attr:`pose_unit`)."""
+        return self._native.pose, self._native.reference_pose
+
+    def body_poses(self) -> np.ndarray:
+        """Every rigid body's pose in the base frame as rapier holds it, ``(num_envs, bodies, 7)``:
+        the position ``(x, y, z)`` (m) then the unit quaternion ``(w, x, y, z)``, the bodies in
+        the order of :attr:`body_names` (the layout of :meth:`masac.sim.AgileEyeSim.body_poses`).
+        Reading them leaves the simulation as it is."""
+        return self._native.body_poses()
+
+    def body_shapes(self) -> dict:
+        """What each body of :attr:`body_names` looks like in its own frame, from the simulated
+        robot's file (its payload included): :class:`masac.bodies.Shape` s by body name."""
+        from masac.bodies import shapes_from_native
+
+        return shapes_from_native(self._native.body_shapes)
 
     def reference_window(self, offsets: Any, clean: bool = False) -> np.ndarray:
         """Motor references ``(num_envs, len(offsets), dof)`` at control instants ``k + offset``

@@ -78,6 +78,8 @@ __all__ = [
     "VelocityPID",
     "EpisodeResults",
     "run_episodes",
+    "EnvPolicy",
+    "NAMED_CONTROLLERS",
 ]
 
 #: The newest reference sample a controller reads, in control steps after ``t_k``: the
@@ -490,3 +492,68 @@ def run_episodes(
         failure_reasons=tuple(sim.failure_reasons),
         steps=n,
     )
+
+
+class EnvPolicy:
+    """A controller of this module driving a batch env (:class:`masac.envs.RobotBatchEnv` of a
+    robot of :mod:`masac.robots`) through the learners' interface, ``predict(obs)``: it reads
+    the env's simulator (the encoders and the references the observation shows, not the
+    observation's numbers) and returns its command in action units (``command /
+    env.action_scale``, clipped to [-1, 1]), so that the baselines run on exactly the episodes
+    a learned policy is evaluated on. A robot whose episode starts again (``step_in_episode ==
+    0``) has the controller's memory of it restarted.
+
+    >>> from masac.envs import RobotBatchEnv
+    >>> env = RobotBatchEnv(2, robot="delta", autoreset=False)
+    >>> policy = EnvPolicy(PDGravity())
+    >>> policy.bind(env); obs = env.reset(seed=0)
+    >>> policy.predict(obs)[0].shape
+    (2, 3, 1)
+    """
+
+    def __init__(self, controller: JointController, name: str | None = None):
+        if not isinstance(controller, JointController):
+            raise InvalidValueError(
+                f"controller: expected a controller of masac.robots.controllers, got {type(controller).__name__}"
+            )
+        self.controller = controller
+        self.name = name or controller.name
+        self.env = None
+
+    def bind(self, env) -> None:
+        """Binds the controller to ``env``'s simulator (same control mode required)."""
+        if getattr(env, "robot_name", "agile_eye") == "agile_eye" and not hasattr(env.sim, "dof"):
+            raise InvalidValueError(
+                "env: the Agile Eye's own simulator has its own baselines (masac.controllers, "
+                "masac.agents.pid); EnvPolicy drives the robots of masac.robots"
+            )
+        if env.control_mode != self.controller.control_mode:
+            raise InvalidValueError(
+                f"env: {type(self.controller).__name__} runs in {self.controller.control_mode} mode, "
+                f"the env is in {env.control_mode} mode"
+            )
+        self.env = env
+        self.controller.robot = None  # bind anew: the env's simulator may be another one
+        self.controller.reset(env.sim)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """``(actions, None)``: actions ``(num_envs, agents, act_dim)`` of the env's robots now
+        (``observation`` only fixes the batch's size; the controller reads the simulator)."""
+        env = self.env
+        if env is None:
+            raise InvalidValueError("predict: call bind(env) first")
+        fresh = np.flatnonzero(env.step_in_episode == 0)
+        if fresh.size:
+            self.controller.reset(env.sim, env_ids=fresh)
+        u = self.controller.command(env.sim) / np.asarray(env.action_scale, dtype=np.float64)
+        return np.clip(u, -1.0, 1.0).reshape(env.num_envs, env.num_agents, env.agent_act_dim), None
+
+
+#: The named baselines (``masac.training.BASELINES``) of a robot of :mod:`masac.robots`, with
+#: its default gains: name -> controller class.
+NAMED_CONTROLLERS = {
+    "pid-velocity": VelocityPID,
+    "pid-torque": TorquePID,
+    "pd-gravity": PDGravity,
+    "computed-torque": ComputedTorque,
+}
