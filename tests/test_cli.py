@@ -125,22 +125,22 @@ def test_models_are_grouped_as_seeds_only_at_one_budget_and_with_distinct_seeds(
     reported as two training seeds of one learner."""
     from types import SimpleNamespace as NS
 
-    from masac.cli import _labels
+    from masac.cli.report import labels
 
     def model(name, steps, seed, mode="torque"):
         return NS(name=name, num_timesteps=steps, config=NS(seed=seed), env=NS(control_mode=mode))
 
-    assert _labels([model("MASAC-EA", 100_000, 0)]) == [("MASAC-EA (torque)",) * 2]
-    seeds = _labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 100_000, 1), model("SAC", 100_000, 0)])
+    assert labels([model("MASAC-EA", 100_000, 0)]) == [("MASAC-EA (torque)",) * 2]
+    seeds = labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 100_000, 1), model("SAC", 100_000, 0)])
     assert seeds == [
         ("MASAC-EA (torque)", "MASAC-EA (torque) seed 0"),
         ("MASAC-EA (torque)", "MASAC-EA (torque) seed 1"),
         ("SAC (torque)",) * 2,
     ]
-    budgets = _labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 300_000, 0)])
+    budgets = labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 300_000, 0)])
     assert budgets == [("MASAC-EA (torque, 100,000 steps)",) * 2, ("MASAC-EA (torque, 300,000 steps)",) * 2]
-    assert _labels([model("SAC", 100_000, 0, "velocity")]) == [("SAC (velocity)",) * 2]
-    twice = _labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 100_000, 0)])
+    assert labels([model("SAC", 100_000, 0, "velocity")]) == [("SAC (velocity)",) * 2]
+    twice = labels([model("MASAC-EA", 100_000, 0), model("MASAC-EA", 100_000, 0)])
     assert twice == [("MASAC-EA (torque) #1",) * 2, ("MASAC-EA (torque) #2",) * 2]
 
 
@@ -161,11 +161,11 @@ def test_demo_and_reproduce_take_a_configuration_and_settings_like_train(tmp_pat
     """``--config``/``--set`` (precision included) reach the trainings of demo and reproduce,
     so any recipe, in any precision, can be rerun through them on any CPU. (The trainings
     alone: their evaluation and report are the tests above.)"""
-    from masac import cli
     from masac.agents import MASAC
+    from masac.cli import report
 
-    for name in ("_evaluate", "_print_results", "_write_report"):
-        monkeypatch.setattr(cli, name, lambda *args, **kwargs: [])
+    for name in ("evaluate_controllers", "print_results", "write_report"):
+        monkeypatch.setattr(report, name, lambda *args, **kwargs: [])
 
     tiny = ["--steps", "400", "--envs", "2", "--episodes", "1", "--no-progress"]
     settings = ["--config", "fast", "--set", 'learner.precision="bf16"', "--set", "learner.hidden=[16, 16]"]

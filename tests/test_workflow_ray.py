@@ -177,11 +177,12 @@ def test_masac_reproduce_on_ray_trains_the_same_learners_and_writes_the_report(h
     # the trials' learners are the learners of the defaults: the same settings (learner, EA,
     # env), seed, budget and networks, bit for bit
     from masac.agents import MASAC
+    from masac.cli.report import log_interval
     from masac.training import env_for, make_controller
 
     for algo in ("masac", "sac"):
         here = make_controller(algo, env_for(algo, 2, seed=3), seed=3)
-        here.learn(600, log_interval=cli._log_interval(600))
+        here.learn(600, log_interval=log_interval(600))
         there = MASAC.load(report / f"{algo}.pt", buffer=False)
         assert (here.name, here.num_timesteps, here.num_updates) == (there.name, there.num_timesteps, 0)
         assert len(here.logs) == len(there.logs)
