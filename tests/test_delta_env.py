@@ -161,3 +161,18 @@ def test_the_pd_prior_uses_the_robot_s_own_gains():
     ref = env.sim.reference_window([1])[:, 0]
     expected = (8000.0 * (ref - q) - 80.0 * qd) / 440.0
     np.testing.assert_allclose(action[..., 0], expected, atol=1e-9)
+
+
+def test_rgb_frames_draw_the_delta_from_its_body_poses():
+    """render_mode='rgb_array' draws the simulator's bodies (not the Agile Eye's picture): a
+    non-blank frame that changes as the robot moves; Gymnasium's checker renders it too."""
+    env = gymnasium.make("masac/Delta-v0", render_mode="rgb_array", reference="adept", episode_steps=200)
+    check_env(env.unwrapped)
+    env.reset(seed=0)
+    first = env.render()
+    assert first.shape == (360, 360, 3) and first.dtype == np.uint8
+    assert (first < 240).mean() > 0.02  # the robot covers part of the white picture
+    for _ in range(20):  # unpowered, the arms start to fall
+        *_, truncated, _ = env.step(np.zeros(3))
+        assert not truncated
+    assert np.abs(env.render().astype(int) - first).sum() > 0
