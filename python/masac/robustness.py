@@ -22,6 +22,7 @@ __all__ = [
     "format_model_error_table",
     "baseline_entries",
     "model_entries",
+    "model_error_presets",
 ]
 
 
@@ -67,32 +68,36 @@ def evaluate_model_error(
         entries: ``(name, env_settings, make)``: the env settings the controller runs in (a
             model's :meth:`~masac.envs.AgileEyeBatchEnv.spec_dict`) and ``make(env)``, which
             returns the controller for an env (a learner returns itself).
-        presets: preset names (default: all of :data:`masac.sim.PERTURBATION_PRESETS`);
-            ``nominal`` is always first.
+        presets: preset names (default: every preset of the robot: the Agile Eye's
+            :data:`masac.sim.PERTURBATION_PRESETS`, another robot's ``model_error_presets``);
+            ``nominal`` is always first. The entries are of one robot.
         episodes, seed, episode_steps, bed: the evaluation episodes (the standard scenario: 8,
-            2024, the robot file's length, the bed moving).
+            2024, the robot file's length, the bed moving where the robot has one).
 
     A learner trained with domain randomization is evaluated on the preset's robot alone."""
-    from masac.envs import AgileEyeBatchEnv
-    from masac.sim import PERTURBATION_PRESETS
+    from masac.envs import RobotBatchEnv
+    from masac.robots import robot_kind
 
-    presets = list(PERTURBATION_PRESETS if presets is None else presets)
-    unknown = [p for p in presets if p not in PERTURBATION_PRESETS]
+    robots = {robot_kind(settings.get("robot")) for _, settings, _ in entries}
+    if len(robots) > 1:
+        raise InvalidValueError(f"entries: the controllers of one table run one robot, got {sorted(robots)}")
+    robot = robots.pop() if robots else "agile_eye"
+    known = model_error_presets(robot)
+    presets = list(known if presets is None else presets)
+    unknown = [p for p in presets if p not in known]
     if unknown:
-        raise InvalidValueError(
-            f"perturb: unknown preset(s) {unknown}; expected some of {list(PERTURBATION_PRESETS)}"
-        )
+        raise InvalidValueError(f"perturb: unknown preset(s) {unknown}; expected some of {list(known)}")
     presets = ["nominal"] + [p for p in dict.fromkeys(presets) if p != "nominal"]
     out = []
     for name, settings, make in entries:
         sums, fell = {}, {}
         for p in presets:
-            env = AgileEyeBatchEnv.from_spec_dict(
+            env = RobotBatchEnv.from_spec_dict(
                 settings,
                 num_envs=episodes,
                 autoreset=False,
                 episode_steps=episode_steps,
-                bed=bed,
+                bed=bed if robot == "agile_eye" else None,
                 perturb=None if p == "nominal" else p,
                 randomize=None,
             )
@@ -119,17 +124,32 @@ def format_model_error_table(results: Sequence[ModelErrorResult]) -> str:
     return markdown_table(head, rows)
 
 
-def baseline_entries(
-    names: Sequence[str] | None = None,
-) -> list[tuple[str, dict[str, Any], Callable[[Any], Any]]]:
-    """:func:`evaluate_model_error` entries of the named baselines (default: every one of
-    :data:`masac.training.CONTROLLERS`, the nominal comparison's and those given the knowledge
-    of the model error), each in the env it runs in."""
-    from masac.training import BASELINE_LABELS, CONTROLLERS, env_for, make_controller
+def model_error_presets(robot: Any = None) -> tuple[str, ...]:
+    """The model-error presets of ``robot`` (a name or robot file; None: the Agile Eye),
+    ``"nominal"`` first."""
+    from masac.robots import make_batch, robot_kind
+    from masac.sim import PERTURBATION_PRESETS
 
+    if robot_kind(robot) == "agile_eye":
+        return tuple(PERTURBATION_PRESETS)
+    return tuple(make_batch(robot, num_envs=1, seed=0).model_error_presets)
+
+
+def baseline_entries(
+    names: Sequence[str] | None = None, robot: Any = None
+) -> list[tuple[str, dict[str, Any], Callable[[Any], Any]]]:
+    """:func:`evaluate_model_error` entries of the named baselines of ``robot`` (None: the
+    Agile Eye), each in the env it runs in. Default: every one of
+    :data:`masac.training.CONTROLLERS` for the Agile Eye (the nominal comparison's and those
+    given the knowledge of the model error), the nominal comparison's for another robot."""
+    from masac.robots import robot_kind
+    from masac.training import BASELINE_LABELS, BASELINES, CONTROLLERS, env_for, make_controller
+
+    if names is None:
+        names = CONTROLLERS if robot_kind(robot) == "agile_eye" else BASELINES
     out = []
-    for algo in CONTROLLERS if names is None else names:
-        settings = env_for(algo, 1).spec_dict()
+    for algo in names:
+        settings = env_for(algo, 1, robot=robot).spec_dict()
         out.append((BASELINE_LABELS[algo], settings, lambda env, algo=algo: make_controller(algo, env)))
     return out
 
