@@ -44,10 +44,10 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
+from masac.files import write_csv_atomic, write_text_atomic
 from masac.plots import save_figure, subplots
 from masac.robots import robot_file_text
 from masac.robots.controllers import ComputedTorque, PDGravity, TorquePID, VelocityPID, run_episodes
-from masac.training import write_csv_atomic, write_text_atomic
 
 ROBOT = "delta"
 

@@ -26,8 +26,9 @@ import re
 from pathlib import Path
 
 from masac import plots
+from masac.files import write_csv_atomic, write_text_atomic
 from masac.sim import PERTURBATION_PRESETS
-from masac.training import BASELINE_LABELS, write_csv_atomic, write_text_atomic
+from masac.training import BASELINE_LABELS
 
 #: the learned recipes drawn, as ``(label, tag)``: their rows are ``MASAC-EA <tag> (...)``
 LEARNED = (

@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 from masac import plots
 from masac.evaluation import PairedComparison, format_paired_table
-from masac.training import BASELINE_LABELS, write_text_atomic
+from masac.files import write_text_atomic
+from masac.training import BASELINE_LABELS
 from masac.training import BASELINES as NOMINAL_BASELINES
 
 #: the nominal comparison's baselines (the model-error table's tuned ones are not drawn)

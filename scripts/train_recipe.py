@@ -31,8 +31,8 @@ from masac.agents import MASAC
 from masac.buffer import EAConfig
 from masac.envs import AgileEyeBatchEnv
 from masac.evaluation import evaluate
+from masac.files import write_csv_atomic, write_text_atomic
 from masac.robustness import baseline_entries, evaluate_model_error, format_model_error_table, model_entries
-from masac.training import write_csv_atomic, write_text_atomic
 
 
 def key_values(items: list[str], arg: str) -> dict:

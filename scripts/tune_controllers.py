@@ -48,7 +48,7 @@ import numpy as np
 from masac.controllers import ComputedTorque, PDGravity, TorquePID
 from masac.envs import AgileEyeBatchEnv
 from masac.evaluation import evaluate
-from masac.training import write_text_atomic
+from masac.files import write_text_atomic
 
 PD_GRIDS = {
     "coarse": {"kp": [4.0, 6.0, 8.0, 10.0, 14.0, 20.0, 28.0], "kd": [0.04, 0.06, 0.08, 0.1, 0.14, 0.2]},

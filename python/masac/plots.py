@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from masac.files import atomic_write
+
 
 def subplots(*args, figsize: tuple[float, float] | None = None, **kwargs):
     """``(figure, axes)`` as ``matplotlib.pyplot.subplots`` returns them, on a figure of its own:
@@ -31,12 +33,7 @@ def subplots(*args, figsize: tuple[float, float] | None = None, **kwargs):
 def save_figure(fig, path: str | Path) -> Path:
     """Writes ``fig`` to the PNG ``path`` atomically (a temporary file, then a rename; folders
     are created)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".partial.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
-    return path
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
 
 
 def plot_training(curves: dict[str, list[list[dict]]], path: str | Path) -> Path:

@@ -30,10 +30,6 @@ four (``MODEL_ERROR_BASELINES``) are named controllers like the others (``make_c
 
 from __future__ import annotations
 
-import csv
-import os
-import tempfile
-from pathlib import Path
 from typing import Any
 
 from masac.errors import InvalidValueError
@@ -115,30 +111,3 @@ def make_controller(
     ea = EAConfig(**(ea_kwargs or {})) if algo.endswith("-ea") else None
     learner = SAC if algo.startswith("sac") else MASAC
     return learner(env, ea=ea, seed=seed, **learner_kwargs)
-
-
-def write_csv_atomic(path: str | Path, rows: list[dict[str, Any]]) -> Path:
-    """Writes dict rows as CSV via a temporary file and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    with os.fdopen(fd, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
-    return path
-
-
-def write_text_atomic(path: str | Path, text: str) -> Path:
-    """Writes text via a temporary file and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-    return path

@@ -61,13 +61,13 @@ def run(args: argparse.Namespace) -> int:
 def model_error_report(models: list, args: argparse.Namespace, scenario) -> None:
     """Every controller on the nominal robot and under the ``--perturb`` presets, side by side
     (model_error.md/csv)."""
+    from masac.files import write_csv_atomic, write_text_atomic
     from masac.robustness import (
         baseline_entries,
         evaluate_model_error,
         format_model_error_table,
         model_entries,
     )
-    from masac.training import write_csv_atomic, write_text_atomic
 
     entries = model_entries(models, [name for _, name in report.labels(models)])
     if not args.no_baselines:

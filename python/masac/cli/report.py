@@ -71,7 +71,7 @@ def log_interval(steps: int) -> int:
 def keep(model, algo: str, steps: int, out: Path, how: str) -> None:
     """Writes a trained learner (``OUT/<algo>.pt``) and its log entries (``<algo>_training.csv``)
     and says so."""
-    from masac.training import write_csv_atomic
+    from masac.files import write_csv_atomic
 
     with writing():
         out.mkdir(parents=True, exist_ok=True)
@@ -183,7 +183,7 @@ def write_report(results, out: Path, curves: dict | None = None) -> None:
         paired_comparisons,
         summarize_seeds,
     )
-    from masac.training import write_csv_atomic, write_text_atomic
+    from masac.files import write_csv_atomic, write_text_atomic
 
     out.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(out / "rmse.csv", [r.row() for r in results])

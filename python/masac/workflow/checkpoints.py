@@ -40,7 +40,7 @@ CONFIG = "config.toml"
 
 
 def _write_json(path: Path, obj: Any) -> Path:
-    from masac.training import write_text_atomic
+    from masac.files import write_text_atomic
 
     return write_text_atomic(path, json.dumps(obj, indent=2) + "\n")
 

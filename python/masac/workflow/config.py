@@ -452,7 +452,7 @@ class RunConfig:
 
     def save(self, path: str | Path) -> Path:
         """Writes :meth:`to_toml` to ``path`` atomically."""
-        from masac.training import write_text_atomic
+        from masac.files import write_text_atomic
 
         return write_text_atomic(path, self.to_toml())
 

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from masac.errors import CorruptFileError, InvalidValueError, MasacIOError
+from masac.files import atomic_write
 
 __all__ = [
     "FORMATS",
@@ -184,8 +185,6 @@ def export_policy(model, path: str | os.PathLike, format: str = "onnx") -> Path:
     """Writes the deterministic joint policy of ``model`` (a trained
     :class:`~masac.agents.MASAC` or ``SAC``) to ``path`` as ``format`` (``"onnx"``, ``"pt2"``,
     or ``"torchscript"`` where the installed torch has it), atomically, and returns the path."""
-    import tempfile
-
     torch = _torch()
     _check_format(format)
     if getattr(model.env, "residual", None) is not None:
@@ -193,21 +192,18 @@ def export_policy(model, path: str | os.PathLike, format: str = "onnx") -> Path:
             f"model: a residual policy's commands add the env's {model.env.residual} controller, "
             "which an exported policy does not hold"
         )
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     policy = joint_policy(model)
     meta = metadata(model)
     example = torch.zeros(2, model.env.num_agents, model.env.agent_obs_dim)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
+
+    def write(tmp: Path) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             warnings.simplefilter("ignore", UserWarning)
             warnings.simplefilter("ignore", FutureWarning)
             if format == "torchscript":
                 traced = torch.jit.trace(policy, example)
-                torch.jit.save(traced, tmp, _extra_files={"masac.json": json.dumps(meta)})
+                torch.jit.save(traced, str(tmp), _extra_files={"masac.json": json.dumps(meta)})
             elif format == "pt2":
                 program = torch.export.export(
                     policy, (example,), dynamic_shapes={"observations": {0: torch.export.Dim("batch")}}
@@ -216,14 +212,11 @@ def export_policy(model, path: str | os.PathLike, format: str = "onnx") -> Path:
                 # temporary file's name is not the one the policy ends up with
                 buffer = io.BytesIO()
                 torch.export.save(program, buffer, extra_files={"masac.json": json.dumps(meta)})
-                Path(tmp).write_bytes(buffer.getvalue())
+                tmp.write_bytes(buffer.getvalue())
             else:
-                _export_onnx(policy, example, tmp, meta)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+                _export_onnx(policy, example, str(tmp), meta)
+
+    return atomic_write(path, write)
 
 
 def _export_onnx(policy, example, tmp: str, meta: dict[str, Any]) -> None:

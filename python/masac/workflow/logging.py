@@ -141,7 +141,7 @@ class RunLogger:
 
     def entries(self, model) -> None:
         """Writes the learner's log entries not written yet, with its buffer's statistics."""
-        from masac.training import write_csv_atomic
+        from masac.files import write_csv_atomic
 
         new = model.logs[self._logged :]
         if not new:
@@ -174,7 +174,7 @@ class RunLogger:
     def _robots(self, model) -> dict[str, float] | None:
         """With domain randomization: the mean over the batch of the robots being simulated now
         (their drawn parameters), appended to ``robots.csv``; None without randomization."""
-        from masac.training import write_csv_atomic
+        from masac.files import write_csv_atomic
 
         env = model.env
         if not getattr(env, "randomized", False):
@@ -203,7 +203,7 @@ class RunLogger:
 
     def evaluation(self, row: dict[str, float]) -> None:
         """Writes one evaluation (a row of :class:`Evaluator`)."""
-        from masac.training import write_csv_atomic
+        from masac.files import write_csv_atomic
 
         self.evaluations.append(dict(row))
         if self.writer is not None:

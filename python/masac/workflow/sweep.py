@@ -181,7 +181,7 @@ def _trial(params: dict[str, Any]) -> None:
         "precision": model.precision,
         "kernel": model.kernel,
     }
-    from masac.training import write_text_atomic
+    from masac.files import write_text_atomic
 
     write_text_atomic(run_dir / FINAL, json.dumps(final))
     pending["row"]["final_rmse_sum"] = result.rmse_sum
@@ -229,7 +229,7 @@ def _aggregate(path: Path, finals: list[dict[str, Any]], errors: list[str]) -> S
         paired_comparisons,
         summarize_seeds,
     )
-    from masac.training import write_csv_atomic, write_text_atomic
+    from masac.files import write_csv_atomic, write_text_atomic
 
     empty = np.zeros((0, 3))
     order = {}
