@@ -174,6 +174,16 @@ def test_demo_and_reproduce_take_a_configuration_and_settings_like_train(tmp_pat
     assert (demo.config.precision, demo.precision, demo.config.hidden) == ("bf16", "bf16", (16, 16))
     assert demo.config.gamma == 0.9 and demo.config.learning_rate == 3e-4  # fast, not fast-swept
     assert demo.config.learning_starts == 100  # the demo's warm-up: at most a quarter of its steps
+    # trained as masac train trains: in a run folder of its own, which masac train --resume knows
+    from masac.workflow.run import run_status
+
+    (run_dir,) = (tmp_path / "demo" / "runs").iterdir()
+    assert run_dir.name == "masac-ea_1"
+    assert run_status(run_dir)["status"] == "finished" and run_status(run_dir)["timesteps"] == 400
+    assert MASAC.load(run_dir / "masac-ea.pt").num_updates == demo.num_updates
+    capsys.readouterr()
+    assert main(["train", "--resume", str(run_dir)]) == 0
+    assert "the run has finished (400 steps)" in capsys.readouterr().out
     assert main(["reproduce", "--algos", "sac", *settings, *tiny, "--out", str(tmp_path / "rep")]) == 0
     sac = MASAC.load(tmp_path / "rep" / "sac.pt")
     assert (sac.name, sac.config.precision, sac.config.hidden, sac.config.gamma) == (
@@ -183,6 +193,7 @@ def test_demo_and_reproduce_take_a_configuration_and_settings_like_train(tmp_pat
         0.9,
     )
     assert sac.env.preview == tuple(range(1, 11)) and sac.num_timesteps == 400
+    assert run_status(tmp_path / "rep" / "runs" / "sac_1")["status"] == "finished"
     capsys.readouterr()
 
 

@@ -48,7 +48,9 @@ def run(args: argparse.Namespace) -> int:
         warm_up = min(config.learner["learning_starts"], config.training.steps // 4)
         config = config.with_overrides([f"learner.learning_starts={warm_up}"])
     out = Path(args.out)
-    model = report.train_and_keep(config, out, not args.no_progress)
+    model = report.train_and_keep(
+        config, config.training.algo, config.training.seed, out, not args.no_progress
+    )
     results = report.evaluate_controllers([model], report.scenario_of(args))
     print()
     report.print_results(results)

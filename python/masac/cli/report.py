@@ -48,19 +48,43 @@ def print_results(results) -> None:
     print(text_table(["controller", "motor 1", "motor 2", "motor 3", "sum", "episodes"], rows))
 
 
-def train_and_keep(config, out: Path, progress: bool):
-    """Trains the learner of a run configuration (``training.algo``, ``.steps``, ``.envs``,
-    ``.seed``; ``[learner]``, ``[ea]``, ``[env]``) as demo and reproduce do, a log entry every
-    :func:`log_interval` steps, and keeps it in ``out`` (:func:`keep`)."""
-    with writing():
-        out.mkdir(parents=True, exist_ok=True)  # before the work: a folder that cannot be made fails now
-    t = config.training
-    model = config.make_model()
+def train_and_keep(base, algo: str, seed: int, out: Path, progress: bool):
+    """Trains ``algo`` with training seed ``seed`` in the run configuration ``base``
+    (``training.steps``, ``.envs``; ``[learner]``, ``[ea]``, ``[env]``) as demo and reproduce do: as ``masac
+    train`` does (:func:`masac.workflow.run.train`), in a fresh run folder ``OUT/runs/<algo>_<N>``
+    (its configuration, ``run.json``, a checkpoint to go on from with ``masac train --resume``),
+    with the settings of :func:`training_config`; then keeps it in ``out`` (:func:`keep`)."""
+    from masac.cli.train import new_run_folder, train_run
+
+    with writing():  # before the work: a folder that cannot be made fails now
+        out.mkdir(parents=True, exist_ok=True)
+        run_dir = new_run_folder(out / "runs", algo)
     t0 = time.perf_counter()
-    model.learn(t.steps, progress_bar=progress, log_interval=log_interval(t.steps))
+    model = train_run(training_config(base, algo, seed), run_dir, progress)
     took = time.perf_counter() - t0
-    keep(model, t.algo, t.steps, out, f"in {took:.0f} s")
+    keep(model, algo, base.training.steps, out, f"in {took:.0f} s (run folder {run_dir})")
     return model
+
+
+def training_config(base, algo: str, seed: int):
+    """The run configuration of one of demo's and reproduce's trainings: ``base`` (the
+    configuration of ``--config``, ``--set`` and the options) for ``algo`` and ``seed``, a log
+    entry every :func:`log_interval` steps, no periodic evaluation, a checkpoint at about every
+    ``TrainingSettings.checkpoint_interval`` steps (on a log entry; the trainings of
+    ``reproduce --ray`` too)."""
+    from masac.workflow.config import TrainingSettings
+
+    log = log_interval(base.training.steps)
+    every = log * max(1, round(TrainingSettings.checkpoint_interval / log))
+    return base.with_overrides(
+        [
+            f'training.algo="{algo}"',
+            f"training.seed={seed}",
+            f"training.log_interval={log}",
+            "training.eval_interval=0",
+            f"training.checkpoint_interval={every}",
+        ]
+    )
 
 
 def log_interval(steps: int) -> int:

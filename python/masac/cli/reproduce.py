@@ -101,36 +101,12 @@ def run(args: argparse.Namespace) -> int:
         for s in seeds:
             kept_in = out if len(seeds) == 1 else out / f"seed{s}"
             for algo in args.algos or list(LEARNERS):
-                models.append(
-                    report.train_and_keep(training_config(base, algo, s), kept_in, not args.no_progress)
-                )
+                models.append(report.train_and_keep(base, algo, s, kept_in, not args.no_progress))
     results = report.evaluate_controllers(models, report.scenario_of(args))
     report.print_results(results)
     with writing():
         report.write_report(results, out, report.training_curves(models))
     return 0
-
-
-def training_config(base, algo: str, seed: int):
-    """The run configuration of one of reproduce's trainings: ``base`` (the configuration of
-    ``--config``, ``--set`` and the options) for ``algo`` and ``seed``, a log entry every
-    :func:`~masac.cli.report.log_interval` steps (as
-    :func:`~masac.cli.report.train_and_keep` makes them), no periodic evaluation, a
-    checkpoint at about every ``TrainingSettings.checkpoint_interval`` steps (on a log entry,
-    for the trainings on Ray)."""
-    from masac.workflow.config import TrainingSettings
-
-    log = report.log_interval(base.training.steps)
-    every = log * max(1, round(TrainingSettings.checkpoint_interval / log))
-    return base.with_overrides(
-        [
-            f'training.algo="{algo}"',
-            f"training.seed={seed}",
-            f"training.log_interval={log}",
-            "training.eval_interval=0",
-            f"training.checkpoint_interval={every}",
-        ]
-    )
 
 
 def train_on_ray(args: argparse.Namespace, out: Path) -> list | None:
@@ -162,7 +138,7 @@ def train_on_ray(args: argparse.Namespace, out: Path) -> list | None:
         out.mkdir(parents=True, exist_ok=True)  # before the work: a folder that cannot be made fails now
     with writing("--storage"):
         experiment.mkdir(parents=True, exist_ok=True)
-    config = training_config(base, algos[0], seeds[0])
+    config = report.training_config(base, algos[0], seeds[0])
     outcomes = on_ray(
         lambda: run_trials(
             config,

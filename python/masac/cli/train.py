@@ -143,13 +143,8 @@ def run(args: argparse.Namespace) -> int:
             out = new_run_folder(Path(args.out), config.training.algo)
         print(f"masac train: {config.training.algo} in the run folder {out}", flush=True)
         t0 = time.perf_counter()  # a failure of the training is not one of --out: main reports it
-        try:
-            hooks = view.hooks() if view else {}
-            model = interruptible(lambda: workflow.train(config, out, progress_bar=progress, **hooks), out)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                out.rmdir()  # only where the run wrote nothing (a learner that could not be built)
-            raise
+        hooks = view.hooks() if view else {}
+        model = interruptible(lambda: train_run(config, out, progress, **hooks), out)
     took = time.perf_counter() - t0
     status = checkpoints.read_run_state(out)
     where = out / status["model"] if status.get("model") else out / status["checkpoint"]
@@ -177,6 +172,20 @@ def new_run_folder(root: Path, algo: str) -> Path:
             return run_dir
         except FileExistsError:
             n += 1
+
+
+def train_run(config, run_dir: Path, progress: bool, **hooks):
+    """Trains ``config`` in the new run folder ``run_dir`` (:func:`masac.workflow.run.train`,
+    ``hooks`` its keywords) and returns the learner; a run that could not start (a learner that
+    could not be built) leaves no folder."""
+    from masac.workflow import run as workflow
+
+    try:
+        return workflow.train(config, run_dir, progress_bar=progress, **hooks)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            run_dir.rmdir()  # only where the run wrote nothing
+        raise
 
 
 def interruptible(work, out: Path):
