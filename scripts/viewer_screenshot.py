@@ -4,6 +4,8 @@ paused at an instant, and the page saved as a PNG.
 
     .venv/bin/python scripts/viewer_screenshot.py out/masac-ea.pt pd-gravity \\
         --at 6.0 --out docs/img/viewer.png
+    .venv/bin/python scripts/viewer_screenshot.py pd-gravity computed-torque --robot delta \\
+        --at 6.0 --out docs/img/viewer_delta.png
 
 Needs masac[viewer] and a chromium on the PATH (scripts/setup.sh installs it).
 """
@@ -30,13 +32,20 @@ def main() -> int:
     p.add_argument("--at", type=float, default=6.0, help="the instant shown (s)")
     p.add_argument("--seconds", type=float, default=10.0, help="the part of the episode recorded (s)")
     p.add_argument("--size", default="1400x820", help="the page's size in pixels (WxH)")
+    p.add_argument(
+        "--robot", default=None, help="the robot driven (a name or a robot file; default: the Agile Eye)"
+    )
+    p.add_argument("--layout", default="side", help="side or overlay")
     p.add_argument("--out", default="docs/img/viewer.png")
     args = p.parse_args()
     width, height = (int(x) for x in args.size.split("x"))
     recordings = record_sources(
-        args.controllers, seed=args.eval_seed, episode=args.episode, seconds=args.seconds
+        args.controllers, seed=args.eval_seed, episode=args.episode, seconds=args.seconds, robot=args.robot
     )
-    with ViewerServer(recordings, port=0) as server, Browser(width=width, height=height) as browser:
+    with (
+        ViewerServer(recordings, port=0, layout=args.layout) as server,
+        Browser(width=width, height=height) as browser,
+    ):
         browser.goto(server.url)
         if not browser.wait_for(
             "[...document.querySelectorAll('button')].some(b => b.textContent.trim() === 'Play')", 180

@@ -22,6 +22,11 @@ The geometry comes from the robot description alone (``[geometry]``, ``[inertia]
 
 A viewer draws these without knowing the robot: each :class:`Shape` says its kind, its points,
 and its ``role`` and ``limb`` (for colours).
+
+Every other robot (:mod:`masac.robots`, the Delta first) describes its bodies in its own crate,
+from its robot file, behind the robot interface (``parallel_robot::Simulated::bodies``);
+:func:`shapes_from_native` turns that description (``RobotSimBatch.body_shapes``) into the same
+:class:`Shape` s, so that one viewer draws every robot.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ import numpy as np
 
 from masac import kinematics as kin
 
-__all__ = ["Shape", "body_shapes"]
+__all__ = ["Shape", "body_shapes", "shapes_from_native"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +61,25 @@ class Shape:
     radius: float = 0.0
     faces: np.ndarray | None = field(default=None, compare=False)
     limb: int | None = None
+
+
+def shapes_from_native(bodies: list) -> dict[str, list[Shape]]:
+    """The drawings a robot of :mod:`masac.robots` gives its bodies (``RobotSimBatch.body_shapes``:
+    ``(name, [shape dict, ...])`` per body, from the robot file), keyed by body name."""
+    out: dict[str, list[Shape]] = {}
+    for name, shapes in bodies:
+        out[name] = [
+            Shape(
+                s["kind"],
+                np.asarray(s["points"], dtype=float).reshape(-1, 3),
+                s["role"],
+                float(s["radius"]),
+                faces=np.asarray(s["faces"], dtype=np.int64).reshape(-1, 3) if s["kind"] == "mesh" else None,
+                limb=s["limb"],
+            )
+            for s in shapes
+        ]
+    return out
 
 
 def _arc(a: np.ndarray, b: np.ndarray, radius: float, n: int = 24) -> np.ndarray:

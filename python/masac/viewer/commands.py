@@ -1,6 +1,8 @@
 """What ``masac view`` and ``masac render --format html|viser`` do (the command line in
-:mod:`masac.cli` only parses their options): record the named controllers on one episode, then
-serve them in the browser or write them to a file.
+:mod:`masac.cli` only parses their options): record the named controllers on one episode of the
+robot ``--robot`` names (the Agile Eye by default; any robot of :mod:`masac.robots` by name or
+robot file), then serve them in the browser or write them to a file, side by side or overlaid
+(``--layout``).
 
 A mistake is a :class:`masac.cli.UsageError` naming the option (one line on stderr, exit 2),
 and a missing viser says how to install it, before any episode runs.
@@ -26,6 +28,7 @@ def _usage(argument: str, exc: BaseException):
 def _recordings(args: argparse.Namespace, sources: list[str], argument: str):
     from masac.viewer.sources import record_sources
 
+    options = {"perturb": "--perturb", "episode": "--episode", "robot": "--robot", "reference": "--reference"}
     try:
         return record_sources(
             sources,
@@ -34,13 +37,27 @@ def _recordings(args: argparse.Namespace, sources: list[str], argument: str):
             bed=not args.no_bed,
             perturb=getattr(args, "perturb", None),
             seconds=getattr(args, "seconds", None),
+            robot=getattr(args, "robot", None),
+            reference=getattr(args, "reference", None) or "random",
         )
     except InvalidValueError as exc:
         text = str(exc)
         name = text.partition(": ")[0]
-        raise _usage({"perturb": "--perturb", "episode": "--episode"}.get(name, argument), exc) from None
+        raise _usage(options.get(name, argument), exc) from None
     except (MasacError, OSError) as exc:  # a file that is no model, a damaged run folder, ...
         raise _usage(argument, exc) from None
+
+
+def _layout(args: argparse.Namespace) -> str:
+    """``--layout`` (side by side when the command has none), checked before any episode runs."""
+    from masac.viewer.scene import LAYOUTS
+
+    layout = getattr(args, "layout", None) or "side"
+    if layout not in LAYOUTS:
+        raise _usage(
+            "--layout", InvalidValueError(f"layout: expected one of {', '.join(LAYOUTS)}, got {layout!r}")
+        )
+    return layout
 
 
 def view(args: argparse.Namespace) -> int:
@@ -54,9 +71,10 @@ def view(args: argparse.Namespace) -> int:
         check_port_free(args.host, args.port)  # before the episodes run
     except MasacIOError as exc:
         raise _usage("--port" if str(exc).startswith("port") else "--host", exc) from None
+    layout = _layout(args)
     recordings = _recordings(args, args.controllers, "controllers")
     try:
-        server = ViewerServer(recordings, host=args.host, port=args.port)
+        server = ViewerServer(recordings, host=args.host, port=args.port, layout=layout)
     except MasacIOError as exc:
         raise _usage("--port", exc) from None
     summary = ", ".join(f"{r.label}: {r.rmse.sum():.4f} rad" for r in recordings)
@@ -76,9 +94,10 @@ def render_file(args: argparse.Namespace, out: Path) -> int:
     from masac.viewer.export import write_recording
 
     require_viser()
+    layout = _layout(args)
     recordings = _recordings(args, [args.controller], "controller")
     try:
-        path = write_recording(recordings, out, fps=args.fps)
+        path = write_recording(recordings, out, fps=args.fps, layout=layout)
     except (MasacError, OSError) as exc:
         raise _usage("--out", exc) from None
     r = recordings[0]

@@ -3,7 +3,10 @@ viewer's scene with viser's playback bar: play, pause, scrub, speed; any browser
 a ``.viser`` file (viser's recording format, played by viser's client).
 
 The file holds the scene of :mod:`masac.viewer.scene` at every shown instant (the episode
-thinned to ``fps`` pictures per simulated second); the plots of the live viewer are not in it.
+thinned to ``fps`` pictures per simulated second). viser records the scene only, not its GUI, so
+the live viewer's plots (uPlot, in the control panel) cannot be in it; the file draws the same
+per-motor error and torque curves in the scene instead, right of the robots, with a marker that
+follows the playback (:meth:`masac.viewer.scene.RobotScene.add_plots`).
 """
 
 from __future__ import annotations
@@ -20,15 +23,20 @@ from masac.viewer.scene import RobotScene
 FORMATS = {".html": "html", ".viser": "viser"}
 
 
-def scene_bytes(recordings: list[Recording], fps: int = 25, html: bool = True) -> bytes:
-    """The recording of ``recordings``' scene: an HTML page or ``.viser`` bytes."""
+def scene_bytes(
+    recordings: list[Recording], fps: int = 25, html: bool = True, layout: str = "side", plots: bool = True
+) -> bytes:
+    """The recording of ``recordings``' scene (side by side or overlaid: ``layout``; with the
+    plots in the scene unless ``plots=False``): an HTML page or ``.viser`` bytes."""
     viser = require_viser()
     if fps < 1:
         raise InvalidValueError(f"fps: expected an int >= 1, got {fps}")
     with quiet_viser():
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
-        scene = RobotScene(server, recordings)
+        scene = RobotScene(server, recordings, layout=layout)
+        if plots:
+            scene.add_plots()
         serializer = server.get_scene_serializer()
         dt = min(r.control_period for r in recordings)
         every = max(1, int(round(1.0 / (fps * dt))))
@@ -44,13 +52,20 @@ def scene_bytes(recordings: list[Recording], fps: int = 25, html: bool = True) -
         stop_quietly(server)
 
 
-def write_recording(recordings: list[Recording], path: str | os.PathLike, fps: int = 25) -> Path:
-    """Writes ``recordings`` to ``path`` (``.html`` or ``.viser``), atomically."""
+def write_recording(
+    recordings: list[Recording],
+    path: str | os.PathLike,
+    fps: int = 25,
+    layout: str = "side",
+    plots: bool = True,
+) -> Path:
+    """Writes ``recordings`` to ``path`` (``.html`` or ``.viser``), atomically (``layout``,
+    ``plots``: :func:`scene_bytes`)."""
     path = Path(path)
     kind = FORMATS.get(path.suffix.lower())
     if kind is None:
         raise InvalidValueError(f"path: expected a .html or .viser file, got {path.name!r}")
-    data = scene_bytes(recordings, fps=fps, html=kind == "html")
+    data = scene_bytes(recordings, fps=fps, html=kind == "html", layout=layout, plots=plots)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
     try:

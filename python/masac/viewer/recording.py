@@ -14,6 +14,12 @@ control instant ``t_0 .. t_N``:
   control period that ended at that instant (:attr:`masac.sim.AgileEyeSim.motor_torque`; zero
   at ``t_0``).
 
+Any robot of :mod:`masac.robots` (the Delta, ...) is recorded the same way by
+:func:`record_robot_episode`: one of its joint-space controllers (:mod:`masac.robots.controllers`)
+on one episode of its batch, the bodies' poses read from its simulator
+(:meth:`masac.robots.RobotSim.body_poses`, the robot's base fixed), the ghost placed by a
+second simulator of the same robot file reset to the clean reference's motor angles.
+
 Nothing here needs the viewer's library: a recording is numbers, and the RMSE of the metric
 (:func:`masac.task.rmse_per_joint` over ``t_1 .. t_N``) is computed from them.
 """
@@ -39,10 +45,10 @@ class Recording:
     t: np.ndarray = field(repr=False)  # (N+1,) s
     poses: np.ndarray = field(repr=False)  # (N+1, bodies, 7): x, y, z, qw, qx, qy, qz
     ghost: np.ndarray = field(repr=False)  # (N+1, bodies, 7)
-    theta: np.ndarray = field(repr=False)  # (N+1, 3) rad
-    theta_ref: np.ndarray = field(repr=False)  # (N+1, 3) rad, clean
-    torque: np.ndarray = field(repr=False)  # (N+1, 3) N*m
-    torque_limit: float = 1.0
+    theta: np.ndarray = field(repr=False)  # (N+1, dof) rad
+    theta_ref: np.ndarray = field(repr=False)  # (N+1, dof) rad, clean
+    torque: np.ndarray = field(repr=False)  # (N+1, dof) N*m
+    torque_limit: float | np.ndarray = 1.0  # one for every motor, or one per motor (dof,)
     control_period: float = 0.01
 
     @property
@@ -51,15 +57,25 @@ class Recording:
         return len(self.t) - 1
 
     @property
+    def dof(self) -> int:
+        """The robot's motors."""
+        return int(self.theta.shape[1])
+
+    @property
+    def motor_limits(self) -> np.ndarray:
+        """Each motor's torque limit ``(dof,)`` (N*m)."""
+        return np.broadcast_to(np.asarray(self.torque_limit, dtype=float), (self.dof,))
+
+    @property
     def error(self) -> np.ndarray:
-        """``theta - theta_ref`` ``(N+1, 3)`` (rad)."""
+        """``theta - theta_ref`` ``(N+1, dof)`` (rad)."""
         return self.theta - self.theta_ref
 
     @property
     def rmse(self) -> np.ndarray:
         """Per-motor RMSE over ``t_1 .. t_N`` (rad), the metric of :mod:`masac.evaluation`."""
         if self.steps == 0:
-            return np.zeros(3)
+            return np.zeros(self.dof)
         return task.rmse_per_joint(self.theta[1:], self.theta_ref[1:])
 
 
@@ -134,9 +150,12 @@ def record_episode(
         raise InvalidValueError(f"episode: expected 0 <= episode < {env.num_envs}, got {episode}")
     if hasattr(controller, "bind"):
         controller.bind(env)
+    from masac.sim import AgileEyeSim
+
     sim = env.sim
     obs = env.reset(seed=seed)
-    ghost = _GhostPlacer(sim)
+    # a robot of masac.robots (a RobotBatchEnv's) stands on a base that does not move
+    ghost = _GhostPlacer(sim) if isinstance(sim, AgileEyeSim) else _RobotGhostPlacer(sim)
 
     def snapshot(torque: np.ndarray):
         poses = sim.body_poses()[episode]
@@ -153,7 +172,7 @@ def record_episode(
     steps = env.episode_steps
     if seconds is not None:
         steps = min(steps, max(1, int(round(seconds / sim.control_period))))
-    rows = [snapshot(np.zeros(3))]
+    rows = [snapshot(np.zeros(sim.theta.shape[1]))]
     for _ in range(steps):
         actions, _ = controller.predict(obs, deterministic=True)
         obs, _, term, trunc, _ = env.step(actions)
@@ -171,6 +190,79 @@ def record_episode(
         theta=theta,
         theta_ref=ref,
         torque=torque,
-        torque_limit=float(sim.limits["torque_limit"]),
+        torque_limit=np.asarray(sim.limits["torque_limit"], dtype=float),
+        control_period=float(sim.control_period),
+    )
+
+
+class _RobotGhostPlacer:
+    """Body poses of a robot of :mod:`masac.robots` at given motor angles: a one-robot batch of
+    the same robot file, reset to those angles (its passive joints by forward kinematics)."""
+
+    def __init__(self, sim):
+        import os
+        import tempfile
+
+        from masac.robots import make_batch
+
+        fd, path = tempfile.mkstemp(suffix=".toml", prefix="masac-ghost-")
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(sim.robot_toml)
+            self._sim = make_batch(path, num_envs=1, control_mode=sim.control_mode, reference="home", seed=0)
+        finally:
+            os.unlink(path)
+
+    def poses(self, theta: np.ndarray, base: np.ndarray | None = None) -> np.ndarray:
+        """The bodies at ``theta`` (``base``: unused, the base stays where it is)."""
+        self._sim.reset(theta=np.asarray(theta, dtype=float)[None])
+        return self._sim.body_poses()[0]
+
+
+def record_robot_episode(
+    controller, sim, episode: int = 0, label: str | None = None, seconds: float | None = None
+) -> Recording:
+    """Runs ``controller`` (a :class:`masac.robots.controllers.JointController`) on every episode
+    of ``sim`` (a :class:`masac.robots.RobotSim`, as :func:`masac.robots.make_batch` built it:
+    each env starts its episode there) and records env ``episode`` until its episode ends (the
+    robot file's ``episode_steps``, or a failure), or for its first ``seconds``. The RMSE of the
+    recording is the batch's own metric of that env (``sim.tracking_rmse()``; tested)."""
+    if not 0 <= episode < sim.num_envs:
+        raise InvalidValueError(f"episode: expected 0 <= episode < {sim.num_envs}, got {episode}")
+    controller.reset(sim)
+    ghost = _RobotGhostPlacer(sim)
+
+    def snapshot(torque: np.ndarray):
+        ref = sim.reference_window([0], clean=True)[episode, 0]
+        return (
+            float(sim.time[episode]),
+            sim.body_poses()[episode],
+            ghost.poses(ref),
+            sim.theta[episode].copy(),
+            ref.copy(),
+            torque,
+        )
+
+    steps = sim.episode_steps
+    if seconds is not None:
+        steps = min(steps, max(1, int(round(seconds / sim.control_period))))
+    rows = [snapshot(np.zeros(sim.dof))]
+    for _ in range(steps):
+        sim.step(controller.command(sim))
+        if sim.failed[episode]:
+            break  # the failed step's state is not the episode's (the robot stays at its last good one)
+        rows.append(snapshot(sim.motor_torque[episode].copy()))
+    t, poses, ghosts, theta, ref, torque = (np.stack([np.asarray(r[j]) for r in rows]) for j in range(6))
+    return Recording(
+        label=label or type(controller).__name__,
+        body_names=list(sim.body_names),
+        shapes=sim.body_shapes(),
+        t=t,
+        poses=poses,
+        ghost=ghosts,
+        theta=theta,
+        theta_ref=ref,
+        torque=torque,
+        torque_limit=np.asarray(sim.limits["torque_limit"], dtype=float),
         control_period=float(sim.control_period),
     )

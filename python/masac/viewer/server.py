@@ -1,5 +1,5 @@
-"""The viewer's web server: the scene of :mod:`masac.viewer.scene` in a viser server, with a
-timeline (play, pause, a slider to scrub, the speed), the reference ghost on or off, and, for
+"""The viewer's web server: the scene of :mod:`masac.viewer.scene` in a viser server (the robots
+side by side or overlaid), with a timeline (play, pause, a slider to scrub, the speed), the reference ghost on or off, and, for
 every controller, its per-motor tracking error and torque plotted against time with a marker at
 the instant on screen.
 
@@ -51,13 +51,20 @@ def _hex(c) -> str:
 
 
 class ViewerServer:
-    """The viewer of ``recordings`` (several: side by side, on one timeline), served at
-    ``http://host:port`` (``port=0``: any free port; :attr:`url` says which)."""
+    """The viewer of ``recordings`` (several: on one timeline, side by side or overlaid as
+    ``layout`` says, :data:`masac.viewer.scene.LAYOUTS`), served at ``http://host:port``
+    (``port=0``: any free port; :attr:`url` says which)."""
 
     def __init__(
-        self, recordings: list[Recording], host: str = "127.0.0.1", port: int = 8080, title: str = "masac"
+        self,
+        recordings: list[Recording],
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        title: str = "masac",
+        layout: str = "side",
     ):
         viser = require_viser()
+        self.layout = layout
         check_port_free(host, port)
         with quiet_viser():
             self.server = viser.ViserServer(host=host, port=port, label=title, verbose=False)
@@ -130,7 +137,7 @@ class ViewerServer:
                 handle.remove()
             self.recordings = list(recordings)
             self.dt = min(r.control_period for r in self.recordings)
-            self.scene = RobotScene(self.server, self.recordings)
+            self.scene = RobotScene(self.server, self.recordings, layout=self.layout)
             self.scene.set_ghost_visible(self._ghost.value)
             self._summary_md.content = (note + "\n\n" if note else "") + self._summary()
             self._syncing = True
@@ -172,7 +179,11 @@ class ViewerServer:
                 self._curve.data = data
 
     def _summary(self) -> str:
-        rows = ["| controller | motor 1 | motor 2 | motor 3 | sum |", "|---|---|---|---|---|"]
+        dof = max(r.dof for r in self.recordings)
+        rows = [
+            "| controller | " + " | ".join(f"motor {i + 1}" for i in range(dof)) + " | sum |",
+            "|---" * (dof + 2) + "|",
+        ]
         for rec in self.recordings:
             m = rec.rmse
             rows.append(f"| {rec.label} | " + " | ".join(f"{x:.4f}" for x in m) + f" | {m.sum():.4f} |")

@@ -8,6 +8,14 @@ runs on the same episode: episode ``episode`` of the evaluation scenario of ``se
 settings it was trained in, the scenario's bed on top, and the model-error preset ``perturb``
 on the simulated robot when given. Side by side, controllers must drive the same robot: a
 model trained on another robot file is refused.
+
+``robot`` names the robot to drive: the Agile Eye (``None``, ``"agile_eye"``, or an Agile Eye
+robot file: :func:`masac.robots.robot_kind`) runs as above, in its own simulator with its bed;
+any other robot of :mod:`masac.robots` (``"delta"``, or its robot file) runs the joint-space baselines of
+:mod:`masac.robots.controllers` (``pid-velocity``, ``pid-torque``, ``pd-gravity``,
+``computed-torque``, with their default gains) on episode ``episode`` of its batch of seed
+``seed`` (env ``episode`` of ``masac.robots.controllers.run_episodes(robot, ..., seed=seed)``,
+the same RMSE: tested), on the robot's random references or a named ``reference``.
 """
 
 from __future__ import annotations
@@ -43,6 +51,57 @@ def model_path(source: str) -> Path | None:
     )
 
 
+def generic_robot(robot) -> str | None:
+    """The robot ``robot`` names when the viewer drives it through :mod:`masac.robots` (its
+    kind, e.g. ``"delta"``), or None for the Agile Eye (its own simulator, with its bed). An
+    unknown name or an unreadable robot file raises an error naming ``robot``."""
+    from masac.robots import robot_kind
+
+    kind = robot_kind(robot)
+    return None if kind == "agile_eye" else kind
+
+
+def record_robot_sources(
+    sources: list[str],
+    robot,
+    seed: int = 2024,
+    episode: int = 0,
+    perturb: str | None = None,
+    seconds: float | None = None,
+    reference: str = "random",
+) -> list[Recording]:
+    """One recording per named controller of ``sources`` on episode ``episode`` of ``robot``'s
+    batch of seed ``seed`` (see the module doc)."""
+    from masac.robots import make_batch
+    from masac.robots.controllers import NAMED_CONTROLLERS as named
+    from masac.training import BASELINE_LABELS
+    from masac.viewer.recording import record_robot_episode
+
+    name = generic_robot(robot)
+    recordings = []
+    for source in sources:
+        if source not in named:
+            raise InvalidValueError(
+                f"controllers: {source!r}: the {name} runs the named controllers {', '.join(named)} "
+                "(learned models of it are not viewable yet)"
+            )
+        controller = named[source]()
+        sim = make_batch(
+            robot,
+            num_envs=episode + 1,
+            control_mode=controller.control_mode,
+            reference=reference,
+            seed=seed,
+            perturb=None if perturb == "nominal" else perturb,
+        )
+        recordings.append(
+            record_robot_episode(
+                controller, sim, episode=episode, label=BASELINE_LABELS[source], seconds=seconds
+            )
+        )
+    return recordings
+
+
 def _settings(settings: dict, perturb: str | None) -> dict:
     if perturb is None:
         return settings
@@ -56,25 +115,38 @@ def record_sources(
     bed: bool = True,
     perturb: str | None = None,
     seconds: float | None = None,
+    robot=None,
+    reference: str = "random",
 ) -> list[Recording]:
     """One :class:`~masac.viewer.recording.Recording` per source, all of episode ``episode``
-    of the scenario of ``seed`` (see the module doc); its first ``seconds`` only, when given."""
+    of the scenario of ``seed`` (see the module doc); its first ``seconds`` only, when given.
+    ``robot``: the robot driven (a name or a robot file; None: the Agile Eye); ``reference``: a
+    robot of :mod:`masac.robots`' reference (``"random"``, ``"home"``, a named path)."""
+    if not sources:
+        raise InvalidValueError("controllers: name at least one model file, run folder or baseline")
+    if isinstance(episode, bool) or not isinstance(episode, int) or episode < 0:
+        raise InvalidValueError(f"episode: expected an int >= 0, got {episode!r}")
+    if generic_robot(robot) is not None:
+        return record_robot_sources(
+            sources, robot, seed=seed, episode=episode, perturb=perturb, seconds=seconds, reference=reference
+        )
+    if reference != "random":
+        raise InvalidValueError(
+            f"reference: the Agile Eye's episodes follow the scenario's random reference, got {reference!r}"
+        )
     from masac.agents import MASAC
     from masac.evaluation import Scenario
     from masac.sim import PERTURBATION_PRESETS
     from masac.training import BASELINE_LABELS, env_for, make_controller
 
-    if not sources:
-        raise InvalidValueError("controllers: name at least one model file, run folder or baseline")
     if perturb is not None and perturb not in PERTURBATION_PRESETS:
         raise InvalidValueError(
             f"perturb: expected one of {', '.join(PERTURBATION_PRESETS)}, got {perturb!r}"
         )
-    if isinstance(episode, bool) or not isinstance(episode, int) or episode < 0:
-        raise InvalidValueError(f"episode: expected an int >= 0, got {episode!r}")
     scenario = Scenario(episodes=episode + 1, seed=seed, bed=bed)
     paths = [model_path(s) for s in sources]
-    robot = {}  # the robot of the first model: the baselines drive it too
+    # the robot of the first model, else the robot file given: the baselines drive it too
+    robot = {} if robot in (None, "agile_eye") else {"robot": str(robot)}
     for p in paths:
         if p is not None:
             first = MASAC.load_env_settings(p)

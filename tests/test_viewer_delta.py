@@ -1,0 +1,234 @@
+"""The 3D viewer draws robots it does not know: the Delta from its robot file and its simulator's
+own body poses (masac view/render --robot delta). The scene shows the simulator's poses at every
+step, the ghost is the robot placed at the clean reference, the recording's RMSE is the batch's
+metric, overlaid robots share one base, the HTML recording carries the plots, a headless
+Chromium draws the Delta and follows its timeline, and mistakes are one line with exit 2."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from masac.robots import make_batch, robot_file_text
+from masac.robots.controllers import ComputedTorque, PDGravity, run_episodes
+from masac.viewer.recording import record_robot_episode
+from masac.viewer.sources import record_sources
+
+MASAC_CLI = str(Path(sys.executable).with_name("masac"))
+SEED = 2024
+
+
+def masac(*args, cwd, timeout=600):
+    return subprocess.run(
+        [MASAC_CLI, *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=cwd
+    )
+
+
+def one_line_error(r, argument: str, *words: str):
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert f"argument {argument}" in lines[0], lines[0]
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    w, r = q[0], q[1:]
+    t = 2.0 * np.cross(r, v)
+    return v + w * t + np.cross(r, t)
+
+
+# ----------------------------------------------------------------------------------------------
+# the recording
+
+
+def test_recorded_poses_equal_the_simulators_every_step():
+    rec = record_sources(["pd-gravity"], robot="delta", episode=1, seconds=1.0)[0]
+    assert rec.body_names == [
+        "base", "upper_arm_1", "upper_arm_2", "upper_arm_3", "forearm_1", "forearm_2", "forearm_3", "platform",
+    ]  # fmt: skip
+    sim = make_batch("delta", num_envs=2, seed=SEED)
+    ctl = PDGravity()
+    ctl.reset(sim)
+    np.testing.assert_array_equal(rec.poses[0], sim.body_poses()[1])
+    for k in range(rec.steps):
+        sim.step(ctl.command(sim))
+        np.testing.assert_array_equal(rec.poses[k + 1], sim.body_poses()[1], err_msg=f"step {k}")
+        np.testing.assert_array_equal(rec.torque[k + 1], sim.motor_torque[1])
+        np.testing.assert_array_equal(rec.theta[k + 1], sim.theta[1])
+        np.testing.assert_array_equal(rec.poses[k + 1, 7, :3], sim.pose[1])  # the platform body is the pose
+    assert rec.steps == 100 and np.abs(rec.poses[:, 7, :3] - rec.poses[0, 7, :3]).max() > 1e-3
+
+
+def test_the_recordings_rmse_is_the_batchs_metric():
+    rec = record_sources(["computed-torque"], robot="delta", episode=2, seconds=0.8)[0]
+    measured = run_episodes("delta", ComputedTorque(), episodes=3, seed=SEED, steps=80)
+    np.testing.assert_allclose(rec.rmse, measured.per_motor_rmse[2], rtol=1e-12, atol=0)
+    assert not np.allclose(measured.per_motor_rmse[2], measured.per_motor_rmse[0])
+
+
+def test_the_ghost_is_the_robot_at_the_clean_reference():
+    rec = record_sources(["pd-gravity"], robot="delta", seconds=0.5)[0]
+    geometry = tomllib.loads(robot_file_text("delta"))["geometry"]
+    sim = make_batch("delta", num_envs=1, reference="home", seed=0)
+    for k in range(0, rec.steps + 1, 5):
+        sim.reset(theta=rec.theta_ref[k][None])
+        np.testing.assert_array_equal(rec.ghost[k], sim.body_poses()[0])
+        # its forearms reach its platform's joints (the reference position, by FK)
+        p = rec.ghost[k, 7, :3]
+        for i in range(3):
+            e = np.array([np.cos(2 * np.pi * i / 3), np.sin(2 * np.pi * i / 3), 0.0])
+            fore = rec.ghost[k, 4 + i]
+            tip = fore[:3] + rotate(fore[3:], np.array([0.0, 0.0, -geometry["forearm_length"]]))
+            np.testing.assert_allclose(tip, p + geometry["platform_radius"] * e, atol=1e-9)
+    assert np.abs(rec.ghost[:, 7] - rec.poses[:, 7]).max() > 1e-5  # tracking is not perfect
+
+
+def test_the_drawing_comes_from_the_robot_file(tmp_path):
+    import re
+
+    text = robot_file_text("delta")
+    text = re.sub(r"(?m)^forearm_length = \S+", "forearm_length = 1.1", text)
+    text = re.sub(r"(?m)^mass = 0\.0 ", "mass = 0.5 ", text)
+    assert tomllib.loads(text)["payload"]["mass"] == 0.5
+    path = tmp_path / "long_delta.toml"
+    path.write_text(text)
+    sim = make_batch(path, num_envs=1, seed=0)
+    rec = record_robot_episode(PDGravity(), sim, seconds=0.1)
+    bar = next(s for s in rec.shapes["forearm_2"] if s.role == "link")
+    assert np.linalg.norm(bar.points[1] - bar.points[0]) == pytest.approx(1.1, rel=1e-12)
+    assert any(s.role == "payload" for s in rec.shapes["platform"])
+    assert not any(s.role == "payload" for s in make_batch("delta", 1, seed=0).body_shapes()["platform"])
+
+
+# ----------------------------------------------------------------------------------------------
+# the scene
+
+
+def test_the_scene_shows_the_recorded_poses_side_by_side_and_overlaid():
+    pytest.importorskip("viser")
+    from masac.viewer.scene import OVERLAY_OPACITY
+    from masac.viewer.server import ViewerServer
+
+    recs = record_sources(["pd-gravity", "computed-torque"], robot="delta", seconds=0.4)
+    for layout in ("side", "overlay"):
+        with ViewerServer(recs, port=0, layout=layout) as server:
+            scene = server.scene
+            for k in range(recs[0].steps + 1):
+                server.seek(k)
+                for j, rec in enumerate(recs):
+                    for b in range(len(rec.body_names)):
+                        np.testing.assert_allclose(scene.body_pose(j, b), rec.poses[k, b], rtol=0, atol=1e-12)
+            roots = [server.server.scene._handle_from_node_name.get(f"/robot_{j}") for j in range(2)]
+            xs = [float(r.position[0]) for r in roots]
+            if layout == "overlay":
+                assert xs == [0.0, 0.0]  # one base
+                # the second robot translucent, and only the first has a ghost (one reference)
+                handles = server.server.scene._handle_from_node_name
+                second = [h for n, h in handles.items() if n.startswith("/robot_1/upper_arm_1/")]
+                first = [h for n, h in handles.items() if n.startswith("/robot_0/upper_arm_1/")]
+                assert second and all(h.opacity == OVERLAY_OPACITY for h in second)
+                assert all(getattr(h, "opacity", None) in (None, 1.0) for h in first)
+                assert not any(n.startswith("/robot_1/ghost") for n in handles)
+                assert any(n.startswith("/robot_0/ghost") for n in handles)
+            else:
+                assert xs[1] - xs[0] > 1.0  # a robot's size apart
+
+
+def test_a_bad_layout_is_named():
+    pytest.importorskip("viser")
+    from masac.errors import InvalidValueError
+    from masac.viewer.server import ViewerServer
+
+    recs = record_sources(["pd-gravity"], robot="delta", seconds=0.1)
+    with pytest.raises(InvalidValueError, match="layout: expected one of side, overlay"):
+        ViewerServer(recs, port=0, layout="stacked")
+
+
+def test_the_html_recording_holds_the_plots_and_their_marker_follows_the_timeline(tmp_path):
+    pytest.importorskip("viser")
+    import viser
+    from masac.viewer import quiet_viser, stop_quietly
+    from masac.viewer.scene import RobotScene
+
+    recs = record_sources(["pd-gravity", "computed-torque"], robot="delta", seconds=0.5)
+    with quiet_viser():
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = RobotScene(server, recs, layout="overlay")
+        scene.add_plots()
+        names = set(server.scene._handle_from_node_name)
+        for p in range(4):  # error and torque of each controller
+            assert {f"/plots/p{p}/motor1", f"/plots/p{p}/motor3", f"/plots/p{p}/marker"} <= names
+        scene.show(0)
+        start = scene.plot_marker(0)
+        scene.show(25)
+        middle = scene.plot_marker(0)
+        scene.show(50)
+        end = scene.plot_marker(0)
+        assert middle - start == pytest.approx((end - start) / 2, rel=1e-9) and end > start
+    finally:
+        stop_quietly(server)
+    from masac.viewer.export import scene_bytes
+
+    with_plots = scene_bytes(recs, fps=10, html=False)
+    without = scene_bytes(recs, fps=10, html=False, plots=False)
+    assert len(with_plots) > len(without) + 1000  # the curves are in the file
+
+
+# ----------------------------------------------------------------------------------------------
+# a real browser
+
+
+@pytest.fixture(scope="module")
+def browser():
+    pytest.importorskip("viser")
+    from masac.viewer.browser import Browser, find_chromium
+
+    if find_chromium() is None:
+        pytest.skip("no chromium on the PATH: apt-get install chromium (scripts/setup.sh installs it)")
+    with Browser(width=1024, height=640, timeout=240) as b:
+        yield b
+
+
+def test_the_page_draws_the_delta_and_follows_its_timeline(browser):
+    from masac.viewer.server import ViewerServer
+    from test_viewer import PLAY_BUTTON, canvas, changed, drawn, offsite, until
+
+    recs = record_sources(["pd-gravity", "computed-torque"], robot="delta", seconds=3.0)
+    with ViewerServer(recs, port=0) as server:
+        browser.requests.clear()
+        browser.goto(server.url)
+        assert browser.wait_for(f"!!{PLAY_BUTTON}", timeout=120), "no Play button on the page"
+        assert until(lambda: drawn(canvas(browser)) > 0.02, browser, 120), "the canvas stays blank"
+        browser.pump(2.0)
+        first = canvas(browser)
+        server.seek(250)
+        assert until(lambda: changed(canvas(browser), first) > 0.05, browser, 120), (
+            "the picture must change when the timeline moves"
+        )
+        assert offsite(browser, server.url) == []
+
+
+def test_an_env_of_the_delta_is_recorded_from_its_simulators_poses():
+    """record_episode (masac train --view, models) takes the Delta's batched env too."""
+    from masac.envs import RobotBatchEnv
+    from masac.robots.controllers import EnvPolicy
+    from masac.viewer.recording import record_episode
+
+    env = RobotBatchEnv(2, robot="delta", autoreset=False)
+    rec = record_episode(EnvPolicy(PDGravity()), env, seed=SEED, episode=1, seconds=0.3)
+    again = RobotBatchEnv(2, robot="delta", autoreset=False)
+    policy = EnvPolicy(PDGravity())
+    policy.bind(again)
+    obs = again.reset(seed=SEED)
+    np.testing.assert_array_equal(rec.poses[0], again.sim.body_poses()[1])
+    for k in range(rec.steps):
+        obs, *_ = again.step(policy.predict(obs)[0])
+        np.testing.assert_array_equal(rec.poses[k + 1], again.sim.body_poses()[1], err_msg=f"step {k}")
+    assert rec.steps == 30 and rec.body_names[-1] == "platform"
