@@ -67,6 +67,12 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--seconds", type=seconds, default=5.0, help="simulated seconds (default 5)")
     p.add_argument("--fps", type=count, default=20, help="frames per second (default 20)")
+    p.add_argument(
+        "--layout",
+        choices=("side", "overlay"),
+        default="side",
+        help="--format html|viser: side by side (default) or overlaid on one base (docs/viewer.md)",
+    )
     add_scenario_options(p, episodes=False)
 
 

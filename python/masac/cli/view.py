@@ -50,6 +50,12 @@ def add_parser(sub) -> None:
         "--port", type=seed, default=8080, help="the port to listen on (default 8080; 0: any free one)"
     )
     p.add_argument("--open", action="store_true", help="open the viewer in the default web browser")
+    p.add_argument(
+        "--layout",
+        choices=("side", "overlay"),
+        default="side",
+        help="several controllers side by side (default) or overlaid on one base, later ones translucent",
+    )
     add_scenario_options(p, episodes=False)
 
 
