@@ -60,10 +60,13 @@ def _toml_value(v: Any) -> str:
 
 
 def robot_toml_text(robot: Any) -> str | None:
-    """The TOML text of ``robot``: ``None`` (the package's file), a path, TOML text, or a dict
+    """The TOML text of ``robot``: ``None`` (the package's file), a built-in robot's name
+    (``"agile_eye"``: :func:`masac.robots.available_robots`), a path, TOML text, or a dict
     shaped like the file (``{"name": ..., "geometry": {...}, ...}``)."""
     if robot is None:
         return None
+    if isinstance(robot, str) and robot in _native.robot_names():
+        return _native.robot_file_text(robot)
     if isinstance(robot, dict):
         top = [f"{k} = {_toml_value(v)}" for k, v in robot.items() if not isinstance(v, dict)]
         tables = []

@@ -176,6 +176,31 @@ def folder(text: str) -> str:
     return text
 
 
+@path_type
+def robot(text: str) -> str:
+    """A robot of :mod:`masac.robots` by name, or a robot file (its absolute path, so that a run
+    folder's configuration names the same file from anywhere)."""
+    import os
+
+    from masac.robots import available_robots
+
+    names = available_robots()
+    if text in names:
+        return text
+    path = Path(text)
+    if path.is_file():
+        return str(path.resolve())
+    if path.exists():
+        raise argparse.ArgumentTypeError(f"{text} is not a file")
+    if os.sep in text or path.suffix == ".toml":
+        raise argparse.ArgumentTypeError(
+            f"{text}: no such file (expected a robot file or one of {', '.join(names)})"
+        )
+    raise argparse.ArgumentTypeError(
+        f"unknown robot {text!r}; expected one of {', '.join(names)} or a robot file"
+    )
+
+
 def error_message(exc: BaseException) -> str:
     """An exception's message without the Python argument name masac puts first."""
     if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
@@ -244,6 +269,19 @@ def add_config_options(p, config_help: str, set_help: str) -> None:
     p.add_argument("--set", metavar="KEY=VALUE", action="append", type=key_value, default=None, help=set_help)
 
 
+def add_robot_option(p, what: str, configured: bool = False) -> None:
+    """``--robot``: which robot ``what``; ``configured``: it sets the run configuration's
+    ``env.robot`` (:data:`TRAIN_OPTIONS`)."""
+    default = "the configuration's env.robot; the Agile Eye in the presets" if configured else "the Agile Eye"
+    p.add_argument(
+        "--robot",
+        metavar="NAME|FILE",
+        type=robot,
+        default=None,
+        help=f"the robot {what}: agile_eye, delta or a robot file (default: {default})",
+    )
+
+
 def add_run_configuration(p, preset: str) -> None:
     """``--config`` and ``--set``, as ``masac train`` has them, for demo and reproduce."""
     add_config_options(
@@ -294,6 +332,7 @@ TRAIN_OPTIONS = {
     "--episode-steps": "env.episode_steps",
     "--gradient-steps": "learner.gradient_steps",
     "--target-entropy": "learner.target_entropy",
+    "--robot": "env.robot",
 }
 
 
@@ -307,6 +346,7 @@ def given_options(args: argparse.Namespace) -> dict[str, object]:
         "--episode-steps": args.episode_steps,
         "--gradient-steps": args.gradient_steps,
         "--target-entropy": args.target_entropy,
+        "--robot": args.robot,
     }
     return {k: v for k, v in values.items() if v is not None}
 

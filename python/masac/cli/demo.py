@@ -8,6 +8,7 @@ from pathlib import Path
 from masac.cli import report
 from masac.cli.arguments import (
     add_command,
+    add_robot_option,
     add_run_configuration,
     add_scenario_options,
     add_training_options,
@@ -30,6 +31,7 @@ def add_parser(sub) -> None:
         run,
     )
     add_run_configuration(p, "fast-swept")
+    add_robot_option(p, "trained and evaluated", configured=True)
     add_training_options(p, steps=DEMO_STEPS, envs=8, configured=True, own_steps=True)
     add_scenario_options(p)
     p.add_argument("--out", type=folder, default="out", help="output folder (default: out)")

@@ -6,7 +6,15 @@ import argparse
 from pathlib import Path
 
 from masac.cli import report
-from masac.cli.arguments import UsageError, add_command, add_scenario_options, folder, model_file, writing
+from masac.cli.arguments import (
+    UsageError,
+    add_command,
+    add_robot_option,
+    add_scenario_options,
+    folder,
+    model_file,
+    writing,
+)
 from masac.sim import PERTURBATION_PRESETS
 
 
@@ -21,6 +29,7 @@ def add_parser(sub) -> None:
         "mean ± std over seeds; paired.csv: paired t-tests)",
     )
     add_scenario_options(p)
+    add_robot_option(p, "of the baselines (the models run on the one they were trained on)")
     p.add_argument("--no-baselines", action="store_true", help="leave out the PID baselines")
     p.add_argument(
         "--strict",
@@ -45,22 +54,24 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("models", "nothing to evaluate: give model files or drop --no-baselines")
     scenario = report.scenario_of(args)
     loaded = [report.load_model(p, scenario, "models", strict=args.strict) for p in args.models]
-    models = [m for m, _ in loaded]
+    models, envs = [m for m, _ in loaded], [e for _, e in loaded]
+    report.check_robot(envs, args.robot, "models")
+    robot = args.robot or (envs[0].spec_dict().get("robot") if envs else None)
     results = report.evaluate_controllers(
-        models, scenario, [e for _, e in loaded], baselines=not args.no_baselines
+        models, scenario, envs, baselines=not args.no_baselines, robot=robot
     )
     report.print_results(results)
     curves = report.training_curves(models)
     with writing():
         report.write_report(results, Path(args.out), curves or None)
     if args.perturb:
-        model_error_report(models, args, scenario)
+        model_error_report(models, args, scenario, robot)
     return 0
 
 
-def model_error_report(models: list, args: argparse.Namespace, scenario) -> None:
+def model_error_report(models: list, args: argparse.Namespace, scenario, robot: str | None) -> None:
     """Every controller on the nominal robot and under the ``--perturb`` presets, side by side
-    (model_error.md/csv)."""
+    (model_error.md/csv); the baselines on ``robot``."""
     from masac.files import write_csv_atomic, write_text_atomic
     from masac.robustness import (
         baseline_entries,
@@ -71,7 +82,7 @@ def model_error_report(models: list, args: argparse.Namespace, scenario) -> None
 
     entries = model_entries(models, [name for _, name in report.labels(models)])
     if not args.no_baselines:
-        entries += baseline_entries()
+        entries += baseline_entries(robot=robot)
     results = evaluate_model_error(entries, args.perturb, scenario.episodes, scenario.seed, bed=scenario.bed)
     text = format_model_error_table(results)
     print()

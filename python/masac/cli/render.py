@@ -9,6 +9,7 @@ from masac.cli import report
 from masac.cli.arguments import (
     UsageError,
     add_command,
+    add_robot_option,
     add_scenario_options,
     controller,
     count,
@@ -73,6 +74,7 @@ def add_parser(sub) -> None:
         default="side",
         help="--format html|viser: side by side (default) or overlaid on one base (docs/viewer.md)",
     )
+    add_robot_option(p, "of a named controller (a model runs on the one it was trained on)")
     add_scenario_options(p, episodes=False)
 
 
@@ -98,10 +100,11 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = report.scenario_of(args, episodes=1)
     if args.controller in CONTROLLERS:
-        env = scenario.env(env_for(args.controller, 1).spec_dict())
+        env = scenario.env(env_for(args.controller, 1, robot=args.robot).spec_dict())
         ctl = make_controller(args.controller, env)
     else:
         ctl, env = report.load_model(args.controller, scenario, "controller")
+        report.check_robot([env], args.robot, "controller")
     steps = int(round(args.seconds / env.sim.control_period))
     every = max(1, int(round(1.0 / (args.fps * env.sim.control_period))))
     obs = env.reset(seed=args.eval_seed)

@@ -154,11 +154,31 @@ def load_model(path: str, scenario, argument: str, strict: bool = False):
         ) from None
 
 
-def evaluate_controllers(models: list, scenario, envs: list | None = None, baselines: bool = True):
+def check_robot(envs: list, robot: str | None, argument: str) -> None:
+    """Saved models run on the robot they were trained on: with ``--robot`` given, that robot
+    (by kind: the Agile Eye or the Delta, by name or robot file); without, one robot for all
+    (the baselines run on it too). Otherwise a :class:`UsageError` (of ``--robot``, or of
+    ``argument``, the models)."""
+    from masac.robots import robot_kind
+
+    kinds = sorted({robot_kind(e.spec_dict().get("robot")) for e in envs})
+    if robot is not None and kinds and kinds != [robot_kind(robot)]:
+        raise UsageError(
+            "--robot",
+            f"{robot}: the models were trained on the {' and the '.join(kinds)}, and run on it",
+        )
+    if len(kinds) > 1:
+        raise UsageError(argument, f"the models were trained on different robots ({', '.join(kinds)})")
+
+
+def evaluate_controllers(
+    models: list, scenario, envs: list | None = None, baselines: bool = True, robot: str | None = None
+):
     """Evaluates trained learners (several training seeds of one learner are labelled by seed and
     grouped, see :func:`labels`) and, optionally, the PID baselines, all in ``scenario`` (a
     :class:`masac.evaluation.Scenario`): each learner in its own env settings, or in
-    ``envs[i]`` when given, with the scenario's on top."""
+    ``envs[i]`` when given, with the scenario's on top; the baselines on ``robot`` (default:
+    the robot the first learner ran on; the Agile Eye without learners)."""
     from masac.evaluation import evaluate
     from masac.training import BASELINE_LABELS, BASELINES, env_for, make_controller
 
@@ -169,8 +189,10 @@ def evaluate_controllers(models: list, scenario, envs: list | None = None, basel
             evaluate(model, env, seed=scenario.seed, name=name, group=group, training_seed=model.config.seed)
         )
     if baselines:
+        if robot is None and envs:
+            robot = envs[0].spec_dict().get("robot")
         for algo in BASELINES:
-            env = scenario.env(env_for(algo, 1).spec_dict())
+            env = scenario.env(env_for(algo, 1, robot=robot).spec_dict())
             ctl = make_controller(algo, env)
             results.append(evaluate(ctl, env, seed=scenario.seed, name=BASELINE_LABELS[algo]))
     return results

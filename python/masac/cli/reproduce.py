@@ -12,6 +12,7 @@ from masac.cli.arguments import (
     TRAIN_OPTIONS,
     UsageError,
     add_command,
+    add_robot_option,
     add_run_configuration,
     add_scenario_options,
     add_training_options,
@@ -44,6 +45,7 @@ def add_parser(sub) -> None:
         help=f"the learners to train (default: all of {', '.join(LEARNERS)})",
     )
     add_run_configuration(p, "default")
+    add_robot_option(p, "trained and evaluated", configured=True)
     add_training_options(p, steps=200_000, envs=8, configured=True)
     p.add_argument(
         "--seeds",

@@ -10,6 +10,7 @@ from masac.cli.arguments import (
     UsageError,
     add_command,
     add_config_options,
+    add_robot_option,
     config_mistake,
     error_message,
     folder,
@@ -48,6 +49,7 @@ def add_parser(sub) -> None:
         "the run configuration every trial starts from (default: the default preset)",
         "override one setting of the configuration (repeat for several)",
     )
+    add_robot_option(p, "every trial trains", configured=True)
     p.add_argument(
         "--algos", nargs="+", choices=LEARNERS, default=None, help="the learners (default: training.algo)"
     )

@@ -12,6 +12,7 @@ from masac.cli.arguments import (
     UsageError,
     add_command,
     add_config_options,
+    add_robot_option,
     add_training_options,
     error_message,
     folder,
@@ -47,6 +48,7 @@ def add_parser(sub) -> None:
         "override one setting of the configuration, e.g. learner.batch_size=64 or "
         "env.preview=5 (a TOML value; repeat for several; the options below apply last)",
     )
+    add_robot_option(p, "trained", configured=True)
     p.add_argument(
         "--print-config", action="store_true", help="print the resolved configuration as TOML and stop"
     )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from masac.cli.arguments import add_command, add_scenario_options, seed
+from masac.cli.arguments import add_command, add_robot_option, add_scenario_options, seed
 from masac.sim import PERTURBATION_PRESETS
 
 
@@ -56,6 +56,7 @@ def add_parser(sub) -> None:
         default="side",
         help="several controllers side by side (default) or overlaid on one base, later ones translucent",
     )
+    add_robot_option(p, "driven by the baselines (a model runs on the one it was trained on)")
     add_scenario_options(p, episodes=False)
 
 
