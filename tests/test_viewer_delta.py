@@ -6,10 +6,7 @@ Chromium draws the Delta and follows its timeline, and mistakes are one line wit
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,24 +14,9 @@ from masac.robots import make_batch, robot_file_text
 from masac.robots.controllers import ComputedTorque, PDGravity, run_episodes
 from masac.viewer.recording import record_robot_episode
 from masac.viewer.sources import record_sources
+from test_viewer import masac, one_line_error
 
-MASAC_CLI = str(Path(sys.executable).with_name("masac"))
 SEED = 2024
-
-
-def masac(*args, cwd, timeout=600):
-    return subprocess.run(
-        [MASAC_CLI, *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=cwd
-    )
-
-
-def one_line_error(r, argument: str, *words: str):
-    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1, r.stderr
-    assert f"argument {argument}" in lines[0], lines[0]
-    for w in words:
-        assert w in lines[0], lines[0]
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -232,3 +214,43 @@ def test_an_env_of_the_delta_is_recorded_from_its_simulators_poses():
         obs, *_ = again.step(policy.predict(obs)[0])
         np.testing.assert_array_equal(rec.poses[k + 1], again.sim.body_poses()[1], err_msg=f"step {k}")
     assert rec.steps == 30 and rec.body_names[-1] == "platform"
+
+
+# ----------------------------------------------------------------------------------------------
+# the command line
+
+
+def test_render_writes_a_delta_html_page(tmp_path):
+    pytest.importorskip("viser")
+    r = masac(
+        "render", "computed-torque", "--robot", "delta", "--format", "html", "--seconds", "1",
+        "--layout", "overlay", "--out", tmp_path / "delta.html", cwd=tmp_path,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("wrote ") and "100 control steps" in r.stdout
+    assert (tmp_path / "delta.html").stat().st_size > 100_000
+
+
+def test_command_line_mistakes_are_one_line(tmp_path):
+    pytest.importorskip("viser")
+    r = masac("view", "pd-gravity", "--robot", "hexapod", "--port", "0", cwd=tmp_path)
+    one_line_error(r, "--robot", "hexapod")
+    r = masac(
+        "render",
+        "pd-gravity",
+        "--robot",
+        "hexapod",
+        "--format",
+        "html",
+        "--out",
+        tmp_path / "x.html",
+        cwd=tmp_path,
+    )
+    one_line_error(r, "--robot", "hexapod")
+    assert not (tmp_path / "x.html").exists()
+    r = masac("view", "computed-torque-robust", "--robot", "delta", "--port", "0", cwd=tmp_path)
+    one_line_error(r, "controllers", "computed-torque-robust", "pd-gravity")
+    r = masac("view", "pd-gravity", "--robot", "delta", "--layout", "stacked", "--port", "0", cwd=tmp_path)
+    one_line_error(r, "--layout", "stacked")
+    r = masac("view", "pd-gravity", "--robot", tmp_path / "missing.toml", "--port", "0", cwd=tmp_path)
+    one_line_error(r, "--robot", "missing.toml")

@@ -3,36 +3,19 @@
 //! the motor angles (the platform body at FK within the closure error), the drawings are the
 //! robot file's lengths, and reading the poses leaves the episode as it is.
 
+mod common;
+
+use common::pd_gravity;
 use delta_sim::kinematics::{arm_direction, elbow, fk, radial, shoulder};
 use delta_sim::mechanism::BODY_NAMES;
 use delta_sim::Delta;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use parallel_robot::{
-    Batch, BatchConfig, ClosedFormDynamics, ControlMode, EpisodeReference, ModelError, ModelErrors,
-    ParallelRobot, ShapeKind, Simulated,
+    Batch, BatchConfig, ControlMode, EpisodeReference, ModelError, ModelErrors, ShapeKind,
+    Simulated,
 };
 
 type V3 = Vector3<f64>;
-
-/// PD + gravity on the next instant's noisy reference (gains 400 and 40 times each shoulder's
-/// inertia).
-fn pd_gravity(b: &mut Batch<Delta>) -> Vec<f64> {
-    let robot = b.config().robot.clone();
-    let base = robot.base_at_rest();
-    let r = b.reference_window(&[1]).unwrap();
-    let (q, qd) = (b.measured_theta(), b.measured_thetadot());
-    let mut out = Vec::new();
-    for i in 0..b.num_envs() {
-        let s = 3 * i..3 * i + 3;
-        let g = robot.gravity_torque(&q[s.clone()], &base).unwrap();
-        let m = robot.mass_matrix(&q[s.clone()]).unwrap();
-        for j in 0..3 {
-            let k = 3 * i + j;
-            out.push(g[j] + m[(j, j)] * (400.0 * (r[k] - q[k]) - 40.0 * qd[k]));
-        }
-    }
-    out
-}
 
 fn quat(p: &[f64]) -> UnitQuaternion<f64> {
     UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6]))
@@ -55,7 +38,7 @@ fn body_poses_agree_with_the_closed_form_kinematics_through_an_episode() {
     let (mut worst_fk, mut moved) = (0.0f64, 0.0f64);
     let start = b.pose();
     for step in 0..300 {
-        let c = pd_gravity(&mut b);
+        let c = pd_gravity(&mut b, true);
         b.step(&c).unwrap();
         let poses = b.body_poses();
         assert_eq!(poses.len(), 2 * 8 * 7);
@@ -127,7 +110,7 @@ fn reading_body_poses_leaves_the_episode_unchanged() {
             if read {
                 b.body_poses();
             }
-            let c = pd_gravity(&mut b);
+            let c = pd_gravity(&mut b, true);
             b.step(&c).unwrap();
         }
         b.theta().iter().map(|x| x.to_bits()).collect::<Vec<_>>()

@@ -3,6 +3,9 @@
 //! cycle, the model-error presets act as they say (payload, delay, encoder noise), failures
 //! stop an episode with their reason, and bad input is named.
 
+mod common;
+
+use common::pd_gravity;
 use delta_sim::kinematics::motor_motion;
 use delta_sim::trajectory::{Reference, Trajectory};
 use delta_sim::Delta;
@@ -17,30 +20,6 @@ fn config(reference: EpisodeReference<parallel_robot::R3>, preset: &str) -> Batc
     let d = Delta::default_robot();
     let e = d.model_error_preset(preset).unwrap();
     BatchConfig::new(d, ControlMode::Torque, reference, e).unwrap()
-}
-
-/// PD + gravity on the reference of the next instant (`noisy`: IK noise included), from the
-/// measured state and the nominal model (gains 400 and 40 times each shoulder's inertia).
-fn pd_gravity(b: &mut Batch<Delta>, noisy: bool) -> Vec<f64> {
-    let robot = b.config().robot.clone();
-    let base = robot.base_at_rest();
-    let r = if noisy {
-        b.reference_window(&[1]).unwrap()
-    } else {
-        b.reference_window_clean(&[1]).unwrap()
-    };
-    let (q, qd) = (b.measured_theta(), b.measured_thetadot());
-    let mut out = Vec::new();
-    for i in 0..b.num_envs() {
-        let s = 3 * i..3 * i + 3;
-        let g = robot.gravity_torque(&q[s.clone()], &base).unwrap();
-        let m = robot.mass_matrix(&q[s.clone()]).unwrap();
-        for j in 0..3 {
-            let k = 3 * i + j;
-            out.push(g[j] + m[(j, j)] * (400.0 * (r[k] - q[k]) - 40.0 * qd[k]));
-        }
-    }
-    out
 }
 
 fn run_bits(num_envs: usize, threads: usize, seed: u64, steps: usize) -> Vec<u64> {

@@ -150,49 +150,68 @@ def record_episode(
         raise InvalidValueError(f"episode: expected 0 <= episode < {env.num_envs}, got {episode}")
     if hasattr(controller, "bind"):
         controller.bind(env)
-    from masac.sim import AgileEyeSim
-
-    sim = env.sim
     obs = env.reset(seed=seed)
-    # a robot of masac.robots (a RobotBatchEnv's) stands on a base that does not move
-    ghost = _GhostPlacer(sim) if isinstance(sim, AgileEyeSim) else _RobotGhostPlacer(sim)
-
-    def snapshot(torque: np.ndarray):
-        poses = sim.body_poses()[episode]
-        ref = sim.theta_ref_clean[episode]
-        return (
-            float(sim.time[episode]),
-            poses,
-            ghost.poses(ref, poses[0]),
-            sim.theta[episode].copy(),
-            ref.copy(),
-            torque,
-        )
-
-    steps = env.episode_steps
-    if seconds is not None:
-        steps = min(steps, max(1, int(round(seconds / sim.control_period))))
-    rows = [snapshot(np.zeros(sim.theta.shape[1]))]
-    for _ in range(steps):
+    recorder = _Recorder(env.sim, episode, env.episode_steps, seconds)
+    for _ in range(recorder.steps):
         actions, _ = controller.predict(obs, deterministic=True)
         obs, _, term, trunc, _ = env.step(actions)
-        rows.append(snapshot(sim.motor_torque[episode].copy()))
+        recorder.snapshot()
         if term[episode] or trunc[episode]:
             break
-    t, poses, ghosts, theta, ref, torque = (np.stack([np.asarray(r[j]) for r in rows]) for j in range(6))
-    return Recording(
-        label=label or getattr(controller, "name", type(controller).__name__),
-        body_names=sim.body_names,
-        shapes=sim.body_shapes(),
-        t=t,
-        poses=poses,
-        ghost=ghosts,
-        theta=theta,
-        theta_ref=ref,
-        torque=torque,
-        torque_limit=np.asarray(sim.limits["torque_limit"], dtype=float),
-        control_period=float(sim.control_period),
-    )
+    return recorder.recording(label or getattr(controller, "name", type(controller).__name__))
+
+
+class _Recorder:
+    """The rows of env ``episode`` of ``sim``, one per control instant from now on (its first
+    ``seconds``, or ``episode_steps`` steps): each body's pose, the ghost's, the motors and their
+    clean reference, the torques of the period that ended there."""
+
+    def __init__(self, sim, episode: int, episode_steps: int, seconds: float | None):
+        from masac.sim import AgileEyeSim
+
+        self.sim, self.episode = sim, episode
+        # a robot of masac.robots stands on a base that does not move
+        self.ghost = _GhostPlacer(sim) if isinstance(sim, AgileEyeSim) else _RobotGhostPlacer(sim)
+        self.steps = episode_steps
+        if seconds is not None:
+            self.steps = min(self.steps, max(1, int(round(seconds / sim.control_period))))
+        self.rows: list[tuple] = []
+        self.snapshot()
+
+    def snapshot(self) -> None:
+        sim, e = self.sim, self.episode
+        poses = sim.body_poses()[e]
+        ref = sim.theta_ref_clean[e]
+        torque = sim.motor_torque[e].copy() if self.rows else np.zeros(ref.shape)  # zero at t_0
+        self.rows.append(
+            (
+                float(sim.time[e]),
+                poses,
+                self.ghost.poses(ref, poses[0]),
+                sim.theta[e].copy(),
+                ref.copy(),
+                torque,
+            )
+        )
+
+    def recording(self, label: str) -> Recording:
+        sim = self.sim
+        t, poses, ghosts, theta, ref, torque = (
+            np.stack([np.asarray(r[j]) for r in self.rows]) for j in range(6)
+        )
+        return Recording(
+            label=label,
+            body_names=list(sim.body_names),
+            shapes=sim.body_shapes(),
+            t=t,
+            poses=poses,
+            ghost=ghosts,
+            theta=theta,
+            theta_ref=ref,
+            torque=torque,
+            torque_limit=np.asarray(sim.limits["torque_limit"], dtype=float),
+            control_period=float(sim.control_period),
+        )
 
 
 class _RobotGhostPlacer:
@@ -230,39 +249,10 @@ def record_robot_episode(
     if not 0 <= episode < sim.num_envs:
         raise InvalidValueError(f"episode: expected 0 <= episode < {sim.num_envs}, got {episode}")
     controller.reset(sim)
-    ghost = _RobotGhostPlacer(sim)
-
-    def snapshot(torque: np.ndarray):
-        ref = sim.reference_window([0], clean=True)[episode, 0]
-        return (
-            float(sim.time[episode]),
-            sim.body_poses()[episode],
-            ghost.poses(ref),
-            sim.theta[episode].copy(),
-            ref.copy(),
-            torque,
-        )
-
-    steps = sim.episode_steps
-    if seconds is not None:
-        steps = min(steps, max(1, int(round(seconds / sim.control_period))))
-    rows = [snapshot(np.zeros(sim.dof))]
-    for _ in range(steps):
+    recorder = _Recorder(sim, episode, sim.episode_steps, seconds)
+    for _ in range(recorder.steps):
         sim.step(controller.command(sim))
         if sim.failed[episode]:
             break  # the failed step's state is not the episode's (the robot stays at its last good one)
-        rows.append(snapshot(sim.motor_torque[episode].copy()))
-    t, poses, ghosts, theta, ref, torque = (np.stack([np.asarray(r[j]) for r in rows]) for j in range(6))
-    return Recording(
-        label=label or type(controller).__name__,
-        body_names=list(sim.body_names),
-        shapes=sim.body_shapes(),
-        t=t,
-        poses=poses,
-        ghost=ghosts,
-        theta=theta,
-        theta_ref=ref,
-        torque=torque,
-        torque_limit=np.asarray(sim.limits["torque_limit"], dtype=float),
-        control_period=float(sim.control_period),
-    )
+        recorder.snapshot()
+    return recorder.recording(label or type(controller).__name__)
