@@ -176,3 +176,20 @@ def test_rgb_frames_draw_the_delta_from_its_body_poses():
         *_, truncated, _ = env.step(np.zeros(3))
         assert not truncated
     assert np.abs(env.render().astype(int) - first).sum() > 0
+
+
+@pytest.mark.parametrize("robot", ["agile_eye", "delta"])
+@pytest.mark.parametrize(("agents", "previous_action", "history"), [("per_limb", True, 3), ("single", False, 0)])
+def test_decompose_is_the_inverse_of_compose(robot, agents, previous_action, history):
+    env = RobotBatchEnv(2, robot=robot, agents=agents, previous_action=previous_action, history=history, seed=0)
+    obs = env.reset(seed=1)
+    obs, *_ = env.step(np.full((2, env.num_agents, env.agent_act_dim), 0.01))
+    parts = env.decompose(obs)
+    np.testing.assert_array_equal(parts["theta"], env.sim.measured_theta)
+    np.testing.assert_array_equal(parts["thetadot"], env.sim.measured_thetadot)
+    np.testing.assert_array_equal(parts["reference"], env.sim.reference_window(list(env.reference_offsets)))
+    np.testing.assert_array_equal(parts["s_d"], env.sim.s_d)
+    if previous_action:
+        np.testing.assert_array_equal(parts["last_action"], np.full((2, 3), 0.01))
+    else:
+        assert parts["last_action"] is None

@@ -44,23 +44,17 @@ from masac.errors import InvalidValueError
 
 
 def observed_signals(env, obs: np.ndarray) -> dict[str, np.ndarray]:
-    """The tracking observation of a batch env, split per robot: ``theta``, ``thetadot``, the
-    reference of ``t_{k+1}`` (``ref_next``) and of ``t_{k+2}`` (``ref_after``), each ``(n, 3)``,
-    and the bed's angles and rates ``bed`` ``(n, 6)``."""
-    obs = np.asarray(obs, dtype=np.float64)
-    n = obs.shape[0]
-    if env.num_agents == 3:
-        o = obs[:, :, :4]
-        theta, thetadot, ref_next, ref_after = o[..., 0], o[..., 1], o[..., 2], o[..., 3]
-    else:
-        o = obs[:, 0, :12].reshape(n, 4, 3)
-        theta, thetadot, ref_next, ref_after = o[:, 0], o[:, 1], o[:, 2], o[:, 3]
+    """The tracking observation of a batch env, split per robot (:meth:`~masac.envs.
+    RobotBatchEnv.decompose`): ``theta``, ``thetadot``, the reference of ``t_{k+1}``
+    (``ref_next``) and of ``t_{k+2}`` (``ref_after``), each ``(n, dof)``, and the bed's angles
+    and rates ``bed`` ``(n, 6)``."""
+    parts = env.decompose(obs)
     return {
-        "theta": theta,
-        "thetadot": thetadot,
-        "ref_next": ref_next,
-        "ref_after": ref_after,
-        "bed": np.ascontiguousarray(obs[:, 0, -6:]),  # the last six, whatever the preview's length
+        "theta": parts["theta"],
+        "thetadot": parts["thetadot"],
+        "ref_next": parts["reference"][:, 0],
+        "ref_after": parts["reference"][:, 1],
+        "bed": parts["s_d"],
     }
 
 

@@ -379,6 +379,27 @@ class RobotBatchEnv:
         pieces = [o[..., :L2], preview, o[..., L2:], d] if self.previous_action else [o, preview, d]
         return np.concatenate(pieces, axis=-1).astype(np.float64, copy=False)
 
+    def decompose(self, obs) -> dict[str, np.ndarray | None]:
+        """The inverse of :meth:`compose`: observations ``(batch, agents, agent_obs_dim)`` split
+        per robot, motors in order: ``theta`` and ``thetadot`` ``(batch, dof)`` as measured,
+        ``reference`` ``(batch, len(reference_offsets), dof)`` (the samples of
+        :attr:`reference_offsets`: the preview ``t_k+1, t_k+2, ...``, then the history),
+        ``last_action`` ``(batch, dof)`` (None unless ``previous_action``) and ``s_d``
+        ``(batch, dyn_dim)``. The controllers that act on observations read them through it,
+        so the layout is defined here only."""
+        obs = np.asarray(obs, dtype=np.float64)
+        B, A, L = obs.shape[0], self.num_agents, self.legs_per_agent
+        W = len(self.reference_offsets)
+        refs = obs[:, :, 2 * L : 2 * L + W * L].reshape(B, A, W, L).transpose(0, 2, 1, 3).reshape(B, W, A * L)
+        after = 2 * L + W * L
+        return {
+            "theta": obs[:, :, :L].reshape(B, A * L),
+            "thetadot": obs[:, :, L : 2 * L].reshape(B, A * L),
+            "reference": refs,
+            "last_action": obs[:, :, after : after + L].reshape(B, A * L) if self.previous_action else None,
+            "s_d": np.ascontiguousarray(obs[:, 0, obs.shape[2] - self.dyn_dim :]),
+        }
+
     def _feature_matrix(self) -> np.ndarray:
         """A fixed linear map of observations to network inputs of order one: speeds / 10, the
         reference preview as tracking errors (ref - theta) x 10 and its step-to-step change x 100
