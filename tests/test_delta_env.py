@@ -193,3 +193,18 @@ def test_decompose_is_the_inverse_of_compose(robot, agents, previous_action, his
         np.testing.assert_array_equal(parts["last_action"], np.full((2, 3), 0.01))
     else:
         assert parts["last_action"] is None
+
+
+def test_the_plots_show_the_delta_s_platform_in_mm(tmp_path):
+    from masac.plots import platform_error, plot_euler_error, plot_rmse, plot_tracking
+
+    scenario = Scenario(episodes=1, episode_steps=60)
+    env = scenario.env(env_for("pd-gravity", 1, robot="delta").spec_dict())
+    result = evaluate(make_controller("pd-gravity", env), env, seed=scenario.seed, name="PD + gravity")
+    error, unit = platform_error(result)
+    assert unit == "mm" and error.shape == (60,)
+    # the distance to the reference, in mm, of the positions evaluate() recorded
+    np.testing.assert_allclose(error, 1e3 * np.linalg.norm(result.pose - result.pose_ref, axis=1))
+    for plot, name in ((plot_tracking, "tracking.png"), (plot_euler_error, "error.png"), (plot_rmse, "rmse.png")):
+        arg = result if plot is plot_tracking else [result]
+        assert plot(arg, tmp_path / name).stat().st_size > 10_000

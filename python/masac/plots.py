@@ -72,28 +72,40 @@ def plot_training(curves: dict[str, list[list[dict]]], path: str | Path) -> Path
     return save_figure(fig, path)
 
 
+#: How the plots show a platform pose, by ``EvalResult.pose_name``: the components' names, their
+#: unit, the factor from the result's unit to it, and the panel's title.
+POSE_AXES = {
+    "camera_euler": (("yaw", "pitch", "roll"), "rad", 1.0, "platform, camera-frame Euler angles"),
+    "platform_position": (("x", "y", "z"), "mm", 1e3, "platform position"),
+}
+
+
 def plot_tracking(result, path: str | Path) -> Path:
-    """Camera-frame Euler angles and motor angles of episode 0 of an evaluation, with references."""
-    fig, axes = subplots(3, 2, figsize=(11, 7), sharex=True)
-    names = ["yaw", "pitch", "roll"]
-    for i in range(3):
+    """The platform's pose (the Agile Eye's camera-frame Euler angles, the Delta's position) and
+    the motor angles of episode 0 of an evaluation, with their references."""
+    names, unit, scale, title = POSE_AXES[result.pose_name]
+    dof = result.theta.shape[1]
+    rows = max(dof, len(names))
+    fig, axes = subplots(rows, 2, figsize=(11, 7), sharex=True, squeeze=False)
+    for i in range(len(names)):
         ax = axes[i, 0]
-        ax.plot(result.t, result.euler_ref[:, i], "k--", lw=1.2, label="reference")
-        ax.plot(result.t, result.euler[:, i], lw=1.0, label=result.name)
-        ax.set_ylabel(f"{names[i]} (rad)")
+        ax.plot(result.t, scale * result.pose_ref[:, i], "k--", lw=1.2, label="reference")
+        ax.plot(result.t, scale * result.pose[:, i], lw=1.0, label=result.name)
+        ax.set_ylabel(f"{names[i]} ({unit})")
         ax.grid(alpha=0.3)
+    for i in range(dof):
         ax = axes[i, 1]
         ax.plot(result.t, result.theta_ref[:, i], "k--", lw=1.2, label="reference")
         ax.plot(result.t, result.theta[:, i], lw=1.0, label=result.name)
         ax.set_ylabel(f"theta{i + 1} (rad)")
         ax.grid(alpha=0.3)
-    axes[0, 0].set_title("platform, camera-frame Euler angles")
+    axes[0, 0].set_title(title)
     axes[0, 1].set_title("motor angles")
     axes[0, 0].legend(fontsize=8, loc="upper right")
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
-    m = result.rmse_mean
-    fig.suptitle(f"{result.name}: RMSE {m[0]:.4f} / {m[1]:.4f} / {m[2]:.4f}, sum {result.rmse_sum:.4f} rad")
+    m = " / ".join(f"{v:.4f}" for v in result.rmse_mean)
+    fig.suptitle(f"{result.name}: RMSE {m}, sum {result.rmse_sum:.4f} rad")
     fig.tight_layout()
     return save_figure(fig, path)
 
@@ -105,9 +117,10 @@ def plot_rmse(results, path: str | Path, paper: dict[str, list[float]] | None = 
         rows += [(f"paper: {k}", np.asarray(v)) for k, v in paper.items()]
     fig, ax = subplots(figsize=(max(6, 1.2 * len(rows)), 4))
     x = np.arange(len(rows))
-    w = 0.25
-    for i in range(3):
-        ax.bar(x + (i - 1) * w, [r[1][i] for r in rows], w, label=f"motor {i + 1}")
+    dof = max(len(r[1]) for r in rows)
+    w = 0.75 / dof
+    for i in range(dof):
+        ax.bar(x + (i - (dof - 1) / 2) * w, [r[1][i] for r in rows], w, label=f"motor {i + 1}")
     ax.set_xticks(x, [r[0] for r in rows], rotation=20, ha="right", fontsize=8)
     ax.set_ylabel("RMSE (rad)")
     ax.set_yscale("log")
@@ -153,23 +166,35 @@ def euler_error(result) -> np.ndarray:
     return np.abs((d + np.pi) % (2 * np.pi) - np.pi).sum(axis=-1)
 
 
+def platform_error(result) -> tuple[np.ndarray, str]:
+    """The platform's error at each control step of episode 0 and its unit: the Agile Eye's
+    :func:`euler_error` (rad, as the paper's Fig. 7), a position's distance to its reference
+    (mm)."""
+    if result.pose_name == "camera_euler":
+        return euler_error(result), "rad"
+    return 1e3 * np.linalg.norm(np.asarray(result.pose) - np.asarray(result.pose_ref), axis=-1), "mm"
+
+
 def plot_euler_error(results, path: str | Path) -> Path:
-    """The paper's Fig. 7: the error summed over the platform's three camera-frame Euler angles
-    at each step of the same evaluation trajectory (episode 0 of every controller), and its
-    running integral over time (rad*s)."""
+    """The paper's Fig. 7: the platform's error (the Agile Eye: summed over its three
+    camera-frame Euler angles; a robot that moves its platform in position: the distance, mm) at
+    each step of the same evaluation trajectory (episode 0 of every controller), and its running
+    integral over time."""
     fig, ax = subplots(2, 1, figsize=(9, 6), sharex=True)
+    unit = "rad"
     for r in results:
-        e = euler_error(r)
+        e, unit = platform_error(r)
         dt = float(r.t[1] - r.t[0]) if len(r.t) > 1 else 1.0
         ax[0].plot(r.t, e, lw=0.8, label=r.name)
         ax[1].plot(r.t, np.cumsum(e) * dt, lw=1.2, label=r.name)
-    ax[0].set_ylabel("sum |Euler error| (rad)")
+    ax[0].set_ylabel("sum |Euler error| (rad)" if unit == "rad" else "position error (mm)")
     ax[0].set_yscale("log")
-    ax[1].set_ylabel("accumulated (rad s)")
+    ax[1].set_ylabel(f"accumulated ({unit} s)")
     ax[1].set_xlabel("t (s)")
     for a in ax:
         a.grid(alpha=0.3)
     ax[1].legend(fontsize=8, loc="upper left")
-    ax[0].set_title("Platform Euler-angle error along the same trajectory (lower is better)")
+    what = "Euler-angle error" if unit == "rad" else "position error"
+    ax[0].set_title(f"Platform {what} along the same trajectory (lower is better)")
     fig.tight_layout()
     return save_figure(fig, path)
