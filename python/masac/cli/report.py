@@ -50,10 +50,11 @@ def print_results(results) -> None:
 
 def train_and_keep(base, algo: str, seed: int, out: Path, progress: bool):
     """Trains ``algo`` with training seed ``seed`` in the run configuration ``base``
-    (``training.steps``, ``.envs``; ``[learner]``, ``[ea]``, ``[env]``) as demo and reproduce do: as ``masac
-    train`` does (:func:`masac.workflow.run.train`), in a fresh run folder ``OUT/runs/<algo>_<N>``
-    (its configuration, ``run.json``, a checkpoint to go on from with ``masac train --resume``),
-    with the settings of :func:`training_config`; then keeps it in ``out`` (:func:`keep`)."""
+    (``training.steps``, ``.envs``; ``[learner]``, ``[ea]``, ``[env]``) as demo and reproduce
+    do: as ``masac train`` does (:func:`masac.workflow.run.train`), in a fresh run folder
+    ``OUT/runs/<algo>_<N>`` (its configuration, ``run.json``, a checkpoint to go on from with
+    ``masac train --resume``), with the settings of :func:`training_config`; then keeps it in
+    ``out`` (:func:`keep`)."""
     from masac.cli.train import new_run_folder, train_run
 
     with writing():  # before the work: a folder that cannot be made fails now
