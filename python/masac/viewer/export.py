@@ -12,10 +12,10 @@ follows the playback (:meth:`masac.viewer.scene.RobotScene.add_plots`).
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 from masac.errors import InvalidValueError
+from masac.files import atomic_write
 from masac.viewer import quiet_viser, require_viser, stop_quietly
 from masac.viewer.recording import Recording
 from masac.viewer.scene import RobotScene
@@ -66,17 +66,7 @@ def write_recording(
     if kind is None:
         raise InvalidValueError(f"path: expected a .html or .viser file, got {path.name!r}")
     data = scene_bytes(recordings, fps=fps, html=kind == "html", layout=layout, plots=plots)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)  # a page to share, not mkstemp's private 0600
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return atomic_write(path, data)  # a page to share: the umask's permissions, not private
 
 
 __all__ = ["write_recording", "scene_bytes", "FORMATS"]
