@@ -103,12 +103,16 @@ fn main() {
         let (mut p256, mut p512) = (None, None);
         if has256 {
             let (one, two) = (peak(8, 1), peak(8, 2));
-            println!("peak FMA 256-bit: {one:.0} GFLOP/s on 1 thread, {two:.0} on 2 threads at once");
+            println!(
+                "peak FMA 256-bit: {one:.0} GFLOP/s on 1 thread, {two:.0} on 2 threads at once"
+            );
             p256 = Some(one);
         }
         if has512 {
             let (one, two) = (peak(16, 1), peak(16, 2));
-            println!("peak FMA 512-bit: {one:.0} GFLOP/s on 1 thread, {two:.0} on 2 threads at once");
+            println!(
+                "peak FMA 512-bit: {one:.0} GFLOP/s on 1 thread, {two:.0} on 2 threads at once"
+            );
             p512 = Some(one);
         }
         if let (Some(a), Some(b)) = (p256, p512) {

@@ -2,7 +2,9 @@
 //! (MASAC: 3 agents, 6 critics `[33, 128, 128, 1]`, 3 actors `[10, 128, 128, 2]`; SAC: one
 //! agent, 2 critics `[21, 128, 128, 1]`, an actor `[18, 128, 128, 6]`; batch 256) on one
 //! thread and on two, on each kernel this CPU can run (or `MASAC_SIMD`'s alone):
-//! `cargo run --release -p ensemble_mlp --example update_timing [-- ROUNDS STEPS]`.
+//! `cargo run --release -p ensemble_mlp --example update_timing [-- ROUNDS STEPS [LEARNER
+//! THREADS]]` (`LEARNER THREADS`, e.g. `MASAC 2`: that one alone, the run to count
+//! instructions per thread with `valgrind --tool=callgrind --separate-threads=yes`).
 
 use ensemble_mlp::{AdamSlots, Batch, Hyper, Kernel, Params, SacShape, SacUpdate};
 use std::time::Instant;
@@ -53,7 +55,13 @@ fn muts(v: &mut [Vec<f32>]) -> Vec<&mut [f32]> {
 
 /// Seconds per update, the fastest of `rounds` rounds of `steps` updates, and the share of
 /// the networks' passes in the last round.
-fn time(shape: &SacShape, kernel: Kernel, threads: usize, rounds: usize, steps: usize) -> (f64, f64) {
+fn time(
+    shape: &SacShape,
+    kernel: Kernel,
+    threads: usize,
+    rounds: usize,
+    steps: usize,
+) -> (f64, f64) {
     let (n, obs, act, b) = (shape.agents, shape.obs, shape.act, shape.batch);
     let mut seed = 7u32;
     let mut ad = vec![obs];
@@ -134,13 +142,24 @@ fn time(shape: &SacShape, kernel: Kernel, threads: usize, rounds: usize, steps: 
             passes = (after.passes - before.passes) / (after.total - before.total);
         }
     }
+    if std::env::var_os("UPDATE_DIGEST").is_some() {
+        // the parameters' bits after every step run: equal digests, equal updates
+        let mut digest = 0xcbf2_9ce4_8422_2325u64;
+        for t in p.actor.iter().chain(&p.critic).chain(&p.target) {
+            for v in t.iter() {
+                digest = (digest ^ v.to_bits() as u64).wrapping_mul(0x100_0000_01b3);
+            }
+        }
+        println!("{} threads: digest {digest:016x}", threads);
+    }
     (best, passes)
 }
 
 fn main() {
-    let args: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().unwrap()).collect();
-    let rounds = args.first().copied().unwrap_or(7);
-    let steps = args.get(1).copied().unwrap_or(100);
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let number = |k: usize, default: usize| args.get(k).map_or(default, |a| a.parse().unwrap());
+    let (rounds, steps) = (number(0, 7), number(1, 100));
+    let only = args.get(2).map(|name| (name.clone(), number(3, 1)));
     let kernels = match std::env::var(ensemble_mlp::KERNEL_ENV) {
         Ok(name) if !name.is_empty() => vec![Kernel::by_name(&name).unwrap()],
         _ => Kernel::available(),
@@ -176,6 +195,19 @@ fn main() {
             continue;
         }
         for (name, shape) in &learners {
+            if let Some((only, threads)) = &only {
+                if only == name {
+                    let (t, p) = time(shape, kernel, *threads, rounds, steps);
+                    println!(
+                        "{} {name}: {threads} threads {:.0} updates/s ({:.3} ms, passes {:.0} %)",
+                        kernel.name(),
+                        1.0 / t,
+                        t * 1e3,
+                        p * 100.0
+                    );
+                }
+                continue;
+            }
             let (one, p1) = time(shape, kernel, 1, rounds, steps);
             let (two, p2) = time(shape, kernel, 2, rounds, steps);
             println!(

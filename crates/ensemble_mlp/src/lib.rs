@@ -21,6 +21,7 @@ pub mod gemm;
 pub mod layout;
 pub mod mlp;
 pub mod sac;
+pub mod threads;
 
 pub use gemm::{Kernel, KernelError, Product, Simd, KERNEL_ENV};
 pub use mlp::{Keep, MlpError, MlpShape, ParamGrads, Threads, Workspace};

@@ -18,11 +18,10 @@
 //! each agent's input both of its critics), weights of layer `l` `(members, dims[l], dims[l+1])`, biases
 //! `(members, dims[l+1])`, outputs `(members, batch, dims[L+1])`.
 
-use std::sync::Arc;
-
 use crate::bf16;
 use crate::gemm::{gemm, Kernel, Simd, TILE};
 use crate::layout::{as_u16, as_u16_mut, pair_rows, pair_rows_f32, transpose_u32};
+pub use crate::threads::Threads;
 
 /// An error in the shapes handed to a pass.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -93,75 +92,6 @@ fn round_up(x: usize) -> usize {
     x.div_ceil(TILE) * TILE
 }
 
-/// The threads a [`Workspace`] spreads an ensemble's members over: one (the caller's), or a
-/// pool of its own (never the process's global one). Members are split into contiguous runs,
-/// one per thread; each member's arithmetic is the same on any thread, and what several
-/// members add up (an input's gradient) is summed afterwards in member order, so that every
-/// thread count gives the same bits.
-#[derive(Clone, Default)]
-pub struct Threads(Option<Arc<rayon::ThreadPool>>);
-
-impl Threads {
-    /// `threads` threads (1: the caller's alone, no pool).
-    pub fn new(threads: usize) -> Result<Threads, MlpError> {
-        if threads == 0 {
-            return Err(MlpError::Shape(
-                "threads: expected a positive count, got 0".into(),
-            ));
-        }
-        if threads == 1 {
-            return Ok(Threads(None));
-        }
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(|i| format!("ensemble_mlp-{i}"))
-            .build()
-            .map_err(|e| MlpError::Shape(format!("threads: no pool of {threads} threads ({e})")))?;
-        Ok(Threads(Some(Arc::new(pool))))
-    }
-
-    /// How many threads.
-    pub fn count(&self) -> usize {
-        self.0.as_ref().map_or(1, |p| p.current_num_threads())
-    }
-
-    /// `f` on every item, the items split into contiguous runs, one per thread, each run with
-    /// a scratch of its own (`scratch` holds at least [`Threads::count`]).
-    pub(crate) fn run<T: Send, S: Send>(
-        &self,
-        items: Vec<T>,
-        scratch: &mut [S],
-        f: impl Fn(T, &mut S) + Sync,
-    ) {
-        let pool = match &self.0 {
-            Some(pool) if items.len() > 1 => pool,
-            _ => {
-                let s = &mut scratch[0];
-                for item in items {
-                    f(item, s);
-                }
-                return;
-            }
-        };
-        let per = items.len().div_ceil(self.count());
-        let mut items = items.into_iter();
-        let f = &f;
-        pool.scope(|scope| {
-            for s in scratch.iter_mut() {
-                let run: Vec<T> = items.by_ref().take(per).collect();
-                if run.is_empty() {
-                    break;
-                }
-                scope.spawn(move |_| {
-                    for item in run {
-                        f(item, s)
-                    }
-                });
-            }
-        });
-    }
-}
-
 /// Buffers of one ensemble MLP's passes at one shape (allocated once, reused by every call).
 pub struct Workspace {
     shape: MlpShape,
@@ -208,7 +138,7 @@ struct MemberBufs {
 }
 
 /// One thread's scratch buffers.
-struct Scratch {
+pub(crate) struct Scratch {
     w_pairs: Vec<u32>,
     w_rows: Vec<u32>,
     x_pairs: Vec<u32>,
@@ -235,6 +165,7 @@ impl Scratch {
 }
 
 /// The sizes and the kernel, read by every member's pass.
+#[derive(Clone, Copy)]
 struct Ctx<'a> {
     dims: &'a [usize],
     pd: &'a [usize],
@@ -245,7 +176,7 @@ struct Ctx<'a> {
 }
 
 #[derive(Clone, Copy)]
-struct Saved {
+pub(crate) struct Saved {
     inputs: usize,
     param_grad: bool,
     input_grad: bool,
@@ -370,6 +301,27 @@ impl Workspace {
         out: &mut [f32],
         keep: Keep,
     ) -> Result<(), MlpError> {
+        self.check_forward(x, inputs, weights, biases, out)?;
+        match self.kernel.simd() {
+            // SAFETY (both): the kernel token guarantees the level's features (see `Kernel`)
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe { self.forward_avx512(x, inputs, weights, biases, out, keep) },
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => unsafe { self.forward_avx2(x, inputs, weights, biases, out, keep) },
+            _ => self.forward_loops(x, inputs, weights, biases, out, keep),
+        }
+        Ok(())
+    }
+
+    /// The shapes of a forward pass's arguments.
+    pub(crate) fn check_forward(
+        &self,
+        x: &[f32],
+        inputs: usize,
+        weights: &[&[f32]],
+        biases: &[&[f32]],
+        out: &[f32],
+    ) -> Result<(), MlpError> {
         let s = &self.shape;
         let layers = s.dims.len() - 1;
         if weights.len() != layers || biases.len() != layers {
@@ -398,16 +350,7 @@ impl Workspace {
                 s.members * s.dims[l + 1],
             )?;
         }
-        Self::check_len("out", out.len(), s.members * s.batch * s.dims[layers])?;
-        match self.kernel.simd() {
-            // SAFETY (both): the kernel token guarantees the level's features (see `Kernel`)
-            #[cfg(target_arch = "x86_64")]
-            Simd::Avx512 => unsafe { self.forward_avx512(x, inputs, weights, biases, out, keep) },
-            #[cfg(target_arch = "x86_64")]
-            Simd::Avx2 => unsafe { self.forward_avx2(x, inputs, weights, biases, out, keep) },
-            _ => self.forward_loops(x, inputs, weights, biases, out, keep),
-        }
-        Ok(())
+        Self::check_len("out", out.len(), s.members * s.batch * s.dims[layers])
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -451,6 +394,61 @@ impl Workspace {
         out: &mut [f32],
         keep: Keep,
     ) {
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let threads = self.threads.clone();
+        self.prepare_forward(x, inputs, keep, &mut scratch[0]);
+        let tasks = self.forward_tasks(inputs, weights, biases, out, keep);
+        run_tasks(&threads, &mut scratch, tasks);
+        self.scratch = scratch;
+    }
+
+    /// The first part of a forward pass (checked arguments, see [`Workspace::check_forward`]),
+    /// on the caller's thread: the inputs converted to bfloat16 (and transposed, for the
+    /// weights' gradients), what is kept noted. [`Workspace::forward_tasks`] is the rest.
+    #[inline(always)]
+    pub(crate) fn prepare_forward(
+        &mut self,
+        x: &[f32],
+        inputs: usize,
+        keep: Keep,
+        s: &mut Scratch,
+    ) {
+        let (batch, dims, pd, pb) = (self.shape.batch, &self.shape.dims, &self.pd, self.pb);
+        let avx512 = self.kernel.simd() == Simd::Avx512;
+        self.saved = None;
+        for (m, input) in self.inputs[..inputs].iter_mut().enumerate() {
+            let xm = &x[m * batch * dims[0]..(m + 1) * batch * dims[0]];
+            to_bf16_rows(&mut input.rows, xm, batch, dims[0], pd[0]);
+            if keep.param_grad {
+                transposed_rows(
+                    &mut input.cols,
+                    &mut s.x_pairs,
+                    &input.rows,
+                    pb,
+                    pd[0],
+                    avx512,
+                );
+            }
+        }
+        if keep.param_grad || keep.input_grad {
+            self.saved = Some(Saved {
+                inputs,
+                param_grad: keep.param_grad,
+                input_grad: keep.input_grad,
+            });
+        }
+    }
+
+    /// The members' shares of the forward pass [`Workspace::prepare_forward`] began, one task
+    /// per member, to run on any threads (see [`run_tasks`]) before the next pass.
+    pub(crate) fn forward_tasks<'a>(
+        &'a mut self,
+        inputs: usize,
+        weights: &'a [&'a [f32]],
+        biases: &'a [&'a [f32]],
+        out: &'a mut [f32],
+        keep: Keep,
+    ) -> Vec<MemberTask<'a>> {
         let ctx = Ctx {
             dims: &self.shape.dims,
             pd: &self.pd,
@@ -459,46 +457,19 @@ impl Workspace {
             kernel: self.kernel,
             layer_norm: self.shape.layer_norm,
         };
-        let (batch, dims, pd, pb) = (ctx.batch, ctx.dims, ctx.pd, ctx.pb);
-        let avx512 = ctx.kernel.simd() == Simd::Avx512;
-        self.saved = None;
-        for (m, input) in self.inputs[..inputs].iter_mut().enumerate() {
-            let xm = &x[m * batch * dims[0]..(m + 1) * batch * dims[0]];
-            to_bf16_rows(&mut input.rows, xm, batch, dims[0], pd[0]);
-            if keep.param_grad {
-                let scratch = &mut self.scratch[0].x_pairs;
-                transposed_rows(&mut input.cols, scratch, &input.rows, pb, pd[0], avx512);
-            }
-        }
-        let n_out = *dims.last().unwrap();
-        let items: Vec<_> = self
-            .members
-            .iter_mut()
-            .zip(out.chunks_mut(batch * n_out))
-            .enumerate()
-            .collect();
+        let n_out = *ctx.dims.last().unwrap();
         let shared = &self.inputs;
-        self.threads
-            .run(items, &mut self.scratch, |(m, (member, y)), s| {
-                member_forward(
-                    &ctx,
-                    m,
-                    member,
-                    &shared[m % inputs],
-                    s,
-                    weights,
-                    biases,
-                    y,
-                    keep,
-                )
-            });
-        if keep.param_grad || keep.input_grad {
-            self.saved = Some(Saved {
-                inputs,
-                param_grad: keep.param_grad,
-                input_grad: keep.input_grad,
-            });
-        }
+        self.members
+            .iter_mut()
+            .zip(out.chunks_mut(ctx.batch * n_out))
+            .enumerate()
+            .map(|(m, (member, y))| -> MemberTask<'a> {
+                Box::new(move |s: &mut Scratch| {
+                    let input = &shared[m % inputs];
+                    member_forward(&ctx, m, member, input, s, weights, biases, y, keep)
+                })
+            })
+            .collect()
     }
 
     /// The backward pass of the last forward pass, for the output gradient `d_out`
@@ -511,11 +482,30 @@ impl Workspace {
         grad_x: Option<&mut [f32]>,
         grads: Option<ParamGrads<'_>>,
     ) -> Result<(), MlpError> {
+        let saved = self.check_backward(d_out, grad_x.as_deref(), grads.as_ref())?;
+        match self.kernel.simd() {
+            // SAFETY (both): the kernel token guarantees the level's features (see `Kernel`)
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe { self.backward_avx512(d_out, grad_x, grads, saved) },
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => unsafe { self.backward_avx2(d_out, grad_x, grads, saved) },
+            _ => self.backward_loops(d_out, grad_x, grads, saved),
+        }
+        Ok(())
+    }
+
+    /// The shapes of a backward pass's arguments, and what the forward pass kept for it.
+    pub(crate) fn check_backward(
+        &self,
+        d_out: &[f32],
+        grad_x: Option<&[f32]>,
+        grads: Option<&ParamGrads<'_>>,
+    ) -> Result<Saved, MlpError> {
         let saved = self.saved.ok_or(MlpError::NothingSaved)?;
         let s = &self.shape;
         let layers = s.dims.len() - 1;
         Self::check_len("d_out", d_out.len(), s.members * s.batch * s.dims[layers])?;
-        if let Some(gx) = grad_x.as_deref() {
+        if let Some(gx) = grad_x {
             if !saved.input_grad {
                 return Err(MlpError::Shape(
                     "grad_x: the forward pass did not keep what the input's gradient needs".into(),
@@ -523,7 +513,7 @@ impl Workspace {
             }
             Self::check_len("grad_x", gx.len(), saved.inputs * s.batch * s.dims[0])?;
         }
-        if let Some(g) = grads.as_ref() {
+        if let Some(g) = grads {
             if !saved.param_grad {
                 return Err(MlpError::Shape(
                     "grads: the forward pass did not keep what the parameters' gradients need"
@@ -546,15 +536,7 @@ impl Workspace {
                 )?;
             }
         }
-        match self.kernel.simd() {
-            // SAFETY (both): the kernel token guarantees the level's features (see `Kernel`)
-            #[cfg(target_arch = "x86_64")]
-            Simd::Avx512 => unsafe { self.backward_avx512(d_out, grad_x, grads, saved) },
-            #[cfg(target_arch = "x86_64")]
-            Simd::Avx2 => unsafe { self.backward_avx2(d_out, grad_x, grads, saved) },
-            _ => self.backward_loops(d_out, grad_x, grads, saved),
-        }
-        Ok(())
+        Ok(saved)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -592,6 +574,26 @@ impl Workspace {
         grads: Option<ParamGrads<'_>>,
         saved: Saved,
     ) {
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let threads = self.threads.clone();
+        let tasks = self.backward_tasks(d_out, grad_x.is_some(), grads, saved);
+        run_tasks(&threads, &mut scratch, tasks);
+        self.scratch = scratch;
+        if let Some(gx) = grad_x {
+            self.sum_input_grad(gx, saved);
+        }
+    }
+
+    /// The members' shares of a backward pass (checked arguments, see
+    /// [`Workspace::check_backward`]), one task per member, to run on any threads (see
+    /// [`run_tasks`]); with `want_dx`, [`Workspace::sum_input_grad`] after them.
+    pub(crate) fn backward_tasks<'a>(
+        &'a mut self,
+        d_out: &'a [f32],
+        want_dx: bool,
+        grads: Option<ParamGrads<'a>>,
+        saved: Saved,
+    ) -> Vec<MemberTask<'a>> {
         let ctx = Ctx {
             dims: &self.shape.dims,
             pd: &self.pd,
@@ -603,7 +605,7 @@ impl Workspace {
         let (members, batch, dims) = (self.shape.members, ctx.batch, ctx.dims);
         let layers = dims.len() - 1;
         // each member's share of the gradients' arrays
-        let mut member_grads: Vec<Option<ParamGrads<'_>>> = (0..members).map(|_| None).collect();
+        let mut member_grads: Vec<Option<ParamGrads<'a>>> = (0..members).map(|_| None).collect();
         if let Some(g) = grads {
             let mut w: Vec<_> = (g.weights.into_iter().enumerate())
                 .map(|(l, a)| a.chunks_mut(dims[l] * dims[l + 1]))
@@ -621,38 +623,65 @@ impl Workspace {
         debug_assert!(member_grads
             .iter()
             .all(|g| g.as_ref().is_none_or(|g| g.weights.len() == layers)));
-        let want_dx = grad_x.is_some();
         let n_out = dims[layers];
-        let items: Vec<_> = self
-            .members
+        let shared = &self.inputs;
+        self.members
             .iter_mut()
             .zip(d_out.chunks(batch * n_out))
             .zip(member_grads)
             .enumerate()
-            .collect();
-        let shared = &self.inputs;
-        self.threads
-            .run(items, &mut self.scratch, |(m, ((member, dy), g)), s| {
-                let input = &shared[m % saved.inputs];
-                member_backward(&ctx, member, input, s, dy, g, want_dx)
-            });
-        if let Some(gx) = grad_x {
-            gx.fill(0.0);
-            let (n_in, pd0) = (dims[0], ctx.pd[0]);
-            for (m, member) in self.members.iter().enumerate() {
-                let src = m % saved.inputs;
-                let gxm = &mut gx[src * batch * n_in..(src + 1) * batch * n_in];
-                for b in 0..batch {
-                    for (g, &v) in gxm[b * n_in..(b + 1) * n_in]
-                        .iter_mut()
-                        .zip(&member.dx[b * pd0..b * pd0 + n_in])
-                    {
-                        *g += v;
-                    }
+            .map(|(m, ((member, dy), g))| -> MemberTask<'a> {
+                Box::new(move |s: &mut Scratch| {
+                    let input = &shared[m % saved.inputs];
+                    member_backward(&ctx, member, input, s, dy, g, want_dx)
+                })
+            })
+            .collect()
+    }
+
+    /// The input's gradient of the last backward pass into `gx` (shaped like the input): the
+    /// members' gradients summed per input, in member order.
+    #[inline(always)]
+    pub(crate) fn sum_input_grad(&self, gx: &mut [f32], saved: Saved) {
+        let (batch, n_in, pd0) = (self.shape.batch, self.shape.dims[0], self.pd[0]);
+        gx.fill(0.0);
+        for (m, member) in self.members.iter().enumerate() {
+            let src = m % saved.inputs;
+            let gxm = &mut gx[src * batch * n_in..(src + 1) * batch * n_in];
+            for b in 0..batch {
+                for (g, &v) in gxm[b * n_in..(b + 1) * n_in]
+                    .iter_mut()
+                    .zip(&member.dx[b * pd0..b * pd0 + n_in])
+                {
+                    *g += v;
                 }
             }
         }
     }
+
+    /// Scratch for `threads` threads running tasks of any of `shapes`' passes.
+    pub(crate) fn scratch_for(shapes: &[&MlpShape], threads: usize) -> Vec<Scratch> {
+        let (mut pb, mut widest, mut out_len) = (0, 0, 0);
+        for s in shapes {
+            let l_out = s.hidden_layers();
+            pb = pb.max(round_up(s.batch));
+            widest = widest.max(s.dims[..=l_out].iter().map(|&d| round_up(d)).max().unwrap());
+            out_len = out_len.max(s.weight_len(l_out));
+        }
+        (0..threads)
+            .map(|_| Scratch::new(pb, widest, out_len))
+            .collect()
+    }
+}
+
+/// One member's share of a pass (see [`Workspace::forward_tasks`]), run by whichever thread
+/// with that thread's scratch.
+pub(crate) type MemberTask<'a> = Box<dyn FnOnce(&mut Scratch) + Send + 'a>;
+
+/// `tasks` spread over `threads` (contiguous runs, one per thread), each thread with its own
+/// `scratch` (at least one per thread, each large enough for every task).
+pub(crate) fn run_tasks(threads: &Threads, scratch: &mut [Scratch], tasks: Vec<MemberTask<'_>>) {
+    threads.run(tasks, scratch, |task, s| task(s));
 }
 
 /// One member's forward pass on the simd level of `ctx.kernel` (a copy of the loops compiled

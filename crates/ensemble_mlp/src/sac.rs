@@ -32,7 +32,7 @@
 use std::time::Instant;
 
 use crate::gemm::Kernel;
-use crate::mlp::{Keep, MlpError, MlpShape, ParamGrads, Threads, Workspace};
+use crate::mlp::{run_tasks, Keep, MlpError, MlpShape, ParamGrads, Scratch, Threads, Workspace};
 
 const LOG_STD_MID: f32 = -1.5;
 const LOG_STD_HALF_RANGE: f32 = 3.5;
@@ -140,18 +140,21 @@ pub struct SacUpdate {
     times: StepTimes,
     /// the actors' fixed linear prior `(agents, obs, act)`, if any
     prior: Option<Vec<f32>>,
+    /// the actors at the current state (kept for their backward pass) and at the next
     actor_ws: Workspace,
+    actor_next_ws: Workspace,
+    /// the critics on the stored actions, the target critics on the next state's
     critic_shared_ws: Workspace,
+    target_ws: Workspace,
     critic_agents_ws: Workspace,
+    /// one per thread, for the passes of several networks run at once
+    scratch: Vec<Scratch>,
     actor_grads: Vec<Vec<f32>>,
     critic_grads: Vec<Vec<f32>>,
     // scratch
-    s: Vec<f32>,
-    head: Vec<f32>,
-    act_out: Vec<f32>,
-    logp: Vec<f32>,
-    std: Vec<f32>,
-    tpre: Vec<f32>,
+    cur: PolicyBufs,
+    next: PolicyBufs,
+    q_next: Vec<f32>,
     xa: Vec<f32>,
     xa_agents: Vec<f32>,
     q: Vec<f32>,
@@ -159,6 +162,31 @@ pub struct SacUpdate {
     dq: Vec<f32>,
     dxa: Vec<f32>,
     dhead: Vec<f32>,
+}
+
+/// One evaluation of the policies: the agents' inputs `s (agents, batch, obs)`, the actors'
+/// outputs `head (agents, batch, 2 act)`, the actions `act_out (agents, batch, act)`, their
+/// log-probabilities `logp (agents, batch)`, and what the backward pass needs (`std`, `tpre`).
+struct PolicyBufs {
+    s: Vec<f32>,
+    head: Vec<f32>,
+    act_out: Vec<f32>,
+    logp: Vec<f32>,
+    std: Vec<f32>,
+    tpre: Vec<f32>,
+}
+
+impl PolicyBufs {
+    fn new(n: usize, b: usize, obs: usize, act: usize) -> PolicyBufs {
+        PolicyBufs {
+            s: vec![0.0; n * b * obs],
+            head: vec![0.0; n * b * 2 * act],
+            act_out: vec![0.0; n * b * act],
+            logp: vec![0.0; n * b],
+            std: vec![0.0; n * b * act],
+            tpre: vec![0.0; n * b * act],
+        }
+    }
 }
 
 fn lens(dims: &[usize], members: usize) -> Vec<usize> {
@@ -321,28 +349,27 @@ impl SacUpdate {
         }
         let ad = shape.actor_dims();
         let cd = shape.critic_dims();
-        let actor_ws = Workspace::new(MlpShape::new(n, b, ad.clone())?, kernel);
+        let actor_shape = MlpShape::new(n, b, ad.clone())?;
         let critic_shape =
             MlpShape::new(2 * n, b, cd.clone())?.with_layer_norm(shape.critic_layer_norm);
-        let critic_shared_ws = Workspace::new(critic_shape.clone(), kernel);
-        let critic_agents_ws = Workspace::new(critic_shape, kernel);
+        let scratch = Workspace::scratch_for(&[&actor_shape, &critic_shape], 1);
         let (obs, act, cin) = (shape.obs, shape.act, cd[0]);
         Ok(SacUpdate {
             kernel,
             threads: Threads::default(),
             times: StepTimes::default(),
             prior,
-            actor_ws,
-            critic_shared_ws,
-            critic_agents_ws,
+            actor_ws: Workspace::new(actor_shape.clone(), kernel),
+            actor_next_ws: Workspace::new(actor_shape, kernel),
+            critic_shared_ws: Workspace::new(critic_shape.clone(), kernel),
+            target_ws: Workspace::new(critic_shape.clone(), kernel),
+            critic_agents_ws: Workspace::new(critic_shape, kernel),
+            scratch,
             actor_grads: lens(&ad, n).into_iter().map(|l| vec![0.0; l]).collect(),
             critic_grads: lens(&cd, 2 * n).into_iter().map(|l| vec![0.0; l]).collect(),
-            s: vec![0.0; n * b * obs],
-            head: vec![0.0; n * b * 2 * act],
-            act_out: vec![0.0; n * b * act],
-            logp: vec![0.0; n * b],
-            std: vec![0.0; n * b * act],
-            tpre: vec![0.0; n * b * act],
+            cur: PolicyBufs::new(n, b, obs, act),
+            next: PolicyBufs::new(n, b, obs, act),
+            q_next: vec![0.0; 2 * n * b],
             xa: vec![0.0; b * cin],
             xa_agents: vec![0.0; n * b * cin],
             q: vec![0.0; 2 * n * b],
@@ -371,13 +398,23 @@ impl SacUpdate {
     }
 
     /// Spreads the networks' members (every agent's actor, every agent's twin critics) over
-    /// `threads` threads of a pool of this update's own from now on; the results do not change
-    /// (see [`Threads`]).
+    /// `threads` threads from now on (the caller's and helpers of this update's own); the
+    /// results do not change (see [`Threads`]). The actors at both states and the critics on
+    /// the stored actions are one piece of work (the actors' parameters change last), so that
+    /// three actors and six critics fill two threads evenly.
     pub fn set_threads(&mut self, threads: usize) -> Result<(), MlpError> {
         let threads = Threads::new(threads)?;
-        self.actor_ws.set_threads(threads.clone());
-        self.critic_shared_ws.set_threads(threads.clone());
-        self.critic_agents_ws.set_threads(threads.clone());
+        for ws in [
+            &mut self.actor_ws,
+            &mut self.actor_next_ws,
+            &mut self.critic_shared_ws,
+            &mut self.target_ws,
+            &mut self.critic_agents_ws,
+        ] {
+            ws.set_threads(threads.clone());
+        }
+        let shapes = [self.actor_ws.shape(), self.critic_shared_ws.shape()];
+        self.scratch = Workspace::scratch_for(&shapes, threads.count());
         self.threads = threads;
         Ok(())
     }
@@ -393,46 +430,47 @@ impl SacUpdate {
         self.times
     }
 
-    /// The policies at state `which` (0 current, 1 next) with noise `noise[1 - which]`: actions
-    /// into `act_out (agents, batch, act)`, log-probabilities into `logp (agents, batch)`,
-    /// what the backward pass needs into `std`, `tpre`; with `keep`, the actor's pass is kept.
+    /// The agents' inputs at state `which` (0 current, 1 next) into `pol.s (agents, batch,
+    /// obs)`, from `(batch, agents, obs)`.
     #[inline(always)]
-    fn policy(
-        &mut self,
-        p: &Params<'_>,
+    fn agent_inputs(
+        sizes: (usize, usize, usize, usize),
         batch: &Batch<'_>,
         which: usize,
-        keep: bool,
-    ) -> Result<(), MlpError> {
-        let (n, obs, act, b) = self.sizes();
-        // the agents' inputs (agents, batch, obs) from (batch, agents, obs)
+        pol: &mut PolicyBufs,
+    ) {
+        let (n, obs, _, b) = sizes;
         let x = &batch.inputs[which * b * n * obs..(which + 1) * b * n * obs];
         for i in 0..n {
             for r in 0..b {
-                self.s[(i * b + r) * obs..(i * b + r + 1) * obs]
+                pol.s[(i * b + r) * obs..(i * b + r + 1) * obs]
                     .copy_from_slice(&x[(r * n + i) * obs..(r * n + i + 1) * obs]);
             }
         }
-        let (w, bias) = split_params(&p.actor);
-        let k = Keep {
-            param_grad: keep,
-            input_grad: false,
-        };
-        let t_pass = Instant::now();
-        self.actor_ws
-            .forward(&self.s, n, &w, &bias, &mut self.head, k)?;
-        self.times.passes += t_pass.elapsed().as_secs_f64();
-        let e_at = 1 - which; // the next state's noise comes first
-        let noise = &batch.noise[e_at * n * b * act..(e_at + 1) * n * b * act];
+    }
+
+    /// The policies' squashed Gaussians from the actors' outputs `pol.head` with noise
+    /// `noise[noise_at]`: actions into `pol.act_out`, log-probabilities into `pol.logp`, what
+    /// the backward pass needs into `pol.std`, `pol.tpre`.
+    #[inline(always)]
+    fn squash(
+        sizes: (usize, usize, usize, usize),
+        prior: Option<&[f32]>,
+        batch: &Batch<'_>,
+        noise_at: usize,
+        pol: &mut PolicyBufs,
+    ) {
+        let (n, obs, act, b) = sizes;
+        let noise = &batch.noise[noise_at * n * b * act..(noise_at + 1) * n * b * act];
         for i in 0..n {
             for r in 0..b {
                 let row = i * b + r;
-                let h = &self.head[row * 2 * act..(row + 1) * 2 * act];
+                let h = &pol.head[row * 2 * act..(row + 1) * 2 * act];
                 let mut neg_logp = 0.0f32;
                 for j in 0..act {
                     let mut mean = h[j];
-                    if let Some(prior) = &self.prior {
-                        let s = &self.s[row * obs..(row + 1) * obs];
+                    if let Some(prior) = prior {
+                        let s = &pol.s[row * obs..(row + 1) * obs];
                         mean += (0..obs)
                             .map(|o| s[o] * prior[(i * obs + o) * act + j])
                             .sum::<f32>();
@@ -444,30 +482,36 @@ impl SacUpdate {
                     let u = mean + std * e;
                     let a = u.tanh();
                     neg_logp += log_std + 2.0 * (LOG2 - u - softplus(-2.0 * u)) + 0.5 * e * e;
-                    self.act_out[row * act + j] = a;
-                    self.std[row * act + j] = std;
-                    self.tpre[row * act + j] = tpre;
+                    pol.act_out[row * act + j] = a;
+                    pol.std[row * act + j] = std;
+                    pol.tpre[row * act + j] = tpre;
                 }
-                self.logp[row] = -neg_logp - act as f32 * HALF_LOG_2PI;
+                pol.logp[row] = -neg_logp - act as f32 * HALF_LOG_2PI;
             }
         }
-        Ok(())
     }
 
     /// The critics' input rows `[x | joint action]` for the state `which`, the joint action
-    /// being `(batch, agents * act)` rows or, with `from_policy`, the policies' actions.
+    /// being the stored `(batch, agents * act)` rows or, with `policy`, those actions
+    /// `(agents, batch, act)`.
     #[inline(always)]
-    fn critic_input(&mut self, batch: &Batch<'_>, which: usize, from_policy: bool) {
-        let (n, obs, act, b) = self.sizes();
+    fn critic_input(
+        sizes: (usize, usize, usize, usize),
+        batch: &Batch<'_>,
+        which: usize,
+        policy: Option<&[f32]>,
+        xa: &mut [f32],
+    ) {
+        let (n, obs, act, b) = sizes;
         let (jo, ja) = (n * obs, n * act);
         let x = &batch.inputs[which * b * jo..(which + 1) * b * jo];
         for r in 0..b {
-            let row = &mut self.xa[r * (jo + ja)..(r + 1) * (jo + ja)];
+            let row = &mut xa[r * (jo + ja)..(r + 1) * (jo + ja)];
             row[..jo].copy_from_slice(&x[r * jo..(r + 1) * jo]);
-            if from_policy {
+            if let Some(act_out) = policy {
                 for i in 0..n {
                     row[jo + i * act..jo + (i + 1) * act]
-                        .copy_from_slice(&self.act_out[(i * b + r) * act..(i * b + r + 1) * act]);
+                        .copy_from_slice(&act_out[(i * b + r) * act..(i * b + r + 1) * act]);
                 }
             } else {
                 row[jo..].copy_from_slice(&batch.action[r * ja..(r + 1) * ja]);
@@ -556,36 +600,66 @@ impl SacUpdate {
         let alpha: Vec<f32> = p.log_alpha.iter().map(|v| v.exp()).collect();
         let inv_b = 1.0 / b as f32;
 
+        // the actors at the next state and at the current one (the same parameters: the
+        // actors change last) and the critics on the stored actions, all in one piece of work
+        // for the threads
+        let sizes = self.sizes();
+        Self::agent_inputs(sizes, batch, 1, &mut self.next);
+        Self::agent_inputs(sizes, batch, 0, &mut self.cur);
+        Self::critic_input(sizes, batch, 0, None, &mut self.xa);
+        let (aw, ab) = split_params(&p.actor);
+        let (cw, cb) = split_params(&p.critic);
+        let keep_params = Keep {
+            param_grad: true,
+            input_grad: false,
+        };
+        self.actor_next_ws
+            .check_forward(&self.next.s, n, &aw, &ab, &self.next.head)?;
+        self.actor_ws
+            .check_forward(&self.cur.s, n, &aw, &ab, &self.cur.head)?;
+        self.critic_shared_ws
+            .check_forward(&self.xa, 1, &cw, &cb, &self.q)?;
+        let t_pass = Instant::now();
+        let s0 = &mut self.scratch[0];
+        self.actor_next_ws
+            .prepare_forward(&self.next.s, n, Keep::NOTHING, s0);
+        self.actor_ws
+            .prepare_forward(&self.cur.s, n, keep_params, s0);
+        self.critic_shared_ws
+            .prepare_forward(&self.xa, 1, keep_params, s0);
+        let next =
+            (self.actor_next_ws).forward_tasks(n, &aw, &ab, &mut self.next.head, Keep::NOTHING);
+        let cur = (self.actor_ws).forward_tasks(n, &aw, &ab, &mut self.cur.head, keep_params);
+        let mut critics =
+            (self.critic_shared_ws).forward_tasks(1, &cw, &cb, &mut self.q, keep_params);
+        // in halves of equal work: one actor and one critic each
+        let second = critics.split_off(critics.len() / 2);
+        let tasks = next
+            .into_iter()
+            .chain(critics)
+            .chain(cur)
+            .chain(second)
+            .collect();
+        run_tasks(&self.threads, &mut self.scratch, tasks);
+        self.times.passes += t_pass.elapsed().as_secs_f64();
+        let prior = self.prior.as_deref();
+        Self::squash(sizes, prior, batch, 0, &mut self.next); // the next state's noise first
+        Self::squash(sizes, prior, batch, 1, &mut self.cur);
+
         // 1. critics: y = r + discount (min Q'(s', a') - alpha logp(a'|s'))
-        self.policy(p, batch, 1, false)?;
-        self.critic_input(batch, 1, true);
+        Self::critic_input(sizes, batch, 1, Some(&self.next.act_out), &mut self.xa);
         let (tw, tb) = split_params(&p.target);
         let t_pass = Instant::now();
-        self.critic_shared_ws
-            .forward(&self.xa, 1, &tw, &tb, &mut self.q, Keep::NOTHING)?;
+        self.target_ws
+            .forward(&self.xa, 1, &tw, &tb, &mut self.q_next, Keep::NOTHING)?;
         self.times.passes += t_pass.elapsed().as_secs_f64();
         for i in 0..n {
             for r in 0..b {
-                let soft = self.q[i * b + r].min(self.q[(n + i) * b + r])
-                    - alpha[i] * self.logp[i * b + r];
+                let soft = self.q_next[i * b + r].min(self.q_next[(n + i) * b + r])
+                    - alpha[i] * self.next.logp[i * b + r];
                 self.y[i * b + r] = batch.reward[r * n + i] + batch.discount[r] * soft;
             }
         }
-        self.critic_input(batch, 0, false);
-        let (cw, cb) = split_params(&p.critic);
-        let t_pass = Instant::now();
-        self.critic_shared_ws.forward(
-            &self.xa,
-            1,
-            &cw,
-            &cb,
-            &mut self.q,
-            Keep {
-                param_grad: true,
-                input_grad: false,
-            },
-        )?;
-        self.times.passes += t_pass.elapsed().as_secs_f64();
         let (mut critic_loss, mut q_sum) = (0.0f64, 0.0f64);
         for c in 0..2 * n {
             for r in 0..b {
@@ -608,8 +682,7 @@ impl SacUpdate {
         )?;
 
         // 2. actors: each agent's critics on the joint fresh action, its own action differentiated
-        self.policy(p, batch, 0, true)?;
-        self.critic_input(batch, 0, true);
+        Self::critic_input(sizes, batch, 0, Some(&self.cur.act_out), &mut self.xa);
         let cin = cd[0];
         for i in 0..n {
             self.xa_agents[i * b * cin..(i + 1) * b * cin].copy_from_slice(&self.xa);
@@ -632,7 +705,7 @@ impl SacUpdate {
         for i in 0..n {
             for r in 0..b {
                 let (q1, q2) = (self.q[i * b + r], self.q[(n + i) * b + r]);
-                actor_loss += (alpha[i] * self.logp[i * b + r] - q1.min(q2)) as f64;
+                actor_loss += (alpha[i] * self.cur.logp[i * b + r] - q1.min(q2)) as f64;
                 let (g1, g2) = if q1 < q2 {
                     (-inv_b, 0.0)
                 } else if q1 > q2 {
@@ -658,10 +731,10 @@ impl SacUpdate {
                 for j in 0..act {
                     let k = row * act + j;
                     let da = self.dxa[(i * b + r) * cin + jo + i * act + j];
-                    let a = self.act_out[k];
+                    let a = self.cur.act_out[k];
                     let du = da * (1.0 - a * a) + dlogp * 2.0 * a;
-                    let dlog_std = du * self.std[k] * noise[k] - dlogp;
-                    let tpre = self.tpre[k];
+                    let dlog_std = du * self.cur.std[k] * noise[k] - dlogp;
+                    let tpre = self.cur.tpre[k];
                     self.dhead[row * 2 * act + j] = du;
                     self.dhead[row * 2 * act + act + j] =
                         dlog_std * LOG_STD_HALF_RANGE * (1.0 - tpre * tpre);
@@ -684,7 +757,8 @@ impl SacUpdate {
         if h.autotune_alpha {
             let g: Vec<f32> = (0..n)
                 .map(|i| {
-                    -(self.logp[i * b..(i + 1) * b].iter().sum::<f32>() * inv_b + h.target_entropy)
+                    -(self.cur.logp[i * b..(i + 1) * b].iter().sum::<f32>() * inv_b
+                        + h.target_entropy)
                 })
                 .collect();
             let scales = adam_scales(&mut p.alpha_adam.step[0][0], h);
