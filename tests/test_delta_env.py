@@ -145,7 +145,8 @@ def test_a_learner_on_the_delta_saves_and_loads_with_its_robot(tmp_path):
     loaded = MASAC.load(path)
     assert loaded.env.robot_name == "delta" and loaded.env.spec_dict()["robot"] == "delta"
     obs = loaded.env.reset(seed=4)
-    np.testing.assert_array_equal(model.predict(obs)[0], loaded.predict(obs)[0])
+    act = dict(deterministic=True)
+    np.testing.assert_array_equal(model.predict(obs, **act)[0], loaded.predict(obs, **act)[0])
 
 
 def test_the_pd_prior_uses_the_robot_s_own_gains():
@@ -208,3 +209,26 @@ def test_the_plots_show_the_delta_s_platform_in_mm(tmp_path):
     for plot, name in ((plot_tracking, "tracking.png"), (plot_euler_error, "error.png"), (plot_rmse, "rmse.png")):
         arg = result if plot is plot_tracking else [result]
         assert plot(arg, tmp_path / name).stat().st_size > 10_000
+
+
+def test_a_delta_policy_exports_with_its_robot_and_motors(tmp_path):
+    import json
+    import zipfile
+
+    import onnxruntime as ort
+    from masac.agents import MASAC
+    from masac.workflow.export import export_policy, metadata
+
+    env = RobotBatchEnv(2, robot="delta", seed=0)
+    model = MASAC(env, seed=0, learning_starts=20, batch_size=16, precision="fp32")
+    model.learn(40)
+    meta = metadata(model)
+    assert meta["robot"] == "delta" and meta["outputs"]["commands"]["shape"] == ["batch", 3]
+    assert meta["inputs"]["observations"]["per_agent"] == ["theta", "thetadot", "ref[t+1]", "ref[t+2]"]
+    path = export_policy(model, tmp_path / "delta.onnx", format="onnx")
+    obs = env.reset(seed=3).astype(np.float32)
+    session = ort.InferenceSession(str(path))
+    actions, commands = session.run(None, {session.get_inputs()[0].name: obs})
+    expected = model.predict(obs.astype(np.float64), deterministic=True)[0]
+    np.testing.assert_allclose(actions, expected, atol=1e-5)
+    np.testing.assert_allclose(commands, actions.reshape(2, 3) * 440.0, rtol=1e-6)

@@ -86,8 +86,9 @@ def _check_format(format: str) -> None:
 def observation_layout(env) -> list[str]:
     """The names of one agent's observation components, in order (``theta``, ``thetadot``,
     the reference preview ``ref[t+k]``, the history ``ref[t]``, ``ref[t-k]`` if observed, the
-    last action if observed, the bed's angles and rates), with the motor for agents of several
-    legs (``theta_m1``)."""
+    last action if observed, the shared dynamic state ``s_d``: the Agile Eye's bed angles and
+    rates, nothing for a robot on a fixed base), with the motor for agents of several legs
+    (``theta_m1``)."""
     L = env.legs_per_agent
 
     def legs(name: str) -> list[str]:
@@ -98,7 +99,8 @@ def observation_layout(env) -> list[str]:
         names += legs(f"ref[t{k:+d}]" if k else "ref[t]")
     if env.previous_action:
         names += legs("last_action")
-    names += ["bed_roll", "bed_pitch", "bed_yaw", "bed_roll_rate", "bed_pitch_rate", "bed_yaw_rate"]
+    if env.dyn_dim:
+        names += ["bed_roll", "bed_pitch", "bed_yaw", "bed_roll_rate", "bed_pitch_rate", "bed_yaw_rate"]
     assert len(names) == env.agent_obs_dim
     return names
 
@@ -121,13 +123,15 @@ def _joint_policy_class():
             env = model.env
             self.register_buffer("feature", torch.as_tensor(env._feature.T, dtype=torch.float32))
             self.actor = copy.deepcopy(model.actor).float().eval().requires_grad_(False)
-            self.scale = float(env.action_scale)
+            # one number, or one per motor (a robot whose drives differ)
+            self.register_buffer("scale", torch.as_tensor(env.action_scale, dtype=torch.float32))
+            self.dof = int(env.dof)
 
         def forward(self, observations):
             x = (observations @ self.feature).transpose(0, 1)
             a, _ = self.actor(x, deterministic=True)
             actions = a.transpose(0, 1)
-            return actions, actions.reshape(actions.shape[0], 3) * self.scale
+            return actions, actions.reshape(actions.shape[0], self.dof) * self.scale
 
     return JointPolicy
 
@@ -146,6 +150,7 @@ def metadata(model) -> dict[str, Any]:
     return {
         "format": METADATA_FORMAT,
         "learner": model.name,
+        "robot": env.robot_name,
         "trained_steps": int(model.num_timesteps),
         "agents": env.num_agents,
         "control_mode": env.control_mode,
@@ -170,11 +175,11 @@ def metadata(model) -> dict[str, Any]:
             },
             "commands": {
                 "dtype": "float32",
-                "shape": ["batch", 3],
+                "shape": ["batch", env.dof],
                 "meaning": "motor torques" if torque else "motor speed commands",
                 "unit": "N m" if torque else "rad/s",
-                "scale": float(env.action_scale),
-                "is": "actions reshaped to (batch, 3), motor by motor, times scale",
+                "scale": np.asarray(env.action_scale, dtype=float).tolist(),
+                "is": f"actions reshaped to (batch, {env.dof}), motor by motor, times scale",
             },
         },
         "env": spec,
