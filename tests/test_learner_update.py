@@ -261,10 +261,10 @@ def test_a_model_saved_on_a_gpu_loads_on_the_cpu_with_a_warning_and_with_the_fus
 
 
 def test_the_functional_adam_step_is_optimizer_step_bit_for_bit(monkeypatch):
-    import masac.agents.masac as learner
+    import masac.agents.losses as losses
 
     fast = _train()
-    monkeypatch.setattr(learner, "_adam_step", lambda opt: opt.step())
+    monkeypatch.setattr(losses, "adam_step", lambda opt: opt.step())
     slow = _train()
     for x, y in zip(_state(fast), _state(slow), strict=True):
         assert torch.equal(x, y)

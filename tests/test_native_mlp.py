@@ -266,7 +266,7 @@ def test_a_fused_learner_acts_in_float32_as_its_exported_policy(tmp_path):
 
 
 def test_auto_precision_is_the_fused_one_where_a_native_kernel_runs_and_float32_elsewhere(monkeypatch):
-    import masac.agents.masac as learner_module
+    import masac.agents.precision as precision_module
 
     env = AgileEyeBatchEnv(1)
     assert MASAC(env).config.precision == "auto"
@@ -277,7 +277,7 @@ def test_auto_precision_is_the_fused_one_where_a_native_kernel_runs_and_float32_
     assert MASAC(env, crossq=True).precision == "fp32"
     assert MASAC(env, precision="fp32").precision == "fp32"
     assert MASAC(env, precision="fp32").kernel is None
-    monkeypatch.setattr(learner_module, "native_kernel", lambda: "portable")
+    monkeypatch.setattr(precision_module, "native_kernel", lambda: "portable")
     assert MASAC(env).precision == "fp32"
 
 
@@ -324,7 +324,7 @@ def test_the_native_update_gives_the_same_bits_on_any_number_of_threads(monkeypa
 
 
 def test_a_model_keeps_its_precision_and_kernel_and_warns_where_they_cannot_run(tmp_path, monkeypatch):
-    import masac.agents.masac as learner_module
+    import masac.agents.precision as precision_module
 
     m = _train(precision="auto")
     if m.kernel is None:
@@ -338,8 +338,8 @@ def test_a_model_keeps_its_precision_and_kernel_and_warns_where_they_cannot_run(
     state = torch.load(path, weights_only=True)
     state["arithmetic"]["kernel"] = "avx512"
     torch.save(state, tmp_path / "avx512.pt")
-    monkeypatch.setattr(learner_module, "native_kernels", lambda: ["avx2", "portable"])
-    monkeypatch.setattr(learner_module, "native_kernel", lambda: "avx2")
+    monkeypatch.setattr(precision_module, "native_kernels", lambda: ["avx2", "portable"])
+    monkeypatch.setattr(precision_module, "native_kernel", lambda: "avx2")
     said = "trained in precision 'bf16-fused' on the 'avx512' kernel, which this host cannot run; "
     # another FMA kernel: the same bits, and strict accepts it
     with pytest.warns(UserWarning, match=said + ".*on the 'avx2' kernel, the same arithmetic"):
@@ -347,14 +347,14 @@ def test_a_model_keeps_its_precision_and_kernel_and_warns_where_they_cannot_run(
     # a model trained on AMX tiles, loaded here: other sums, said, or refused with strict
     state["arithmetic"]["kernel"] = "amx"
     torch.save(state, tmp_path / "amx.pt")
-    monkeypatch.setattr(learner_module, "native_kernels", lambda: [k for k in native_kernels() if k != "amx"])
-    monkeypatch.setattr(learner_module, "native_kernel", lambda: "avx2")
+    monkeypatch.setattr(precision_module, "native_kernels", lambda: [k for k in native_kernels() if k != "amx"])
+    monkeypatch.setattr(precision_module, "native_kernel", lambda: "avx2")
     with pytest.warns(UserWarning, match="on the 'amx' kernel.*on the 'avx2' kernel, no longer bit for bit"):
         assert MASAC.load(tmp_path / "amx.pt").kernel == "avx2"
     with pytest.raises(InvalidValueError, match="strict: .*'amx' kernel.*no longer bit for bit"):
         MASAC.load(tmp_path / "amx.pt", strict=True)
     # a model trained in float32 by auto (no native kernel there) stays float32 here
-    monkeypatch.setattr(learner_module, "native_kernel", lambda: "portable")
+    monkeypatch.setattr(precision_module, "native_kernel", lambda: "portable")
     f32 = _train(precision="auto")
     assert (f32.precision, f32.kernel) == ("fp32", None)
     path32 = f32.save(tmp_path / "f32.pt")
@@ -395,7 +395,7 @@ def test_a_run_records_the_precision_and_kernel_its_updates_ran_in(tmp_path):
 def test_strict_refuses_a_run_or_model_of_another_arithmetic_at_the_api_and_the_command_line(
     tmp_path, monkeypatch, capsys
 ):
-    import masac.agents.masac as learner_module
+    import masac.agents.precision as precision_module
     from masac import cli
     from masac.workflow import resume, run_status, train
     from masac.workflow.config import RunConfig
@@ -428,8 +428,8 @@ def test_strict_refuses_a_run_or_model_of_another_arithmetic_at_the_api_and_the_
     state["arithmetic"]["kernel"] = "amx"  # as if trained on AMX tiles
     torch.save(state, checkpoint / "model.pt")
     torch.save(state, tmp_path / "amx.pt")
-    monkeypatch.setattr(learner_module, "native_kernels", lambda: ["avx2", "portable"])
-    monkeypatch.setattr(learner_module, "native_kernel", lambda: "avx2")
+    monkeypatch.setattr(precision_module, "native_kernels", lambda: ["avx2", "portable"])
+    monkeypatch.setattr(precision_module, "native_kernel", lambda: "avx2")
     with pytest.raises(InvalidValueError, match="^strict: .*'amx' kernel"):
         resume(run_dir, checkpoint=checkpoint, strict=True)
     # the command line: evaluate refuses with --strict, evaluates with a warning without it
