@@ -64,11 +64,20 @@ def controllers(runs: list[str]):
             sys.exit(f"{run}: a model of the {settings.get('robot') or 'agile_eye'}, not of the {ROBOT}")
         model = MASAC.load(str(path), buffer=False)
         group = f"{model.name} ({model.num_timesteps:,} steps)"
-        out.append((group, model.config.seed, settings, lambda env, p=str(path): MASAC.load(p, env=env, buffer=False)))
+        out.append(
+            (
+                group,
+                model.config.seed,
+                settings,
+                lambda env, p=str(path): MASAC.load(p, env=env, buffer=False),
+            )
+        )
     for algo in BASELINES:
         if algo in NAMED_CONTROLLERS:
             settings = env_for(algo, 1, robot=ROBOT).spec_dict()
-            out.append((BASELINE_LABELS[algo], None, settings, lambda env, algo=algo: make_controller(algo, env)))
+            out.append(
+                (BASELINE_LABELS[algo], None, settings, lambda env, algo=algo: make_controller(algo, env))
+            )
     return out
 
 
@@ -109,8 +118,16 @@ def main() -> None:
     rows: list[dict] = []
 
     def record(group, seed, scenario, r, episodes, cycle_time=""):
-        rows.append({"controller": group, "seed": "" if seed is None else seed, "scenario": scenario,
-                     "cycle_time": cycle_time, "episodes": episodes, **r})
+        rows.append(
+            {
+                "controller": group,
+                "seed": "" if seed is None else seed,
+                "scenario": scenario,
+                "cycle_time": cycle_time,
+                "episodes": episodes,
+                **r,
+            }
+        )
         print(f"{group} seed {seed} {scenario}: {r}", flush=True)
 
     dt = 0.01
@@ -118,7 +135,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for group, seed, settings, make in entries:
             for preset in ["nominal", *a.presets]:
-                r = run(settings, make, a.episodes, a.eval_seed, perturb=None if preset == "nominal" else preset)
+                r = run(
+                    settings, make, a.episodes, a.eval_seed, perturb=None if preset == "nominal" else preset
+                )
                 record(group, seed, preset, r, a.episodes)
             steps = int(round(a.adept_cycles * file_cycle / dt))
             r = run(settings, make, a.adept_episodes, a.eval_seed, reference="adept", episode_steps=steps)
@@ -126,8 +145,14 @@ def main() -> None:
             for T in sorted(a.cycle_times):
                 path = robot_file_with_cycle(T, Path(tmp))
                 sweep = {**settings, "robot": str(path)}
-                r = run(sweep, make, a.adept_episodes, a.eval_seed, reference="adept",
-                        episode_steps=int(round(a.adept_cycles * T / dt)))
+                r = run(
+                    sweep,
+                    make,
+                    a.adept_episodes,
+                    a.eval_seed,
+                    reference="adept",
+                    episode_steps=int(round(a.adept_cycles * T / dt)),
+                )
                 record(group, seed, f"adept sweep {T:g} s", r, a.adept_episodes, cycle_time=T)
     out = Path(a.out)
     write_csv_atomic(out / "learners.csv", rows)
@@ -156,12 +181,15 @@ def report(a, rows: list[dict], file_cycle: float, elapsed: float) -> str:
         "their IK noise. The learners were trained on other seeds' episodes; the baselines' gains "
         "were tuned on training seeds by `scripts/delta_baselines.py`.",
         "",
-        "| controller | seeds | " + " | ".join(presets) + f" | Adept {file_cycle:g} s | fastest cycle within {a.bound_mm:g} mm |",
+        "| controller | seeds | "
+        + " | ".join(presets)
+        + f" | Adept {file_cycle:g} s | fastest cycle within {a.bound_mm:g} mm |",
         "|---|---:|" + "---:|" * (len(presets) + 2),
     ]
     for n in names:
         fastest = [
-            T for T in sorted(a.cycle_times)
+            T
+            for T in sorted(a.cycle_times)
             if (rs := by[(n, f"adept sweep {T:g} s")])
             and not any(r["failed"] for r in rs)
             and np.mean([r["platform_mm"] for r in rs]) <= a.bound_mm
@@ -169,10 +197,16 @@ def report(a, rows: list[dict], file_cycle: float, elapsed: float) -> str:
         cells = [cell(by[(n, p)]) for p in presets] + [cell(by[(n, f"adept {file_cycle:g} s")])]
         cells.append(f"{fastest[0]:g} s" if fastest else f"> {max(a.cycle_times):g} s")
         lines.append(f"| {n} | {len(seeds[n]) or '-'} | " + " | ".join(cells) + " |")
-    lines += ["", "Per seed (RMSE sum, nominal): " + "; ".join(
-        f"{n}: " + ", ".join(f"{r['seed']}: {r['rmse_sum']:.4f}" for r in by[(n, 'nominal')])
-        for n in names if seeds[n]
-    ) + "."]
+    lines += [
+        "",
+        "Per seed (RMSE sum, nominal): "
+        + "; ".join(
+            f"{n}: " + ", ".join(f"{r['seed']}: {r['rmse_sum']:.4f}" for r in by[(n, "nominal")])
+            for n in names
+            if seeds[n]
+        )
+        + ".",
+    ]
     return "\n".join(lines) + "\n"
 
 

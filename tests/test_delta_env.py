@@ -12,7 +12,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from masac.envs import AgileEyeBatchEnv, RobotBatchEnv, RobotParallelEnv
 from masac.errors import InvalidValueError
-from masac.evaluation import Scenario, evaluate, format_table, summarize_seeds, format_seed_table
+from masac.evaluation import Scenario, evaluate, format_seed_table, format_table, summarize_seeds
 from masac.robots import robot_file_text, robot_kind
 from masac.robots.controllers import ComputedTorque, EnvPolicy, PDGravity
 from masac.training import BASELINES, env_for, make_controller
@@ -180,9 +180,13 @@ def test_rgb_frames_draw_the_delta_from_its_body_poses():
 
 
 @pytest.mark.parametrize("robot", ["agile_eye", "delta"])
-@pytest.mark.parametrize(("agents", "previous_action", "history"), [("per_limb", True, 3), ("single", False, 0)])
+@pytest.mark.parametrize(
+    ("agents", "previous_action", "history"), [("per_limb", True, 3), ("single", False, 0)]
+)
 def test_decompose_is_the_inverse_of_compose(robot, agents, previous_action, history):
-    env = RobotBatchEnv(2, robot=robot, agents=agents, previous_action=previous_action, history=history, seed=0)
+    env = RobotBatchEnv(
+        2, robot=robot, agents=agents, previous_action=previous_action, history=history, seed=0
+    )
     obs = env.reset(seed=1)
     obs, *_ = env.step(np.full((2, env.num_agents, env.agent_act_dim), 0.01))
     parts = env.decompose(obs)
@@ -206,15 +210,16 @@ def test_the_plots_show_the_delta_s_platform_in_mm(tmp_path):
     assert unit == "mm" and error.shape == (60,)
     # the distance to the reference, in mm, of the positions evaluate() recorded
     np.testing.assert_allclose(error, 1e3 * np.linalg.norm(result.pose - result.pose_ref, axis=1))
-    for plot, name in ((plot_tracking, "tracking.png"), (plot_euler_error, "error.png"), (plot_rmse, "rmse.png")):
+    for plot, name in (
+        (plot_tracking, "tracking.png"),
+        (plot_euler_error, "error.png"),
+        (plot_rmse, "rmse.png"),
+    ):
         arg = result if plot is plot_tracking else [result]
         assert plot(arg, tmp_path / name).stat().st_size > 10_000
 
 
 def test_a_delta_policy_exports_with_its_robot_and_motors(tmp_path):
-    import json
-    import zipfile
-
     import onnxruntime as ort
     from masac.agents import MASAC
     from masac.workflow.export import export_policy, metadata

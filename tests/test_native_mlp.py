@@ -347,7 +347,9 @@ def test_a_model_keeps_its_precision_and_kernel_and_warns_where_they_cannot_run(
     # a model trained on AMX tiles, loaded here: other sums, said, or refused with strict
     state["arithmetic"]["kernel"] = "amx"
     torch.save(state, tmp_path / "amx.pt")
-    monkeypatch.setattr(precision_module, "native_kernels", lambda: [k for k in native_kernels() if k != "amx"])
+    monkeypatch.setattr(
+        precision_module, "native_kernels", lambda: [k for k in native_kernels() if k != "amx"]
+    )
     monkeypatch.setattr(precision_module, "native_kernel", lambda: "avx2")
     with pytest.warns(UserWarning, match="on the 'amx' kernel.*on the 'avx2' kernel, no longer bit for bit"):
         assert MASAC.load(tmp_path / "amx.pt").kernel == "avx2"

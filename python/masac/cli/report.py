@@ -29,23 +29,31 @@ def text_table(headers: list[str], rows: list[list[str]]) -> str:
 
 
 def print_results(results) -> None:
-    """The RMSE of every controller, then the paper's Table I."""
+    """The RMSE of every controller (and the platform's position RMSE, mm, for a robot whose
+    platform moves in position), then, for the Agile Eye, the paper's Table I."""
+    dof = max((r.rmse.shape[1] for r in results), default=3)
+    platform = bool(results) and all(r.pose_unit == "m" and r.pose_rmse is not None for r in results)
     rows = []
     for r in results:
         d = r.row()
         rows.append(
             [
                 d["controller"],
-                f"{d['motor1']:.4f}",
-                f"{d['motor2']:.4f}",
-                f"{d['motor3']:.4f}",
+                *(f"{d[f'motor{i + 1}']:.4f}" for i in range(dof)),
+                *([f"{r.pose_rmse_display[0]:.2f}"] if platform else []),
                 f"{d['sum']:.4f}",
                 d["completed"],
             ]
         )
-    for name, v in PAPER_TABLE.items():
-        rows.append([f"paper: {name}", *(f"{x:.4f}" for x in v), f"{sum(v):.4f}", ""])
-    print(text_table(["controller", "motor 1", "motor 2", "motor 3", "sum", "episodes"], rows))
+    if all(r.pose_name == "camera_euler" for r in results):
+        for name, v in PAPER_TABLE.items():
+            rows.append([f"paper: {name}", *(f"{x:.4f}" for x in v), f"{sum(v):.4f}", ""])
+    headers = [
+        "controller",
+        *(f"motor {i + 1}" for i in range(dof)),
+        *(["platform (mm)"] if platform else []),
+    ]
+    print(text_table([*headers, "sum", "episodes"], rows))
 
 
 def train_and_keep(base, algo: str, seed: int, out: Path, progress: bool):

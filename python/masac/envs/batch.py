@@ -256,7 +256,11 @@ class RobotBatchEnv:
             )
         else:
             self._refuse_agile_eye_options(
-                bed=bed, physics_dt=physics_dt, control_period=control_period, randomize=randomize, residual=residual
+                bed=bed,
+                physics_dt=physics_dt,
+                control_period=control_period,
+                randomize=randomize,
+                residual=residual,
             )
             if not isinstance(reference, str):
                 raise InvalidValueError(
@@ -276,12 +280,16 @@ class RobotBatchEnv:
         self._settings["bed"] = bed
         #: ``(kp, kd)`` of a learner's PD prior (``actor_prior``) on this robot: the Agile Eye's
         #: torque PID gains, another robot's PD + gravity gains (:mod:`masac.robots.controllers`)
-        self.default_prior_gains = (20.0, 0.2) if self.robot_name == "agile_eye" else _pd_gains(self.robot_name)
+        self.default_prior_gains = (
+            (20.0, 0.2) if self.robot_name == "agile_eye" else _pd_gains(self.robot_name)
+        )
         self.randomized = randomize is not None and randomize is not False
         self.num_envs = int(num_envs)
         self.control_mode = control_mode
         limits = self.sim.limits
-        scale = np.asarray(limits["torque_limit" if control_mode == "torque" else "velocity_limit"], dtype=np.float64)
+        scale = np.asarray(
+            limits["torque_limit" if control_mode == "torque" else "velocity_limit"], dtype=np.float64
+        )
         #: what an action of 1 commands (N m or rad/s): one number, or one per motor where they differ
         self.action_scale = float(scale.flat[0]) if np.all(scale == scale.flat[0]) else scale
         # 0 is not "the default" (None is): a length of 0 is refused like any other below 1

@@ -65,8 +65,10 @@ def robot_kind(robot: Any) -> str:
         return "agile_eye"
     if isinstance(robot, str) and robot in available_robots():
         return robot
-    if isinstance(robot, str) and "\n" not in robot and not (
-        os.path.exists(robot) or robot.endswith(".toml") or os.sep in robot
+    if (
+        isinstance(robot, str)
+        and "\n" not in robot
+        and not (os.path.exists(robot) or robot.endswith(".toml") or os.sep in robot)
     ):
         raise InvalidValueError(
             f"robot: unknown robot {robot!r}; expected one of {list(available_robots())} or a path to a robot file"
