@@ -419,8 +419,13 @@ unsafe fn gemm_dot_bf16(
     }
 }
 
-/// The AVX2 FMA kernel: blocks of 4 rows x 16 columns of `C` in 8 registers, otherwise as
-/// [`gemm_fma_avx512`].
+/// The AVX2 FMA kernel: blocks of 6 rows x 16 columns of `C` in 12 of the 16 registers (the
+/// rows beyond a multiple of 6 in a block of 4 or 2). Per pair of `kd`, every entry's odd
+/// product is added before its even one, as in [`gemm_fma_avx512`], but all the block's odd
+/// products come first: the odd halves of the two words of `B` per column (16 pairs) widened,
+/// each row's pair broadcast from memory and masked to its odd element, then the even halves
+/// the same way, so that the two halves of `B` and one of `A` are live at a time. The
+/// accumulation order of every entry, hence its bits, is that of the other FMA kernels.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn gemm_fma_avx2(
@@ -432,35 +437,72 @@ unsafe fn gemm_fma_avx2(
     n: usize,
     kd: usize,
 ) {
+    const MR: usize = 6;
+    for j in (0..n).step_by(16) {
+        let mut i = 0;
+        while i + MR <= m {
+            block_avx2::<MR>(c, a, lda, bp, n, kd, i, j);
+            i += MR;
+        }
+        if i + 4 <= m {
+            block_avx2::<4>(c, a, lda, bp, n, kd, i, j);
+            i += 4;
+        }
+        if i + 2 <= m {
+            block_avx2::<2>(c, a, lda, bp, n, kd, i, j);
+        }
+    }
+}
+
+/// `R` rows from row `i` x 16 columns from column `j` of [`gemm_fma_avx2`]'s `C`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+#[allow(clippy::too_many_arguments)]
+unsafe fn block_avx2<const R: usize>(
+    c: *mut f32,
+    a: *const u16,
+    lda: usize,
+    bp: *const u16,
+    n: usize,
+    kd: usize,
+    i: usize,
+    j: usize,
+) {
     use std::arch::x86_64::*;
-    const MR: usize = 4;
     let hi = _mm256_set1_epi32(0xffff_0000u32 as i32);
     let words = bp as *const u32;
-    for j in (0..n).step_by(16) {
-        for i in (0..m).step_by(MR) {
-            let mut acc = [[_mm256_setzero_ps(); 2]; MR];
-            for p in 0..kd / 2 {
-                let w = words.add(p * n + j);
-                let w0 = _mm256_loadu_si256(w as *const __m256i);
-                let w1 = _mm256_loadu_si256(w.add(8) as *const __m256i);
-                let b00 = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(w0));
-                let b01 = _mm256_castsi256_ps(_mm256_and_si256(w0, hi));
-                let b10 = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(w1));
-                let b11 = _mm256_castsi256_ps(_mm256_and_si256(w1, hi));
-                for (r, acc) in acc.iter_mut().enumerate() {
-                    let aw = (a.add((i + r) * lda + 2 * p) as *const u32).read_unaligned();
-                    let a0 = _mm256_set1_ps(f32::from_bits(aw << 16));
-                    let a1 = _mm256_set1_ps(f32::from_bits(aw & 0xffff_0000));
-                    acc[0] = _mm256_fmadd_ps(a0, b00, _mm256_fmadd_ps(a1, b01, acc[0]));
-                    acc[1] = _mm256_fmadd_ps(a0, b10, _mm256_fmadd_ps(a1, b11, acc[1]));
-                }
-            }
-            for (r, acc) in acc.iter().enumerate() {
-                let out = c.add((i + r) * n + j);
-                _mm256_storeu_ps(out, acc[0]);
-                _mm256_storeu_ps(out.add(8), acc[1]);
-            }
+    let mut acc = [[_mm256_setzero_ps(); 2]; R];
+    for p in 0..kd / 2 {
+        let w = words.add(p * n + j);
+        // the pair of row r: its odd element in the upper half of the word, the even below
+        let pair = |r: usize| {
+            let aw = (a.add((i + r) * lda + 2 * p) as *const i32).read_unaligned();
+            _mm256_set1_epi32(aw)
+        };
+        let w0 = _mm256_loadu_si256(w as *const __m256i);
+        let w1 = _mm256_loadu_si256(w.add(8) as *const __m256i);
+        let b01 = _mm256_castsi256_ps(_mm256_and_si256(w0, hi));
+        let b11 = _mm256_castsi256_ps(_mm256_and_si256(w1, hi));
+        for (r, acc) in acc.iter_mut().enumerate() {
+            let a1 = _mm256_castsi256_ps(_mm256_and_si256(pair(r), hi));
+            acc[0] = _mm256_fmadd_ps(a1, b01, acc[0]);
+            acc[1] = _mm256_fmadd_ps(a1, b11, acc[1]);
         }
+        let w0 = _mm256_loadu_si256(w as *const __m256i);
+        let w1 = _mm256_loadu_si256(w.add(8) as *const __m256i);
+        let b00 = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(w0));
+        let b10 = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(w1));
+        for (r, acc) in acc.iter_mut().enumerate() {
+            let a0 = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(pair(r)));
+            acc[0] = _mm256_fmadd_ps(a0, b00, acc[0]);
+            acc[1] = _mm256_fmadd_ps(a0, b10, acc[1]);
+        }
+    }
+    for (r, acc) in acc.iter().enumerate() {
+        let out = c.add((i + r) * n + j);
+        _mm256_storeu_ps(out, acc[0]);
+        _mm256_storeu_ps(out.add(8), acc[1]);
     }
 }
 
