@@ -28,6 +28,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -54,8 +55,9 @@ def model_path(run: str) -> Path:
     return p
 
 
-def controllers(runs: list[str]):
-    """``(group, seed, settings, make)`` of every model and baseline: ``make(env)`` the policy."""
+def controllers(runs: list[str]) -> list[tuple[str, int | None, str]]:
+    """``(group, seed, what)`` of every model and baseline; ``what``: a model file, or
+    ``baseline:<algo>`` (its default gains, the tuned ones)."""
     out = []
     for run in runs:
         path = model_path(run)
@@ -63,22 +65,17 @@ def controllers(runs: list[str]):
         if settings.get("robot") != ROBOT:
             sys.exit(f"{run}: a model of the {settings.get('robot') or 'agile_eye'}, not of the {ROBOT}")
         model = MASAC.load(str(path), buffer=False)
-        group = f"{model.name} ({model.num_timesteps:,} steps)"
-        out.append(
-            (
-                group,
-                model.config.seed,
-                settings,
-                lambda env, p=str(path): MASAC.load(p, env=env, buffer=False),
-            )
-        )
-    for algo in BASELINES:
-        if algo in NAMED_CONTROLLERS:
-            settings = env_for(algo, 1, robot=ROBOT).spec_dict()
-            out.append(
-                (BASELINE_LABELS[algo], None, settings, lambda env, algo=algo: make_controller(algo, env))
-            )
+        out.append((f"{model.name} ({model.num_timesteps:,} steps)", model.config.seed, str(path)))
+    out += [(BASELINE_LABELS[a], None, f"baseline:{a}") for a in BASELINES if a in NAMED_CONTROLLERS]
     return out
+
+
+def settings_and_policy(what: str):
+    """The env settings a controller runs in and ``make(env)``, which returns it for an env."""
+    if what.startswith("baseline:"):
+        algo = what.split(":", 1)[1]
+        return env_for(algo, 1, robot=ROBOT).spec_dict(), lambda env: make_controller(algo, env)
+    return MASAC.load_env_settings(what), lambda env: MASAC.load(what, env=env, buffer=False)
 
 
 def run(settings: dict, make, episodes: int, seed: int, **env_options) -> dict:
@@ -89,6 +86,42 @@ def run(settings: dict, make, episodes: int, seed: int, **env_options) -> dict:
         "platform_mm": float(np.mean(r.pose_rmse) * 1e3),
         "failed": int((~r.completed).sum()),
     }
+
+
+def scenarios_of(job) -> list[dict]:
+    """Every scenario of one controller (a worker process runs one controller)."""
+    (group, seed, what), a = job
+    settings, make = settings_and_policy(what)
+    dt = 0.01
+    file_cycle = cycle_time_of_file()
+    rows = []
+
+    def record(scenario, r, episodes, cycle_time=""):
+        rows.append(
+            {
+                "controller": group,
+                "seed": "" if seed is None else seed,
+                "scenario": scenario,
+                "cycle_time": cycle_time,
+                "episodes": episodes,
+                **r,
+            }
+        )
+        print(f"{group} seed {seed} {scenario}: {r}", flush=True)
+
+    for preset in ["nominal", *a.presets]:
+        r = run(settings, make, a.episodes, a.eval_seed, perturb=None if preset == "nominal" else preset)
+        record(preset, r, a.episodes)
+    steps = int(round(a.adept_cycles * file_cycle / dt))
+    r = run(settings, make, a.adept_episodes, a.eval_seed, reference="adept", episode_steps=steps)
+    record(f"adept {file_cycle:g} s", r, a.adept_episodes)
+    with tempfile.TemporaryDirectory() as tmp:
+        for T in sorted(a.cycle_times):
+            sweep = {**settings, "robot": str(robot_file_with_cycle(T, Path(tmp)))}
+            steps = int(round(a.adept_cycles * T / dt))
+            r = run(sweep, make, a.adept_episodes, a.eval_seed, reference="adept", episode_steps=steps)
+            record(f"adept sweep {T:g} s", r, a.adept_episodes, cycle_time=T)
+    return rows
 
 
 def cell(rows: list[dict]) -> str:
@@ -112,49 +145,14 @@ def main() -> None:
     p.add_argument("--cycle-times", type=float, nargs="*", default=[0.4, 0.5, 0.8, 1.0, 1.5, 2.0, 3.0])
     p.add_argument("--bound-mm", type=float, default=2.0)
     p.add_argument("--out", default="results/delta")
+    p.add_argument("--jobs", type=int, default=2, help="controllers evaluated side by side (processes)")
     a = p.parse_args()
     started = time.time()
-    entries = controllers(a.runs)
-    rows: list[dict] = []
-
-    def record(group, seed, scenario, r, episodes, cycle_time=""):
-        rows.append(
-            {
-                "controller": group,
-                "seed": "" if seed is None else seed,
-                "scenario": scenario,
-                "cycle_time": cycle_time,
-                "episodes": episodes,
-                **r,
-            }
-        )
-        print(f"{group} seed {seed} {scenario}: {r}", flush=True)
-
-    dt = 0.01
-    file_cycle = cycle_time_of_file()
-    with tempfile.TemporaryDirectory() as tmp:
-        for group, seed, settings, make in entries:
-            for preset in ["nominal", *a.presets]:
-                r = run(
-                    settings, make, a.episodes, a.eval_seed, perturb=None if preset == "nominal" else preset
-                )
-                record(group, seed, preset, r, a.episodes)
-            steps = int(round(a.adept_cycles * file_cycle / dt))
-            r = run(settings, make, a.adept_episodes, a.eval_seed, reference="adept", episode_steps=steps)
-            record(group, seed, f"adept {file_cycle:g} s", r, a.adept_episodes)
-            for T in sorted(a.cycle_times):
-                path = robot_file_with_cycle(T, Path(tmp))
-                sweep = {**settings, "robot": str(path)}
-                r = run(
-                    sweep,
-                    make,
-                    a.adept_episodes,
-                    a.eval_seed,
-                    reference="adept",
-                    episode_steps=int(round(a.adept_cycles * T / dt)),
-                )
-                record(group, seed, f"adept sweep {T:g} s", r, a.adept_episodes, cycle_time=T)
+    jobs = [(entry, a) for entry in controllers(a.runs)]
+    with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
+        rows = [row for rows in pool.map(scenarios_of, jobs) for row in rows]
     out = Path(a.out)
+    file_cycle = cycle_time_of_file()
     write_csv_atomic(out / "learners.csv", rows)
     write_text_atomic(out / "learners.md", report(a, rows, file_cycle, time.time() - started))
     plot(rows, ["nominal", *a.presets], out / "learners.png")

@@ -99,3 +99,18 @@ def test_train_robot_delta(capsys, tmp_path):
     model = MASAC.load(tmp_path / "sac_1" / "sac.pt", buffer=False)
     assert model.env.robot_name == "delta" and model.num_timesteps == 300
     assert 'robot = "delta"' in (tmp_path / "sac_1" / "config.toml").read_text()
+
+
+def test_demo_on_the_delta_trains_and_tables_the_platform_in_mm(capsys, tmp_path):
+    """masac demo --robot delta: MASAC-EA trained on the Delta, evaluated with the Delta's four
+    baselines on the same episode; the tables give the platform's RMSE in mm and leave out the
+    Agile Eye paper's Table I."""
+    out = tmp_path / "demo"
+    argv = ["demo", "--robot", "delta", "--steps", "400", "--episode-steps", "100", "--episodes", "1"]
+    assert main([*argv, "--no-progress", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "platform (mm)" in printed and "paper:" not in printed
+    table = (out / "rmse.md").read_text()
+    assert "platform (mm)" in table.splitlines()[0]
+    rows = [line for line in table.splitlines()[2:] if line.startswith("|")]
+    assert len(rows) == 5 and "MASAC-EA" in rows[0] and "computed torque" in table
