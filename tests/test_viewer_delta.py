@@ -14,7 +14,7 @@ from masac.robots import make_batch, robot_file_text
 from masac.robots.controllers import ComputedTorque, PDGravity, run_episodes
 from masac.viewer.recording import record_robot_episode
 from masac.viewer.sources import record_sources
-from test_viewer import masac, one_line_error
+from test_viewer import browser, masac, one_line_error  # noqa: F401 (browser: the headless Chromium fixture)
 
 SEED = 2024
 
@@ -30,7 +30,9 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def test_recorded_poses_equal_the_simulators_every_step():
-    rec = record_sources(["pd-gravity"], robot="delta", episode=1, seconds=1.0)[0]
+    rec = record_robot_episode(
+        PDGravity(), make_batch("delta", num_envs=2, seed=SEED), episode=1, seconds=1.0
+    )
     assert rec.body_names == [
         "base", "upper_arm_1", "upper_arm_2", "upper_arm_3", "forearm_1", "forearm_2", "forearm_3", "platform",
     ]  # fmt: skip
@@ -48,10 +50,29 @@ def test_recorded_poses_equal_the_simulators_every_step():
 
 
 def test_the_recordings_rmse_is_the_batchs_metric():
-    rec = record_sources(["computed-torque"], robot="delta", episode=2, seconds=0.8)[0]
+    sim = make_batch("delta", num_envs=3, seed=SEED)
+    rec = record_robot_episode(ComputedTorque(), sim, episode=2, seconds=0.8)
     measured = run_episodes("delta", ComputedTorque(), episodes=3, seed=SEED, steps=80)
     np.testing.assert_allclose(rec.rmse, measured.per_motor_rmse[2], rtol=1e-12, atol=0)
     assert not np.allclose(measured.per_motor_rmse[2], measured.per_motor_rmse[0])
+
+
+def test_a_viewed_episode_is_the_evaluated_one():
+    """masac view --robot delta shows robot K of masac evaluate --robot delta's batch: the
+    scenario's env of the Delta, the baselines as env policies."""
+    from masac.evaluation import Scenario, evaluate
+    from masac.training import env_for, make_controller
+    from masac.viewer.recording import record_episode
+
+    scenario = Scenario(episodes=3, seed=SEED, episode_steps=120)
+    env = scenario.env(env_for("pd-gravity", 1, robot="delta").spec_dict())
+    measured = evaluate(make_controller("pd-gravity", env), env, seed=SEED)
+    env = scenario.env(env_for("pd-gravity", 1, robot="delta").spec_dict())
+    rec = record_episode(make_controller("pd-gravity", env), env, seed=SEED, episode=2)
+    assert rec.steps == 120 and rec.body_names[-1] == "platform"
+    np.testing.assert_allclose(rec.rmse, measured.rmse[2], rtol=1e-12, atol=0)
+    viewed = record_sources(["pd-gravity"], robot="delta", episode=2, seconds=1.2)[0]
+    np.testing.assert_array_equal(viewed.poses, rec.poses)  # the same episode, its first 1.2 s
 
 
 def test_the_ghost_is_the_robot_at_the_clean_reference():
@@ -167,18 +188,7 @@ def test_the_html_recording_holds_the_plots_and_their_marker_follows_the_timelin
 # a real browser
 
 
-@pytest.fixture(scope="module")
-def browser():
-    pytest.importorskip("viser")
-    from masac.viewer.browser import Browser, find_chromium
-
-    if find_chromium() is None:
-        pytest.skip("no chromium on the PATH: apt-get install chromium (scripts/setup.sh installs it)")
-    with Browser(width=1024, height=640, timeout=240) as b:
-        yield b
-
-
-def test_the_page_draws_the_delta_and_follows_its_timeline(browser):
+def test_the_page_draws_the_delta_and_follows_its_timeline(browser):  # noqa: F811 (the fixture)
     from masac.viewer.server import ViewerServer
     from test_viewer import PLAY_BUTTON, canvas, changed, drawn, offsite, until
 
@@ -254,3 +264,21 @@ def test_command_line_mistakes_are_one_line(tmp_path):
     one_line_error(r, "--layout", "stacked")
     r = masac("view", "pd-gravity", "--robot", tmp_path / "missing.toml", "--port", "0", cwd=tmp_path)
     one_line_error(r, "--robot", "missing.toml")
+
+
+def test_a_model_of_the_delta_is_viewed_beside_the_baselines(tmp_path):
+    """A learner trained on the Delta runs on it, and the baselines follow it; a --robot of
+    another robot is refused, naming robot."""
+    from masac.errors import InvalidValueError
+    from masac.training import env_for, make_controller
+
+    model = tmp_path / "delta.pt"
+    make_controller("masac", env_for("masac", 1, robot="delta"), seed=0, learning_starts=10).save(model)
+    recs = record_sources([str(model), "pd-gravity"], seconds=0.2)
+    # the untrained learner may drive its robot to a position limit first (its episode ends)
+    assert recs[1].steps == 20 and 1 <= recs[0].steps <= 20
+    assert all(r.body_names[1] == "upper_arm_1" for r in recs)
+    n = recs[0].steps  # (a truncating step ends before its instant: compare those before it)
+    np.testing.assert_array_equal(recs[0].theta_ref[:n], recs[1].theta_ref[:n])  # one episode
+    with pytest.raises(InvalidValueError, match="robot: agile_eye: .*trained on the delta"):
+        record_sources([str(model)], robot="agile_eye", seconds=0.1)

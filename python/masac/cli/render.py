@@ -37,6 +37,7 @@ def video_file(text: str) -> str:
 
 def add_parser(sub) -> None:
     from masac.training import CONTROLLERS
+    from masac.viewer.commands import add_layout_option
 
     p = add_command(
         sub,
@@ -68,11 +69,8 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--seconds", type=seconds, default=5.0, help="simulated seconds (default 5)")
     p.add_argument("--fps", type=count, default=20, help="frames per second (default 20)")
-    p.add_argument(
-        "--layout",
-        choices=("side", "overlay"),
-        default="side",
-        help="--format html|viser: side by side (default) or overlaid on one base (docs/viewer.md)",
+    add_layout_option(
+        p, "--format html|viser: side by side (default) or overlaid on one base (docs/viewer.md)"
     )
     add_robot_option(p, "of a named controller (a model runs on the one it was trained on)")
     add_scenario_options(p, episodes=False)

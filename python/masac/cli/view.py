@@ -10,6 +10,7 @@ from masac.sim import PERTURBATION_PRESETS
 
 def add_parser(sub) -> None:
     from masac.training import BASELINES
+    from masac.viewer.commands import add_layout_option
 
     p = add_command(
         sub,
@@ -50,11 +51,8 @@ def add_parser(sub) -> None:
         "--port", type=seed, default=8080, help="the port to listen on (default 8080; 0: any free one)"
     )
     p.add_argument("--open", action="store_true", help="open the viewer in the default web browser")
-    p.add_argument(
-        "--layout",
-        choices=("side", "overlay"),
-        default="side",
-        help="several controllers side by side (default) or overlaid on one base, later ones translucent",
+    add_layout_option(
+        p, "several controllers side by side (default) or overlaid on one base, later ones translucent"
     )
     add_robot_option(p, "driven by the baselines (a model runs on the one it was trained on)")
     add_scenario_options(p, episodes=False)

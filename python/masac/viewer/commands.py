@@ -28,7 +28,7 @@ def _usage(argument: str, exc: BaseException):
 def _recordings(args: argparse.Namespace, sources: list[str], argument: str):
     from masac.viewer.sources import record_sources
 
-    options = {"perturb": "--perturb", "episode": "--episode", "robot": "--robot", "reference": "--reference"}
+    options = {"perturb": "--perturb", "episode": "--episode", "robot": "--robot"}
     try:
         return record_sources(
             sources,
@@ -38,7 +38,6 @@ def _recordings(args: argparse.Namespace, sources: list[str], argument: str):
             perturb=getattr(args, "perturb", None),
             seconds=getattr(args, "seconds", None),
             robot=getattr(args, "robot", None),
-            reference=getattr(args, "reference", None) or "random",
         )
     except InvalidValueError as exc:
         text = str(exc)
@@ -46,6 +45,13 @@ def _recordings(args: argparse.Namespace, sources: list[str], argument: str):
         raise _usage(options.get(name, argument), exc) from None
     except (MasacError, OSError) as exc:  # a file that is no model, a damaged run folder, ...
         raise _usage(argument, exc) from None
+
+
+def add_layout_option(p: argparse.ArgumentParser, help: str) -> None:
+    """``--layout`` of ``masac view`` and ``masac render``: :data:`masac.viewer.scene.LAYOUTS`."""
+    from masac.viewer.scene import LAYOUTS
+
+    p.add_argument("--layout", choices=LAYOUTS, default="side", help=help)
 
 
 def _layout(args: argparse.Namespace) -> str:

@@ -9,13 +9,13 @@ settings it was trained in, the scenario's bed on top, and the model-error prese
 on the simulated robot when given. Side by side, controllers must drive the same robot: a
 model trained on another robot file is refused.
 
-``robot`` names the robot to drive: the Agile Eye (``None``, ``"agile_eye"``, or an Agile Eye
-robot file: :func:`masac.robots.robot_kind`) runs as above, in its own simulator with its bed;
-any other robot of :mod:`masac.robots` (``"delta"``, or its robot file) runs the joint-space baselines of
-:mod:`masac.robots.controllers` (``pid-velocity``, ``pid-torque``, ``pd-gravity``,
-``computed-torque``, with their default gains) on episode ``episode`` of its batch of seed
-``seed`` (env ``episode`` of ``masac.robots.controllers.run_episodes(robot, ..., seed=seed)``,
-the same RMSE: tested), on the robot's random references or a named ``reference``.
+``robot`` names the robot the baselines drive (a name of :mod:`masac.robots` or a robot file;
+by default the first model's, else the Agile Eye). Every robot runs the same way, in the batch
+env of :meth:`masac.evaluation.Scenario.env`: the Agile Eye in its own simulator with its bed
+and its baselines, the Delta (or any robot of :mod:`masac.robots`) in its batch with the named
+baselines of :mod:`masac.robots.controllers` (``pid-velocity``, ``pid-torque``,
+``pd-gravity``, ``computed-torque``, as env policies) and the learners trained on it: episode
+``episode`` is robot ``episode`` of ``masac evaluate --robot ROBOT``'s batch.
 """
 
 from __future__ import annotations
@@ -51,57 +51,6 @@ def model_path(source: str) -> Path | None:
     )
 
 
-def generic_robot(robot) -> str | None:
-    """The robot ``robot`` names when the viewer drives it through :mod:`masac.robots` (its
-    kind, e.g. ``"delta"``), or None for the Agile Eye (its own simulator, with its bed). An
-    unknown name or an unreadable robot file raises an error naming ``robot``."""
-    from masac.robots import robot_kind
-
-    kind = robot_kind(robot)
-    return None if kind == "agile_eye" else kind
-
-
-def record_robot_sources(
-    sources: list[str],
-    robot,
-    seed: int = 2024,
-    episode: int = 0,
-    perturb: str | None = None,
-    seconds: float | None = None,
-    reference: str = "random",
-) -> list[Recording]:
-    """One recording per named controller of ``sources`` on episode ``episode`` of ``robot``'s
-    batch of seed ``seed`` (see the module doc)."""
-    from masac.robots import make_batch
-    from masac.robots.controllers import NAMED_CONTROLLERS as named
-    from masac.training import BASELINE_LABELS
-    from masac.viewer.recording import record_robot_episode
-
-    name = generic_robot(robot)
-    recordings = []
-    for source in sources:
-        if source not in named:
-            raise InvalidValueError(
-                f"controllers: {source!r}: the {name} runs the named controllers {', '.join(named)} "
-                "(learned models of it are not viewable yet)"
-            )
-        controller = named[source]()
-        sim = make_batch(
-            robot,
-            num_envs=episode + 1,
-            control_mode=controller.control_mode,
-            reference=reference,
-            seed=seed,
-            perturb=None if perturb == "nominal" else perturb,
-        )
-        recordings.append(
-            record_robot_episode(
-                controller, sim, episode=episode, label=BASELINE_LABELS[source], seconds=seconds
-            )
-        )
-    return recordings
-
-
 def _settings(settings: dict, perturb: str | None) -> dict:
     if perturb is None:
         return settings
@@ -116,24 +65,18 @@ def record_sources(
     perturb: str | None = None,
     seconds: float | None = None,
     robot=None,
-    reference: str = "random",
 ) -> list[Recording]:
     """One :class:`~masac.viewer.recording.Recording` per source, all of episode ``episode``
     of the scenario of ``seed`` (see the module doc); its first ``seconds`` only, when given.
-    ``robot``: the robot driven (a name or a robot file; None: the Agile Eye); ``reference``: a
-    robot of :mod:`masac.robots`' reference (``"random"``, ``"home"``, a named path)."""
+    ``robot``: the robot the baselines drive (a name or a robot file; None: the first model's,
+    else the Agile Eye); a model trained on another kind of robot is refused, naming ``robot``."""
+    from masac.robots import robot_kind
+
     if not sources:
         raise InvalidValueError("controllers: name at least one model file, run folder or baseline")
     if isinstance(episode, bool) or not isinstance(episode, int) or episode < 0:
         raise InvalidValueError(f"episode: expected an int >= 0, got {episode!r}")
-    if generic_robot(robot) is not None:
-        return record_robot_sources(
-            sources, robot, seed=seed, episode=episode, perturb=perturb, seconds=seconds, reference=reference
-        )
-    if reference != "random":
-        raise InvalidValueError(
-            f"reference: the Agile Eye's episodes follow the scenario's random reference, got {reference!r}"
-        )
+    kind = None if robot is None else robot_kind(robot)  # an unknown robot is refused first
     from masac.agents import MASAC
     from masac.evaluation import Scenario
     from masac.sim import PERTURBATION_PRESETS
@@ -145,17 +88,24 @@ def record_sources(
         )
     scenario = Scenario(episodes=episode + 1, seed=seed, bed=bed)
     paths = [model_path(s) for s in sources]
-    # the robot of the first model, else the robot file given: the baselines drive it too
-    robot = {} if robot in (None, "agile_eye") else {"robot": str(robot)}
-    for p in paths:
-        if p is not None:
-            first = MASAC.load_env_settings(p)
-            robot = {k: first.get(k) for k in ("robot", "physics_dt", "control_period")}
-            break
+    # the robot given, else the robot of the first model: the baselines drive it
+    baseline_robot = None if robot is None else {"robot": str(robot)}
+    for source, p in zip(sources, paths, strict=True):
+        if p is None:
+            continue
+        settings = MASAC.load_env_settings(p)
+        trained_on = robot_kind(settings.get("robot"))
+        if kind is not None and trained_on != kind:
+            raise InvalidValueError(
+                f"robot: {robot}: {source} was trained on the {trained_on}, and runs on it"
+            )
+        if baseline_robot is None:
+            baseline_robot = {k: settings.get(k) for k in ("robot", "physics_dt", "control_period")}
+    baseline_robot = baseline_robot or {}
     recordings, robots = [], []
     for source, path in zip(sources, paths, strict=True):
         if path is None:
-            settings = {**env_for(source, 1).spec_dict(), **robot}
+            settings = {**env_for(source, 1).spec_dict(), **baseline_robot}
             env = scenario.env(_settings(settings, perturb))
             controller, label = make_controller(source, env), BASELINE_LABELS[source]
         else:
