@@ -282,3 +282,25 @@ def test_a_model_of_the_delta_is_viewed_beside_the_baselines(tmp_path):
     np.testing.assert_array_equal(recs[0].theta_ref[:n], recs[1].theta_ref[:n])  # one episode
     with pytest.raises(InvalidValueError, match="robot: agile_eye: .*trained on the delta"):
         record_sources([str(model)], robot="agile_eye", seconds=0.1)
+
+
+def test_the_agile_eye_through_the_robot_interface_is_drawn_from_the_same_bodies():
+    """The generic layer's Agile Eye names the same rapier bodies as its own simulator, at the
+    same poses (in its base frame B: the simulator's world frame turns B by CAM^T), and draws
+    its links on the spheres of its robot file."""
+    from masac import kinematics as kin
+    from masac.sim import AgileEyeSim
+    from test_viewer import rotation
+
+    generic = make_batch("agile_eye", num_envs=1, seed=3)
+    own = AgileEyeSim(num_envs=1, bed=False, reference=False, seed=0)
+    assert generic.body_names == own.body_names
+    own.reset(theta=generic.theta, thetadot=np.zeros((1, 3)))
+    for mine, theirs in zip(generic.body_poses()[0], own.body_poses()[0], strict=True):
+        np.testing.assert_allclose(theirs[:3], mine[:3], atol=1e-12)
+        np.testing.assert_allclose(rotation(theirs[3:]), kin.CAM.T @ rotation(mine[3:]), atol=1e-9)
+    geometry = tomllib.loads(generic.robot_toml)["geometry"]
+    shapes = generic.body_shapes()
+    for name, radius in (("proximal_2", "proximal_radius"), ("distal_3", "distal_radius")):
+        arc = next(s for s in shapes[name] if s.kind == "tube")
+        np.testing.assert_allclose(np.linalg.norm(arc.points, axis=1), geometry[radius], rtol=1e-12)
