@@ -62,6 +62,8 @@ fn body_poses_agree_with_the_closed_form_kinematics_through_an_episode() {
             // the base stays put
             assert_eq!(&p(0)[..3], &[0.0; 3]);
             assert!(quat(p(0)).angle() < 1e-12);
+            // `i` names the limb: it indexes the angles and the limb's bodies together
+            #[allow(clippy::needless_range_loop)]
             for i in 0..3 {
                 // the upper arm turns about its shoulder by the motor angle
                 let arm = p(1 + i);
