@@ -17,8 +17,9 @@
 //! - [`interface`]: the Delta behind the robot interface of [`parallel_robot`], which the
 //!   conformance tests (`tests/conformance.rs`) exercise.
 //!
-//! The crate is pure Rust. It is not yet wired into the Python package (no bindings, env or
-//! CLI support); docs/robots/delta.md lists what is and is not there.
+//! The crate is pure Rust. The bindings crate registers it (`masac._native.RobotSimBatch`), so
+//! the Python envs (`RobotBatchEnv(robot="delta")`, `gymnasium.make("masac/Delta-v0")`), the
+//! learners, the baselines, the viewer and every `masac ... --robot delta` command drive it.
 
 pub mod dynamics;
 pub mod interface;
