@@ -23,6 +23,7 @@ Writes ``learners.md``, ``learners.csv`` (one row per controller, seed and scena
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import shlex
 import sys
 import tempfile
@@ -149,7 +150,10 @@ def main() -> None:
     a = p.parse_args()
     started = time.time()
     jobs = [(entry, a) for entry in controllers(a.runs)]
-    with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
+    # spawned, not forked: a fork of a process whose torch has started its threads can hang
+    with ProcessPoolExecutor(
+        max_workers=max(1, a.jobs), mp_context=multiprocessing.get_context("spawn")
+    ) as pool:
         rows = [row for rows in pool.map(scenarios_of, jobs) for row in rows]
     out = Path(a.out)
     file_cycle = cycle_time_of_file()
