@@ -164,32 +164,16 @@ fn main() {
         Ok(name) if !name.is_empty() => vec![Kernel::by_name(&name).unwrap()],
         _ => Kernel::available(),
     };
-    let learners = [
-        (
-            "MASAC",
-            SacShape {
-                agents: 3,
-                obs: 10,
-                act: 1,
-                batch: 256,
-                actor_hidden: vec![128, 128],
-                critic_hidden: vec![128, 128],
-                critic_layer_norm: false,
-            },
-        ),
-        (
-            "SAC",
-            SacShape {
-                agents: 1,
-                obs: 18,
-                act: 3,
-                batch: 256,
-                actor_hidden: vec![128, 128],
-                critic_hidden: vec![128, 128],
-                critic_layer_norm: false,
-            },
-        ),
-    ];
+    let shape = |agents, obs, act| SacShape {
+        agents,
+        obs,
+        act,
+        batch: 256,
+        actor_hidden: vec![128, 128],
+        critic_hidden: vec![128, 128],
+        critic_layer_norm: false,
+    };
+    let learners = [("MASAC", shape(3, 10, 1)), ("SAC", shape(1, 18, 3))];
     for kernel in kernels {
         if kernel == Kernel::PORTABLE {
             continue;

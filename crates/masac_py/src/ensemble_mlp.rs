@@ -315,7 +315,7 @@ impl PySacUpdate {
         self.update.kernel().name()
     }
 
-    /// The threads the step spreads the networks' members over (a pool of its own).
+    /// The threads the step spreads the networks' members over (the caller's and helpers of its own).
     #[getter]
     fn threads(&self) -> usize {
         self.update.threads()
