@@ -237,3 +237,38 @@ def test_a_delta_policy_exports_with_its_robot_and_motors(tmp_path):
     expected = model.predict(obs.astype(np.float64), deterministic=True)[0]
     np.testing.assert_allclose(actions, expected, atol=1e-5)
     np.testing.assert_allclose(commands, actions.reshape(2, 3) * 440.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize("robot", ["agile_eye", "delta"])
+def test_closed_form_kinematics_of_any_robot_from_python(robot):
+    """RobotSim.ik/fk/jacobian/singularity_measure: FK of the simulated motor angles is the
+    simulator's platform pose, IK undoes FK, the Jacobian matches central differences of FK
+    (positions for the Delta; the rotation's small angles for the Agile Eye), and a wrong
+    shape or a NaN is an error naming the argument."""
+    from masac.errors import NonFiniteError, ShapeError
+    from masac.robots import make_batch
+
+    sim = make_batch(robot, num_envs=3, seed=1)
+    for _ in range(20):
+        sim.step(sim.gravity_torque(sim.theta))
+    q = sim.theta
+    pose = sim.fk(q)
+    np.testing.assert_allclose(pose, sim.pose, atol=1e-6)  # within the closure error
+    np.testing.assert_allclose(sim.ik(pose), q, atol=1e-10)
+    J = sim.jacobian(q)
+    h = 1e-6
+    for j in range(3):
+        dq = np.zeros(3)
+        dq[j] = h
+        plus, minus = sim.fk(q + dq), sim.fk(q - dq)
+        if robot == "delta":
+            column = (plus - minus) / (2 * h)
+        else:  # the angular velocity of R(q): vee((dR/dq_j) R^T)
+            dR = (plus - minus) / (2 * h) @ np.swapaxes(pose, -1, -2)
+            column = np.stack([dR[:, 2, 1], dR[:, 0, 2], dR[:, 1, 0]], axis=-1)
+        np.testing.assert_allclose(J[:, :, j], column, atol=1e-5)
+    assert (sim.singularity_measure(q) > 0).all() and sim.singularity_measure(q[0]).shape == ()
+    with pytest.raises(ShapeError, match="theta"):
+        sim.fk(np.zeros((2, 4)))
+    with pytest.raises(NonFiniteError, match="pose"):
+        sim.ik(np.full(pose.shape, np.nan))

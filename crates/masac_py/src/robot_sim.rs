@@ -225,6 +225,59 @@ fn model_term<R: Robot>(
     Ok(out)
 }
 
+/// A closed-form kinematics question, asked row by row.
+#[derive(Clone, Copy)]
+enum Kinematics {
+    /// Motor angles of a platform pose.
+    Ik,
+    /// The platform pose of motor angles (the robot's working assembly mode).
+    Fk,
+    /// `Space::DIM x dof` at the motor angles and their FK pose.
+    Jacobian,
+    /// The singularity measure at the motor angles and their FK pose.
+    Singularity,
+}
+
+/// `question` of `robot`'s kinematics over the rows of `input` (poses flattened for `Ik`,
+/// motor angles otherwise); an error names the argument and the row.
+fn kinematics<R: Robot>(robot: &R, question: Kinematics, input: &[f64]) -> NativeResult<Vec<f64>> {
+    let dof = robot.dof();
+    let width = match question {
+        Kinematics::Ik => R::Space::to_flat(&robot.home()).len(),
+        _ => dof,
+    };
+    let arg = if matches!(question, Kinematics::Ik) {
+        "pose"
+    } else {
+        "theta"
+    };
+    let mut out = Vec::new();
+    for (i, row) in input.chunks(width).enumerate() {
+        let at = |e: RobotError| -> NativeError { NativeError::Value(format!("{arg}[{i}]: {e}")) };
+        match question {
+            Kinematics::Ik => {
+                let pose = R::Space::from_flat(arg, row).map_err(at)?;
+                out.extend(robot.ik(&pose).map_err(at)?.iter());
+            }
+            Kinematics::Fk => out.extend(R::Space::to_flat(&robot.fk(row, None).map_err(at)?)),
+            Kinematics::Jacobian => {
+                let pose = robot.fk(row, None).map_err(at)?;
+                let j = robot.jacobian(row, &pose).map_err(at)?;
+                out.extend(
+                    (0..j.nrows())
+                        .flat_map(|r| (0..j.ncols()).map(move |c| (r, c)))
+                        .map(|k| j[k]),
+                );
+            }
+            Kinematics::Singularity => {
+                let pose = robot.fk(row, None).map_err(at)?;
+                out.push(robot.singularity_measure(row, &pose));
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// Batches of episodes of one robot (see `masac.robots`).
 #[pyclass(module = "masac._native", name = "RobotSimBatch")]
 pub struct PyRobotSimBatch {
@@ -251,6 +304,41 @@ impl PyRobotSimBatch {
         s.extend(with_batch!(&self.inner, b => shape(b)));
         to_out(py, data, s)
     }
+    /// The robot of the batch, to ask its closed-form model outside the batch's lock.
+    fn robot(&self) -> AnyRobot {
+        match &self.inner {
+            AnyBatch::AgileEye(b) => AnyRobot::AgileEye(b.config().robot.clone()),
+            AnyBatch::Delta(b) => AnyRobot::Delta(b.config().robot.clone()),
+        }
+    }
+    /// The shape of one pose, as the arrays of poses end (`[3]`, `[3, 3]`).
+    fn pose_dims(&self) -> Vec<usize> {
+        fn shape<R: Robot>(b: &Batch<R>) -> Vec<usize> {
+            pose_shape::<R::Space>(&b.config().robot.home())
+        }
+        with_batch!(&self.inner, b => shape(b))
+    }
+    /// `question` over `input` `(..., *trailing)`: the answers `(..., *answer)`.
+    fn kinematics<'py>(
+        &self,
+        py: Python<'py>,
+        arg: &str,
+        input: PyReadonlyArrayDyn<'py, f64>,
+        trailing: &[usize],
+        answer: Vec<usize>,
+        question: Kinematics,
+    ) -> PyResult<Array<'py>> {
+        let lead = leading_shape(arg, input.shape(), trailing)?;
+        let data = slice(arg, &input)?;
+        let robot = self.robot();
+        let out = enter_native(py, move || match &robot {
+            AnyRobot::AgileEye(r) => kinematics(r, question, data),
+            AnyRobot::Delta(r) => kinematics(r, question, data),
+        })?;
+        let mut shape = lead;
+        shape.extend(answer);
+        to_out(py, out, shape)
+    }
     /// Checks `theta` and the other motor arrays of a model call: `(..., dof)`, the same
     /// leading shape.
     fn model<'py>(
@@ -275,10 +363,7 @@ impl PyRobotSimBatch {
             }
             arrays.push(slice(arg, a)?);
         }
-        let robot = match &self.inner {
-            AnyBatch::AgileEye(b) => AnyRobot::AgileEye(b.config().robot.clone()),
-            AnyBatch::Delta(b) => AnyRobot::Delta(b.config().robot.clone()),
-        };
+        let robot = self.robot();
         let data = enter_native(py, move || match &robot {
             AnyRobot::AgileEye(r) => model_term(r, term, arrays[0], &arrays[1..]),
             AnyRobot::Delta(r) => model_term(r, term, arrays[0], &arrays[1..]),
@@ -673,6 +758,52 @@ impl PyRobotSimBatch {
         theta: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<Array<'py>> {
         self.model(py, theta, &[], Term::Gravity)
+    }
+    /// The motor angles of platform poses `(..., *pose_shape)` (closed-form IK): `(..., dof)`.
+    fn ik<'py>(&self, py: Python<'py>, pose: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Array<'py>> {
+        let dims = self.pose_dims();
+        self.kinematics(py, "pose", pose, &dims, vec![self.dof()], Kinematics::Ik)
+    }
+    /// The platform poses of motor angles `(..., dof)` (closed-form FK, the robot's working
+    /// assembly mode): `(..., *pose_shape)`.
+    fn fk<'py>(
+        &self,
+        py: Python<'py>,
+        theta: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<Array<'py>> {
+        let dof = self.dof();
+        self.kinematics(py, "theta", theta, &[dof], self.pose_dims(), Kinematics::Fk)
+    }
+    /// The Jacobians at motor angles `(..., dof)` and their FK pose: `(..., task_dim, dof)`,
+    /// motor speeds to the platform's velocity.
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        theta: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<Array<'py>> {
+        let dof = self.dof();
+        fn dim<R: Robot>(_: &Batch<R>) -> usize {
+            <R::Space as TaskSpace>::DIM
+        }
+        let rows = with_batch!(&self.inner, b => dim(b));
+        self.kinematics(
+            py,
+            "theta",
+            theta,
+            &[dof],
+            vec![rows, dof],
+            Kinematics::Jacobian,
+        )
+    }
+    /// The singularity measure at motor angles `(..., dof)` and their FK pose: `(...)` (zero at
+    /// a singularity; `limits["regular_threshold"]`-like bounds in the robot's docs).
+    fn singularity_measure<'py>(
+        &self,
+        py: Python<'py>,
+        theta: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<Array<'py>> {
+        let dof = self.dof();
+        self.kinematics(py, "theta", theta, &[dof], vec![], Kinematics::Singularity)
     }
     /// The torques that produce `thetaddot`: `M thetaddot + bias` `(..., dof)`.
     fn inverse_dynamics<'py>(

@@ -223,6 +223,27 @@ class RobotSim:
         ``(num_envs, dof)`` and the platform's pose RMSE ``(num_envs,)`` in ``pose_unit``."""
         return self._native.tracking_rmse()
 
+    def ik(self, pose: Any) -> np.ndarray:
+        """The motor angles ``(..., dof)`` of platform poses ``(..., *pose_shape)``: the robot's
+        closed-form inverse kinematics (the Delta: per limb, elbows out)."""
+        return self._native.ik(as_finite_f64("pose", pose))
+
+    def fk(self, theta: Any) -> np.ndarray:
+        """The platform poses ``(..., *pose_shape)`` of motor angles ``(..., dof)``: closed-form
+        forward kinematics in the robot's working assembly mode (the Delta: the platform below
+        the base)."""
+        return self._native.fk(as_finite_f64("theta", theta))
+
+    def jacobian(self, theta: Any) -> np.ndarray:
+        """The Jacobians ``(..., task_dim, dof)`` at motor angles ``(..., dof)`` and their FK
+        pose: motor speeds to the platform's velocity (m/s for the Delta)."""
+        return self._native.jacobian(as_finite_f64("theta", theta))
+
+    def singularity_measure(self, theta: Any) -> np.ndarray:
+        """The robot's singularity measure ``(...)`` at motor angles ``(..., dof)`` (zero at a
+        singular configuration)."""
+        return self._native.singularity_measure(as_finite_f64("theta", theta))
+
     def mass_matrix(self, theta: Any) -> np.ndarray:
         """The nominal model's ``M(theta)`` ``(..., dof, dof)`` at ``theta`` ``(..., dof)``."""
         return self._native.mass_matrix(as_finite_f64("theta", theta))
