@@ -68,3 +68,26 @@ def test_content_that_is_neither_text_bytes_nor_a_writer_is_named(tmp_path):
     with pytest.raises(InvalidValueError, match="content: expected text, bytes or a function"):
         atomic_write(tmp_path / "x", 42)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_model_save_that_fails_leaves_the_old_model(tmp_path, monkeypatch):
+    """MASAC.save writes through atomic_write: a save that fails half way (here torch.save
+    raising after writing some bytes) leaves the previous model file whole and no temporary."""
+    import torch
+    from masac.agents import MASAC
+    from masac.envs import AgileEyeBatchEnv
+
+    model = MASAC(AgileEyeBatchEnv(1, seed=0), seed=0, precision="fp32")
+    path = model.save(tmp_path / "model.pt")
+    before = path.read_bytes()
+
+    def broken(obj, f, *args, **kwargs):
+        with open(f, "wb") as handle:
+            handle.write(b"partial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", broken)
+    with pytest.raises(OSError, match="disk full"):
+        model.save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.pt"]

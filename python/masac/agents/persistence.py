@@ -16,7 +16,6 @@ import dataclasses
 import json
 import os
 import pickle
-import tempfile
 import warnings
 import zipfile
 from dataclasses import asdict
@@ -29,6 +28,7 @@ from masac.agents.native_mlp import FUSED
 from masac.agents.precision import COMPUTE_DTYPES, FMA_KERNELS, runnable_kernel
 from masac.agents.rollout import Rollout
 from masac.errors import CorruptFileError, InvalidValueError, MasacIOError
+from masac.files import atomic_write
 
 if TYPE_CHECKING:
     from masac.agents.masac import MASAC
@@ -116,15 +116,7 @@ class SaveLoad:
             "rollout": rollout,
             "buffer": buffer,
         }
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-        os.close(fd)
-        try:
-            torch.save(state, tmp)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        return path
+        return atomic_write(path, lambda tmp: torch.save(state, tmp))
 
     def _restore_arithmetic(self, saved: dict[str, Any], path, strict: bool) -> None:
         """The saved precision and kernel where this host runs them, else a warning naming
