@@ -26,8 +26,8 @@
 //! `agile_eye_sim::interface`.
 
 pub mod base;
-pub mod bodies;
 pub mod batch;
+pub mod bodies;
 pub mod conformance;
 pub mod drive;
 pub mod error;
@@ -40,8 +40,8 @@ pub mod task;
 pub mod task_space;
 
 pub use base::BaseMotion;
-pub use bodies::{Body, BodyPose, Shape, ShapeKind};
 pub use batch::{Batch, BatchConfig, EpisodeReference, Failure, PoseReference, Seeds};
+pub use bodies::{Body, BodyPose, Shape, ShapeKind};
 pub use drive::{control_step, ControlMode, Drive};
 pub use error::{RobotError, RobotResult};
 pub use mechanism::{JointKind, Mechanism, SolverSettings, StateLayout, TreeJoint};
