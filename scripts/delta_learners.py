@@ -76,7 +76,10 @@ def settings_and_policy(what: str):
     if what.startswith("baseline:"):
         algo = what.split(":", 1)[1]
         return env_for(algo, 1, robot=ROBOT).spec_dict(), lambda env: make_controller(algo, env)
-    return MASAC.load_env_settings(what), lambda env: MASAC.load(what, env=env, buffer=False)
+    # loaded once: a policy reads only its observations, normalised as in every env of its
+    # settings, so one model serves each scenario's env
+    model = MASAC.load(what, buffer=False)
+    return MASAC.load_env_settings(what), lambda env: model
 
 
 def run(settings: dict, make, episodes: int, seed: int, **env_options) -> dict:
@@ -147,20 +150,62 @@ def main() -> None:
     p.add_argument("--bound-mm", type=float, default=2.0)
     p.add_argument("--out", default="results/delta")
     p.add_argument("--jobs", type=int, default=2, help="controllers evaluated side by side (processes)")
+    p.add_argument(
+        "--from-logs",
+        nargs="*",
+        default=[],
+        help="logs of an earlier, interrupted run of this script: controllers whose every scenario "
+        "a log holds are taken from it, not evaluated again",
+    )
     a = p.parse_args()
     started = time.time()
-    jobs = [(entry, a) for entry in controllers(a.runs)]
+    entries = controllers(a.runs)
+    rows = rows_of_logs(a.from_logs, a) if a.from_logs else []
+    done = {(r["controller"], r["seed"]) for r in rows}
+    jobs = [(e, a) for e in entries if (e[0], "" if e[1] is None else e[1]) not in done]
     # spawned, not forked: a fork of a process whose torch has started its threads can hang
     with ProcessPoolExecutor(
         max_workers=max(1, a.jobs), mp_context=multiprocessing.get_context("spawn")
     ) as pool:
-        rows = [row for rows in pool.map(scenarios_of, jobs) for row in rows]
+        rows += [row for rows in pool.map(scenarios_of, jobs) for row in rows]
     out = Path(a.out)
     file_cycle = cycle_time_of_file()
     write_csv_atomic(out / "learners.csv", rows)
     write_text_atomic(out / "learners.md", report(a, rows, file_cycle, time.time() - started))
     plot(rows, ["nominal", *a.presets], out / "learners.png")
     print(f"wrote {out / 'learners.md'} in {(time.time() - started) / 60:.1f} min")
+
+
+def rows_of_logs(paths: list[str], a) -> list[dict]:
+    """The rows of the controllers whose every scenario the logs of an earlier run hold (the
+    lines ``scenarios_of`` prints)."""
+    import ast
+    import re
+
+    line = re.compile(
+        r"^(?P<group>.*) seed (?P<seed>\S+) (?P<scenario>adept sweep (?P<T>[\d.]+) s|adept [\d.]+ s|\w+): "
+        r"(?P<r>\{.*\})$"
+    )
+    found: dict[tuple, list[dict]] = defaultdict(list)
+    for path in paths:
+        for text in Path(path).read_text().splitlines():
+            m = line.match(text)
+            if not m:
+                continue
+            seed = "" if m["seed"] == "None" else int(m["seed"])
+            adept = m["scenario"].startswith("adept")
+            found[(m["group"], seed)].append(
+                {
+                    "controller": m["group"],
+                    "seed": seed,
+                    "scenario": m["scenario"],
+                    "cycle_time": float(m["T"]) if m["T"] else "",
+                    "episodes": a.adept_episodes if adept else a.episodes,
+                    **ast.literal_eval(m["r"]),
+                }
+            )
+    wanted = 1 + len(a.presets) + 1 + len(a.cycle_times)
+    return [r for rs in found.values() if len({x["scenario"] for x in rs}) == wanted for r in rs]
 
 
 def report(a, rows: list[dict], file_cycle: float, elapsed: float) -> str:
