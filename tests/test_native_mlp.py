@@ -367,42 +367,11 @@ def test_a_model_keeps_its_precision_and_kernel_and_warns_where_they_cannot_run(
     assert MASAC(AgileEyeBatchEnv(1)).precision == "bf16-fused"
 
 
-def test_a_run_records_the_precision_and_kernel_its_updates_ran_in(tmp_path):
-    from masac.workflow import run_status, train
+def _tiny_run(**learner):
+    """A 60-step MASAC run configuration (checkpoints every 30 steps), ``learner`` on top."""
     from masac.workflow.config import RunConfig
 
-    config = RunConfig.from_dict(
-        {
-            "training": {
-                "algo": "masac",
-                "steps": 60,
-                "envs": 2,
-                "log_interval": 30,
-                "eval_interval": 0,
-                "checkpoint_interval": 30,
-                "tensorboard": False,
-            },
-            "learner": {"hidden": [32, 32], "batch_size": 32, "learning_starts": 40, "buffer_size": 2_000},
-            "env": {"episode_steps": 40},
-        }
-    )
-    model = train(config, tmp_path)
-    status = run_status(tmp_path)
-    assert (status["precision"], status["kernel"]) == (model.precision, model.kernel)
-    assert model.kernel == (native_kernel() if model.precision == "bf16-fused" else None)
-    saved = torch.load(tmp_path / status["checkpoint"] / "model.pt", weights_only=True)
-    assert saved["arithmetic"] == {"precision": model.precision, "kernel": model.kernel}
-
-
-def test_strict_refuses_a_run_or_model_of_another_arithmetic_at_the_api_and_the_command_line(
-    tmp_path, monkeypatch, capsys
-):
-    import masac.agents.precision as precision_module
-    from masac import cli
-    from masac.workflow import resume, run_status, train
-    from masac.workflow.config import RunConfig
-
-    config = RunConfig.from_dict(
+    return RunConfig.from_dict(
         {
             "training": {
                 "algo": "masac",
@@ -418,11 +387,32 @@ def test_strict_refuses_a_run_or_model_of_another_arithmetic_at_the_api_and_the_
                 "batch_size": 32,
                 "learning_starts": 40,
                 "buffer_size": 2_000,
-                "precision": "bf16-fused",
+                **learner,
             },
             "env": {"episode_steps": 40},
         }
     )
+
+
+def test_a_run_records_the_precision_and_kernel_its_updates_ran_in(tmp_path):
+    from masac.workflow import run_status, train
+
+    model = train(_tiny_run(), tmp_path)
+    status = run_status(tmp_path)
+    assert (status["precision"], status["kernel"]) == (model.precision, model.kernel)
+    assert model.kernel == (native_kernel() if model.precision == "bf16-fused" else None)
+    saved = torch.load(tmp_path / status["checkpoint"] / "model.pt", weights_only=True)
+    assert saved["arithmetic"] == {"precision": model.precision, "kernel": model.kernel}
+
+
+def test_strict_refuses_a_run_or_model_of_another_arithmetic_at_the_api_and_the_command_line(
+    tmp_path, monkeypatch, capsys
+):
+    import masac.agents.precision as precision_module
+    from masac import cli
+    from masac.workflow import resume, run_status, train
+
+    config = _tiny_run(precision="bf16-fused")
     run_dir = tmp_path / "run"
     train(config, run_dir)
     checkpoint = run_dir / run_status(run_dir)["checkpoint"]

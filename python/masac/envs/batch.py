@@ -68,14 +68,6 @@ REWARD_TARGETS = ("shown", "clean")
 REFERENCE_FEATURES = ("steps", "fit")
 
 
-def _pd_gains(robot_name: str) -> tuple[float, float]:
-    """The PD + gravity gains of a robot of :mod:`masac.robots` (tuned for the Delta)."""
-    from masac.robots.controllers import PDGravity
-
-    pd = PDGravity()
-    return (pd.kp, pd.kd)
-
-
 class RobotBatchEnv:
     """``num_envs`` parallel robots tracking references, with an agent axis.
 
@@ -280,9 +272,13 @@ class RobotBatchEnv:
         self._settings["bed"] = bed
         #: ``(kp, kd)`` of a learner's PD prior (``actor_prior``) on this robot: the Agile Eye's
         #: torque PID gains, another robot's PD + gravity gains (:mod:`masac.robots.controllers`)
-        self.default_prior_gains = (
-            (20.0, 0.2) if self.robot_name == "agile_eye" else _pd_gains(self.robot_name)
-        )
+        if self.robot_name == "agile_eye":
+            self.default_prior_gains = (20.0, 0.2)
+        else:
+            from masac.robots.controllers import PDGravity
+
+            pd = PDGravity()  # its defaults are the gains tuned for the Delta
+            self.default_prior_gains = (pd.kp, pd.kd)
         self.randomized = randomize is not None and randomize is not False
         self.num_envs = int(num_envs)
         self.control_mode = control_mode
