@@ -14,7 +14,6 @@ from masac.robots.agile_eye.sim import (  # noqa: F401  (re-exported for existin
     AgileEyeSim,
     _options_text,
     _seed_u64,
-    _toml_value,
     default_robot_toml,
     load_robot,
     main,

@@ -17,7 +17,9 @@ True
 >>> sim.theta.shape, sim.pose.shape, sim.pose_unit
 ((2, 3), (2, 3), 'm')
 
-The Agile Eye's own simulator with its disturbance bed stays :class:`masac.sim.AgileEyeSim`.
+The Agile Eye's own simulator with its disturbance bed stays
+:class:`masac.robots.agile_eye.sim.AgileEyeSim`; each robot's own Python code is in its folder here
+(:mod:`masac.robots.agile_eye`, :mod:`masac.robots.delta`).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import numpy as np
 from masac import _native
 from masac._arrays import as_f64, as_finite_f64
 from masac.errors import InvalidValueError, ShapeError
-from masac.sim import _options_text, _seed_u64, reset_targets
+from masac.robots.arguments import _options_text, _seed_u64, reset_targets
 
 __all__ = ["available_robots", "robot_file_text", "robot_kind", "make_batch", "RobotSim"]
 
@@ -166,7 +168,7 @@ class RobotSim:
     def s_d(self) -> np.ndarray:
         """The shared dynamic state the agents observe ``(num_envs, 0)``: the generic robots
         stand on a fixed base, so there is none (the Agile Eye's bed angles and rates are
-        :attr:`masac.sim.AgileEyeSim.s_d`)."""
+        :attr:`masac.robots.agile_eye.sim.AgileEyeSim.s_d`)."""
         return np.zeros((self.num_envs, 0))
 
     @property
@@ -194,8 +196,9 @@ class RobotSim:
     def body_poses(self) -> np.ndarray:
         """Every rigid body's pose in the base frame as rapier holds it, ``(num_envs, bodies, 7)``:
         the position ``(x, y, z)`` (m) then the unit quaternion ``(w, x, y, z)``, the bodies in
-        the order of :attr:`body_names` (the layout of :meth:`masac.sim.AgileEyeSim.body_poses`).
-        Reading them leaves the simulation as it is."""
+        the order of :attr:`body_names` (the layout of
+        :meth:`masac.robots.agile_eye.sim.AgileEyeSim.body_poses`). Reading them leaves the
+        simulation as it is."""
         return self._native.body_poses()
 
     def body_shapes(self) -> dict:
