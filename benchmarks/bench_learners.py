@@ -122,10 +122,13 @@ class MasacLearner:
         self.name += ", compiled" if compile else ""
 
     def updates(self, n: int) -> float:
-        t0 = time.perf_counter()
-        for _ in range(n):
-            self.model._train_step()
-        return n / (time.perf_counter() - t0)
+        # under the learner's own thread settings, as in learn (torch on one thread on the
+        # native path)
+        with self.model._torch_threads():
+            t0 = time.perf_counter()
+            for _ in range(n):
+                self.model._train_step()
+            return n / (time.perf_counter() - t0)
 
     def training(self, steps: int) -> float:
         u0, t0 = self.model.num_updates, time.perf_counter()
@@ -213,9 +216,7 @@ def native_split(model: MASAC, n: int) -> dict[str, float]:
     Polyak averaging, the element-wise rest: inputs, policies, targets, losses, gradients), and
     the rest (Python and the bindings' argument handling)."""
     keys = ("inputs", "action", "reward", "discount", "noise")
-    threads = torch.get_num_threads()
-    torch.set_num_threads(model.config.torch_threads or threads)
-    try:
+    with model._torch_threads():
         for _ in range(10):
             model._train_step()
         native = model._native()
@@ -228,8 +229,6 @@ def native_split(model: MASAC, n: int) -> dict[str, float]:
             native.step(*(b[k].numpy() for k in keys))
         total = time.perf_counter() - t0
         after = native.times()
-    finally:
-        torch.set_num_threads(threads)
     d = {k: after[k] - before[k] for k in ("passes", "adam", "polyak", "total")}
     ms = 1e3 / n
     return {

@@ -323,6 +323,38 @@ def test_the_native_update_gives_the_same_bits_on_any_number_of_threads(monkeypa
     assert torch.get_num_threads() == threads  # the caller's setting untouched
 
 
+def test_on_the_native_path_torch_runs_on_one_thread_and_the_update_on_torch_threads(monkeypatch):
+    # torch's idle threads spin on the cores the native update needs: on the native path the
+    # learner's threads are the update's, torch keeps one, and the caller's setting comes back
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        seen = []
+        monkeypatch.setenv("MASAC_SIMD", native_kernels()[0])
+        m = _warm(precision="bf16-fused", torch_threads=2)
+        step = m._train_step_native
+        monkeypatch.setattr(
+            m, "_train_step_native", lambda b: (seen.append(torch.get_num_threads()), step(b))[1]
+        )
+        m.learn(20, reset_num_timesteps=False)
+        m.train_step()
+        assert m._native().threads == 2
+        assert seen and set(seen) == {1}
+        assert torch.get_num_threads() == 2
+        # the torch path keeps torch on torch_threads
+        t = _warm(precision="fp32", torch_threads=2)
+        inside = []
+        t.learn(
+            20,
+            reset_num_timesteps=False,
+            log_interval=10,
+            callback=lambda model: inside.append(torch.get_num_threads()),
+        )
+        assert inside and set(inside) == {2}
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_a_model_keeps_its_precision_and_kernel_and_warns_where_they_cannot_run(tmp_path, monkeypatch):
     import masac.agents.precision as precision_module
 

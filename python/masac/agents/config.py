@@ -90,11 +90,15 @@ class MASACConfig:
     assemble_every: int = 2_000
     #: seeds the learner's generators (None: fresh entropy)
     seed: int | None = None
-    #: threads torch uses while :meth:`~masac.agents.MASAC.learn` runs (set on entry and
-    #: restored on return: the caller's setting is unchanged afterwards); None: torch's own
-    #: setting. One thread suits these small networks on a shared machine: on a 2-core one,
-    #: two threads made every learner (SB3's SAC too) 3-5x slower while other jobs ran, and
-    #: MASAC at most ~7 % faster when the second core was nearly idle (BENCHMARKS.md).
+    #: threads the learner computes on while :meth:`~masac.agents.MASAC.learn` or
+    #: :meth:`~masac.agents.MASAC.train_step` runs (set on entry and restored on return: the
+    #: caller's setting is unchanged afterwards); None: torch's own setting. On the torch
+    #: path they are torch's threads. On the native path (``"bf16-fused"``) they are the
+    #: native update's, and torch itself runs on one thread meanwhile: its few small
+    #: operations around the update (the batch's input map, acting) gain nothing from a
+    #: second thread, and its idle threads spin on the cores the update needs. One thread
+    #: suits these small networks on a shared machine: on a 2-core one, two threads made
+    #: every learner (SB3's SAC too) 3-5x slower while other jobs ran (BENCHMARKS.md).
     torch_threads: int | None = 1
     #: the arithmetic of the updates: ``"fp32"`` (float32 throughout), ``"bf16"`` (the
     #: hidden layers' matrix products, biases and ReLUs in bfloat16; output layers, losses,

@@ -40,8 +40,9 @@ Beside this module:
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -327,8 +328,10 @@ class MASAC(SaveLoad, TorchUpdate, NativeUpdate):
         (``timesteps``, ``updates``, ``time`` in seconds of training, ``reward_per_step`` of
         the interval, mean ``episode_return`` and number of ``episodes`` finished in it, and
         the last update's losses) and then ``callback(self)`` runs; if it returns ``False``,
-        training stops there. With ``torch_threads`` set (default 1), torch runs on that many
-        threads during the call and gets its previous setting back on return.
+        training stops there. With ``torch_threads`` set (default 1), the learner computes on
+        that many threads during the call (torch's on the torch path; the native update's on
+        the native path, torch then on one) and torch gets its previous setting back on
+        return.
         """
         from tqdm.auto import tqdm
 
@@ -347,62 +350,73 @@ class MASAC(SaveLoad, TorchUpdate, NativeUpdate):
         else:
             self._resume(env)
         target = self.num_timesteps + total
-        threads = torch.get_num_threads()
-        if c.torch_threads is not None:
-            torch.set_num_threads(c.torch_threads)
-        arithmetic = self.precision + (f" on {self.kernel}" if self.kernel else "")
-        bar = tqdm(total=total, disable=not progress_bar, desc=f"{self.name} ({arithmetic})", unit="step")
-        t0 = time.perf_counter() - self._train_seconds
-        try:
-            if self._rollout is None:
-                self._rollout = Rollout(env, env.reset(seed=int(self.rng.integers(2**31))))
-                self._writer.clear()
-            ro = self._rollout
-            writer = self._writer
-            writer.buffer = self.buffer  # load() may have put in the saved buffer
-            robots = np.arange(env.num_envs)
-            while self.num_timesteps < target:
-                # Lines 8-11: every agent acts on its own input (uniformly at random while the
-                # buffer warms up).
-                warm_up = self._buffer_steps < c.learning_starts
-                if warm_up:
-                    actions = self.rng.uniform(-1, 1, size=(env.num_envs, self.n, self.act_dim))
-                else:
-                    actions = self._explore(ro.obs)
-                ro.actions[robots, env.step_in_episode] = actions
-                # Lines 12-13: step the robots and store the transitions.
-                ro.obs, rewards, terminated, truncated, info = env.step(actions)
-                env.store(writer, actions, rewards, terminated, truncated, info)
-                self._buffer_steps += env.num_envs
-                ro.ep_returns += rewards.sum(axis=1)
-                ro.interval_reward += float(rewards.sum())
-                ro.interval_steps += env.num_envs
-                done = terminated | truncated
-                ro.finished += ro.ep_returns[done].tolist()
-                ro.ep_returns[done] = 0.0
-                before = self.num_timesteps
-                self.num_timesteps += env.num_envs
-                bar.update(env.num_envs)
-                # Lines 15-25: Experience Assembling over the stored trajectories.
-                if self.ea is not None and _crossed(before, self.num_timesteps, c.assemble_every):
-                    self.buffer.assemble()
-                # Lines 26-34: gradient steps.
-                if self._buffer_steps >= c.learning_starts and len(self.buffer) >= c.batch_size:
-                    for _ in range(c.gradient_steps):
-                        self._pending_stats = self._train_step()
-                if _crossed(before, self.num_timesteps, log_interval):
-                    ro.mark(env)
-                    entry = self._log_entry(ro, time.perf_counter() - t0)
-                    bar.set_postfix(reward_per_step=f"{entry['reward_per_step']:.4f}")
-                    if callback is not None and callback(self) is False:
-                        break
-            ro.mark(env)
-        finally:
-            self._train_seconds = time.perf_counter() - t0
-            bar.close()
-            if c.torch_threads is not None:
-                torch.set_num_threads(threads)
+        with self._torch_threads():
+            arithmetic = self.precision + (f" on {self.kernel}" if self.kernel else "")
+            bar = tqdm(total=total, disable=not progress_bar, desc=f"{self.name} ({arithmetic})", unit="step")
+            t0 = time.perf_counter() - self._train_seconds
+            try:
+                if self._rollout is None:
+                    self._rollout = Rollout(env, env.reset(seed=int(self.rng.integers(2**31))))
+                    self._writer.clear()
+                ro = self._rollout
+                writer = self._writer
+                writer.buffer = self.buffer  # load() may have put in the saved buffer
+                robots = np.arange(env.num_envs)
+                while self.num_timesteps < target:
+                    # Lines 8-11: every agent acts on its own input (uniformly at random while the
+                    # buffer warms up).
+                    warm_up = self._buffer_steps < c.learning_starts
+                    if warm_up:
+                        actions = self.rng.uniform(-1, 1, size=(env.num_envs, self.n, self.act_dim))
+                    else:
+                        actions = self._explore(ro.obs)
+                    ro.actions[robots, env.step_in_episode] = actions
+                    # Lines 12-13: step the robots and store the transitions.
+                    ro.obs, rewards, terminated, truncated, info = env.step(actions)
+                    env.store(writer, actions, rewards, terminated, truncated, info)
+                    self._buffer_steps += env.num_envs
+                    ro.ep_returns += rewards.sum(axis=1)
+                    ro.interval_reward += float(rewards.sum())
+                    ro.interval_steps += env.num_envs
+                    done = terminated | truncated
+                    ro.finished += ro.ep_returns[done].tolist()
+                    ro.ep_returns[done] = 0.0
+                    before = self.num_timesteps
+                    self.num_timesteps += env.num_envs
+                    bar.update(env.num_envs)
+                    # Lines 15-25: Experience Assembling over the stored trajectories.
+                    if self.ea is not None and _crossed(before, self.num_timesteps, c.assemble_every):
+                        self.buffer.assemble()
+                    # Lines 26-34: gradient steps.
+                    if self._buffer_steps >= c.learning_starts and len(self.buffer) >= c.batch_size:
+                        for _ in range(c.gradient_steps):
+                            self._pending_stats = self._train_step()
+                    if _crossed(before, self.num_timesteps, log_interval):
+                        ro.mark(env)
+                        entry = self._log_entry(ro, time.perf_counter() - t0)
+                        bar.set_postfix(reward_per_step=f"{entry['reward_per_step']:.4f}")
+                        if callback is not None and callback(self) is False:
+                            break
+                ro.mark(env)
+            finally:
+                self._train_seconds = time.perf_counter() - t0
+                bar.close()
         return self
+
+    @contextlib.contextmanager
+    def _torch_threads(self) -> Iterator[None]:
+        """torch's threads while the learner computes (``torch_threads``; one on the native
+        path, whose update runs on ``torch_threads`` threads of its own), the caller's
+        setting back afterwards."""
+        c = self.config
+        before = torch.get_num_threads()
+        if c.torch_threads is not None:
+            torch.set_num_threads(1 if self._compute_dtype == FUSED else c.torch_threads)
+        try:
+            yield
+        finally:
+            if c.torch_threads is not None:
+                torch.set_num_threads(before)
 
     def _log_entry(self, ro: Rollout, seconds: float) -> dict[str, float]:
         # reward per robot step over the interval (summed over agents): a tracking measure
@@ -423,7 +437,8 @@ class MASAC(SaveLoad, TorchUpdate, NativeUpdate):
     def train_step(self) -> dict[str, float]:
         """One gradient step for every agent (Algorithm 1, lines 27-33); returns its losses
         (``critic_loss``, ``actor_loss``), the mean temperature ``alpha`` and mean ``q``."""
-        return {k: float(v.mean()) for k, v in self._train_step().items()}
+        with self._torch_threads():
+            return {k: float(v.mean()) for k, v in self._train_step().items()}
 
     def _batch(self) -> dict[str, torch.Tensor]:
         """A batch from the replay buffer as the update's tensors, on the learner's device.
