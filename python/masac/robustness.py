@@ -69,8 +69,8 @@ def evaluate_model_error(
             model's :meth:`~masac.envs.AgileEyeBatchEnv.spec_dict`) and ``make(env)``, which
             returns the controller for an env (a learner returns itself).
         presets: preset names (default: every preset of the robot: the Agile Eye's
-            :data:`masac.sim.PERTURBATION_PRESETS`, another robot's ``model_error_presets``);
-            ``nominal`` is always first. The entries are of one robot.
+            :data:`masac.robots.agile_eye.sim.PERTURBATION_PRESETS`, another robot's
+            ``model_error_presets``); ``nominal`` is always first. The entries are of one robot.
         episodes, seed, episode_steps, bed: the evaluation episodes (the standard scenario: 8,
             2024, the robot file's length, the bed moving where the robot has one).
 
@@ -128,7 +128,7 @@ def model_error_presets(robot: Any = None) -> tuple[str, ...]:
     """The model-error presets of ``robot`` (a name or robot file; None: the Agile Eye),
     ``"nominal"`` first."""
     from masac.robots import make_batch, robot_kind
-    from masac.sim import PERTURBATION_PRESETS
+    from masac.robots.agile_eye.sim import PERTURBATION_PRESETS
 
     if robot_kind(robot) == "agile_eye":
         return tuple(PERTURBATION_PRESETS)

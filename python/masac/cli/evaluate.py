@@ -15,7 +15,7 @@ from masac.cli.arguments import (
     model_file,
     writing,
 )
-from masac.sim import PERTURBATION_PRESETS
+from masac.robots.agile_eye.sim import PERTURBATION_PRESETS
 
 
 def add_parser(sub) -> None:

@@ -18,8 +18,8 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Kinematics of a sample pointing trajectory: IK, the FK round trip, the singularity index."""
-    from masac import kinematics as kin
     from masac.plots import save_figure, subplots
+    from masac.robots.agile_eye import kinematics as kin
 
     t = np.linspace(0.0, 20.0, 2001)
     euler = np.stack(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from masac.cli.arguments import add_command, add_robot_option, add_scenario_options, seed
-from masac.sim import PERTURBATION_PRESETS
+from masac.robots.agile_eye.sim import PERTURBATION_PRESETS
 
 
 def add_parser(sub) -> None:

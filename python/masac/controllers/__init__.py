@@ -3,7 +3,7 @@
 - :class:`VelocityPID` (the paper's baseline, velocity mode) and :class:`TorquePID` (torque
   mode): model-free, one loop per motor;
 - :class:`PDGravity` and :class:`ComputedTorque`: model-based, on the robot's closed-form
-  dynamics (:mod:`masac.dynamics`);
+  dynamics (:mod:`masac.robots.agile_eye.dynamics`);
 - :class:`PredictiveComputedTorque`: computed torque for a known actuation delay, on the state
   the nominal model predicts for when the command acts (:func:`predict_motion`);
 - :data:`ROBUST_GAINS`: the gains of the ``-robust`` baselines, tuned for randomized robots

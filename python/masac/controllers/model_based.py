@@ -1,8 +1,9 @@
 """Model-based torque controllers: PD with gravity compensation, and computed torque.
 
 These are the controllers a parallel-robot lab would run, and the baselines a learned torque
-controller has to beat. Both use the robot's closed-form dynamics (:mod:`masac.dynamics`) of
-a *model* robot: the nominal one unless told otherwise. When the simulated robot is perturbed
+controller has to beat. Both use the robot's closed-form dynamics
+(:mod:`masac.robots.agile_eye.dynamics`) of a *model* robot: the nominal one unless told
+otherwise. When the simulated robot is perturbed
 (``perturb=`` on the envs, ``masac evaluate --perturb``) they keep their model, which is how
 model error reaches them.
 
@@ -39,8 +40,8 @@ from typing import Any
 import numpy as np
 
 from masac.controllers.reference_filter import ReferenceFilter
-from masac.dynamics import RobotModel
 from masac.errors import InvalidValueError
+from masac.robots.agile_eye.dynamics import RobotModel
 
 
 def observed_signals(env, obs: np.ndarray) -> dict[str, np.ndarray]:

@@ -4,8 +4,8 @@ envs.
 :class:`RobotBatchEnv` (also named :class:`AgileEyeBatchEnv`, its default robot) is what the
 learners train on and what the PettingZoo, Gymnasium and vector environments are built from. Its
 ``robot`` is the Agile Eye (``None``, ``"agile_eye"`` or an Agile Eye robot file: the Agile Eye's
-own simulator :class:`masac.sim.AgileEyeSim`, with its disturbance bed) or any other robot of
-:mod:`masac.robots` (``"delta"`` or a Delta robot file: the generic episode layer,
+own simulator :class:`masac.robots.agile_eye.sim.AgileEyeSim`, with its disturbance bed) or any
+other robot of :mod:`masac.robots` (``"delta"`` or a Delta robot file: the generic episode layer,
 :func:`masac.robots.make_batch`); above the simulator nothing here names a robot: the agents
 are one per motor (``dof`` of them), the shared dynamic state ``s_d`` is the simulator's (the
 Agile Eye's bed; empty for a robot on a fixed base). One call of :meth:`step` advances every robot by one control
@@ -92,15 +92,16 @@ class RobotBatchEnv:
             (``"agile_eye"``, ``"delta"``), or a robot file (a path; for the Agile Eye also TOML
             text or a dict).
         physics_dt, control_period: the Agile Eye's overrides of its robot file's periods
-            (passed to :class:`masac.sim.AgileEyeSim`); other robots keep their file's.
+            (passed to :class:`masac.robots.agile_eye.sim.AgileEyeSim`); other robots keep their
+            file's.
         autoreset: reset finished robots inside :meth:`step` (``SAME_STEP``); with ``False`` a
             finished robot keeps its last state until :meth:`reset`.
         num_threads: threads of the simulator spreading the robots (1: the calling thread,
-            default; 0: all cores); passed to :class:`masac.sim.AgileEyeSim`. Results do not
-            depend on it.
+            default; 0: all cores); passed to :class:`masac.robots.agile_eye.sim.AgileEyeSim`.
+            Results do not depend on it.
         perturb: model error of the simulated robot, a preset name (``"payload"``,
             ``"mismatch"``, ``"delay"``, ``"noise"``, ``"all"``) or a dict of fields
-            (``docs/model_error.md``); passed to :class:`masac.sim.AgileEyeSim`.
+            (``docs/model_error.md``); passed to :class:`masac.robots.agile_eye.sim.AgileEyeSim`.
         randomize: domain randomization, a new perturbed robot each episode (``"default"`` or
             ``True``, or a dict of ``[low, high]`` ranges); each step's ``info["robot"]`` holds
             every robot's drawn parameters.
@@ -168,7 +169,7 @@ class RobotBatchEnv:
         reference_features: str = "steps",
     ):
         from masac.robots import make_batch, robot_kind
-        from masac.sim import AgileEyeSim
+        from masac.robots.agile_eye.sim import AgileEyeSim
 
         if isinstance(preview, bool) or not isinstance(preview, (int, np.integer)) or not 2 <= preview <= 50:
             raise InvalidValueError(f"preview: expected an int in 2..50, got {preview!r}")

@@ -3,8 +3,8 @@
 The Agile Eye's picture (:func:`render_frame`) is an orthographic view of the robot in the world
 frame W (z up): the base (grey), each leg's proximal and distal links as arcs on their spheres
 (one colour per leg), the platform (the triangle of its three joint points) and the pointing
-axis (black). The joint axes come from :func:`masac.kinematics.joint_axes`, so the drawing is
-the kinematics, not a copy of it.
+axis (black). The joint axes come from :func:`masac.robots.agile_eye.kinematics.joint_axes`, so
+the drawing is the kinematics, not a copy of it.
 
 Every other robot (:mod:`masac.robots`: the Delta) is drawn by :func:`render_bodies` from what
 its simulator gives: each rapier body's pose and the shapes its robot file describes
@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from masac import kinematics as kin
 from masac.errors import InvalidValueError
 from masac.files import atomic_write
+from masac.robots.agile_eye import kinematics as kin
 
 LEG_COLOURS = [(214, 69, 65), (46, 134, 193), (39, 174, 96)]
 

@@ -6,13 +6,13 @@ from the simulator, with the reference, the motors' torques and the tracking err
 control instant ``t_0 .. t_N``:
 
 - ``poses``: every body's pose in the world frame as the simulator holds it
-  (:meth:`masac.sim.AgileEyeSim.body_poses`), the moving bed included;
+  (:meth:`masac.robots.agile_eye.sim.AgileEyeSim.body_poses`), the moving bed included;
 - ``ghost``: the bodies' poses of the robot placed at the clean reference of that instant (the
   simulator's own placement: a robot reset to the reference's motor angles, its passive joints
   by forward kinematics), carried by the bed like the robot;
 - ``theta`` and ``theta_ref`` (the clean reference), ``torque``: the motors' torques of the
-  control period that ended at that instant (:attr:`masac.sim.AgileEyeSim.motor_torque`; zero
-  at ``t_0``).
+  control period that ended at that instant
+  (:attr:`masac.robots.agile_eye.sim.AgileEyeSim.motor_torque`; zero at ``t_0``).
 
 Any robot of :mod:`masac.robots` (the Delta, ...) is recorded the same way by
 :func:`record_robot_episode`: one of its joint-space controllers (:mod:`masac.robots.controllers`)
@@ -122,7 +122,7 @@ class _GhostPlacer:
     with the bed at rest, reset to those angles (passive joints by forward kinematics)."""
 
     def __init__(self, sim):
-        from masac.sim import AgileEyeSim
+        from masac.robots.agile_eye.sim import AgileEyeSim
 
         self._sim = AgileEyeSim(
             num_envs=1,
@@ -167,7 +167,7 @@ class _Recorder:
     clean reference, the torques of the period that ended there."""
 
     def __init__(self, sim, episode: int, episode_steps: int, seconds: float | None):
-        from masac.sim import AgileEyeSim
+        from masac.robots.agile_eye.sim import AgileEyeSim
 
         self.sim, self.episode = sim, episode
         # a robot of masac.robots stands on a base that does not move

@@ -79,7 +79,7 @@ def record_sources(
     kind = None if robot is None else robot_kind(robot)  # an unknown robot is refused first
     from masac.agents import MASAC
     from masac.evaluation import Scenario
-    from masac.sim import PERTURBATION_PRESETS
+    from masac.robots.agile_eye.sim import PERTURBATION_PRESETS
     from masac.training import BASELINE_LABELS, env_for, make_controller
 
     if perturb is not None and perturb not in PERTURBATION_PRESETS:

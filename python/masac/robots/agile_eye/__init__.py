@@ -15,13 +15,16 @@ in the Rust crate ``crates/agile_eye_sim`` behind the robot interface of
   Jacobians, singularity index and the camera-frame Euler angles;
 - :mod:`masac.robots.agile_eye.dynamics`: its closed-form equations of motion
   (:class:`RobotModel`, and ``mass_matrix``, ``bias``, ``gravity``, ... of the package's
-  robot), the model of the model-based controllers (:mod:`masac.controllers`).
+  robot), the model of the model-based controllers (:mod:`masac.controllers`);
+- :mod:`masac.robots.agile_eye.bodies`: the drawing of its rigid bodies from its robot file
+  (the shapes of :mod:`masac.bodies` that the frames and the 3D viewer draw).
 
 The robot file itself stays at the top of the package, ``masac/robot.toml``: the Rust core
 embeds that file as the Agile Eye's default robot, and the wheel includes it from there.
 
-The older names ``masac.sim``, ``masac.kinematics`` and ``masac.dynamics`` are these same
-modules (one module object under two names), kept for existing code.
+The older names ``masac.sim``, ``masac.kinematics`` and ``masac.dynamics`` (and
+``masac.bodies.body_shapes``) give these modules' very same objects, kept for existing code; the
+package's own code imports the names here.
 
 Like every robot of :func:`masac.robots.available_robots`, the Agile Eye also runs in the
 generic episode layer (``masac.robots.make_batch("agile_eye")``); the envs drive it through
@@ -36,7 +39,7 @@ True
 
 from __future__ import annotations
 
-from masac.robots.agile_eye import dynamics, kinematics, sim
+from masac.robots.agile_eye import bodies, dynamics, kinematics, sim
 from masac.robots.agile_eye.dynamics import RobotModel
 from masac.robots.agile_eye.sim import (
     PERTURBATION_PRESETS,
@@ -57,6 +60,7 @@ __all__ = [
     "sim",
     "kinematics",
     "dynamics",
+    "bodies",
 ]
 
 #: The Agile Eye's name among the built-in robots (:func:`masac.robots.available_robots`).

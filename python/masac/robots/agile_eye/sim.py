@@ -345,8 +345,8 @@ class AgileEyeSim:
 
     def body_shapes(self) -> dict:
         """What each body of :attr:`body_names` looks like, in its own frame, from the robot file
-        in use (:func:`masac.bodies.body_shapes`)."""
-        from masac.bodies import body_shapes
+        in use (:func:`masac.robots.agile_eye.bodies.body_shapes`)."""
+        from masac.robots.agile_eye.bodies import body_shapes
 
         return body_shapes(self.robot_toml)
 
