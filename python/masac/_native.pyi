@@ -108,6 +108,11 @@ class AgileEyeSimBatch:
 def robot_names() -> list[str]: ...
 def robot_file_text(name: str) -> str: ...
 
+# Which registered robot a robot file's text describes: its top-level `robot` key, or (a file
+# written before that key) "delta" when its [geometry] has forearm_length, else "agile_eye".
+# InvalidValueError naming `robot` for text that is not TOML or a key naming no robot.
+def robot_file_kind(text: str) -> str: ...
+
 class RobotSimBatch:
     """Episodes of any registered robot (see masac.robots.make_batch)."""
 

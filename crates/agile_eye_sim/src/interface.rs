@@ -17,6 +17,8 @@
 //!   lists the three motors, the three elbows and leg 1's platform joint (seven coordinates)
 //!   and two loop closures.
 //! - Model error: [`crate::perturbation::Perturbation`] and its presets, field for field.
+//! - References: the interface's default, `"random"` and `"home"` (the Agile Eye has no named
+//!   paths); the robot file: `robot.toml`'s schema ([`crate::robot`]).
 
 use crate::dynamics::Dynamics;
 use crate::error::SimError;
@@ -33,8 +35,8 @@ use parallel_robot::error::check_len;
 use parallel_robot::mechanism::{JointKind, StateLayout, TreeJoint};
 use parallel_robot::{
     Actuation, BaseMotion, ClosedFormDynamics, Limb, ModelError, ModelErrors, ParallelRobot,
-    RobotError, RobotResult, SensorNoise, Simulated, So3, So3Bounds, SolverSettings, TaskSpec,
-    Timing,
+    RobotError, RobotFile, RobotResult, SensorNoise, Simulated, So3, So3Bounds, SolverSettings,
+    TaskSpec, Timing,
 };
 
 type V3 = Vector3<f64>;
@@ -536,6 +538,17 @@ pub fn perturbation_of(e: &ModelError) -> Perturbation {
         actuation_delay: e.actuation_delay,
         encoder_noise_std: e.encoder_noise_std,
         velocity_noise_std: e.velocity_noise_std,
+    }
+}
+
+/// The robot file is `robot.toml`'s schema ([`crate::robot`]), its errors the interface's.
+impl RobotFile for Robot {
+    fn from_toml(text: &str) -> RobotResult<Self> {
+        Ok(Robot::from_toml_str(text)?)
+    }
+
+    fn to_toml(&self) -> String {
+        self.to_toml_string()
     }
 }
 

@@ -3,18 +3,24 @@
 //! Motor coordinates are the three shoulder angles, one limb (agent) per arm; the task space
 //! is R^3, the platform's position; the Jacobian maps shoulder speeds to the platform's
 //! velocity. Everything delegates to the crate's modules, so the interface adds no physics of
-//! its own.
+//! its own. The episodes' references are `"random"`, `"home"` and the named paths of
+//! [`crate::trajectory`]; the robot file is `delta.toml`'s schema.
 
 use crate::dynamics::Dynamics;
 use crate::kinematics;
 use crate::mechanism::{default_solver, DeltaMechanism};
 use crate::robot::Delta;
+use crate::trajectory::{Reference, REFERENCES};
 use nalgebra::{DMatrix, DVector, Vector3};
 use parallel_robot::error::check_len;
 use parallel_robot::{
-    Actuation, BaseMotion, Body, ClosedFormDynamics, Limb, ModelError, ModelErrors, ParallelRobot,
-    RobotError, RobotResult, SensorNoise, Simulated, SolverSettings, TaskSpec, Timing, R3,
+    Actuation, BaseMotion, Body, ClosedFormDynamics, EpisodeReference, Limb, ModelError,
+    ModelErrors, ParallelRobot, RobotError, RobotFile, RobotResult, SensorNoise, Simulated,
+    SolverSettings, TaskSpec, Timing, R3,
 };
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
 
 type V3 = Vector3<f64>;
 
@@ -138,6 +144,47 @@ impl ParallelRobot for Delta {
 
     fn task(&self) -> TaskSpec<R3> {
         self.task_spec()
+    }
+
+    /// `"random"`, `"home"`, then the named paths of [`REFERENCES`] (the Adept cycle, the
+    /// circle and the figure-eight of `[trajectories]`).
+    fn reference_names(&self) -> Vec<&'static str> {
+        let mut names = REFERENCES.to_vec();
+        names.insert(1, "home");
+        names
+    }
+
+    /// The named paths are [`Reference::named`]'s, run as the same path every episode.
+    fn named_reference(&self, name: &str) -> RobotResult<EpisodeReference<R3>> {
+        Ok(match name {
+            "random" => EpisodeReference::Random,
+            "home" => EpisodeReference::Home,
+            other => {
+                // The named paths draw nothing; the generator is only the signature's.
+                let mut rng = ChaCha8Rng::seed_from_u64(0);
+                let path = Reference::named(self, other, &mut rng).map_err(|_| {
+                    RobotError::invalid(
+                        "reference",
+                        format!(
+                            "unknown reference {other:?} for the Delta; expected \"home\" or \
+                             one of {REFERENCES:?}"
+                        ),
+                    )
+                })?;
+                EpisodeReference::Path(Arc::new(path))
+            }
+        })
+    }
+}
+
+/// The robot file is `delta.toml`'s schema ([`crate::robot`]).
+impl RobotFile for Delta {
+    fn from_toml(text: &str) -> RobotResult<Self> {
+        Delta::from_toml_str(text)
+    }
+
+    fn to_toml(&self) -> String {
+        self.to_toml_string()
     }
 }
 

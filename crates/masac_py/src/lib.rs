@@ -3,6 +3,10 @@
 //! One crate wraps the pure crates (`agile_eye_sim`, `ea_buffer`, `ensemble_mlp`, `tracking_task`). Shapes are
 //! checked here, values in the core; every error goes through [`errors::enter_native`] or the
 //! `From<NativeError> for PyErr` conversion, which raise classes of `masac.errors`.
+//!
+//! The robots behind the robot interface (`parallel_robot`) are registered in one table,
+//! [`registry::ROBOTS`], the only place in this crate that names them; `RobotSimBatch`
+//! ([`robot_sim`]) drives any registered robot through the registry's object-safe traits.
 
 mod arrays;
 mod buffer;
@@ -10,6 +14,7 @@ mod dynamics;
 mod ensemble_mlp;
 mod errors;
 mod kinematics;
+mod registry;
 mod robot_sim;
 mod sim;
 mod task;
@@ -32,7 +37,7 @@ mod _native {
         singularity_index,
     };
     #[pymodule_export]
-    use super::robot_sim::{robot_file_text, robot_names, PyRobotSimBatch};
+    use super::robot_sim::{robot_file_kind, robot_file_text, robot_names, PyRobotSimBatch};
     #[pymodule_export]
     use super::sim::PySimBatch;
     #[pymodule_export]

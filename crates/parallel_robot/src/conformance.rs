@@ -26,7 +26,10 @@
 //! - [`closure_error_stays_bounded`] over a second of driven motion;
 //! - [`simulation_is_deterministic`]: the same inputs give the same bits;
 //! - [`model_error_presets_apply`]: every preset validates, "nominal" changes nothing, and
-//!   every perturbed robot builds.
+//!   every perturbed robot builds;
+//! - [`named_references_build`]: every reference name builds a batch configuration, an
+//!   unknown one is refused naming `reference`;
+//! - [`robot_file_round_trips`]: the robot written as TOML reads back as the same robot.
 
 use crate::mechanism::Mechanism;
 use crate::robot::{PoseOf, Robot};
@@ -443,6 +446,43 @@ pub fn model_error_presets_apply<R: Robot>(robot: &R, _tol: &Tolerances) {
     }
 }
 
+/// Every name of [`crate::ParallelRobot::reference_names`] (`"random"` and `"home"` first)
+/// builds an episode reference that a batch configuration accepts (a named path is reachable
+/// over a whole episode), and an unknown name is an error naming `reference`.
+pub fn named_references_build<R: Robot>(robot: &R, _tol: &Tolerances) {
+    let names = robot.reference_names();
+    assert_eq!(names.get(..2), Some(&["random", "home"][..]), "{names:?}");
+    for name in &names {
+        let reference = robot.named_reference(name).unwrap();
+        crate::BatchConfig::new(
+            robot.clone(),
+            crate::ControlMode::Torque,
+            reference,
+            crate::ModelError::default(),
+        )
+        .unwrap_or_else(|e| panic!("reference {name:?}: {e}"));
+    }
+    match robot.named_reference("no such reference") {
+        Err(crate::RobotError::InvalidValue { arg, .. }) => assert_eq!(arg, "reference"),
+        Err(other) => panic!("{other:?}"),
+        Ok(_) => panic!("an unknown reference name was accepted"),
+    }
+}
+
+/// The robot written as TOML ([`crate::RobotFile::to_toml`]) parses back to a robot that writes
+/// the same text and has the same model.
+pub fn robot_file_round_trips<R: Robot>(robot: &R, _tol: &Tolerances) {
+    let text = robot.to_toml();
+    let again = R::from_toml(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+    assert_eq!(again.to_toml(), text);
+    assert_eq!(again.name(), robot.name());
+    let q = robot.ik(&robot.home()).unwrap();
+    assert_eq!(
+        again.mass_matrix(q.as_slice()).unwrap(),
+        robot.mass_matrix(q.as_slice()).unwrap()
+    );
+}
+
 /// The whole conformance set as one `#[test]` per check, for a robot made by `$robot` with
 /// tolerances `$tol` (both expressions, evaluated in each test).
 #[macro_export]
@@ -491,6 +531,14 @@ macro_rules! conformance_tests {
         #[test]
         fn conformance_model_error_presets_apply() {
             $crate::conformance::model_error_presets_apply(&$robot, &$tol)
+        }
+        #[test]
+        fn conformance_named_references_build() {
+            $crate::conformance::named_references_build(&$robot, &$tol)
+        }
+        #[test]
+        fn conformance_robot_file_round_trips() {
+            $crate::conformance::robot_file_round_trips(&$robot, &$tol)
         }
     };
 }

@@ -8,7 +8,8 @@
 //! - [`task_space`]: where the platform's poses live ([`So3`] for orientations, [`R3`] for
 //!   positions), how two poses differ, how a task bounds them, and random smooth references.
 //! - [`robot`]: the traits: [`ParallelRobot`] (coordinates, limbs, kinematics, actuators),
-//!   [`ClosedFormDynamics`], [`Simulated`] and [`ModelErrors`]; [`Robot`] is all of them.
+//!   [`ClosedFormDynamics`], [`Simulated`], [`ModelErrors`] and [`RobotFile`]; [`Robot`] is all
+//!   of them.
 //! - [`mechanism`]: one robot as a rapier world ([`Mechanism`]) and its [`StateLayout`].
 //! - [`base`]: the motion of the robot's base ([`BaseMotion`]).
 //! - [`bodies`]: what the robot's rigid bodies look like ([`Body`], [`Shape`]), for a viewer.
@@ -48,8 +49,8 @@ pub use mechanism::{JointKind, Mechanism, SolverSettings, StateLayout, TreeJoint
 pub use model_error::ModelError;
 pub use reference::{motor_reference, IkNoise};
 pub use robot::{
-    Actuation, ClosedFormDynamics, Limb, ModelErrors, ParallelRobot, PoseOf, Robot, SensorNoise,
-    Simulated, Timing,
+    Actuation, ClosedFormDynamics, Limb, ModelErrors, ParallelRobot, PoseOf, Robot, RobotFile,
+    SensorNoise, Simulated, Timing,
 };
 pub use task::TaskSpec;
 pub use task_space::{R3Bounds, SmoothReference, So3, So3Bounds, TaskSpace, R3};

@@ -13,14 +13,16 @@
 //!   `tau = M(q) qddot + h(q, qdot, base)`, for model-based controllers.
 //! - [`Simulated`]: how to build the robot as a rapier world ([`crate::Mechanism`]).
 //! - [`ModelErrors`]: model error, as presets and as a perturbed copy of the robot.
+//! - [`RobotFile`]: the robot file, the TOML text the robot is read from and written back to.
 //!
-//! [`Robot`] is all four together; the conformance tests ([`crate::conformance`]) take a
+//! [`Robot`] is all five together; the conformance tests ([`crate::conformance`]) take a
 //! [`Robot`]. Motor coordinates are passed as slices of [`ParallelRobot::dof`] values and
 //! returned as `nalgebra` vectors and matrices: the three in `[f64; 3]` meant three different
 //! things for the Agile Eye (motors, limbs, task dimensions), and a robot with six motors must
 //! fit the same interface.
 
 use crate::base::BaseMotion;
+use crate::batch::EpisodeReference;
 use crate::bodies::Body;
 use crate::error::{RobotError, RobotResult};
 use crate::mechanism::{Mechanism, SolverSettings};
@@ -143,6 +145,31 @@ pub trait ParallelRobot: Clone + Debug + Send + Sync + 'static {
     /// The robot file's default tracking task.
     fn task(&self) -> TaskSpec<Self::Space>;
 
+    /// The names of the references the robot's episodes take (`reference=` of the bindings'
+    /// `RobotSimBatch`), each one [`ParallelRobot::named_reference`] builds. Every robot takes
+    /// `"random"` (a new random smooth reference inside the task's bounds every episode) and
+    /// `"home"` (the home pose, held); a robot with named paths of its own (the Delta's Adept
+    /// cycle) lists them too, and overrides both methods.
+    fn reference_names(&self) -> Vec<&'static str> {
+        vec!["random", "home"]
+    }
+
+    /// The episode reference called `name`, one of [`ParallelRobot::reference_names`]; an
+    /// unknown name is an error naming `reference` that lists the names the robot takes.
+    fn named_reference(&self, name: &str) -> RobotResult<EpisodeReference<Self::Space>> {
+        match name {
+            "random" => Ok(EpisodeReference::Random),
+            "home" => Ok(EpisodeReference::Home),
+            other => Err(RobotError::invalid(
+                "reference",
+                format!(
+                    "unknown reference {other:?} for the {}; expected \"random\" or \"home\"",
+                    self.name()
+                ),
+            )),
+        }
+    }
+
     /// The robot's motion of the base at rest: gravity alone.
     fn base_at_rest(&self) -> BaseMotion {
         BaseMotion::at_rest(self.gravity())
@@ -242,7 +269,22 @@ pub trait ModelErrors: ParallelRobot {
     fn with_model_error(&self, error: &ModelError) -> RobotResult<Self>;
 }
 
-/// A robot masac can use: every trait of the interface.
-pub trait Robot: ClosedFormDynamics + Simulated + ModelErrors {}
+/// The robot file: the TOML text a robot is read from and written back to.
+///
+/// The bindings load any registered robot through this trait (their registry holds one entry
+/// per robot: its name, its shipped file and this parser), and write the batch's nominal robot
+/// back as text (`RobotSimBatch.robot_toml`). A robot file names its robot at the top
+/// (`robot = "delta"`), the key the bindings choose the parser by; the robot's parser accepts
+/// that key and refuses a file that names another robot.
+pub trait RobotFile: ParallelRobot {
+    /// Parses and validates a robot file's text; an error names the key (`section.key`).
+    fn from_toml(text: &str) -> RobotResult<Self>;
 
-impl<T: ClosedFormDynamics + Simulated + ModelErrors> Robot for T {}
+    /// The description as TOML text, `robot` key included: it parses back to the same robot.
+    fn to_toml(&self) -> String;
+}
+
+/// A robot masac can use: every trait of the interface.
+pub trait Robot: ClosedFormDynamics + Simulated + ModelErrors + RobotFile {}
+
+impl<T: ClosedFormDynamics + Simulated + ModelErrors + RobotFile> Robot for T {}

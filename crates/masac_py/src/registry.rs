@@ -1,0 +1,639 @@
+//! The robots the bindings know, in one table, and the type-erased layer that lets the Python
+//! classes drive any of them without naming one.
+//!
+//! Everything a robot is sits behind the robot interface ([`parallel_robot::Robot`]); this
+//! module turns that generic interface into two object-safe traits, so that
+//! `masac._native.RobotSimBatch` holds a `Box<dyn DynBatch>` and dispatches at run time:
+//!
+//! - [`DynRobot`]: the closed-form questions of one robot description (kinematics, the terms of
+//!   its model, its file as TOML text, its reference names, pose shape and model-error
+//!   presets) and building a batch of its episodes. Every [`Robot`] is one, by a blanket impl.
+//! - [`DynBatch`]: what the Python class asks of a batch of episodes (reset, step, the state,
+//!   the metric). Every [`Batch`] is one, by a blanket impl.
+//!
+//! [`ROBOTS`] is the registry, the only place in the bindings that names a robot: one
+//! [`RobotEntry`] each, with its name, its shipped robot file and its parser. A new robot is a
+//! crate that implements the interface and one more entry here; its robot files say which
+//! robot they are by a top-level key, `robot = "name"` ([`file_kind`]).
+
+use crate::errors::{NativeError, NativeResult};
+use parallel_robot::{
+    Actuation, Batch, BatchConfig, Body, ControlMode, Limb, Mechanism, ModelError, PoseOf, Robot,
+    RobotError, RobotResult, Seeds, TaskSpace,
+};
+
+/// How a robot file written before the `robot` key existed is recognised as one robot's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UnmarkedFiles {
+    /// By a key of one section that no other robot's file has (`("geometry", "forearm_length")`).
+    HaveKey(&'static str, &'static str),
+    /// An unmarked file that no other entry recognises is this robot's (one entry says so).
+    Otherwise,
+}
+
+/// One registered robot.
+pub struct RobotEntry {
+    /// The robot's name: `robot=` of `RobotSimBatch`, and the value of its files' `robot` key.
+    pub name: &'static str,
+    /// The robot file shipped with the robot (`robot_file_text(name)`): the robot that
+    /// `RobotSimBatch(robot=name)` builds.
+    pub default_toml: &'static str,
+    /// Parses and validates one of the robot's files (errors name the key).
+    pub from_toml: fn(&str) -> RobotResult<Box<dyn DynRobot>>,
+    /// How the robot's files without the `robot` key are recognised; `None` for a robot added
+    /// since the key existed, whose files all have it.
+    pub unmarked_files: Option<UnmarkedFiles>,
+}
+
+/// A robot file's text parsed as robot `R`, behind the type-erased interface.
+fn parse<R: Robot>(text: &str) -> RobotResult<Box<dyn DynRobot>>
+where
+    R::Mechanism: Sync,
+{
+    Ok(Box::new(R::from_toml(text)?))
+}
+
+/// The registry: every robot the bindings drive, by name, in the order `robot_names()` lists
+/// them.
+pub const ROBOTS: &[RobotEntry] = &[
+    RobotEntry {
+        name: "agile_eye",
+        default_toml: agile_eye_sim::robot::DEFAULT_ROBOT_TOML,
+        from_toml: parse::<agile_eye_sim::Robot>,
+        // The project's first robot: files of it predate every other robot's.
+        unmarked_files: Some(UnmarkedFiles::Otherwise),
+    },
+    RobotEntry {
+        name: "delta",
+        default_toml: delta_sim::robot::DEFAULT_DELTA_TOML,
+        from_toml: parse::<delta_sim::Delta>,
+        // A Delta's forearm, which the Agile Eye does not have.
+        unmarked_files: Some(UnmarkedFiles::HaveKey("geometry", "forearm_length")),
+    },
+];
+
+/// The registered robots' names, in the registry's order.
+pub fn names() -> Vec<&'static str> {
+    ROBOTS.iter().map(|e| e.name).collect()
+}
+
+/// The entry of the robot called `name`.
+pub fn entry(name: &str) -> Option<&'static RobotEntry> {
+    ROBOTS.iter().find(|e| e.name == name)
+}
+
+/// The robot a parsed robot file describes: its `robot` key when it has one (an unknown name
+/// is an error naming `robot` that lists the registered ones), otherwise the entry that
+/// recognises an unmarked file ([`UnmarkedFiles`]).
+fn kind_of_table(table: &toml::Table) -> NativeResult<&'static RobotEntry> {
+    if let Some(value) = table.get("robot") {
+        let Some(name) = value.as_str() else {
+            return Err(NativeError::Value(format!(
+                "robot: the robot file's `robot` key must be a robot's name (a string), got \
+                 {value}"
+            )));
+        };
+        return entry(name).ok_or_else(|| {
+            NativeError::Value(format!(
+                "robot: the robot file says robot = {name:?}, which is not a registered robot; \
+                 expected one of {:?}",
+                names()
+            ))
+        });
+    }
+    let has = |section: &str, key: &str| {
+        table
+            .get(section)
+            .and_then(|s| s.as_table())
+            .is_some_and(|s| s.contains_key(key))
+    };
+    let marked_by_key = ROBOTS.iter().find(|e| match e.unmarked_files {
+        Some(UnmarkedFiles::HaveKey(section, key)) => has(section, key),
+        _ => false,
+    });
+    Ok(marked_by_key.unwrap_or_else(unmarked_default))
+}
+
+/// The entry that reads an unmarked file no other entry recognises.
+fn unmarked_default() -> &'static RobotEntry {
+    ROBOTS
+        .iter()
+        .find(|e| e.unmarked_files == Some(UnmarkedFiles::Otherwise))
+        .expect("one registry entry reads the unmarked files")
+}
+
+/// The robot the robot file `text` describes (see [`kind_of_table`]); text that is not TOML is
+/// an error naming `robot`.
+pub fn file_kind(text: &str) -> NativeResult<&'static RobotEntry> {
+    let table = text.parse::<toml::Table>().map_err(|e| {
+        NativeError::Value(format!(
+            "robot: the robot file is not valid TOML ({})",
+            e.message().trim()
+        ))
+    })?;
+    kind_of_table(&table)
+}
+
+/// `robot`: a registered name (its shipped file) or a path to a robot file, read by the parser
+/// of the robot the file describes ([`file_kind`]). A file that is not TOML goes to the parser
+/// of unmarked files, which names what is wrong with it.
+pub fn load(robot: &str) -> NativeResult<Box<dyn DynRobot>> {
+    if let Some(e) = entry(robot) {
+        return Ok((e.from_toml)(e.default_toml)?);
+    }
+    let looks_like_path = robot.contains('/') || robot.contains('\\') || robot.ends_with(".toml");
+    if !looks_like_path {
+        return Err(NativeError::Value(format!(
+            "robot: unknown robot {robot:?}; expected one of {:?} or a path to a robot file",
+            names()
+        )));
+    }
+    let text = std::fs::read_to_string(robot).map_err(|e| RobotError::Io {
+        path: format!("robot: {robot}"),
+        msg: e.to_string(),
+    })?;
+    let entry = match text.parse::<toml::Table>() {
+        Ok(table) => kind_of_table(&table)?,
+        Err(_) => unmarked_default(),
+    };
+    Ok((entry.from_toml)(&text)?)
+}
+
+/// `perturb`: a preset name of the robot, or TOML text of model-error fields.
+fn model_error<R: Robot>(robot: &R, perturb: Option<&str>) -> NativeResult<ModelError> {
+    match perturb {
+        None => Ok(ModelError::default()),
+        Some(t) if t.contains('=') => toml::from_str::<ModelError>(t)
+            .map_err(|e| NativeError::Value(format!("perturb: {}", e.message().trim()))),
+        Some(name) => Ok(robot.model_error_preset(name)?),
+    }
+}
+
+/// The array shape of one pose: `(3, 3)` for a rotation, `(k,)` otherwise.
+fn pose_shape<S: TaskSpace>(pose: &S::Pose) -> Vec<usize> {
+    match S::to_flat(pose).len() {
+        9 => vec![3, 3],
+        k => vec![k],
+    }
+}
+
+/// A term of the closed-form model.
+#[derive(Clone, Copy)]
+pub enum Term {
+    /// `M(q)`, row-major.
+    Mass,
+    /// `h(q, qdot)`.
+    Bias,
+    /// The holding torques.
+    Gravity,
+    /// `M(q) qddot + h(q, qdot)`.
+    Inverse,
+}
+
+/// A closed-form kinematics question, asked row by row.
+#[derive(Clone, Copy)]
+pub enum Kinematics {
+    /// Motor angles of a platform pose.
+    Ik,
+    /// The platform pose of motor angles (the robot's working assembly mode).
+    Fk,
+    /// `Space::DIM x dof` at the motor angles and their FK pose.
+    Jacobian,
+    /// The singularity measure at the motor angles and their FK pose.
+    Singularity,
+}
+
+/// What `RobotSimBatch(...)` asks for besides the robot.
+pub struct BatchOptions<'a> {
+    pub control_mode: ControlMode,
+    /// A name of [`DynRobot::reference_names`].
+    pub reference: &'a str,
+    /// A model-error preset of the robot or TOML text of model-error fields.
+    pub perturb: Option<&'a str>,
+    /// Replaces the robot's closure threshold.
+    pub closure_threshold: Option<f64>,
+    pub num_envs: usize,
+    pub seed: u64,
+    pub num_threads: usize,
+}
+
+/// One robot description, whatever its type: what the bindings ask of a robot.
+pub trait DynRobot: Send + Sync {
+    /// The robot's name (from its file).
+    fn name(&self) -> &str;
+    /// Motor coordinates.
+    fn dof(&self) -> usize;
+    /// The limbs (agents), each with its motors.
+    fn limbs(&self) -> Vec<Limb>;
+    /// The task space's name (`"R^3"`, `"SO(3)"`).
+    fn task_space(&self) -> &'static str;
+    /// The unit of pose distances (`"m"`, `"rad"`).
+    fn pose_unit(&self) -> &'static str;
+    /// Task coordinates: the Jacobian's rows.
+    fn task_dim(&self) -> usize;
+    /// The array shape of one pose (`[3]`, `[3, 3]`).
+    fn pose_shape(&self) -> Vec<usize>;
+    /// Control steps per episode.
+    fn episode_steps(&self) -> usize;
+    /// The reference names the robot's episodes take.
+    fn reference_names(&self) -> Vec<&'static str>;
+    /// The model-error presets, in the order evaluations report them.
+    fn model_error_presets(&self) -> Vec<&'static str>;
+    /// The description as TOML text.
+    fn to_toml(&self) -> String;
+    /// `question` of the kinematics over the rows of `input` (poses flattened for `Ik`, motor
+    /// angles otherwise); an error names the argument and the row.
+    fn kinematics(&self, question: Kinematics, input: &[f64]) -> NativeResult<Vec<f64>>;
+    /// `term` of the model over a batch of motor states: `q` and each of `rest` (qdot, qddot as
+    /// the term needs) hold `rows * dof` values. A non-finite input names its flat index.
+    fn model_term(&self, term: Term, q: &[f64], rest: &[&[f64]]) -> NativeResult<Vec<f64>>;
+    /// A batch of the robot's episodes.
+    fn build_batch(&self, options: &BatchOptions<'_>) -> NativeResult<Box<dyn DynBatch>>;
+    /// A copy, to ask the closed-form model with the GIL released.
+    fn clone_box(&self) -> Box<dyn DynRobot>;
+}
+
+impl<R: Robot> DynRobot for R
+where
+    R::Mechanism: Sync,
+{
+    fn name(&self) -> &str {
+        parallel_robot::ParallelRobot::name(self)
+    }
+    fn dof(&self) -> usize {
+        parallel_robot::ParallelRobot::dof(self)
+    }
+    fn limbs(&self) -> Vec<Limb> {
+        parallel_robot::ParallelRobot::limbs(self)
+    }
+    fn task_space(&self) -> &'static str {
+        <R::Space as TaskSpace>::NAME
+    }
+    fn pose_unit(&self) -> &'static str {
+        <R::Space as TaskSpace>::UNIT
+    }
+    fn task_dim(&self) -> usize {
+        <R::Space as TaskSpace>::DIM
+    }
+    fn pose_shape(&self) -> Vec<usize> {
+        let home: PoseOf<R> = self.home();
+        pose_shape::<R::Space>(&home)
+    }
+    fn episode_steps(&self) -> usize {
+        self.timing().episode_steps
+    }
+    fn reference_names(&self) -> Vec<&'static str> {
+        parallel_robot::ParallelRobot::reference_names(self)
+    }
+    fn model_error_presets(&self) -> Vec<&'static str> {
+        parallel_robot::ModelErrors::model_error_presets(self)
+    }
+    fn to_toml(&self) -> String {
+        parallel_robot::RobotFile::to_toml(self)
+    }
+
+    fn kinematics(&self, question: Kinematics, input: &[f64]) -> NativeResult<Vec<f64>> {
+        let dof = DynRobot::dof(self);
+        let width = match question {
+            Kinematics::Ik => R::Space::to_flat(&self.home()).len(),
+            _ => dof,
+        };
+        let arg = if matches!(question, Kinematics::Ik) {
+            "pose"
+        } else {
+            "theta"
+        };
+        let mut out = Vec::new();
+        for (i, row) in input.chunks(width).enumerate() {
+            let at =
+                |e: RobotError| -> NativeError { NativeError::Value(format!("{arg}[{i}]: {e}")) };
+            match question {
+                Kinematics::Ik => {
+                    let pose = R::Space::from_flat(arg, row).map_err(at)?;
+                    out.extend(self.ik(&pose).map_err(at)?.iter());
+                }
+                Kinematics::Fk => out.extend(R::Space::to_flat(&self.fk(row, None).map_err(at)?)),
+                Kinematics::Jacobian => {
+                    let pose = self.fk(row, None).map_err(at)?;
+                    let j = self.jacobian(row, &pose).map_err(at)?;
+                    out.extend(
+                        (0..j.nrows())
+                            .flat_map(|r| (0..j.ncols()).map(move |c| (r, c)))
+                            .map(|k| j[k]),
+                    );
+                }
+                Kinematics::Singularity => {
+                    let pose = self.fk(row, None).map_err(at)?;
+                    out.push(self.singularity_measure(row, &pose));
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    fn model_term(&self, term: Term, q: &[f64], rest: &[&[f64]]) -> NativeResult<Vec<f64>> {
+        let dof = DynRobot::dof(self);
+        let base = self.base_at_rest();
+        let rows = q.len() / dof;
+        let per_row = if matches!(term, Term::Mass) { dof } else { 1 };
+        let mut out = Vec::with_capacity(rows * dof * per_row);
+        for i in 0..rows {
+            let s = dof * i..dof * (i + 1);
+            let qi = &q[s.clone()];
+            let at = |e: RobotError| -> NativeError {
+                match e {
+                    RobotError::NonFinite { arg, index } => RobotError::NonFinite {
+                        arg,
+                        index: dof * i + index,
+                    }
+                    .into(),
+                    other => other.into(),
+                }
+            };
+            match term {
+                Term::Mass => {
+                    let m = self.mass_matrix(qi).map_err(at)?;
+                    out.extend((0..dof * dof).map(|k| m[(k / dof, k % dof)]));
+                }
+                Term::Bias => out.extend(
+                    self.bias(qi, &rest[0][s.clone()], &base)
+                        .map_err(at)?
+                        .iter(),
+                ),
+                Term::Gravity => out.extend(self.gravity_torque(qi, &base).map_err(at)?.iter()),
+                Term::Inverse => out.extend(
+                    self.inverse_dynamics(qi, &rest[0][s.clone()], &rest[1][s.clone()], &base)
+                        .map_err(at)?
+                        .iter(),
+                ),
+            }
+        }
+        Ok(out)
+    }
+
+    fn build_batch(&self, o: &BatchOptions<'_>) -> NativeResult<Box<dyn DynBatch>> {
+        let reference = self.named_reference(o.reference)?;
+        let error = model_error(self, o.perturb)?;
+        let mut cfg = BatchConfig::new(self.clone(), o.control_mode, reference, error)?;
+        if let Some(t) = o.closure_threshold {
+            cfg.closure_threshold = t;
+        }
+        Ok(Box::new(Batch::new(
+            cfg,
+            o.num_envs,
+            o.seed,
+            o.num_threads,
+        )?))
+    }
+
+    fn clone_box(&self) -> Box<dyn DynRobot> {
+        Box::new(self.clone())
+    }
+}
+
+/// A batch of episodes of one robot, whatever its type: what `RobotSimBatch` asks of it.
+/// Arrays are flat, motor arrays `(num_envs, dof)` and poses `(num_envs, *pose_shape)`.
+pub trait DynBatch: Send + Sync {
+    /// The nominal robot (the controller's model).
+    fn robot(&self) -> &dyn DynRobot;
+    fn num_envs(&self) -> usize;
+    fn dof(&self) -> usize;
+    fn control_mode(&self) -> ControlMode;
+    fn physics_dt(&self) -> f64;
+    fn control_period(&self) -> f64;
+    fn closure_threshold(&self) -> f64;
+    /// The unit of the closure error (`"m"`, `"rad"`).
+    fn closure_unit(&self) -> &'static str;
+    /// The simulated robot's drives.
+    fn actuation(&self) -> Actuation;
+    fn reset(
+        &mut self,
+        seeds: Seeds,
+        env_ids: Option<&[usize]>,
+        state: Option<(&[f64], &[f64])>,
+    ) -> RobotResult<()>;
+    fn step(&mut self, commands: &[f64]) -> RobotResult<()>;
+    fn theta(&self) -> Vec<f64>;
+    fn thetadot(&self) -> Vec<f64>;
+    fn measured_theta(&self) -> Vec<f64>;
+    fn measured_thetadot(&self) -> Vec<f64>;
+    fn motor_torque(&self) -> Vec<f64>;
+    fn pose(&self) -> Vec<f64>;
+    fn reference_pose(&self) -> Vec<f64>;
+    fn pose_error(&self) -> Vec<f64>;
+    /// Motor references at control instants k + offsets, IK noise included unless `clean`.
+    fn reference_window(&mut self, offsets: &[i64], clean: bool) -> RobotResult<Vec<f64>>;
+    fn time(&self) -> Vec<f64>;
+    fn body_poses(&mut self) -> Vec<f64>;
+    fn bodies(&self) -> Vec<Body>;
+    fn closure_error(&self) -> Vec<f64>;
+    fn max_drift(&self) -> Vec<f64>;
+    fn failed(&self) -> Vec<bool>;
+    fn failure_reasons(&self) -> Vec<String>;
+    /// Per-motor RMSE `(num_envs, dof)` and pose RMSE `(num_envs,)`.
+    fn tracking_rmse(&self) -> (Vec<f64>, Vec<f64>);
+}
+
+impl<R: Robot> DynBatch for Batch<R>
+where
+    R::Mechanism: Sync,
+{
+    fn robot(&self) -> &dyn DynRobot {
+        &self.config().robot
+    }
+    fn num_envs(&self) -> usize {
+        Batch::num_envs(self)
+    }
+    fn dof(&self) -> usize {
+        Batch::dof(self)
+    }
+    fn control_mode(&self) -> ControlMode {
+        self.config().control_mode
+    }
+    fn physics_dt(&self) -> f64 {
+        self.config().physics_dt()
+    }
+    fn control_period(&self) -> f64 {
+        self.config().control_period()
+    }
+    fn closure_threshold(&self) -> f64 {
+        self.config().closure_threshold
+    }
+    fn closure_unit(&self) -> &'static str {
+        self.episodes()[0].mechanism().layout().closure_unit
+    }
+    fn actuation(&self) -> Actuation {
+        Batch::actuation(self)
+    }
+    fn reset(
+        &mut self,
+        seeds: Seeds,
+        env_ids: Option<&[usize]>,
+        state: Option<(&[f64], &[f64])>,
+    ) -> RobotResult<()> {
+        Batch::reset(self, seeds, env_ids, state)
+    }
+    fn step(&mut self, commands: &[f64]) -> RobotResult<()> {
+        Batch::step(self, commands)
+    }
+    fn theta(&self) -> Vec<f64> {
+        Batch::theta(self)
+    }
+    fn thetadot(&self) -> Vec<f64> {
+        Batch::thetadot(self)
+    }
+    fn measured_theta(&self) -> Vec<f64> {
+        Batch::measured_theta(self)
+    }
+    fn measured_thetadot(&self) -> Vec<f64> {
+        Batch::measured_thetadot(self)
+    }
+    fn motor_torque(&self) -> Vec<f64> {
+        Batch::motor_torque(self)
+    }
+    fn pose(&self) -> Vec<f64> {
+        Batch::pose(self)
+    }
+    fn reference_pose(&self) -> Vec<f64> {
+        Batch::reference_pose(self)
+    }
+    fn pose_error(&self) -> Vec<f64> {
+        Batch::pose_error(self)
+    }
+    fn reference_window(&mut self, offsets: &[i64], clean: bool) -> RobotResult<Vec<f64>> {
+        if clean {
+            Batch::reference_window_clean(self, offsets)
+        } else {
+            Batch::reference_window(self, offsets)
+        }
+    }
+    fn time(&self) -> Vec<f64> {
+        Batch::time(self)
+    }
+    fn body_poses(&mut self) -> Vec<f64> {
+        Batch::body_poses(self)
+    }
+    fn bodies(&self) -> Vec<Body> {
+        Batch::bodies(self)
+    }
+    fn closure_error(&self) -> Vec<f64> {
+        Batch::closure_error(self)
+    }
+    fn max_drift(&self) -> Vec<f64> {
+        Batch::max_drift(self)
+    }
+    fn failed(&self) -> Vec<bool> {
+        Batch::failed(self)
+    }
+    fn failure_reasons(&self) -> Vec<String> {
+        Batch::failure_reasons(self)
+    }
+    fn tracking_rmse(&self) -> (Vec<f64>, Vec<f64>) {
+        Batch::tracking_rmse(self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_registry_lists_each_robot_once() {
+        let mut sorted = names();
+        sorted.sort_unstable();
+        sorted.dedup();
+        assert_eq!(sorted.len(), ROBOTS.len(), "{:?}", names());
+        assert!(names().contains(&"agile_eye") && names().contains(&"delta"));
+        let readers = ROBOTS
+            .iter()
+            .filter(|e| e.unmarked_files == Some(UnmarkedFiles::Otherwise))
+            .count();
+        assert_eq!(readers, 1, "exactly one entry reads the unmarked files");
+    }
+
+    #[test]
+    fn each_default_file_names_its_own_robot_and_parses() {
+        for e in ROBOTS {
+            assert!(
+                e.default_toml
+                    .contains(&format!("\nrobot = {:?}\n", e.name)),
+                "{}: the shipped file has no `robot` key",
+                e.name
+            );
+            assert_eq!(file_kind(e.default_toml).unwrap().name, e.name);
+            let robot = (e.from_toml)(e.default_toml).unwrap();
+            // Written back, the file still names the robot.
+            assert_eq!(file_kind(&robot.to_toml()).unwrap().name, e.name);
+            assert_eq!(load(e.name).unwrap().to_toml(), robot.to_toml());
+        }
+    }
+
+    #[test]
+    fn unmarked_files_are_recognised_as_before_the_key() {
+        for e in ROBOTS {
+            let unmarked = e
+                .default_toml
+                .replace(&format!("\nrobot = {:?}\n", e.name), "\n");
+            assert_eq!(file_kind(&unmarked).unwrap().name, e.name);
+        }
+        assert_eq!(file_kind("name = \"x\"\n").unwrap().name, "agile_eye");
+        assert_eq!(
+            file_kind("[geometry]\nforearm_length = 1.0\n")
+                .unwrap()
+                .name,
+            "delta"
+        );
+        // The key wins over the old heuristic.
+        let text = "robot = \"agile_eye\"\n[geometry]\nforearm_length = 1.0\n";
+        assert_eq!(file_kind(text).unwrap().name, "agile_eye");
+    }
+
+    #[test]
+    fn an_unknown_robot_key_is_an_error_naming_robot() {
+        let text = entry("delta")
+            .unwrap()
+            .default_toml
+            .replace("\nrobot = \"delta\"\n", "\nrobot = \"scara\"\n");
+        match file_kind(&text) {
+            Err(NativeError::Value(m)) => {
+                assert!(m.starts_with("robot: "), "{m}");
+                assert!(m.contains("\"scara\""), "{m}");
+                for name in names() {
+                    assert!(m.contains(&format!("{name:?}")), "{m}");
+                }
+            }
+            Err(other) => panic!("{other:?}"),
+            Ok(e) => panic!("read as {}", e.name),
+        }
+        match file_kind("robot = 3\n") {
+            Err(NativeError::Value(m)) => assert!(m.starts_with("robot: "), "{m}"),
+            other => panic!("{:?}", other.map(|e| e.name)),
+        }
+        match file_kind("robot = \n") {
+            Err(NativeError::Value(m)) => assert!(m.starts_with("robot: "), "{m}"),
+            other => panic!("{:?}", other.map(|e| e.name)),
+        }
+    }
+
+    #[test]
+    fn each_robot_builds_a_batch_by_its_entry() {
+        for e in ROBOTS {
+            let robot = load(e.name).unwrap();
+            let options = BatchOptions {
+                control_mode: ControlMode::Torque,
+                reference: "home",
+                perturb: None,
+                closure_threshold: None,
+                num_envs: 2,
+                seed: 0,
+                num_threads: 1,
+            };
+            let batch = robot.build_batch(&options).unwrap();
+            assert_eq!(batch.num_envs(), 2);
+            assert_eq!(batch.theta().len(), 2 * robot.dof());
+            let pose: usize = robot.pose_shape().iter().product();
+            assert_eq!(batch.pose().len(), 2 * pose);
+            assert_eq!(batch.robot().to_toml(), robot.to_toml());
+        }
+    }
+}
