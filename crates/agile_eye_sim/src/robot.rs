@@ -16,6 +16,15 @@ use std::f64::consts::PI;
 /// The text of the project's robot file, embedded at build time.
 pub const DEFAULT_ROBOT_TOML: &str = include_str!("../../../python/masac/robot.toml");
 
+/// The value of an Agile Eye file's top-level `robot` key: the robot's registered name, by
+/// which the loaders that read any robot's file (the bindings' registry) pick this parser. A
+/// file without the key (written before it existed) is read as an Agile Eye all the same.
+pub const ROBOT_KEY: &str = "agile_eye";
+
+fn robot_key() -> String {
+    ROBOT_KEY.to_string()
+}
+
 /// `[geometry]`: the arc radii of the links.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -119,6 +128,10 @@ pub struct Reference {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Robot {
+    /// Which robot the file describes: always [`ROBOT_KEY`] (optional in a file; written out
+    /// by [`Robot::to_toml_string`]).
+    #[serde(default = "robot_key")]
+    pub robot: String,
     pub name: String,
     pub geometry: Geometry,
     pub inertia: Inertia,
@@ -274,6 +287,15 @@ impl Robot {
 
     /// Range checks, each naming its key.
     pub fn validate(&self) -> SimResult<()> {
+        if self.robot != ROBOT_KEY {
+            return Err(SimError::Config {
+                key: "robot".into(),
+                msg: format!(
+                    "expected {ROBOT_KEY:?} in an Agile Eye robot file, got {:?}",
+                    self.robot
+                ),
+            });
+        }
         let positive = [
             ("geometry.proximal_radius", self.geometry.proximal_radius),
             ("geometry.distal_radius", self.geometry.distal_radius),
@@ -518,6 +540,26 @@ mod tests {
         let text = DEFAULT_ROBOT_TOML.replace("torque_limit = 1.0", "torque_limit = -1.0");
         match Robot::from_toml_str(&text) {
             Err(SimError::Config { key, .. }) => assert_eq!(key, "actuators.torque_limit"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_robot_key_is_optional_and_must_name_the_agile_eye() {
+        let marked = "robot = \"agile_eye\"\n";
+        assert!(DEFAULT_ROBOT_TOML.contains(marked));
+        let r = Robot::default_robot();
+        assert_eq!(r.robot, ROBOT_KEY);
+        assert!(r.to_toml_string().starts_with(marked));
+        // A file written before the key existed reads as the same robot.
+        let unmarked = DEFAULT_ROBOT_TOML.replace(marked, "");
+        assert_eq!(Robot::from_toml_str(&unmarked).unwrap(), r);
+        let other = DEFAULT_ROBOT_TOML.replace(marked, "robot = \"delta\"\n");
+        match Robot::from_toml_str(&other) {
+            Err(SimError::Config { key, msg }) => {
+                assert_eq!(key, "robot");
+                assert!(msg.contains("\"delta\""), "{msg}");
+            }
             other => panic!("{other:?}"),
         }
     }

@@ -21,6 +21,15 @@ use serde::{Deserialize, Serialize};
 /// The text of the crate's robot file, embedded at build time.
 pub const DEFAULT_DELTA_TOML: &str = include_str!("../delta.toml");
 
+/// The value of a Delta file's top-level `robot` key: the robot's registered name, by which
+/// the loaders that read any robot's file (the bindings' registry) pick this parser. A file
+/// without the key (written before it existed) is read as a Delta all the same.
+pub const ROBOT_KEY: &str = "delta";
+
+fn robot_key() -> String {
+    ROBOT_KEY.to_string()
+}
+
 /// `[geometry]`: the four lengths of a Delta.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -139,6 +148,10 @@ pub struct Sensors {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Delta {
+    /// Which robot the file describes: always [`ROBOT_KEY`] (optional in a file; written out
+    /// by [`Delta::to_toml_string`]).
+    #[serde(default = "robot_key")]
+    pub robot: String,
     pub name: String,
     pub geometry: Geometry,
     pub inertia: Inertia,
@@ -232,6 +245,15 @@ impl Delta {
 
     /// Range checks, each naming its key.
     pub fn validate(&self) -> RobotResult<()> {
+        if self.robot != ROBOT_KEY {
+            return Err(config(
+                "robot",
+                format!(
+                    "expected {ROBOT_KEY:?} in a Delta robot file, got {:?}",
+                    self.robot
+                ),
+            ));
+        }
         let g = &self.geometry;
         let m = &self.inertia;
         let a = &self.actuators;
@@ -495,6 +517,26 @@ mod tests {
         let text = DEFAULT_DELTA_TOML.replace("gravity = 9.81", "gravity = 9.81\ngravityy = 1.0");
         match Delta::from_toml_str(&text) {
             Err(RobotError::Config { key, .. }) => assert_eq!(key, "gravityy"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_robot_key_is_optional_and_must_name_the_delta() {
+        let marked = "robot = \"delta\"\n";
+        assert!(DEFAULT_DELTA_TOML.contains(marked));
+        let d = Delta::default_robot();
+        assert_eq!(d.robot, ROBOT_KEY);
+        assert!(d.to_toml_string().starts_with(marked));
+        // A file written before the key existed reads as the same robot.
+        let unmarked = DEFAULT_DELTA_TOML.replace(marked, "");
+        assert_eq!(Delta::from_toml_str(&unmarked).unwrap(), d);
+        let other = DEFAULT_DELTA_TOML.replace(marked, "robot = \"agile_eye\"\n");
+        match Delta::from_toml_str(&other) {
+            Err(RobotError::Config { key, msg }) => {
+                assert_eq!(key, "robot");
+                assert!(msg.contains("\"agile_eye\""), "{msg}");
+            }
             other => panic!("{other:?}"),
         }
     }

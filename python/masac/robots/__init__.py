@@ -56,12 +56,12 @@ def robot_kind(robot: Any) -> str:
 
     ``robot``: ``None`` (the Agile Eye of the package's own file), a name of
     :func:`available_robots`, or a robot file (a path, TOML text or a dict shaped like the file),
-    read as a Delta when its ``[geometry]`` has ``forearm_length`` (as the core reads it),
-    otherwise as an Agile Eye. The envs use it to pick the simulator: the Agile Eye's own (with
-    its disturbance bed and domain randomization) or the generic one of :func:`make_batch`."""
-    import tomllib
-
-    from masac.sim import robot_toml_text
+    read as the core reads it (``masac._native.robot_file_kind``): the robot its top-level
+    ``robot`` key names (``robot = "delta"``), or, in a file written before that key, a Delta
+    when its ``[geometry]`` has ``forearm_length``, otherwise an Agile Eye. The envs use it to
+    pick the simulator: the Agile Eye's own (with its disturbance bed and domain randomization)
+    or the generic one of :func:`make_batch`."""
+    from masac.robots.arguments import robot_toml_text
 
     if robot is None:
         return "agile_eye"
@@ -75,12 +75,8 @@ def robot_kind(robot: Any) -> str:
         raise InvalidValueError(
             f"robot: unknown robot {robot!r}; expected one of {list(available_robots())} or a path to a robot file"
         )
-    text = robot_toml_text(robot)
-    try:
-        geometry = tomllib.loads(text).get("geometry", {})
-    except tomllib.TOMLDecodeError as exc:
-        raise InvalidValueError(f"robot: the robot file is not valid TOML ({exc})") from None
-    return "delta" if isinstance(geometry, dict) and "forearm_length" in geometry else "agile_eye"
+    # Errors name `robot`: text that is not TOML, or a `robot` key naming no registered robot.
+    return _native.robot_file_kind(robot_toml_text(robot))
 
 
 def _robot_arg(robot: Any) -> str:
