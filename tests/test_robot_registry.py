@@ -3,7 +3,6 @@
 ``robot`` key or, in a file written before that key, by its keys as before."""
 
 import pytest
-
 from masac import _native
 from masac.errors import ConfigError, InvalidValueError
 from masac.robots import available_robots, make_batch, robot_file_text, robot_kind
