@@ -61,6 +61,11 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0, help="training seed")
     p.add_argument("--eval-every", type=int, default=20_000, help="steps between periodic evaluations")
     p.add_argument("--model-error", action="store_true", help="evaluate the final model under model error")
+    p.add_argument(
+        "--no-baselines",
+        action="store_true",
+        help="with --model-error, the learner alone (the baselines' rows: results/model_error/baselines.md)",
+    )
     p.add_argument("--out", type=Path, default=Path("results/recipes"), help="results folder")
     p.add_argument("--model-dir", type=Path, default=Path("out/models"), help="where the model goes")
     a = p.parse_args()
@@ -100,7 +105,9 @@ def main() -> None:
     if a.model_error:
         label = f"{model.name} {a.tag} ({model.num_timesteps:,} steps, seed {a.seed})"
         res = evaluate_model_error(
-            model_entries([model], [label]) + baseline_entries(), episodes=8, seed=2024
+            model_entries([model], [label]) + ([] if a.no_baselines else baseline_entries()),
+            episodes=8,
+            seed=2024,
         )
         write_csv_atomic(a.out / f"{tag}_model_error.csv", [r.row() for r in res])
         text = format_model_error_table(res)

@@ -48,11 +48,47 @@ def test_residual_control_with_zero_actions_is_the_torque_pid():
     assert not np.array_equal(before, res.sim.theta)
 
 
+@pytest.mark.parametrize("base", ["computed-torque", "pd-gravity-robust", "computed-torque-robust"])
+def test_residual_control_with_zero_actions_is_its_model_based_base(base):
+    from masac.controllers import ComputedTorque
+    from masac.controllers.robust_gains import ROBUST_CONTROLLERS
+
+    kw = dict(num_envs=2, autoreset=False, episode_steps=200, seed=0, perturb="delay")
+    res = AgileEyeBatchEnv(residual=base, **kw)
+    plain = AgileEyeBatchEnv(**kw)
+    controller, gains = (ComputedTorque, {}) if base == "computed-torque" else ROBUST_CONTROLLERS[base]
+    a = evaluate(Zero(res), res, seed=5)
+    b = evaluate(controller(plain, **gains), plain, seed=5)
+    np.testing.assert_array_equal(a.rmse, b.rmse)
+
+
+@pytest.mark.parametrize("base", ["torque-pid", "computed-torque-robust"])
+def test_a_residual_env_restores_its_episode_state_with_its_base_controller(base):
+    # the replay runs the base controller too, its memory restarting where each episode began
+    kw = dict(num_envs=3, seed=4, episode_steps=7, residual=base, previous_action=True)
+    env = AgileEyeBatchEnv(**kw)
+    env.reset(seed=4)
+    rng = np.random.default_rng(1)
+    history = np.zeros((3, 7, 3, 1))
+    for _ in range(11):  # robots mid-episode, one autoreset behind each
+        a = rng.uniform(-1, 1, (3, 3, 1))
+        history[np.arange(3), env.step_in_episode] = a
+        obs = env.step(a)[0]
+    state = env.episode_state()
+    again = AgileEyeBatchEnv(**kw)
+    np.testing.assert_array_equal(again.restore_episode_state(state, history), obs)
+    for _ in range(5):  # and they go on alike
+        a = rng.uniform(-1, 1, (3, 3, 1))
+        np.testing.assert_array_equal(again.step(a)[0], env.step(a)[0])
+
+
 def test_residual_control_refuses_what_it_cannot_do():
     with pytest.raises(InvalidValueError, match="residual"):
         AgileEyeBatchEnv(num_envs=1, residual="torque-pid", control_mode="velocity")
     with pytest.raises(InvalidValueError, match="residual"):
         AgileEyeBatchEnv(num_envs=1, residual="pd")
+    with pytest.raises(InvalidValueError, match="residual"):
+        AgileEyeBatchEnv(num_envs=1, residual="computed-torque-robust", observation="paper")
     with pytest.raises(InvalidValueError, match="ea"):
         AgileEyeBatchEnv(num_envs=1, residual="torque-pid").make_buffer(100, ea=EAConfig())
     with pytest.raises(InvalidValueError, match="preview"):

@@ -61,7 +61,7 @@ AGENT_GROUPINGS = ("per_limb", "single")
 #: reference instants in an observation, relative to the current control step (the default)
 PREVIEW = (1, 2)
 #: what residual control adds the agents' actions to
-RESIDUAL_BASES = (None, "torque-pid")
+RESIDUAL_BASES = (None, "torque-pid", "computed-torque", "pd-gravity-robust", "computed-torque-robust")
 #: which reference the reward compares the motor angles with (see the module docs)
 REWARD_TARGETS = ("shown", "clean")
 #: how the observed reference samples become network inputs (``reference_features``)
@@ -119,11 +119,16 @@ class RobotBatchEnv:
             position (a tracking error), velocity and acceleration at ``t_k+1``, then the fit's
             residuals, so that the networks start from the reference with its noise averaged
             away (needs ``preview + history >= 3``).
-        residual: ``None``, or ``"torque-pid"``: residual control, model-free: the agents'
-            actions are added to masac's torque PID (:class:`~masac.agents.pid.TorquePID` with
-            its default gains, run inside the env on the observation it shows), so learning
-            starts from the PID's tracking. Torque mode, tracking observation; not with
-            Experience Assembling (which relabels the references the PID reads).
+        residual: ``None``, or the base controller of residual control, run inside the env on
+            the observation it shows, to which the agents' actions are added, so that learning
+            starts from the base's tracking: ``"torque-pid"`` (model-free, masac's
+            :class:`~masac.agents.pid.TorquePID` with its default gains), computed torque with
+            its nominal gains (``"computed-torque"``, :class:`~masac.controllers.ComputedTorque`),
+            or a model-based baseline with the gains tuned for model error
+            (:mod:`masac.controllers.robust_gains`): ``"pd-gravity-robust"``,
+            ``"computed-torque-robust"``; the model-based bases use the nominal model. Torque
+            mode, tracking observation; not with Experience Assembling (which relabels the
+            references the base reads).
         residual_scale: the agents' share of the torque range under ``residual`` (an action of
             1 adds ``residual_scale * torque_limit``); the sum is clipped to the torque limit.
         previous_action: add each agent's last action to its observation (default False; see
@@ -192,7 +197,7 @@ class RobotBatchEnv:
             raise InvalidValueError(f"residual: expected one of {RESIDUAL_BASES}, got {residual!r}")
         if residual is not None and (control_mode != "torque" or observation != "tracking"):
             raise InvalidValueError(
-                "residual: the torque PID needs control_mode='torque' and observation='tracking'"
+                "residual: the base controller needs control_mode='torque' and observation='tracking'"
             )
         if not (isinstance(residual_scale, (int, float)) and 0 < residual_scale <= 2):
             raise InvalidValueError(f"residual_scale: expected a number in (0, 2], got {residual_scale!r}")
@@ -334,6 +339,15 @@ class RobotBatchEnv:
             from masac.agents.pid import TorquePID
 
             self._base = TorquePID(self)
+        elif residual == "computed-torque":
+            from masac.controllers.model_based import ComputedTorque
+
+            self._base = ComputedTorque(self)
+        elif residual is not None:
+            from masac.controllers.robust_gains import ROBUST_CONTROLLERS
+
+            controller, gains = ROBUST_CONTROLLERS[residual]
+            self._base = controller(self, **gains)
 
     def _refuse_agile_eye_options(self, **given: Any) -> None:
         """Options only the Agile Eye's simulator has, refused for another robot by name."""
@@ -565,6 +579,20 @@ class RobotBatchEnv:
             raise NonFiniteError(f"actions: non-finite value for env {bad[0]}, agent {bad[1]}")
         return np.clip(a, -1.0, 1.0).reshape(self.num_envs, self.dof) * self.action_scale
 
+    def _commands_with_base(self, actions, parts, episode_start=None) -> np.ndarray:
+        """The motor commands of ``actions`` in the state ``parts``: the agents' commands, or
+        under residual control the base controller's command on the observation of ``parts``
+        plus the agents' share (clipped to the drives' limits). ``episode_start``: robots
+        whose base controller starts a new episode here (the replay of
+        :meth:`restore_episode_state`; :meth:`step` leaves it to the episode ids)."""
+        commands = self._commands(actions)
+        if self._base is None:
+            return commands
+        base, _ = self._base.predict(self.compose(parts), episode_start=episode_start)
+        a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+        total = np.clip(base + self.residual_scale * a, -1.0, 1.0)
+        return total.reshape(self.num_envs, self.dof) * self.action_scale
+
     def step(self, actions):
         """Advances every robot one control period.
 
@@ -578,13 +606,7 @@ class RobotBatchEnv:
         """
         if self._current is None:
             raise InvalidValueError("step: call reset() first")
-        commands = self._commands(actions)
-        if self._base is not None:
-            # residual control: the PID's command on the observation of t_k, plus the agents'
-            base, _ = self._base.predict(self.compose(self._current))
-            a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
-            total = np.clip(base + self.residual_scale * a, -1.0, 1.0)
-            commands = total.reshape(self.num_envs, self.dof) * self.action_scale
+        commands = self._commands_with_base(actions, self._current)
         shown = self._current["ref"]  # the references shown at t_k
         # AgileEyeSim.step would also build an observation that _parts reads anew
         self.sim.advance(commands)
@@ -661,7 +683,7 @@ class RobotBatchEnv:
         if ea.enabled and self.residual is not None:
             raise InvalidValueError(
                 "ea: Experience Assembling relabels the references that the "
-                "residual's PID reads; train a residual policy without EA"
+                "residual's base controller reads; train a residual policy without EA"
             )
         ea = replace(ea, reward=self.reward_kind, reward_scale=self.reward_scale)
         return EABuffer(
@@ -749,6 +771,8 @@ class RobotBatchEnv:
         seeds = self._env_seeds(np.arange(n))
         T = int(k.max(initial=0))
         start = T - k  # replay step at which robot i resets
+        if self._base is not None:
+            self._base.bind(self)  # the residual's base controller replays with its robots
         for t in range(T + 1):
             ids = np.flatnonzero(start == t)
             if ids.size:
@@ -758,7 +782,10 @@ class RobotBatchEnv:
             a = np.zeros((n, A, L))
             on = start <= t
             a[on] = acts[np.flatnonzero(on), t - start[on]]
-            self.sim.advance(self._commands(a))
+            commands = self._commands_with_base(a, self._parts(), episode_start=start == t)
+            # robots yet to start are stepped idle; their reset discards it
+            commands[~on] = 0.0
+            self.sim.advance(commands)
         self.step_in_episode = k.copy()
         self._last_action = np.zeros((n, A, L))
         has = np.flatnonzero(k > 0)
