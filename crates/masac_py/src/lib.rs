@@ -5,8 +5,8 @@
 //! `From<NativeError> for PyErr` conversion, which raise classes of `masac.errors`.
 //!
 //! The robots behind the robot interface (`parallel_robot`) are registered in one table,
-//! [`registry::ROBOTS`], the only place in this crate that names them; `RobotSimBatch`
-//! ([`robot_sim`]) drives any registered robot through the registry's object-safe traits.
+//! `registry::ROBOTS`, the only place in this crate that names them; `RobotSimBatch`
+//! (`robot_sim`) drives any registered robot through the registry's object-safe traits.
 
 mod arrays;
 mod buffer;

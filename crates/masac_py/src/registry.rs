@@ -122,8 +122,8 @@ fn unmarked_default() -> &'static RobotEntry {
         .expect("one registry entry reads the unmarked files")
 }
 
-/// The robot the robot file `text` describes (see [`kind_of_table`]); text that is not TOML is
-/// an error naming `robot`.
+/// The robot the robot file `text` describes (its `robot` key, else the entry that recognises
+/// an unmarked file); text that is not TOML is an error naming `robot`.
 pub fn file_kind(text: &str) -> NativeResult<&'static RobotEntry> {
     let table = text.parse::<toml::Table>().map_err(|e| {
         NativeError::Value(format!(
