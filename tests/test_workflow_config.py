@@ -58,7 +58,24 @@ def test_the_presets_hold_what_they_promise():
     swept = RunConfig.preset("fast-swept")  # the sweep's best point: only gamma and the rate differ
     assert swept.env == fast.env and swept.training == fast.training
     assert MASACConfig(**swept.learner) == dataclasses.replace(recipe, gamma=0.8, learning_rate=1e-3)
-    assert set(PRESETS) == {"paper", "default", "fast", "fast-swept", "robust"}
+    residual = RunConfig.preset("robust-residual")  # robust's env on a model-based base, no EA
+    assert residual.training.algo == "masac" and residual.training.steps == 90_000
+    assert {**residual.env, "residual": None} == robust.env
+    assert MASACConfig(**residual.learner).actor_prior is None
+    env = AgileEyeBatchEnv(2, **residual.env)
+    assert env.residual == "computed-torque-robust" and env.randomized
+    assert set(PRESETS) == {"paper", "default", "fast", "fast-swept", "robust", "robust-residual"}
+
+
+def test_a_residual_preset_runs_without_ea_and_refuses_it_in_one_line(capsys):
+    # EA's settings are still checked for a learner that does not assemble
+    with pytest.raises(ConfigError, match="^ea.tolerance"):
+        RunConfig.preset("robust-residual").with_overrides(["ea.tolerance=0"])
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["train", "masac-ea", "--config", "robust-residual", "--print-config"])
+    assert exit_.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("masac train: error: argument --config: ea: Experience Assembling relabels"), line
 
 
 @pytest.mark.parametrize("name", list(PRESETS))

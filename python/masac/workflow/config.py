@@ -164,6 +164,20 @@ PRESETS: dict[str, dict[str, Any]] = {
         **{section: dict(values) for section, values in _FAST_RECIPE.items()},
         "env": {**_FAST_RECIPE["env"], "randomize": "default", "previous_action": True},
     },
+    "robust-residual": {
+        "description": "residual control for model error (results/model_error): MASAC (no EA, "
+        "which would relabel the references the base reads) adding its actions to computed "
+        "torque tuned for model error (the nominal model), trained like robust on a new "
+        "perturbed robot each episode with its last action observed, 90,000 steps",
+        "training": {"algo": "masac", "steps": 90_000},
+        "learner": {"critic_layer_norm": True, "gamma": 0.9},
+        "env": {
+            **_FAST_RECIPE["env"],
+            "randomize": "default",
+            "previous_action": True,
+            "residual": "computed-torque-robust",
+        },
+    },
 }
 
 
@@ -396,7 +410,12 @@ class RunConfig:
         except (MasacError, ValueError, TypeError) as exc:
             raise _keyed("learner", exc, fields) from None
         try:
-            env.make_buffer(capacity=8, ea=EAConfig(**self.ea), seed=0)
+            # EA's settings are checked for every learner (a sweep may give them to any), on a
+            # residual-free env where the learner does not assemble (EA and residual exclude
+            # each other only when both are used)
+            uses_ea = self.training.algo.endswith("-ea")
+            probe = env if uses_ea or env.residual is None else self.make_env(num_envs=1, residual=None)
+            probe.make_buffer(capacity=8, ea=EAConfig(**self.ea), seed=0)
         except (MasacError, ValueError, TypeError) as exc:
             raise _keyed("ea", exc, fields) from None
 
@@ -507,7 +526,7 @@ def _keyed(section: str, exc: BaseException, fields: Mapping[str, Mapping[str, A
     :class:`~masac.errors.ConfigError` that starts with the value's ``section.key`` (``env:
     preview: ...`` from the env becomes ``env.preview: ...``)."""
     text = str(exc)
-    if text.startswith(f"{section}."):
+    if text.startswith((f"{section}.", f"{section}:")):  # already named: not "ea: ea: ..."
         return ConfigError(text)
     name, colon, rest = text.partition(":")
     if colon and name.strip() in fields[section]:
