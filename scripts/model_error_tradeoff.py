@@ -27,11 +27,12 @@ from pathlib import Path
 
 from masac import plots
 from masac.files import write_csv_atomic, write_text_atomic
-from masac.sim import PERTURBATION_PRESETS
+from masac.robots.agile_eye.sim import PERTURBATION_PRESETS
 from masac.training import BASELINE_LABELS
 
-#: the learned recipes drawn, as ``(label, tag)``: their rows are ``MASAC-EA <tag> (...)``
+#: the learned recipes drawn, as ``(label, tag)``: their rows are ``<learner> <tag> (...)``
 LEARNED = (
+    ("MASAC `robust-residual`", "masac_residual_ct_robust"),
     ("MASAC-EA `robust`", "masac_ea_fast_prevact_randomized"),
     ("MASAC-EA `fast`", "masac_ea_fast"),
 )
@@ -74,7 +75,7 @@ def learned_points(folder: Path) -> list[dict]:
         for path in sorted(folder.glob("*_model_error.csv")):
             with path.open() as f:
                 for r in csv.DictReader(f):
-                    m = re.match(rf"MASAC-EA {re.escape(tag)} \(.*seed (\d+)\)$", r["controller"])
+                    m = re.match(rf"(?:MA)?SAC(?:-EA)? {re.escape(tag)} \(.*seed (\d+)\)$", r["controller"])
                     if m:
                         points.append(point(r, label, int(m.group(1)), "learned"))
     # one point per seed (a seed's model may appear in two tables)

@@ -47,7 +47,7 @@ def _assert_same_training(a: MASAC, b: MASAC) -> None:
         assert torch.equal(x, y)
     assert (a.num_timesteps, a.num_updates) == (b.num_timesteps, b.num_updates)
     strip = [[{k: v for k, v in e.items() if k != "time"} for e in m.logs] for m in (a, b)]
-    assert strip[0] == strip[1]
+    np.testing.assert_equal(strip[0], strip[1])  # NaN (no episode ended yet) equals NaN
     assert a.buffer.stats()["rows_added_total"] == b.buffer.stats()["rows_added_total"]
     assert a.buffer.stats()["rows_assembled_total"] == b.buffer.stats()["rows_assembled_total"]
 
@@ -70,6 +70,21 @@ def test_save_with_buffer_load_and_go_on_is_bit_identical_to_one_run(tmp_path, a
     # and the next actions agree too
     obs = whole.env.reset(seed=9)
     np.testing.assert_array_equal(whole.predict(obs)[0], resumed.predict(obs)[0])
+
+
+def test_a_residual_learner_on_a_model_based_base_resumes_bit_for_bit(tmp_path):
+    # the episodes in progress are replayed with the base controller's commands added
+    def model():
+        env = AgileEyeBatchEnv(
+            2, seed=3, episode_steps=40, residual="computed-torque-robust", previous_action=True
+        )
+        return MASAC(env, seed=4, **TINY)
+
+    whole = model().learn(2 * N, log_interval=LOG)
+    first = model().learn(N + 10, log_interval=LOG)  # stopped in the middle of episodes
+    resumed = MASAC.load(first.save(tmp_path / "half.pt", include_buffer=True))
+    resumed.learn(N - 10, log_interval=LOG, reset_num_timesteps=False)
+    _assert_same_training(whole, resumed)
 
 
 def test_two_learn_calls_on_one_model_are_one_run():
