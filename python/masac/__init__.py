@@ -37,18 +37,8 @@ __all__ = [
     "training",
 ]
 
-_LAZY = {
-    "robots",
-    "kinematics",
-    "dynamics",
-    "sim",
-    "buffer",
-    "envs",
-    "agents",
-    "evaluation",
-    "plots",
-    "training",
-}
+#: the subpackages, imported on first use
+_LAZY = set(__all__) - {"__version__", "errors", "task", "MasacError"}
 
 
 def __getattr__(name: str):

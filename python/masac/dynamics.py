@@ -7,6 +7,7 @@ cached model of the package's robot. Patch the moved module, not this one, to ch
 package's own code sees.
 """
 
+from masac.robots.agile_eye import dynamics as _moved
 from masac.robots.agile_eye.dynamics import (  # noqa: F401  (re-exported for existing code)
     RobotModel,
     _nominal,
@@ -17,11 +18,5 @@ from masac.robots.agile_eye.dynamics import (  # noqa: F401  (re-exported for ex
     mass_matrix,
 )
 
-__all__ = [
-    "RobotModel",
-    "mass_matrix",
-    "bias",
-    "gravity",
-    "inverse_dynamics",
-    "forward_dynamics",
-]
+__all__ = list(_moved.__all__)
+del _moved

@@ -6,6 +6,7 @@ masac.robots.agile_eye.kinematics.ik``). Patch the moved module, not this one, t
 the package's own code sees.
 """
 
+from masac.robots.agile_eye import kinematics as _moved
 from masac.robots.agile_eye.kinematics import (  # noqa: F401  (re-exported for existing code)
     CAM,
     R_to_camera_euler,
@@ -22,16 +23,5 @@ from masac.robots.agile_eye.kinematics import (  # noqa: F401  (re-exported for 
     singularity_index,
 )
 
-__all__ = [
-    "CAM",
-    "ik",
-    "fk",
-    "jacobian",
-    "closure_residual",
-    "joint_axes",
-    "singularity_index",
-    "euler_zyx_to_R",
-    "R_to_euler_zyx",
-    "camera_euler_to_R",
-    "R_to_camera_euler",
-]
+__all__ = list(_moved.__all__)
+del _moved
