@@ -10,7 +10,9 @@ use std::time::Instant;
 
 /// Independent accumulator chains per thread: 2 FMA pipes x 4 cycles of latency need 8; 12
 /// leave room for the loop's own instructions and fit AVX2's 16 registers.
+#[cfg(target_arch = "x86_64")]
 const CHAINS: usize = 12;
+#[cfg(target_arch = "x86_64")]
 const ITERS: usize = 20_000_000;
 
 #[cfg(target_arch = "x86_64")]
@@ -55,6 +57,7 @@ unsafe fn chains_512(iters: usize) -> f32 {
 
 /// GFLOP/s of `lanes`-wide chains on `threads` threads at once (the fastest of 5 rounds; the
 /// sum over the threads).
+#[cfg(target_arch = "x86_64")]
 fn peak(lanes: usize, threads: usize) -> f64 {
     let run = move || -> f32 {
         // SAFETY: called only where the CPU has the features (checked in `main`)
@@ -95,41 +98,48 @@ fn product(kernel: Kernel) -> f64 {
     2.0 * (m * n * kd) as f64 / best / 1e9
 }
 
+/// The 256- and 512-bit FMA peaks on one thread, where the CPU has them (printed with the
+/// two-thread figures).
+#[cfg(target_arch = "x86_64")]
+fn x86_peaks() -> (Option<f64>, Option<f64>) {
+    let has256 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
+    let has512 = std::is_x86_feature_detected!("avx512f");
+    let (mut p256, mut p512) = (None, None);
+    if has256 {
+        let (one, two) = (peak(8, 1), peak(8, 2));
+        println!("peak FMA 256-bit: {one:.0} GFLOP/s on 1 thread, {two:.0} on 2 threads at once");
+        p256 = Some(one);
+    }
+    if has512 {
+        let (one, two) = (peak(16, 1), peak(16, 2));
+        println!("peak FMA 512-bit: {one:.0} GFLOP/s on 1 thread, {two:.0} on 2 threads at once");
+        p512 = Some(one);
+    }
+    if let (Some(a), Some(b)) = (p256, p512) {
+        println!("512-bit / 256-bit peak: {:.2}", b / a);
+    }
+    (p256, p512)
+}
+
 fn main() {
     #[cfg(target_arch = "x86_64")]
-    {
-        let has256 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
-        let has512 = std::is_x86_feature_detected!("avx512f");
-        let (mut p256, mut p512) = (None, None);
-        if has256 {
-            let (one, two) = (peak(8, 1), peak(8, 2));
-            println!(
-                "peak FMA 256-bit: {one:.0} GFLOP/s on 1 thread, {two:.0} on 2 threads at once"
-            );
-            p256 = Some(one);
-        }
-        if has512 {
-            let (one, two) = (peak(16, 1), peak(16, 2));
-            println!(
-                "peak FMA 512-bit: {one:.0} GFLOP/s on 1 thread, {two:.0} on 2 threads at once"
-            );
-            p512 = Some(one);
-        }
-        if let (Some(a), Some(b)) = (p256, p512) {
-            println!("512-bit / 256-bit peak: {:.2}", b / a);
-        }
-        for kernel in Kernel::available() {
-            let g = product(kernel);
-            let of = match kernel.name() {
-                "avx2" => p256.map(|p| format!(", {:.0} % of the 256-bit peak", g / p * 100.0)),
-                "avx512" => p512.map(|p| format!(", {:.0} % of the 512-bit peak", g / p * 100.0)),
-                _ => None,
-            };
-            println!(
-                "{} product 256x128x128: {g:.0} GFLOP/s{}",
-                kernel.name(),
-                of.unwrap_or_default()
-            );
-        }
+    let (p256, p512) = x86_peaks();
+    #[cfg(not(target_arch = "x86_64"))]
+    let (p256, p512): (Option<f64>, Option<f64>) = {
+        println!("the FMA peaks are measured on x86-64 only; the products of this CPU's kernels:");
+        (None, None)
+    };
+    for kernel in Kernel::available() {
+        let g = product(kernel);
+        let of = match kernel.name() {
+            "avx2" => p256.map(|p| format!(", {:.0} % of the 256-bit peak", g / p * 100.0)),
+            "avx512" => p512.map(|p| format!(", {:.0} % of the 512-bit peak", g / p * 100.0)),
+            _ => None,
+        };
+        println!(
+            "{} product 256x128x128: {g:.0} GFLOP/s{}",
+            kernel.name(),
+            of.unwrap_or_default()
+        );
     }
 }
