@@ -36,11 +36,11 @@ class _PIDBase:
             )
         self.env = env
         self.dt = env.sim.control_period
-        self.integral = np.zeros((env.num_envs, 3))
+        self.integral = np.zeros((env.num_envs, env.dof))
         self._episode = env.episode_id.copy()
 
     def _split(self, obs: np.ndarray):
-        """theta, thetadot, ref(t_k+1), ref(t_k+2) per motor, each (n, 3), from batch-env obs."""
+        """theta, thetadot, ref(t_k+1), ref(t_k+2) per motor, each (n, dof), from batch-env obs."""
         from masac.controllers.model_based import observed_signals
 
         s = observed_signals(self.env, obs)

@@ -262,7 +262,7 @@ class PredictiveComputedTorque(ComputedTorque):
         dt = env.sim.control_period
         self.filter = ReferenceFilter(env.num_envs, dt, self.window, at=(self.delay - 1) * dt)
         self._last_bed = np.zeros((env.num_envs, 6))
-        self._pending = np.zeros((self.delay, env.num_envs, 3))  # oldest first
+        self._pending = np.zeros((self.delay, env.num_envs, env.dof))  # oldest first
         _ModelBased.bind(self, env)
 
     def _restart(self, mask):
