@@ -2,7 +2,8 @@
 # Sets everything up, then checks what a reviewer checks, the quick checks first so that they
 # fail fast:
 #   1. lint and format: ruff check, ruff format --check, cargo fmt --check and
-#      cargo clippy -D warnings on every crate (the bindings crate included);
+#      cargo clippy -D warnings on every crate (the bindings crate included), and on the pure
+#      crates for aarch64 where that target is installed;
 #   2. cargo test (the pure Rust crates, release mode because the physics tests need it) and
 #      the loom models of the replay buffer;
 #   3. the docstring examples of the Python package (pytest --doctest-modules python/masac);
@@ -34,6 +35,16 @@ if cargo clippy --version >/dev/null 2>&1; then
   PYO3_PYTHON="$PWD/.venv/bin/python" cargo clippy --quiet --workspace --all-targets -- -D warnings
 else
   skipped+=("cargo clippy (clippy is not installed)")
+fi
+# the pure crates on aarch64 (the portable/NEON-less path of ensemble_mlp, no x86 code leaking
+# out of its cfg gates), checked where rustup has that target's standard library
+if cargo clippy --version >/dev/null 2>&1 && rustup target list --installed 2>/dev/null | grep -qx aarch64-unknown-linux-gnu; then
+  step "cargo clippy --target aarch64-unknown-linux-gnu (the pure crates)"
+  CARGO_TARGET_DIR=target/aarch64-check cargo clippy --quiet --target aarch64-unknown-linux-gnu \
+    -p ensemble_mlp -p ea_buffer -p tracking_task -p parallel_robot -p agile_eye_sim -p delta_sim \
+    --all-targets -- -D warnings
+else
+  skipped+=("cargo clippy on aarch64 (rustup has no aarch64-unknown-linux-gnu target here)")
 fi
 
 step "cargo test --release"
