@@ -132,29 +132,22 @@ def test_python_m_masac_sim_runs_the_moved_modules_command_line():
     assert "python -m masac.sim" in out.stdout and "--plot" in out.stdout
 
 
-def _imported_modules(source: str, module: str) -> list[tuple[int, str, str]]:
-    """``(line, function, dotted name)`` of every module and name the code ``source`` of the
-    module named ``module`` imports, at any depth (``function``: the innermost ``def`` around
-    the import, ``""`` at module level), relative imports made absolute (``from masac import
-    sim`` and ``from .. import sim`` in ``masac.cli.x`` give ``masac.sim``)."""
+def _imported_modules(source: str, module: str) -> list[tuple[int, str]]:
+    """``(line, dotted name)`` of every module and name the code ``source`` of the module named
+    ``module`` imports, at any depth (inside functions too), relative imports made absolute
+    (``from masac import sim`` and ``from .. import sim`` in ``masac.cli.x`` give
+    ``masac.sim``)."""
     out = []
-
-    def visit(node: ast.AST, function: str) -> None:
+    for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Import):
-            out.extend((node.lineno, function, a.name) for a in node.names)
+            out.extend((node.lineno, a.name) for a in node.names)
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
                 parent = module.split(".")[: -node.level]
                 base = ".".join(parent + ([node.module] if node.module else []))
-            out.append((node.lineno, function, base))
-            out.extend((node.lineno, function, f"{base}.{a.name}") for a in node.names)
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            function = node.name
-        for child in ast.iter_child_nodes(node):
-            visit(child, function)
-
-    visit(ast.parse(source), "")
+            out.append((node.lineno, base))
+            out.extend((node.lineno, f"{base}.{a.name}") for a in node.names)
     return out
 
 
@@ -173,25 +166,13 @@ def _uses_an_older_name(name: str) -> bool:
     )
 
 
-#: Imports of an older name the scan lets through, by file, function and name. One function:
-#: masac.robots.robot_kind is being reworked by a change of its own, which leaves its lines to
-#: that change; the older name gives it the very function masac.robots.arguments.robot_toml_text,
-#: the one it should import.
-LET_THROUGH = {
-    ("masac/robots/__init__.py", "robot_kind", "masac.sim"),
-    ("masac/robots/__init__.py", "robot_kind", "masac.sim.robot_toml_text"),
-}
-
-
 def test_the_package_imports_no_older_name():
     alias_files = {PACKAGE / f"{name.split('.')[1]}.py" for name in OLDER_NAMES}
     found = []
     for path in sorted(PACKAGE.rglob("*.py")):
         if path in alias_files:
             continue
-        for line, function, name in _imported_modules(path.read_text(), _module_name(path)):
-            if (path.relative_to(PACKAGE.parent).as_posix(), function, name) in LET_THROUGH:
-                continue
+        for line, name in _imported_modules(path.read_text(), _module_name(path)):
             if _uses_an_older_name(name):
                 found.append(f"{path.relative_to(PACKAGE.parent)}:{line}: {name}")
     assert not found, "the package imports older names (import masac.robots.agile_eye...):\n" + "\n".join(
@@ -214,12 +195,12 @@ def test_the_package_imports_no_older_name():
 )
 def test_the_scan_sees_every_form_of_import(code):
     # as a module of masac.cli would write it
-    assert any(_uses_an_older_name(n) for _, _, n in _imported_modules(code, "masac.cli.some_command"))
+    assert any(_uses_an_older_name(n) for _, n in _imported_modules(code, "masac.cli.some_command"))
 
 
 def test_the_scan_lets_the_new_names_through():
     code = "from masac.robots.agile_eye import kinematics\nfrom masac.bodies import Shape\nimport masac.simulation"
-    assert not any(_uses_an_older_name(n) for _, _, n in _imported_modules(code, "masac.cli.some_command"))
+    assert not any(_uses_an_older_name(n) for _, n in _imported_modules(code, "masac.cli.some_command"))
 
 
 @pytest.mark.parametrize("robot", available_robots())
@@ -253,9 +234,3 @@ def test_the_robot_file_stays_where_the_rust_core_and_the_wheel_read_it():
         in (root / "crates" / "agile_eye_sim" / "src" / "robot.rs").read_text()
     )
     assert 'path = "python/masac/robot.toml"' in (root / "pyproject.toml").read_text()
-
-
-def test_the_scan_names_the_function_around_an_import():
-    code = "import masac.sim\n\n\ndef robot_kind():\n    def inner():\n        import masac.kinematics\n"
-    found = _imported_modules(code, "masac.robots.__init__")
-    assert (1, "", "masac.sim") in found and (6, "inner", "masac.kinematics") in found

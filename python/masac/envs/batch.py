@@ -335,19 +335,11 @@ class RobotBatchEnv:
         self.step_in_episode = np.zeros(self.num_envs, dtype=np.int64)
         self._feature = self._feature_matrix()
         self._base = None
-        if residual == "torque-pid":
-            from masac.agents.pid import TorquePID
+        if residual is not None:
+            from masac.training import make_controller
 
-            self._base = TorquePID(self)
-        elif residual == "computed-torque":
-            from masac.controllers.model_based import ComputedTorque
-
-            self._base = ComputedTorque(self)
-        elif residual is not None:
-            from masac.controllers.robust_gains import ROBUST_CONTROLLERS
-
-            controller, gains = ROBUST_CONTROLLERS[residual]
-            self._base = controller(self, **gains)
+            # the baselines by their names (the torque PID's is "pid-torque" there)
+            self._base = make_controller("pid-torque" if residual == "torque-pid" else residual, self)
 
     def _refuse_agile_eye_options(self, **given: Any) -> None:
         """Options only the Agile Eye's simulator has, refused for another robot by name."""

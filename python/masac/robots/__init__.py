@@ -52,7 +52,8 @@ def robot_file_text(robot: str) -> str:
 
 
 def robot_kind(robot: Any) -> str:
-    """Which built-in robot ``robot`` is an instance of: ``"agile_eye"`` or ``"delta"``.
+    """Which registered robot ``robot`` is an instance of: a name of :func:`available_robots`
+    (``"agile_eye"``, ``"delta"``).
 
     ``robot``: ``None`` (the Agile Eye of the package's own file), a name of
     :func:`available_robots`, or a robot file (a path, TOML text or a dict shaped like the file),
