@@ -4,8 +4,9 @@
 #   1. lint and format: ruff check, ruff format --check, cargo fmt --check and
 #      cargo clippy -D warnings on every crate (the bindings crate included), and on the pure
 #      crates for aarch64 where that target is installed;
-#   2. cargo test (the pure Rust crates, release mode because the physics tests need it) and
-#      the loom models of the replay buffer;
+#   2. cargo test (the pure Rust crates, release mode because the physics tests need it), the
+#      loom models of the replay buffer, and the pure crates' tests for aarch64 under qemu
+#      (scripts/test_aarch64.sh, where its tools can be had);
 #   3. the docstring examples of the Python package (pytest --doctest-modules python/masac);
 #   4. pytest (the Python package through the built extension; tests/test_readme.py runs the
 #      Python blocks of README.md and docs/). Arguments go to this pytest call.
@@ -50,6 +51,15 @@ fi
 step "cargo test --release"
 cargo test --release --quiet
 if [ -f scripts/test_loom.sh ]; then bash scripts/test_loom.sh; fi
+# the same pure crates built for aarch64 and run under qemu, where the tools can be had
+step "cargo test --release --target aarch64-unknown-linux-gnu (the pure crates, under qemu)"
+rc=0
+bash scripts/test_aarch64.sh || rc=$?
+if [ "$rc" = 3 ]; then
+  skipped+=("the pure crates' tests on aarch64 (scripts/test_aarch64.sh says why above)")
+elif [ "$rc" != 0 ]; then
+  exit "$rc"
+fi
 step "doctests (python/masac)"
 .venv/bin/python -m pytest -q --doctest-modules python/masac
 step "pytest"
