@@ -32,7 +32,9 @@ from masac.training import BASELINE_LABELS
 
 #: the learned recipes drawn, as ``(label, tag)``: their rows are ``<learner> <tag> (...)``
 LEARNED = (
+    ("MASAC `preview-residual`", "masac_preview_residual"),
     ("MASAC `robust-residual`", "masac_residual_ct_robust"),
+    ("MASAC `robust-residual`, fitted reference", "masac_robust_residual_fit"),
     ("MASAC-EA `robust`", "masac_ea_fast_prevact_randomized"),
     ("MASAC-EA `fast`", "masac_ea_fast"),
 )

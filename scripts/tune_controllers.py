@@ -11,7 +11,10 @@ Search ranges (every combination is tried):
   one, ``--pd-grid coarse``, one around its best corner, ``fine``, the default, and one around
   that one's best, ``finest``);
 - computed torque: natural frequency ``w = sqrt(kp)`` in 40..60 rad/s, damping ratio
-  ``zeta = kd / (2 w)`` in 0.7..1, reference-filter window 10..30 samples.
+  ``zeta = kd / (2 w)`` in 0.7..1, reference-filter window 10..30 samples;
+- computed torque on the whole preview (``computed-torque-preview``: an env with a preview of
+  10, the filter reading all of it): ``w`` in 50..120 rad/s, ``zeta`` in 0.7..1, window 20..40
+  (a first grid, ``w`` 40..90 and window 15..40, found its best at ``w`` 90, on its edge).
 
 Tuned for model error (the ``-robust`` controllers, ``masac.controllers.robust_gains``): the
 same controllers' gains for the robots the learned ``robust`` recipe trains on, a new perturbed
@@ -45,7 +48,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from masac.controllers import ComputedTorque, PDGravity, TorquePID
+from masac.controllers import PREVIEW_CT_SAMPLES, ComputedTorque, PDGravity, TorquePID
 from masac.envs import AgileEyeBatchEnv
 from masac.evaluation import evaluate
 from masac.files import write_text_atomic
@@ -56,6 +59,12 @@ PD_GRIDS = {
     "finest": {"kp": [16.0, 18.0, 20.0, 22.0, 24.0], "kd": [0.16, 0.18, 0.2, 0.22]},
 }
 CT_GRID = {"w": [40.0, 50.0, 60.0], "zeta": [0.7, 1.0], "window": [10, 15, 20, 30]}
+#: computed torque reading a preview of PREVIEW_CT_SAMPLES samples (``computed-torque-preview``)
+CT_PREVIEW_GRID = {
+    "w": [50.0, 60.0, 70.0, 80.0, 90.0, 100.0, 110.0, 120.0],
+    "zeta": [0.7, 1.0],
+    "window": [20, 25, 30, 40],
+}
 #: the grids tuned for model error, and how a candidate's values become the controller's gains
 ROBUST_GRIDS = {
     "pd-gravity-robust": {"kp": [1.5, 2.0, 2.5, 3.0, 3.5, 4.0], "kd": [0.03, 0.04, 0.05, 0.06, 0.08]},
@@ -75,8 +84,8 @@ ROBUST_MAKERS = {
 }
 
 
-def score(make, seeds: list[int], episodes: int) -> float:
-    env = AgileEyeBatchEnv(num_envs=episodes, autoreset=False, seed=0)
+def score(make, seeds: list[int], episodes: int, **env_kwargs) -> float:
+    env = AgileEyeBatchEnv(num_envs=episodes, autoreset=False, seed=0, **env_kwargs)
     sums = [evaluate(make(env), env, seed=s).rmse_sum for s in seeds]
     return float(np.mean(sums))
 
@@ -106,7 +115,7 @@ def main() -> None:
         "--controllers",
         nargs="+",
         default=["pd-gravity", "computed-torque"],
-        choices=["pd-gravity", "computed-torque", *ROBUST_GRIDS],
+        choices=["pd-gravity", "computed-torque", "computed-torque-preview", *ROBUST_GRIDS],
         help="which controllers to tune (the -robust ones for --randomize)",
     )
     p.add_argument("--pd-grid", default="fine", choices=sorted(PD_GRIDS), help="the PD + gravity grid")
@@ -132,6 +141,8 @@ def main() -> None:
         tune_pd(a, PD_GRIDS[a.pd_grid], t0)
     if "computed-torque" in a.controllers:
         tune_ct(a, t0)
+    if "computed-torque-preview" in a.controllers:
+        tune_ct(a, t0, preview=PREVIEW_CT_SAMPLES)
     for name in ROBUST_GRIDS:
         if name in a.controllers:
             tune_robust(a, name, t0)
@@ -147,18 +158,26 @@ def tune_pd(a, grid, t0) -> None:
     write_csv(a.out / f"tuning_pd_gravity_{a.pd_grid}.csv", rows, a)
 
 
-def tune_ct(a, t0) -> None:
-    rows = []
-    for w, zeta, window in itertools.product(CT_GRID["w"], CT_GRID["zeta"], CT_GRID["window"]):
+def tune_ct(a, t0, preview: int = 2) -> None:
+    """Computed torque's grid; with ``preview`` > 2 on an env showing that many samples ahead,
+    the filter reading all of them (``computed-torque-preview``)."""
+    rows, grid = [], CT_GRID if preview == 2 else CT_PREVIEW_GRID
+    for w, zeta, window in itertools.product(grid["w"], grid["zeta"], grid["window"]):
         kp, kd = w * w, 2.0 * zeta * w
-        s = score(lambda env: ComputedTorque(env, kp=kp, kd=kd, window=window), a.seeds, a.episodes)
+        s = score(
+            lambda env: ComputedTorque(env, kp=kp, kd=kd, window=window, preview=preview),
+            a.seeds,
+            a.episodes,
+            preview=preview,
+        )
         rows.append({"kp": kp, "kd": kd, "window": window, "w": w, "zeta": zeta, "rmse_sum": s})
         print(
-            f"computed-torque kp={kp:g} kd={kd:g} window={window}: {s:.5f}  "
+            f"computed-torque kp={kp:g} kd={kd:g} window={window} preview={preview}: {s:.5f}  "
             f"({time.perf_counter() - t0:.0f} s)",
             flush=True,
         )
-    write_csv(a.out / "tuning_computed_torque.csv", rows, a)
+    name = "tuning_computed_torque.csv" if preview == 2 else "tuning_computed_torque_preview.csv"
+    write_csv(a.out / name, rows, a)
 
 
 def tune_robust(a, name: str, t0) -> None:

@@ -28,8 +28,11 @@ def test_evaluate_perturb_writes_every_baseline_on_nominal_and_perturbed_robots(
         "PD + gravity (tuned for model error)",
         "computed torque (tuned for model error)",
         "computed torque (predicting 1 period of delay)",
+        "computed torque (filter on a preview of 10)",
     }
     ct = rows["computed torque (model-based)"]
+    # the preview baseline ran in its own env (a preview of 10): it tracks better than computed torque
+    assert float(rows["computed torque (filter on a preview of 10)"]["nominal"]) < 0.7 * float(ct["nominal"])
     # the model-based controller keeps its nominal model: the mismatch costs it tracking
     assert float(ct["mismatch"]) > 1.2 * float(ct["nominal"])
     assert abs(float(ct["mismatch_degradation"]) - (float(ct["mismatch"]) / float(ct["nominal"]) - 1)) < 1e-12

@@ -15,7 +15,7 @@ def test_the_filter_is_exact_on_quadratics_and_averages_noise_away():
     c = np.array([[0.1, -0.2, 0.3], [0.0, 0.5, -0.4]])
     sig = lambda t: 0.2 + c[:, None, 0] * 0 + c * t + 0.5 * c**2 * t * t  # noqa: E731
     for k in range(30):
-        pos, vel, acc = f.update(sig((k + 1) * dt), sig((k + 2) * dt))
+        pos, vel, acc = f.update(np.stack([sig((k + 1) * dt), sig((k + 2) * dt)], axis=1))
         t = k * dt
         if k >= 2:  # from three samples on the fit is exact
             np.testing.assert_allclose(pos, sig(t), atol=1e-12)
@@ -25,10 +25,73 @@ def test_the_filter_is_exact_on_quadratics_and_averages_noise_away():
     rng = np.random.default_rng(0)
     g = ReferenceFilter(1000, dt, window=20, at=-dt)
     for _ in range(25):
-        pos, _, _ = g.update(rng.normal(size=(1000, 3)), rng.normal(size=(1000, 3)))
+        pos, _, _ = g.update(rng.normal(size=(1000, 2, 3)))
     assert pos.std() < 0.5
     g.restart(np.ones(1000, bool))
     assert (g.count == 0).all()
+
+
+def test_the_filter_reads_a_longer_preview_and_then_fits_on_both_sides_of_t_k():
+    dt, n = 0.01, 2
+    f = ReferenceFilter(n, dt, window=20, at=-dt, ahead=10)
+    c = np.array([[0.1, -0.2, 0.3], [0.0, 0.5, -0.4]])
+    sig = lambda t: 0.2 + c * t + 0.5 * c**2 * t * t  # noqa: E731
+    for k in range(30):
+        preview = np.stack([sig((k + j) * dt) for j in range(1, 11)], axis=1)
+        pos, vel, acc = f.update(preview)
+        t = k * dt
+        np.testing.assert_allclose(pos, sig(t), atol=1e-12)  # ten samples from the first step on
+        np.testing.assert_allclose(vel, c + c**2 * t, atol=1e-9)
+        np.testing.assert_allclose(acc, c**2, atol=1e-6)
+    # once full, the window holds t_k-9 .. t_k+10, centred on t_k: a quadratic fit is quietest
+    # at its centre (std 0.33 of a sample's here, against 0.41 for the window ending at t_k+2)
+    rng = np.random.default_rng(0)
+    centred = ReferenceFilter(4000, dt, window=20, at=-dt, ahead=10)
+    behind = ReferenceFilter(4000, dt, window=20, at=-dt, ahead=2)
+    for _ in range(25):
+        noise = rng.normal(size=(4000, 10, 3))
+        p_centred, _, _ = centred.update(noise)
+        p_behind, _, _ = behind.update(noise)
+    assert p_centred.std() < 0.85 * p_behind.std(), (p_centred.std(), p_behind.std())
+
+
+def test_the_filter_and_the_controllers_name_a_preview_they_cannot_read():
+    with pytest.raises(InvalidValueError, match="ahead"):
+        ReferenceFilter(1, 0.01, window=20, ahead=1)
+    with pytest.raises(InvalidValueError, match="ahead"):
+        ReferenceFilter(1, 0.01, window=5, ahead=10)
+    with pytest.raises(InvalidValueError, match="preview"):
+        ReferenceFilter(2, 0.01, window=20, ahead=10).update(np.zeros((2, 2, 3)))
+    env = AgileEyeBatchEnv(num_envs=1)  # shows 2 samples ahead
+    with pytest.raises(
+        InvalidValueError, match=r"preview: .* the env's preview \(2\), got 10 \(build the env"
+    ):
+        ComputedTorque(env, preview=10)
+    with pytest.raises(InvalidValueError, match="preview"):
+        PDGravity(env, window=20, preview=3)
+    with pytest.raises(InvalidValueError, match="preview: read only by the filter, give window="):
+        PDGravity(AgileEyeBatchEnv(num_envs=1, preview=10), preview=10)
+    assert ComputedTorque(AgileEyeBatchEnv(num_envs=1, preview=10), preview=10).filter.ahead == 10
+
+
+def test_computed_torque_on_the_whole_preview_tracks_better_than_on_two_samples():
+    # the standard episodes: the figures the README's table quotes
+    from masac.training import env_for, make_controller
+
+    env = env_for("computed-torque-preview", 8, seed=0, autoreset=False)
+    assert len(env.preview) == 10
+    ct = evaluate(ComputedTorque(env), env, seed=2024).rmse_sum
+    ahead = evaluate(make_controller("computed-torque-preview", env), env, seed=2024).rmse_sum
+    assert round(ct, 4) == 0.0036 and round(ahead, 4) == 0.0018, (ct, ahead)
+
+
+def test_computed_torque_tracks_better_with_faster_gains_up_to_the_control_periods_limit():
+    # the model_based module's docs: 60 rad/s (the published baseline) 0.0036, 120 rad/s at
+    # damping 0.7 0.0029, 140 rad/s past the 10 ms period's limit
+    env = AgileEyeBatchEnv(num_envs=8, autoreset=False, seed=0)
+    fast = evaluate(ComputedTorque(env, kp=120.0**2, kd=168.0, window=30), env, seed=2024).rmse_sum
+    too_fast = evaluate(ComputedTorque(env, kp=140.0**2, kd=196.0, window=30), env, seed=2024).rmse_sum
+    assert round(fast, 4) == 0.0029 and too_fast > 2 * fast, (fast, too_fast)
 
 
 def short_env(**kw):

@@ -48,15 +48,20 @@ def test_residual_control_with_zero_actions_is_the_torque_pid():
     assert not np.array_equal(before, res.sim.theta)
 
 
-@pytest.mark.parametrize("base", ["computed-torque", "pd-gravity-robust", "computed-torque-robust"])
+@pytest.mark.parametrize(
+    "base", ["computed-torque", "pd-gravity-robust", "computed-torque-robust", "computed-torque-preview"]
+)
 def test_residual_control_with_zero_actions_is_its_model_based_base(base):
-    from masac.controllers import ComputedTorque
+    from masac.controllers import PREVIEW_CT_GAINS, ComputedTorque
     from masac.controllers.robust_gains import ROBUST_CONTROLLERS
 
-    kw = dict(num_envs=2, autoreset=False, episode_steps=200, seed=0, perturb="delay")
+    kw = dict(num_envs=2, autoreset=False, episode_steps=200, seed=0, perturb="delay", preview=10)
     res = AgileEyeBatchEnv(residual=base, **kw)
     plain = AgileEyeBatchEnv(**kw)
-    controller, gains = (ComputedTorque, {}) if base == "computed-torque" else ROBUST_CONTROLLERS[base]
+    controller, gains = {
+        "computed-torque": (ComputedTorque, {}),
+        "computed-torque-preview": (ComputedTorque, PREVIEW_CT_GAINS),
+    }.get(base) or ROBUST_CONTROLLERS[base]
     a = evaluate(Zero(res), res, seed=5)
     b = evaluate(controller(plain, **gains), plain, seed=5)
     np.testing.assert_array_equal(a.rmse, b.rmse)
@@ -95,6 +100,11 @@ def test_residual_control_refuses_what_it_cannot_do():
         AgileEyeBatchEnv(num_envs=1, preview=1)
     with pytest.raises(InvalidValueError, match="residual_scale"):
         AgileEyeBatchEnv(num_envs=1, residual="torque-pid", residual_scale=0)
+    with pytest.raises(
+        InvalidValueError,
+        match=r"residual: 'computed-torque-preview' cannot run on this env: preview: .* preview \(2\), got 10",
+    ):
+        AgileEyeBatchEnv(num_envs=1, residual="computed-torque-preview")
 
 
 def test_the_pettingzoo_env_takes_the_options():

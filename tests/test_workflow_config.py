@@ -64,7 +64,25 @@ def test_the_presets_hold_what_they_promise():
     assert MASACConfig(**residual.learner).actor_prior is None
     env = AgileEyeBatchEnv(2, **residual.env)
     assert env.residual == "computed-torque-robust" and env.randomized
-    assert set(PRESETS) == {"paper", "default", "fast", "fast-swept", "robust", "robust-residual"}
+    exact = RunConfig.preset("preview-residual")  # fast's env, the reference fitted, on a model-based base
+    assert exact.training.algo == "masac" and exact.learner == residual.learner
+    assert exact.env == {
+        **fast.env,
+        "history": 10,
+        "reference_features": "fit",
+        "residual": "computed-torque-preview",
+    }
+    env = AgileEyeBatchEnv(2, **exact.env)
+    assert env.residual == "computed-torque-preview" and len(env.preview) == 10 and len(env.history) == 10
+    assert set(PRESETS) == {
+        "paper",
+        "default",
+        "fast",
+        "fast-swept",
+        "robust",
+        "robust-residual",
+        "preview-residual",
+    }
 
 
 def test_a_residual_preset_runs_without_ea_and_refuses_it_in_one_line(capsys):

@@ -17,6 +17,7 @@ name            what                                                   mode
 ``pd-gravity-robust`` PD + gravity, gains tuned for model error          torque
 ``computed-torque-robust`` computed torque, gains tuned for model error  torque
 ``computed-torque-predictive`` computed torque on a one-period prediction (delay) torque
+``computed-torque-preview`` computed torque, its filter on a preview of 10     torque
 ==============  =====================================================  ============
 
 The ``-robust`` gains were tuned for the randomized robots the learned ``robust`` recipe trains
@@ -25,7 +26,10 @@ on (:mod:`masac.controllers.robust_gains`); ``computed-torque-predictive`` is
 four (``MODEL_ERROR_BASELINES``) are named controllers like the others (``make_controller``,
 ``masac render``) and the model-error tables (``masac evaluate --perturb``,
 :mod:`masac.robustness`) list them; the nominal comparison (``BASELINES``: ``masac evaluate``,
-``demo``, ``reproduce``) keeps the first four.
+``demo``, ``reproduce``) keeps the first four. ``computed-torque-preview``
+(``PREVIEW_BASELINES``) is computed torque whose reference filter reads the 10 samples ahead
+that the learned recipes are shown (its env has ``preview=10``): the model-based controller
+given the same view of the reference as they are; the model-error tables list it too.
 """
 
 from __future__ import annotations
@@ -44,8 +48,10 @@ MODEL_ERROR_BASELINES = (
     "computed-torque-robust",
     "computed-torque-predictive",
 )
+#: the baselines shown the learned recipes' longer preview (their env has ``preview=10``)
+PREVIEW_BASELINES = ("computed-torque-preview",)
 #: every named controller (``make_controller``, ``masac render``)
-CONTROLLERS = BASELINES + MODEL_ERROR_BASELINES
+CONTROLLERS = BASELINES + MODEL_ERROR_BASELINES + PREVIEW_BASELINES
 #: how tables and plots name the baselines
 BASELINE_LABELS = {
     "pid-velocity": "PID (velocity)",
@@ -56,6 +62,7 @@ BASELINE_LABELS = {
     "pd-gravity-robust": "PD + gravity (tuned for model error)",
     "computed-torque-robust": "computed torque (tuned for model error)",
     "computed-torque-predictive": "computed torque (predicting 1 period of delay)",
+    "computed-torque-preview": "computed torque (filter on a preview of 10)",
 }
 ALGORITHMS = LEARNERS + CONTROLLERS
 
@@ -68,6 +75,10 @@ def env_for(algo: str, num_envs: int, seed: int | None = None, autoreset: bool =
         raise InvalidValueError(f"algo: expected one of {ALGORITHMS}, got {algo!r}")
     agents = "single" if algo.startswith("sac") else "per_limb"
     mode = "velocity" if algo == "pid-velocity" else "torque"
+    if algo in PREVIEW_BASELINES:
+        from masac.controllers import PREVIEW_CT_SAMPLES
+
+        env_kwargs.setdefault("preview", PREVIEW_CT_SAMPLES)
     return AgileEyeBatchEnv(
         num_envs, agents=agents, control_mode=mode, seed=seed, autoreset=autoreset, **env_kwargs
     )
@@ -81,7 +92,7 @@ def make_controller(
     otherwise) or a PID baseline for ``env``."""
     from masac.agents import MASAC, SAC, TorquePID, VelocityPID
     from masac.buffer import EAConfig
-    from masac.controllers import ComputedTorque, PDGravity, PredictiveComputedTorque
+    from masac.controllers import PREVIEW_CT_GAINS, ComputedTorque, PDGravity, PredictiveComputedTorque
     from masac.controllers.robust_gains import ROBUST_CONTROLLERS
 
     if getattr(env, "robot_name", "agile_eye") != "agile_eye" and algo in CONTROLLERS:
@@ -98,6 +109,8 @@ def make_controller(
         return cls(env, **gains)
     if algo == "computed-torque-predictive":
         return PredictiveComputedTorque(env, delay=1)
+    if algo == "computed-torque-preview":
+        return ComputedTorque(env, **PREVIEW_CT_GAINS)
     if algo == "pid-velocity":
         return VelocityPID(env)
     if algo == "pid-torque":

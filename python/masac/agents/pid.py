@@ -44,7 +44,7 @@ class _PIDBase:
         from masac.controllers.model_based import observed_signals
 
         s = observed_signals(self.env, obs)
-        return s["theta"], s["thetadot"], s["ref_next"], s["ref_after"]
+        return s["theta"], s["thetadot"], s["ref_next"], s["preview"][:, 1]
 
     def predict(self, observation: np.ndarray, state=None, episode_start=None, deterministic: bool = True):
         """The learners' (Stable-Baselines3's) ``predict``: ``(actions, state)``, actions

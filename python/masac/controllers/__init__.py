@@ -4,6 +4,9 @@
   mode): model-free, one loop per motor;
 - :class:`PDGravity` and :class:`ComputedTorque`: model-based, on the robot's closed-form
   dynamics (:mod:`masac.robots.agile_eye.dynamics`);
+- :data:`PREVIEW_CT_GAINS`: computed torque whose reference filter reads the whole preview of
+  an env with ``preview=10`` (the named ``computed-torque-preview``), so that its fit no longer
+  lags the reference;
 - :class:`PredictiveComputedTorque`: computed torque for a known actuation delay, on the state
   the nominal model predicts for when the command acts (:func:`predict_motion`);
 - :data:`ROBUST_GAINS`: the gains of the ``-robust`` baselines, tuned for randomized robots
@@ -15,6 +18,8 @@ deterministic=True) -> (actions, state)`` and read the tracking observation only
 
 from masac.agents.pid import TorquePID, VelocityPID
 from masac.controllers.model_based import (
+    PREVIEW_CT_GAINS,
+    PREVIEW_CT_SAMPLES,
     ComputedTorque,
     PDGravity,
     PredictiveComputedTorque,
@@ -30,6 +35,8 @@ __all__ = [
     "PDGravity",
     "ComputedTorque",
     "PredictiveComputedTorque",
+    "PREVIEW_CT_GAINS",
+    "PREVIEW_CT_SAMPLES",
     "ReferenceFilter",
     "ROBUST_GAINS",
     "observed_signals",

@@ -16,7 +16,9 @@ model error reaches them.
   :class:`~masac.controllers.reference_filter.ReferenceFilter` of the samples shown so far (a
   quadratic fit over the last ``window`` samples shown, up to the preview's ``t_{k+2}``,
   evaluated at ``t_k``, the instant of the measured state it is compared with), and the bed's
-  accelerations from the step-to-step change of its observed rates.
+  accelerations from the step-to-step change of its observed rates. With ``preview=10`` on an
+  env that shows 10 samples ahead (the named ``computed-torque-preview``, the view the learned
+  recipes have) the window reaches ``t_{k+10}``: centred on ``t_k``, the fit loses its lag.
 - :class:`PredictiveComputedTorque`: computed torque for a known actuation delay: the law is
   applied at the state the nominal model predicts for the instant the command starts to act
   (:func:`predict_motion` under the commands still pending), a Smith-predictor-style forward
@@ -28,8 +30,12 @@ them like any other controller. Their default gains were tuned on training seeds
 episodes each; never the evaluation seed) with ``scripts/tune_controllers.py``, whose docstring
 states the search ranges (results in ``results/model_based/tuning.md``): PD + gravity kp = 20,
 kd = 0.22 (0.0063 rad on those episodes); computed torque kp = 3600, kd = 120 (natural frequency
-60 rad/s, critically damped, the grid's fastest: faster loops come close to the 10 ms control
-period's limit), window = 20 (0.0035 rad). The same controllers tuned for model error are in
+60 rad/s, critically damped, the grid's fastest), window = 20 (0.0035 rad). Faster loops track
+the nominal robot better still, up to the 10 ms control period's stability limit (``kd * dt``
+near 2): 120 rad/s at damping 0.7 (kp = 14400, kd = 168, window 30) gives 0.0028 on those
+episodes and 0.0029 on the evaluation's, 140 rad/s already 0.0066; the published baseline keeps 60 rad/s,
+whose figure (0.0036) every table quotes. ``computed-torque-preview`` (:data:`PREVIEW_CT_GAINS`)
+was tuned on a grid up to that limit. The same controllers tuned for model error are in
 :mod:`masac.controllers.robust_gains`.
 """
 
@@ -47,16 +53,29 @@ from masac.robots.agile_eye.dynamics import RobotModel
 def observed_signals(env, obs: np.ndarray) -> dict[str, np.ndarray]:
     """The tracking observation of a batch env, split per robot (:meth:`~masac.envs.
     RobotBatchEnv.decompose`): ``theta``, ``thetadot``, the reference of ``t_{k+1}``
-    (``ref_next``) and of ``t_{k+2}`` (``ref_after``), each ``(n, dof)``, and the bed's angles
-    and rates ``bed`` ``(n, 6)``."""
+    (``ref_next``), each ``(n, dof)``, the whole preview ``t_{k+1}``, ``t_{k+2}``, ...
+    (``preview``, ``(n, P, dof)``), and the bed's angles and rates ``bed`` ``(n, 6)``."""
     parts = env.decompose(obs)
     return {
         "theta": parts["theta"],
         "thetadot": parts["thetadot"],
         "ref_next": parts["reference"][:, 0],
-        "ref_after": parts["reference"][:, 1],
+        "preview": parts["reference"][:, : len(env.preview)],
         "bed": parts["s_d"],
     }
+
+
+def shown_preview(env, preview) -> int:
+    """``preview``, checked against the samples ``env`` shows ahead: an int from 2 to the
+    env's preview (``InvalidValueError`` naming ``preview`` otherwise)."""
+    shown = len(env.preview)
+    is_int = isinstance(preview, (int, np.integer)) and not isinstance(preview, bool)
+    if not is_int or not 2 <= preview <= shown:
+        hint = " (build the env with a longer preview=)" if is_int and preview > shown else ""
+        raise InvalidValueError(
+            f"preview: expected an int from 2 to the env's preview ({shown}), got {preview!r}{hint}"
+        )
+    return int(preview)
 
 
 class _ModelBased:
@@ -119,19 +138,36 @@ class PDGravity(_ModelBased):
             ``t_{k+1}`` of a :class:`~masac.controllers.reference_filter.ReferenceFilter` over
             the last ``window`` samples shown (computed torque's filter), which averages the
             IK noise away.
+        preview: with ``window``, samples of the env's preview the filter reads (as
+            :class:`ComputedTorque`'s; default 2).
         robot: the model's robot description (``None``: the nominal robot).
     """
 
-    def __init__(self, env, kp: float = 20.0, kd: float = 0.22, window: int | None = None, robot: Any = None):
-        self.kp, self.kd, self.window = float(kp), float(kd), window
-        self.name = (
-            f"PD+gravity(kp={kp:g}, kd={kd:g}" + ("" if window is None else f", window={window}") + ")"
+    def __init__(
+        self,
+        env,
+        kp: float = 20.0,
+        kd: float = 0.22,
+        window: int | None = None,
+        robot: Any = None,
+        *,
+        preview: int = 2,
+    ):
+        if window is None and preview != 2:
+            raise InvalidValueError(
+                f"preview: read only by the filter, give window= too (got preview={preview!r})"
+            )
+        self.kp, self.kd, self.window, self.preview = float(kp), float(kd), window, preview
+        extra = ("" if window is None else f", window={window}") + (
+            "" if preview == 2 else f", preview={preview}"
         )
+        self.name = f"PD+gravity(kp={kp:g}, kd={kd:g}{extra})"
         super().__init__(env, robot)
 
     def bind(self, env) -> None:
         if self.window is not None:
-            self.filter = ReferenceFilter(env.num_envs, env.sim.control_period, self.window)
+            ahead = shown_preview(env, self.preview)
+            self.filter = ReferenceFilter(env.num_envs, env.sim.control_period, self.window, ahead=ahead)
         super().bind(env)
 
     def _restart(self, mask):
@@ -140,8 +176,17 @@ class PDGravity(_ModelBased):
 
     def torques(self, s, new):
         g = self.model.gravity(s["theta"], s["bed"])
-        ref = s["ref_next"] if self.window is None else self.filter.update(s["ref_next"], s["ref_after"])[0]
+        ref = s["ref_next"] if self.window is None else self.filter.update(s["preview"])[0]
         return self.kp * (ref - s["theta"]) - self.kd * s["thetadot"] + g
+
+
+#: the preview ``computed-torque-preview`` reads (and the env it runs on shows): 10 samples,
+#: the learned recipes' ``env.preview``
+PREVIEW_CT_SAMPLES = 10
+#: ``computed-torque-preview``'s gains and window, tuned on training seeds 0 and 1 like
+#: computed torque's (``scripts/tune_controllers.py --controllers computed-torque-preview``,
+#: ``results/model_based/tuning.md``)
+PREVIEW_CT_GAINS = {"kp": 14400.0, "kd": 168.0, "window": 30, "preview": PREVIEW_CT_SAMPLES}
 
 
 class ComputedTorque(_ModelBased):
@@ -151,18 +196,36 @@ class ComputedTorque(_ModelBased):
         env: a tracking-observation, torque-mode :class:`~masac.envs.AgileEyeBatchEnv`.
         kp, kd: the error dynamics' gains (1/s^2, 1/s): ``edd + kd edot + kp e = 0``.
         window: samples of the reference fitted by the feed-forward's filter.
+        preview: samples of the env's preview the filter reads (``t_{k+1}`` .. ``t_{k+preview}``;
+            default 2, which every env shows: the published baseline). With the env's whole
+            preview (``preview=10`` on an env with ``preview=10``, the named
+            ``computed-torque-preview``) the fit has samples on both sides of ``t_k`` and no
+            longer lags the reference.
         robot: the model's robot description (``None``: the nominal robot).
     """
 
-    def __init__(self, env, kp: float = 3600.0, kd: float = 120.0, window: int = 20, robot: Any = None):
-        self.kp, self.kd, self.window = float(kp), float(kd), int(window)
-        self.name = f"computed torque(kp={kp:g}, kd={kd:g}, window={window})"
+    def __init__(
+        self,
+        env,
+        kp: float = 3600.0,
+        kd: float = 120.0,
+        window: int = 20,
+        robot: Any = None,
+        *,
+        preview: int = 2,
+    ):
+        self.kp, self.kd, self.window, self.preview = float(kp), float(kd), int(window), preview
+        self.name = f"computed torque(kp={kp:g}, kd={kd:g}, window={window}" + (
+            ")" if preview == 2 else f", preview={preview})"
+        )
         super().__init__(env, robot)
 
     def bind(self, env) -> None:
         dt = env.sim.control_period
         # the reference at t_k, the instant of the measured state it is compared with
-        self.filter = ReferenceFilter(env.num_envs, dt, self.window, at=-dt)
+        self.filter = ReferenceFilter(
+            env.num_envs, dt, self.window, at=-dt, ahead=shown_preview(env, self.preview)
+        )
         self._last_bed = np.zeros((env.num_envs, 6))
         super().bind(env)
 
@@ -171,7 +234,7 @@ class ComputedTorque(_ModelBased):
         self._bed_fresh = mask.copy()
 
     def torques(self, s, new):
-        pos, vel, acc = self.filter.update(s["ref_next"], s["ref_after"])
+        pos, vel, acc = self.filter.update(s["preview"])
         bed9 = self._bed_with_accelerations(s["bed"])
         theta, thetadot = s["theta"], s["thetadot"]
         a_des = acc + self.kp * (pos - theta) + self.kd * (vel - thetadot)
@@ -239,7 +302,7 @@ class PredictiveComputedTorque(ComputedTorque):
     told; on a robot without delay it acts ``delay`` periods early.
 
     Args:
-        env, kp, kd, window, robot: as :class:`ComputedTorque` (the same defaults).
+        env, kp, kd, window, preview, robot: as :class:`ComputedTorque` (the same defaults).
         delay: control periods of actuation delay compensated (an int >= 1).
     """
 
@@ -251,16 +314,19 @@ class PredictiveComputedTorque(ComputedTorque):
         window: int = 20,
         delay: int = 1,
         robot: Any = None,
+        *,
+        preview: int = 2,
     ):
         if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 1:
             raise InvalidValueError(f"delay: expected an int >= 1 (control periods), got {delay!r}")
         self.delay = int(delay)
-        super().__init__(env, kp=kp, kd=kd, window=window, robot=robot)
+        super().__init__(env, kp=kp, kd=kd, window=window, preview=preview, robot=robot)
         self.name = f"predictive computed torque(kp={kp:g}, kd={kd:g}, window={window}, delay={delay})"
 
     def bind(self, env) -> None:
         dt = env.sim.control_period
-        self.filter = ReferenceFilter(env.num_envs, dt, self.window, at=(self.delay - 1) * dt)
+        ahead = shown_preview(env, self.preview)
+        self.filter = ReferenceFilter(env.num_envs, dt, self.window, at=(self.delay - 1) * dt, ahead=ahead)
         self._last_bed = np.zeros((env.num_envs, 6))
         self._pending = np.zeros((self.delay, env.num_envs, env.dof))  # oldest first
         _ModelBased.bind(self, env)
@@ -270,7 +336,7 @@ class PredictiveComputedTorque(ComputedTorque):
         self._pending[:, mask] = 0.0
 
     def torques(self, s, new):
-        pos, vel, acc = self.filter.update(s["ref_next"], s["ref_after"])
+        pos, vel, acc = self.filter.update(s["preview"])
         theta, thetadot = s["theta"], s["thetadot"]
         bed9 = self._bed_with_accelerations(s["bed"])
         for tau in self._pending:

@@ -61,7 +61,14 @@ AGENT_GROUPINGS = ("per_limb", "single")
 #: reference instants in an observation, relative to the current control step (the default)
 PREVIEW = (1, 2)
 #: what residual control adds the agents' actions to
-RESIDUAL_BASES = (None, "torque-pid", "computed-torque", "pd-gravity-robust", "computed-torque-robust")
+RESIDUAL_BASES = (
+    None,
+    "torque-pid",
+    "computed-torque",
+    "pd-gravity-robust",
+    "computed-torque-robust",
+    "computed-torque-preview",
+)
 #: which reference the reward compares the motor angles with (see the module docs)
 REWARD_TARGETS = ("shown", "clean")
 #: how the observed reference samples become network inputs (``reference_features``)
@@ -126,7 +133,9 @@ class RobotBatchEnv:
             its nominal gains (``"computed-torque"``, :class:`~masac.controllers.ComputedTorque`),
             or a model-based baseline with the gains tuned for model error
             (:mod:`masac.controllers.robust_gains`): ``"pd-gravity-robust"``,
-            ``"computed-torque-robust"``; the model-based bases use the nominal model. Torque
+            ``"computed-torque-robust"``, or computed torque whose filter reads the whole
+            preview (``"computed-torque-preview"``, needs ``preview >= 10``); the model-based
+            bases use the nominal model. Torque
             mode, tracking observation; not with Experience Assembling (which relabels the
             references the base reads).
         residual_scale: the agents' share of the torque range under ``residual`` (an action of
@@ -338,8 +347,12 @@ class RobotBatchEnv:
         if residual is not None:
             from masac.training import make_controller
 
-            # the baselines by their names (the torque PID's is "pid-torque" there)
-            self._base = make_controller("pid-torque" if residual == "torque-pid" else residual, self)
+            # the baselines by their names (the torque PID's is "pid-torque" there); a base that
+            # cannot run on this env (a preview too short for it) is refused as the residual's
+            try:
+                self._base = make_controller("pid-torque" if residual == "torque-pid" else residual, self)
+            except InvalidValueError as e:
+                raise InvalidValueError(f"residual: {residual!r} cannot run on this env: {e}") from None
 
     def _refuse_agile_eye_options(self, **given: Any) -> None:
         """Options only the Agile Eye's simulator has, refused for another robot by name."""

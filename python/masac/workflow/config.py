@@ -178,6 +178,21 @@ PRESETS: dict[str, dict[str, Any]] = {
             "residual": "computed-torque-robust",
         },
     },
+    "preview-residual": {
+        "description": "residual control on a robot whose model is known (results/recipes): "
+        "MASAC (no EA) adding its actions to computed torque whose reference filter reads the "
+        "whole preview of 10 (computed-torque-preview, the nominal model), the references "
+        "shown as a quadratic fit over 10 samples ahead and 10 behind, 90,000 steps; the "
+        "tracker that beats computed torque with an exact model",
+        "training": {"algo": "masac", "steps": 90_000},
+        "learner": {"critic_layer_norm": True, "gamma": 0.9},
+        "env": {
+            **_FAST_RECIPE["env"],
+            "history": 10,
+            "reference_features": "fit",
+            "residual": "computed-torque-preview",
+        },
+    },
 }
 
 
