@@ -420,14 +420,18 @@ unsafe fn gemm_dot_bf16(
 }
 
 /// The AVX2 FMA kernel: blocks of 6 rows x 16 columns of `C` in 12 of the 16 registers (the
-/// rows beyond a multiple of 6 in a block of 4 or 2). Per pair of `kd`, every entry's odd
-/// product is added before its even one, as in [`gemm_fma_avx512`], but all the block's odd
-/// products come first: the odd halves of the two words of `B` per column (16 pairs) widened,
-/// each row's pair broadcast from memory and masked to its odd element, then the even halves
-/// the same way, so that the two halves of `B` and one of `A` are live at a time. The
-/// accumulation order of every entry, hence its bits, is that of the other FMA kernels.
+/// rows beyond a multiple of 6 in a block of 4 or 2). The operands are widened to float32
+/// first, into scratch of the calling thread's: `A`'s rows as they are, `B` in panels of 16
+/// columns (each panel `kd` rows of 16 contiguous floats), so that the inner loop is nothing
+/// but loads, broadcasts from memory and fused multiply-adds. Widening inside the loop (a mask
+/// or a shift per operand) took the FMA units' ports on Zen 3: the kernel ran at 53 % of the
+/// 256-bit peak there. Per pair of `kd`, every entry's odd product is added before its even
+/// one, as in [`gemm_fma_avx512`], so the accumulation order of every entry, hence its bits,
+/// is that of the other FMA kernels.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA; `c`, `a` and `bp` hold what [`gemm`] checks.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
 unsafe fn gemm_fma_avx2(
     c: *mut f32,
     a: *const u16,
@@ -437,66 +441,109 @@ unsafe fn gemm_fma_avx2(
     n: usize,
     kd: usize,
 ) {
-    const MR: usize = 6;
-    for j in (0..n).step_by(16) {
-        let mut i = 0;
-        while i + MR <= m {
-            block_avx2::<MR>(c, a, lda, bp, n, kd, i, j);
-            i += MR;
+    use std::cell::RefCell;
+    thread_local! {
+        /// `A` and `B` widened, grown to the largest product this thread has run
+        static WIDENED: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+    }
+    WIDENED.with_borrow_mut(|(aw, bw)| {
+        if aw.len() < m * kd {
+            aw.resize(m * kd, 0.0);
         }
-        if i + 4 <= m {
-            block_avx2::<4>(c, a, lda, bp, n, kd, i, j);
-            i += 4;
+        if bw.len() < kd * n {
+            bw.resize(kd * n, 0.0);
         }
-        if i + 2 <= m {
-            block_avx2::<2>(c, a, lda, bp, n, kd, i, j);
+        // SAFETY: the caller's contract; the scratch holds m x kd and kd x n floats
+        unsafe {
+            widen_avx2(aw.as_mut_ptr(), bw.as_mut_ptr(), a, lda, bp, m, n, kd);
+            blocks_avx2(c, aw.as_ptr(), bw.as_ptr(), m, n, kd);
+        }
+    })
+}
+
+/// `aw (m x kd)` = `A` widened, row-major; `bw` = `B` widened in panels of 16 columns:
+/// `bw[(j / 16 * kd + k) * 16 + j % 16] = B[k][j]`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn widen_avx2(
+    aw: *mut f32,
+    bw: *mut f32,
+    a: *const u16,
+    lda: usize,
+    bp: *const u16,
+    m: usize,
+    n: usize,
+    kd: usize,
+) {
+    let wide = |x: u16| f32::from_bits((x as u32) << 16);
+    for i in 0..m {
+        for k in 0..kd {
+            *aw.add(i * kd + k) = wide(*a.add(i * lda + k));
+        }
+    }
+    for jb in (0..n).step_by(16) {
+        let panel = bw.add(jb * kd);
+        for p in 0..kd / 2 {
+            let words = bp.add((p * n + jb) * 2);
+            for col in 0..16 {
+                *panel.add(2 * p * 16 + col) = wide(*words.add(2 * col));
+                *panel.add((2 * p + 1) * 16 + col) = wide(*words.add(2 * col + 1));
+            }
         }
     }
 }
 
-/// `R` rows from row `i` x 16 columns from column `j` of [`gemm_fma_avx2`]'s `C`.
+/// The blocks of [`gemm_fma_avx2`] on the widened operands.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn blocks_avx2(c: *mut f32, aw: *const f32, bw: *const f32, m: usize, n: usize, kd: usize) {
+    const MR: usize = 6;
+    for j in (0..n).step_by(16) {
+        let panel = bw.add(j * kd);
+        let mut i = 0;
+        while i + MR <= m {
+            block_avx2::<MR>(c, aw, panel, n, kd, i, j);
+            i += MR;
+        }
+        if i + 4 <= m {
+            block_avx2::<4>(c, aw, panel, n, kd, i, j);
+            i += 4;
+        }
+        if i + 2 <= m {
+            block_avx2::<2>(c, aw, panel, n, kd, i, j);
+        }
+    }
+}
+
+/// `R` rows from row `i` x the 16 columns from column `j` of [`gemm_fma_avx2`]'s `C`, from the
+/// widened rows `aw` and the widened panel of `B` holding those columns.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 #[allow(clippy::too_many_arguments)]
 unsafe fn block_avx2<const R: usize>(
     c: *mut f32,
-    a: *const u16,
-    lda: usize,
-    bp: *const u16,
+    aw: *const f32,
+    panel: *const f32,
     n: usize,
     kd: usize,
     i: usize,
     j: usize,
 ) {
     use std::arch::x86_64::*;
-    let hi = _mm256_set1_epi32(0xffff_0000u32 as i32);
-    let words = bp as *const u32;
     let mut acc = [[_mm256_setzero_ps(); 2]; R];
     for p in 0..kd / 2 {
-        let w = words.add(p * n + j);
-        // the pair of row r: its odd element in the upper half of the word, the even below
-        let pair = |r: usize| {
-            let aw = (a.add((i + r) * lda + 2 * p) as *const i32).read_unaligned();
-            _mm256_set1_epi32(aw)
-        };
-        let w0 = _mm256_loadu_si256(w as *const __m256i);
-        let w1 = _mm256_loadu_si256(w.add(8) as *const __m256i);
-        let b01 = _mm256_castsi256_ps(_mm256_and_si256(w0, hi));
-        let b11 = _mm256_castsi256_ps(_mm256_and_si256(w1, hi));
-        for (r, acc) in acc.iter_mut().enumerate() {
-            let a1 = _mm256_castsi256_ps(_mm256_and_si256(pair(r), hi));
-            acc[0] = _mm256_fmadd_ps(a1, b01, acc[0]);
-            acc[1] = _mm256_fmadd_ps(a1, b11, acc[1]);
-        }
-        let w0 = _mm256_loadu_si256(w as *const __m256i);
-        let w1 = _mm256_loadu_si256(w.add(8) as *const __m256i);
-        let b00 = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(w0));
-        let b10 = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(w1));
-        for (r, acc) in acc.iter_mut().enumerate() {
-            let a0 = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(pair(r)));
-            acc[0] = _mm256_fmadd_ps(a0, b00, acc[0]);
-            acc[1] = _mm256_fmadd_ps(a0, b10, acc[1]);
+        // the odd element of the pair first, then the even one
+        for k in [2 * p + 1, 2 * p] {
+            let b = panel.add(k * 16);
+            let b0 = _mm256_loadu_ps(b);
+            let b1 = _mm256_loadu_ps(b.add(8));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let av = _mm256_broadcast_ss(&*aw.add((i + r) * kd + k));
+                acc[0] = _mm256_fmadd_ps(av, b0, acc[0]);
+                acc[1] = _mm256_fmadd_ps(av, b1, acc[1]);
+            }
         }
     }
     for (r, acc) in acc.iter().enumerate() {
