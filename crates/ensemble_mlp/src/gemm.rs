@@ -476,19 +476,27 @@ unsafe fn widen_avx2(
     n: usize,
     kd: usize,
 ) {
-    let wide = |x: u16| f32::from_bits((x as u32) << 16);
+    use std::arch::x86_64::*;
+    // `kd` is a multiple of 32: A's rows go 8 words at a time
     for i in 0..m {
-        for k in 0..kd {
-            *aw.add(i * kd + k) = wide(*a.add(i * lda + k));
+        for k in (0..kd).step_by(8) {
+            let x = _mm_loadu_si128(a.add(i * lda + k) as *const __m128i);
+            let wide = _mm256_slli_epi32::<16>(_mm256_cvtepu16_epi32(x));
+            _mm256_storeu_ps(aw.add(i * kd + k), _mm256_castsi256_ps(wide));
         }
     }
+    // B's words hold a pair of rows each: the even row below, the odd one above
+    let hi = _mm256_set1_epi32(0xffff_0000u32 as i32);
+    let words = bp as *const u32;
     for jb in (0..n).step_by(16) {
         let panel = bw.add(jb * kd);
         for p in 0..kd / 2 {
-            let words = bp.add((p * n + jb) * 2);
-            for col in 0..16 {
-                *panel.add(2 * p * 16 + col) = wide(*words.add(2 * col));
-                *panel.add((2 * p + 1) * 16 + col) = wide(*words.add(2 * col + 1));
+            for half in [0, 8] {
+                let w = _mm256_loadu_si256(words.add(p * n + jb + half) as *const __m256i);
+                let even = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(w));
+                let odd = _mm256_castsi256_ps(_mm256_and_si256(w, hi));
+                _mm256_storeu_ps(panel.add(2 * p * 16 + half), even);
+                _mm256_storeu_ps(panel.add((2 * p + 1) * 16 + half), odd);
             }
         }
     }
