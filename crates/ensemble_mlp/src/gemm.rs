@@ -2,7 +2,8 @@
 //! accumulation, on the fastest unit the CPU offers: Intel AMX tiles, else float32 FMA
 //! microkernels on AVX-512F or AVX2 registers, else portable loops.
 //!
-//! Layouts (all dimensions multiples of [`TILE`] = 32, the callers pad with zeros):
+//! Layouts (all dimensions multiples of the kernel's [`Kernel::granule`]: [`TILE`] = 32 for AMX
+//! and the 512-bit kernels, 16 for AVX2 and the portable loops; the callers pad with zeros):
 //! - `A` is `m x kd` bfloat16, row-major with leading dimension `lda`;
 //! - `B` (`kd x n`) is *pair-packed*: `bp[(p * n + j) * 2 + r] = B[2p + r][j]`, the layout AMX's
 //!   `TDPBF16PS` reads (two consecutive rows of `B` interleaved), which any row-major matrix
@@ -27,7 +28,8 @@
 
 use crate::bf16;
 
-/// The granularity of every dimension of [`gemm`].
+/// The coarsest granularity of [`gemm`]'s dimensions (AMX's tiles, the 512-bit kernels' blocks
+/// of 32 columns): a multiple of it suits every kernel.
 pub const TILE: usize = 32;
 
 /// The environment variable that forces a kernel by name (`amx`, `avx512`, `avx2`,
@@ -167,6 +169,17 @@ impl Kernel {
         }
     }
 
+    /// The multiple every dimension of this kernel's [`gemm`] must be: [`TILE`] (32) on AMX
+    /// tiles and the 512-bit kernels (blocks of 32 columns), 16 on AVX2 and the portable loops.
+    /// A finer granule pads less: a network input of 33 is 48 wide rather than 64, and since a
+    /// padded pair of zeros adds nothing to a sum, the results' bits do not depend on it.
+    pub fn granule(self) -> usize {
+        match (self.product, self.simd) {
+            (Product::Fma, Simd::Avx2 | Simd::Portable) => 16,
+            _ => TILE,
+        }
+    }
+
     /// The unit the products run on.
     pub fn product(self) -> Product {
         self.product
@@ -262,8 +275,8 @@ fn amx_request() -> Result<(), String> {
 }
 
 /// `c (m x n) = a (m x kd, leading dimension lda) · B (pair-packed in bp)`; see the module's
-/// documentation for the layouts. Panics if a dimension is not a multiple of [`TILE`] or a
-/// slice is too short (the callers size them).
+/// documentation for the layouts. Panics if a dimension is not a multiple of the kernel's
+/// [`Kernel::granule`] or a slice is too short (the callers size them).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn gemm(
@@ -276,9 +289,11 @@ pub fn gemm(
     n: usize,
     kd: usize,
 ) {
+    let g = kernel.granule();
     assert!(
-        m.is_multiple_of(TILE) && n.is_multiple_of(TILE) && kd.is_multiple_of(TILE),
-        "gemm: dimensions must be multiples of {TILE}"
+        m.is_multiple_of(g) && n.is_multiple_of(g) && kd.is_multiple_of(g),
+        "gemm: dimensions must be multiples of {g} on the {} kernel",
+        kernel.name()
     );
     assert!(
         m == 0
@@ -477,7 +492,7 @@ unsafe fn widen_avx2(
     kd: usize,
 ) {
     use std::arch::x86_64::*;
-    // `kd` is a multiple of 32: A's rows go 8 words at a time
+    // `kd` is a multiple of the granule, 16: A's rows go 8 words at a time
     for i in 0..m {
         for k in (0..kd).step_by(8) {
             let x = _mm_loadu_si128(a.add(i * lda + k) as *const __m128i);
@@ -694,6 +709,35 @@ mod tests {
             product_check(kernel, 64, 96, 128);
             product_check(kernel, 32, 32, 32);
         }
+    }
+
+    #[test]
+    fn the_finer_granule_of_avx2_and_portable_products_is_exact() {
+        // dimensions of 16 and 48, not multiples of 32: the 6-row blocks, their 4- and 2-row
+        // tails and one panel of 16 columns
+        for kernel in runnable(&["avx2", "portable"]) {
+            assert_eq!(kernel.granule(), 16);
+            product_check(kernel, 48, 16, 48);
+            product_check(kernel, 16, 48, 16);
+            product_check(kernel, 80, 32, 112);
+        }
+        // SAFETY: the tokens are only asked for their granule, never run
+        let coarse = unsafe {
+            [
+                Kernel::new_unchecked(Product::AmxTiles, Simd::Avx512),
+                Kernel::new_unchecked(Product::DotBf16, Simd::Avx512),
+                Kernel::new_unchecked(Product::Fma, Simd::Avx512),
+            ]
+        };
+        assert!(coarse.iter().all(|k| k.granule() == TILE));
+    }
+
+    #[test]
+    #[should_panic(expected = "multiples of 16 on the portable kernel")]
+    fn a_product_off_the_granule_is_refused() {
+        let (m, n, kd) = (8, 16, 16);
+        let mut c = vec![0.0; m * n];
+        gemm(Kernel::PORTABLE, &mut c, &[0; 128], kd, &[0; 256], m, n, kd);
     }
 
     #[test]

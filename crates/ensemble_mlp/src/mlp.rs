@@ -92,11 +92,22 @@ fn round_up(x: usize) -> usize {
     x.div_ceil(TILE) * TILE
 }
 
+/// The padded widths `pd[0..=L]` of `shape` on `kernel`: the input to the kernel's granule,
+/// the hidden widths to [`TILE`] (their transposes work in blocks of 16 pairs).
+fn padded_dims(shape: &MlpShape, kernel: Kernel) -> Vec<usize> {
+    let g = kernel.granule();
+    let hidden = &shape.dims[1..=shape.hidden_layers()];
+    std::iter::once(shape.dims[0].div_ceil(g) * g)
+        .chain(hidden.iter().map(|&d| round_up(d)))
+        .collect()
+}
+
 /// Buffers of one ensemble MLP's passes at one shape (allocated once, reused by every call).
 pub struct Workspace {
     shape: MlpShape,
     kernel: Kernel,
-    /// batch and widths `dims[0..=L]` rounded up to the tile size
+    /// the batch rounded up to the tile size, and the widths `dims[0..=L]` padded
+    /// ([`padded_dims`])
     pb: usize,
     pd: Vec<usize>,
     /// per input (up to `members` of them): its bfloat16 rows and their transpose
@@ -212,7 +223,7 @@ impl Workspace {
     pub fn new(shape: MlpShape, kernel: Kernel) -> Workspace {
         let l_out = shape.hidden_layers();
         let pb = round_up(shape.batch);
-        let pd: Vec<usize> = shape.dims[..=l_out].iter().map(|&d| round_up(d)).collect();
+        let pd = padded_dims(&shape, kernel);
         let widest = *pd.iter().max().unwrap();
         let out_len = shape.weight_len(l_out);
         let inputs = (0..shape.members)
@@ -1239,5 +1250,22 @@ fn relu_grad(
                 *s += if active(hv) { g } else { 0.0 };
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gemm::Product;
+
+    #[test]
+    fn the_input_is_padded_to_the_kernels_granule_and_hidden_widths_to_the_tile() {
+        let critics = MlpShape::new(6, 256, vec![33, 128, 100, 1]).unwrap();
+        assert_eq!(padded_dims(&critics, Kernel::PORTABLE), [48, 128, 128]);
+        // SAFETY: the token is only asked for its granule, never run
+        let avx512 = unsafe { Kernel::new_unchecked(Product::Fma, Simd::Avx512) };
+        assert_eq!(padded_dims(&critics, avx512), [64, 128, 128]);
+        let actors = MlpShape::new(3, 256, vec![10, 128, 128, 2]).unwrap();
+        assert_eq!(padded_dims(&actors, Kernel::PORTABLE), [16, 128, 128]);
     }
 }
