@@ -426,12 +426,14 @@ def _tiny_run(**learner):
     )
 
 
-def test_a_run_records_the_precision_and_kernel_its_updates_ran_in(tmp_path):
+def test_a_run_records_the_precision_kernel_and_cpu_its_updates_ran_on(tmp_path):
+    from masac.machine import cpu_info
     from masac.workflow import run_status, train
 
     model = train(_tiny_run(), tmp_path)
     status = run_status(tmp_path)
     assert (status["precision"], status["kernel"]) == (model.precision, model.kernel)
+    assert status["cpu"] == cpu_info().label() and cpu_info().name in status["cpu"]
     assert model.kernel == (native_kernel() if model.precision == "bf16-fused" else None)
     saved = torch.load(tmp_path / status["checkpoint"] / "model.pt", weights_only=True)
     assert saved["arithmetic"] == {"precision": model.precision, "kernel": model.kernel}

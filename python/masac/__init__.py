@@ -34,6 +34,7 @@ __all__ = [
     "agents",
     "evaluation",
     "plots",
+    "machine",
     "training",
 ]
 

@@ -8,7 +8,7 @@ directory holds::
     config.toml              the resolved configuration (masac train --config RUN_DIR/config.toml
                              reruns it)
     run.json                 the run's status (running, stopped, interrupted, finished), its
-                             steps and its latest checkpoint
+                             steps, its latest checkpoint, the arithmetic and the CPU
     checkpoints/step_<N>/    the latest checkpoint (masac.workflow.checkpoints)
     <algo>.pt                the trained model, when the run has finished
     <algo>_training.csv      the learner's log entries, live
@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from masac.errors import InvalidValueError
+from masac.machine import cpu_info
 from masac.workflow import checkpoints as ckpt
 from masac.workflow.config import RunConfig
 
@@ -81,7 +82,9 @@ class _Interrupt:
 
 def run_status(run_dir: str | os.PathLike) -> dict[str, Any]:
     """The run directory's ``run.json``: ``status``, ``algo``, ``timesteps``, ``target``,
-    ``checkpoint`` (the latest checkpoint folder, relative) and, when finished, ``model``."""
+    ``checkpoint`` (the latest checkpoint folder, relative), ``precision`` and ``kernel`` (the
+    arithmetic it trained in), ``cpu`` (the machine it last ran on,
+    :meth:`masac.machine.CpuInfo.label`) and, when finished, ``model``."""
     return ckpt.read_run_state(run_dir)
 
 
@@ -128,6 +131,7 @@ def train(
         checkpoint=None,
         precision=model.precision,  # the arithmetic the updates run in ("auto" resolved)
         kernel=model.kernel,
+        cpu=cpu_info().label(),  # the machine the run's wall-clock figures come from
     )
     state = {"target": config.training.steps, "evaluations": []}
     return _learn(model, config, run_dir, state, False, progress_bar, callback, on_checkpoint, on_evaluation)
@@ -201,6 +205,7 @@ def _learn(model, config, run_dir, state, resumed, progress_bar, callback, on_ch
             checkpoint=str(folder.relative_to(run_dir)),
             precision=model.precision,
             kernel=model.kernel,
+            cpu=cpu_info().label(),
             **extra,
         )
         ckpt.write_run_state(run_dir, **info)

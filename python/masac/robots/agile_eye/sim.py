@@ -505,9 +505,9 @@ def plot_trajectory(path: str | os.PathLike, seconds: float = 10.0, seed: int = 
         fontsize=8,
     )
     fig.tight_layout(rect=(0, 0.03, 1, 1))
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    from masac.plots import save_figure
+
+    out = save_figure(fig, path)  # atomically, with the machine that made it
     plt.close(fig)
     return out
 
