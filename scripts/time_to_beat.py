@@ -156,6 +156,7 @@ def main() -> None:
 
     axes[1].xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k"))  # no crowded labels
     axes[0].legend(fontsize=8)
+    fig.tight_layout()
     plots.save_figure(fig, a.out / f"{a.name}.png")
     print(f"wrote {a.out}/{a.name}.md, {a.name}.png")
 

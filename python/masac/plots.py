@@ -33,13 +33,17 @@ def subplots(*args, figsize: tuple[float, float] | None = None, **kwargs):
 def save_figure(fig, path: str | Path) -> Path:
     """Writes ``fig`` to the PNG ``path`` atomically (a temporary file, then a rename; folders
     are created), with the machine that made it (:func:`masac.machine.cpu_label`) in small
-    grey type in its bottom right corner: every figure says which CPU made it."""
+    grey type below its bottom right corner: every figure says which CPU made it. The image is
+    cropped to what is drawn (``bbox_inches="tight"``), the line below included, so that the
+    line never covers an axis label."""
     from masac.machine import cpu_label
 
     label = f"made on {cpu_label()}"
     if not any(t.get_text() == label for t in fig.texts):  # saved twice, stamped once
-        fig.text(0.995, 0.004, label, ha="right", va="bottom", fontsize=6, color="0.45")
-    return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+        fig.text(0.995, 0.0, label, ha="right", va="top", fontsize=6, color="0.45")
+    return atomic_write(
+        path, lambda tmp: fig.savefig(tmp, dpi=110, format="png", bbox_inches="tight", pad_inches=0.08)
+    )
 
 
 def plot_training(curves: dict[str, list[list[dict]]], path: str | Path) -> Path:
