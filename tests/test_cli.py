@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 from masac.cli import main
 
 
@@ -174,6 +176,9 @@ def test_demo_and_reproduce_take_a_configuration_and_settings_like_train(tmp_pat
     assert (demo.config.precision, demo.precision, demo.config.hidden) == ("bf16", "bf16", (16, 16))
     assert demo.config.gamma == 0.9 and demo.config.learning_rate == 3e-4  # fast, not fast-swept
     assert demo.config.learning_starts == 100  # the demo's warm-up: at most a quarter of its steps
+    from masac.cli.demo import demo_threads
+
+    assert demo.config.torch_threads == demo_threads() == min(2, os.cpu_count())  # both cores
     # trained as masac train trains: in a run folder of its own, which masac train --resume knows
     from masac.workflow.run import run_status
 
@@ -184,6 +189,10 @@ def test_demo_and_reproduce_take_a_configuration_and_settings_like_train(tmp_pat
     capsys.readouterr()
     assert main(["train", "--resume", str(run_dir)]) == 0
     assert "the run has finished (400 steps)" in capsys.readouterr().out
+    # --set wins over the demo's threads, as over its budget
+    one = ["--set", "learner.torch_threads=1", "--out", str(tmp_path / "one")]
+    assert main(["demo", *settings, *tiny, *one]) == 0
+    assert MASAC.load(tmp_path / "one" / "masac-ea.pt").config.torch_threads == 1
     assert main(["reproduce", "--algos", "sac", *settings, *tiny, "--out", str(tmp_path / "rep")]) == 0
     sac = MASAC.load(tmp_path / "rep" / "sac.pt")
     assert (sac.name, sac.config.precision, sac.config.hidden, sac.config.gamma) == (
