@@ -463,14 +463,11 @@ def split(cfg: dict, steps: int) -> dict:
 
 # ====================================================================================== main
 def machine() -> str:
-    model = "?"
-    try:
-        for line in os.popen("lscpu").read().splitlines():
-            if line.startswith("Model name:"):
-                model = line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return f"{model}, {os.cpu_count()} vCPUs (shared KVM guest), Python {platform.python_version()}"
+    from masac.machine import cpu_info
+
+    return (
+        f"{cpu_info().label()}, {os.cpu_count()} vCPUs (shared KVM guest), Python {platform.python_version()}"
+    )
 
 
 def cpu_snapshot() -> tuple[float, float, float]:

@@ -14,8 +14,8 @@ machine's load during the run hits them all alike. masac runs in each ``--precis
 with ``--compile``, with its losses compiled as well; ``auto`` is named by what it resolves to,
 with the native kernel), and the native update (``bf16-fused``) on each ``--kernels`` kernel
 (``MASAC_SIMD``: ``avx512``, ``avx2``, ...; default: the one this CPU picks). The CPU's model
-name and its AMX / AVX-512 / AVX2 flags head the output. ``--profile`` adds where one update
-spends its time (buffer, forward, backward, optimiser; the kernels' share of each from
+name, family and model, and its AMX / AVX-512 / AVX2 units (``masac.machine``) head the
+output. ``--profile`` adds where one update spends its time (buffer, forward, backward, optimiser; the kernels' share of each from
 torch.profiler, the rest being dispatch, autograd bookkeeping and Python; for
 ``precision="bf16-fused"`` the native step's own clock of its parts).
 
@@ -303,38 +303,12 @@ def run(args) -> dict:
 
 
 def cpu_model() -> dict:
-    """The CPU's model name (``lscpu``'s, from /proc/cpuinfo) and which of the flags that pick
-    masac's native kernel it has."""
-    name, flags = platform.processor() or platform.machine(), set()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                if key.strip() == "model name":
-                    name = value.strip()
-                elif key.strip() in ("flags", "Features"):
-                    flags = set(value.split())
-                    break
-    except OSError:
-        pass
-    wanted = (
-        "amx_tile",
-        "amx_bf16",
-        "avx512f",
-        "avx512bw",
-        "avx512vl",
-        "avx512dq",
-        "avx512_bf16",
-        "avx2",
-        "fma",
-    )
+    """The CPU (:meth:`masac.machine.CpuInfo.label`: model name, family and model, the vector
+    units that pick masac's native kernel) and the native kernels it runs, the fastest first."""
     from masac.agents.native_mlp import native_kernels
+    from masac.machine import cpu_info
 
-    return {
-        "model_name": name,
-        "flags": [f for f in wanted if f in flags],
-        "native_kernels": native_kernels(),
-    }
+    return {"model_name": cpu_info().label(), "native_kernels": native_kernels()}
 
 
 def learning_check(args) -> dict:
@@ -412,8 +386,8 @@ def main() -> None:
     out = run(a)
     cpu = out["cpu"]
     print(
-        f"CPU: {cpu['model_name']} (flags: {' '.join(cpu['flags']) or 'none of AMX, AVX-512, AVX2'}; "
-        f"native kernels: {', '.join(cpu['native_kernels'])}), {out['cpus']} CPUs, torch {out['torch']}, "
+        f"CPU: {cpu['model_name']} (native kernels: {', '.join(cpu['native_kernels'])}), "
+        f"{out['cpus']} CPUs, torch {out['torch']}, "
         f"load average at the end {out['load_average_at_end'][0]:.1f}"
     )
     print("| learner | threads | updates/s | vs SB3 | training env steps/s | vs SB3 |")

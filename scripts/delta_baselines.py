@@ -34,9 +34,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import platform
 import shlex
-import subprocess
 import sys
 import tempfile
 import time
@@ -120,18 +118,12 @@ def cycle_time_of_file() -> float:
 
 
 def cpu_line() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return platform.processor() or "unknown CPU"
-    model = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name")), "?")
-    flags = next((ln.split(":", 1)[1].split() for ln in out.splitlines() if ln.startswith("Flags")), [])
-    has = [f for f in ("amx_tile", "avx512f", "avx2") if f in flags]
-    amx = "AMX" if "amx_tile" in has else "no AMX"
-    simd = "AVX-512" if "avx512f" in has else ("AVX2" if "avx2" in has else "no AVX2")
+    """This machine's CPU (:func:`masac.machine.cpu_info`) and its CPU count."""
     import os
 
-    return f"{model} ({amx}, {simd}), {os.cpu_count()} logical CPUs"
+    from masac.machine import cpu_info
+
+    return f"{cpu_info().label()}, {os.cpu_count()} logical CPUs"
 
 
 def fmt(r: dict) -> str:

@@ -62,6 +62,18 @@ def test_the_label_names_this_cpu_its_cpu_count_and_the_kernel_auto_runs(monkeyp
     assert cpu_label().endswith("native kernel none")
 
 
+def test_saving_a_figure_does_not_import_torch(tmp_path):
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from masac import plots; fig, ax = plots.subplots(); "
+        f"plots.save_figure(fig, {str(tmp_path / 'f.png')!r}); print('torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
 def test_every_saved_figure_carries_the_machine_once(tmp_path):
     fig, ax = plots.subplots()
     ax.plot(np.arange(3))

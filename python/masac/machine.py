@@ -87,13 +87,14 @@ def cpu_info() -> CpuInfo:
 
 def cpu_label() -> str:
     """This machine: ``"AMD EPYC (family 25, model 1), AVX2; 2 CPUs; native kernel avx2"``,
-    the line every figure carries. The kernel is the one ``precision="auto"`` runs here
-    (``MASAC_SIMD`` honoured; ``"none"`` where the extension cannot name one)."""
-    from masac.agents.native_mlp import native_kernel
+    the line every figure carries. The kernel is the one the native update runs here
+    (``MASAC_SIMD`` honoured; ``"none"`` where it names a kernel this CPU cannot run). Asked of
+    the extension itself, so that drawing a figure never imports torch."""
+    from masac import _native
     from masac.errors import MasacError
 
     try:
-        kernel = native_kernel()
+        kernel = _native.ensemble_mlp_kernel()
     except MasacError:  # a figure is still written where MASAC_SIMD names a kernel in vain
         kernel = "none"
     return f"{cpu_info().label()}; {os.cpu_count() or '?'} CPUs; native kernel {kernel}"

@@ -28,7 +28,7 @@ def demo_threads() -> int:
     third thread gains little). Any count gives the same bits; on the native path two made the
     demo's training 1.6x faster on an idle 2-core Zen 3 (BENCHMARKS.md). The library's own
     default stays one thread, which suits a machine shared with other jobs."""
-    return max(1, min(2, os.cpu_count() or 1))
+    return min(2, os.cpu_count() or 1)
 
 
 def add_parser(sub) -> None:
