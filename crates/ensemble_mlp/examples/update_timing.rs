@@ -1,12 +1,13 @@
 //! Times (the fastest of 7 rounds) one whole native (MA)SAC update on the learners' shapes
 //! (MASAC: 3 agents, 6 critics `[33, 128, 128, 1]`, 3 actors `[10, 128, 128, 2]`; SAC: one
 //! agent, 2 critics `[21, 128, 128, 1]`, an actor `[18, 128, 128, 6]`; batch 256) on one
-//! thread and on two, on each kernel this CPU can run (or `MASAC_SIMD`'s alone):
+//! thread and on two, on each kernel this CPU can run (or `MASAC_SIMD`'s alone), with bfloat16
+//! operands and with float32 ones (`OPERANDS=bf16` or `fp32`: those alone):
 //! `cargo run --release -p ensemble_mlp --example update_timing [-- ROUNDS STEPS [LEARNER
 //! THREADS]]` (`LEARNER THREADS`, e.g. `MASAC 2`: that one alone, the run to count
 //! instructions per thread with `valgrind --tool=callgrind --separate-threads=yes`).
 
-use ensemble_mlp::{AdamSlots, Batch, Hyper, Kernel, Params, SacShape, SacUpdate};
+use ensemble_mlp::{AdamSlots, Batch, Hyper, Kernel, Operand, Params, SacShape, SacUpdate};
 use std::time::Instant;
 
 /// One optimiser's state: first and second moments and step counts, per tensor.
@@ -55,7 +56,7 @@ fn muts(v: &mut [Vec<f32>]) -> Vec<&mut [f32]> {
 
 /// Seconds per update, the fastest of `rounds` rounds of `steps` updates, and the share of
 /// the networks' passes in the last round.
-fn time(
+fn time<E: Operand>(
     shape: &SacShape,
     kernel: Kernel,
     threads: usize,
@@ -100,7 +101,7 @@ fn time(
         target_entropy: -(act as f32),
         autotune_alpha: true,
     };
-    let mut update = SacUpdate::new(shape.clone(), None, kernel).unwrap();
+    let mut update = SacUpdate::<E>::with_operands(shape.clone(), None, kernel).unwrap();
     update.set_threads(threads).unwrap();
     let [aa, ca, la] = &mut l.adam;
     let mut p = Params {
@@ -174,37 +175,56 @@ fn main() {
         critic_layer_norm: false,
     };
     let learners = [("MASAC", shape(3, 10, 1)), ("SAC", shape(1, 18, 3))];
+    let operands = std::env::var("OPERANDS").unwrap_or_default();
     for kernel in kernels {
         if kernel == Kernel::PORTABLE {
             continue;
         }
-        for (name, shape) in &learners {
-            if let Some((only, threads)) = &only {
-                if only == name {
-                    let (t, p) = time(shape, kernel, *threads, rounds, steps);
-                    println!(
-                        "{} {name}: {threads} threads {:.0} updates/s ({:.3} ms, passes {:.0} %)",
-                        kernel.name(),
-                        1.0 / t,
-                        t * 1e3,
-                        p * 100.0
-                    );
-                }
-                continue;
-            }
-            let (one, p1) = time(shape, kernel, 1, rounds, steps);
-            let (two, p2) = time(shape, kernel, 2, rounds, steps);
-            println!(
-                "{} {name}: 1 thread {:.0} updates/s ({:.3} ms, passes {:.0} %), 2 threads {:.0} updates/s ({:.3} ms, passes {:.0} %), x{:.2}",
-                kernel.name(),
-                1.0 / one,
-                one * 1e3,
-                p1 * 100.0,
-                1.0 / two,
-                two * 1e3,
-                p2 * 100.0,
-                one / two
-            );
+        if operands != "fp32" {
+            run::<u16>(kernel, &learners, &only, rounds, steps);
         }
+        if operands != "bf16" {
+            run::<f32>(kernel, &learners, &only, rounds, steps);
+        }
+    }
+}
+
+/// The rows of one kernel and one kind of operands.
+fn run<E: Operand>(
+    kernel: Kernel,
+    learners: &[(&str, SacShape)],
+    only: &Option<(String, usize)>,
+    rounds: usize,
+    steps: usize,
+) {
+    for (name, shape) in learners {
+        if let Some((only, threads)) = &only {
+            if only == name {
+                let (t, p) = time::<E>(shape, kernel, *threads, rounds, steps);
+                println!(
+                    "{} {} {name}: {threads} threads {:.0} updates/s ({:.3} ms, passes {:.0} %)",
+                    kernel.name(),
+                    E::NAME,
+                    1.0 / t,
+                    t * 1e3,
+                    p * 100.0
+                );
+            }
+            continue;
+        }
+        let (one, p1) = time::<E>(shape, kernel, 1, rounds, steps);
+        let (two, p2) = time::<E>(shape, kernel, 2, rounds, steps);
+        println!(
+            "{} {} {name}: 1 thread {:.0} updates/s ({:.3} ms, passes {:.0} %), 2 threads {:.0} updates/s ({:.3} ms, passes {:.0} %), x{:.2}",
+            kernel.name(),
+            E::NAME,
+            1.0 / one,
+            one * 1e3,
+            p1 * 100.0,
+            1.0 / two,
+            two * 1e3,
+            p2 * 100.0,
+            one / two
+        );
     }
 }

@@ -26,7 +26,7 @@
 //! [`Kernel::available`], [`Kernel::by_name`]) or from the `unsafe` [`Kernel::new_unchecked`],
 //! so that safe code never runs an instruction the CPU lacks.
 
-use crate::bf16;
+use crate::operand::Operand;
 
 /// The coarsest granularity of [`gemm`]'s dimensions (AMX's tiles, the 512-bit kernels' blocks
 /// of 32 columns): a multiple of it suits every kernel.
@@ -88,7 +88,8 @@ impl Kernel {
     ///
     /// # Safety
     /// The CPU and the OS must provide what the parts use for as long as the kernel is used:
-    /// [`Simd::Avx512`] needs AVX-512 F, BW, VL and DQ; [`Simd::Avx2`] needs AVX2 and FMA;
+    /// [`Simd::Avx512`] needs AVX-512 F, BW, VL and DQ, AVX2 and FMA (float32 operands run the
+    /// AVX2 microkernel at that level); [`Simd::Avx2`] needs AVX2 and FMA;
     /// [`Product::AmxTiles`] needs AMX-TILE and AMX-BF16, the tile state granted to this
     /// process, and [`Simd::Avx512`]; [`Product::DotBf16`] needs AVX512-BF16 and
     /// [`Simd::Avx512`].
@@ -180,6 +181,15 @@ impl Kernel {
         }
     }
 
+    /// The float32 FMA kernel of this kernel's vector level (itself, for an FMA kernel): the
+    /// one float32 operands run on (see [`crate::operand`]).
+    pub fn fma(self) -> Kernel {
+        Kernel {
+            product: Product::Fma,
+            simd: self.simd,
+        }
+    }
+
     /// The unit the products run on.
     pub fn product(self) -> Product {
         self.product
@@ -199,8 +209,9 @@ impl Kernel {
 
 #[cfg(target_arch = "x86_64")]
 fn avx512_usable() -> bool {
-    // every feature the AVX-512 copies of the loops enable
-    std::is_x86_feature_detected!("avx512f")
+    // every feature the AVX-512 copies of the loops enable, and the AVX2 microkernel's
+    avx2_usable()
+        && std::is_x86_feature_detected!("avx512f")
         && std::is_x86_feature_detected!("avx512bw")
         && std::is_x86_feature_detected!("avx512vl")
         && std::is_x86_feature_detected!("avx512dq")
@@ -274,25 +285,29 @@ fn amx_request() -> Result<(), String> {
     Err("AMX is used on x86-64 Linux only".into())
 }
 
-/// `c (m x n) = a (m x kd, leading dimension lda) · B (pair-packed in bp)`; see the module's
-/// documentation for the layouts. Panics if a dimension is not a multiple of the kernel's
-/// [`Kernel::granule`] or a slice is too short (the callers size them).
+/// `c (m x n) = a (m x kd, leading dimension lda) · B (pair-packed in bp)`, with bfloat16
+/// (`u16`) or float32 operands (see [`crate::operand`]); see the module's documentation for the
+/// layouts. Float32 operands run on `kernel`'s FMA kernel ([`Operand::kernel_for`]). Panics if
+/// a dimension is not a multiple of the operands' granule on the kernel
+/// ([`Operand::granule`]) or a slice is too short (the callers size them).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub fn gemm(
+pub fn gemm<E: Operand>(
     kernel: Kernel,
     c: &mut [f32],
-    a: &[u16],
+    a: &[E],
     lda: usize,
-    bp: &[u16],
+    bp: &[E],
     m: usize,
     n: usize,
     kd: usize,
 ) {
-    let g = kernel.granule();
+    let kernel = E::kernel_for(kernel);
+    let g = E::granule(kernel);
     assert!(
         m.is_multiple_of(g) && n.is_multiple_of(g) && kd.is_multiple_of(g),
-        "gemm: dimensions must be multiples of {g} on the {} kernel",
+        "gemm: dimensions must be multiples of {g} for {} operands on the {} kernel",
+        E::NAME,
         kernel.name()
     );
     assert!(
@@ -305,11 +320,31 @@ pub fn gemm(
     if m == 0 || n == 0 {
         return;
     }
+    // SAFETY: the kernel is `kernel_for` of a token and the lengths are checked above
+    unsafe { E::product(kernel, c, a, lda, bp, m, n, kd) }
+}
+
+/// [`gemm`]'s bfloat16 products on checked arguments.
+///
+/// # Safety
+/// `kernel` is a token's (see [`Kernel`]); the slices hold what [`gemm`] checks.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub(crate) unsafe fn product_bf16(
+    kernel: Kernel,
+    c: &mut [f32],
+    a: &[u16],
+    lda: usize,
+    bp: &[u16],
+    m: usize,
+    n: usize,
+    kd: usize,
+) {
     #[cfg(target_arch = "x86_64")]
     let (c_ptr, a_ptr, b_ptr) = (c.as_mut_ptr(), a.as_ptr(), bp.as_ptr());
     match (kernel.product, kernel.simd) {
         // SAFETY (each): the kernel token guarantees the instructions (see `Kernel`), and every
-        // access stays inside the slices (their lengths are checked above)
+        // access stays inside the slices (the caller's contract)
         #[cfg(target_arch = "x86_64")]
         (Product::AmxTiles, _) => unsafe { gemm_amx(c_ptr, a_ptr, lda, b_ptr, m, n, kd) },
         #[cfg(target_arch = "x86_64")]
@@ -324,23 +359,61 @@ pub fn gemm(
     }
 }
 
+/// [`gemm`]'s float32 products on checked arguments: the AVX2 microkernel at the AVX-512 and
+/// AVX2 levels (every AVX-512 CPU has AVX2 and FMA: detection checks them), else the portable
+/// loops. Both sum every entry as one chain of fused multiply-adds in the order of the
+/// bfloat16 FMA kernels, so they give the same bits.
+///
+/// # Safety
+/// `kernel` is an FMA kernel of a token's vector level; the slices hold what [`gemm`] checks.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub(crate) unsafe fn product_f32(
+    kernel: Kernel,
+    c: &mut [f32],
+    a: &[f32],
+    lda: usize,
+    bp: &[f32],
+    m: usize,
+    n: usize,
+    kd: usize,
+) {
+    match kernel.simd {
+        // SAFETY: the level's token implies AVX2 and FMA (see `Kernel::new_unchecked`); the
+        // accesses stay inside the slices (the caller's contract)
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 | Simd::Avx2 => unsafe {
+            gemm_f32_avx2(c.as_mut_ptr(), a.as_ptr(), lda, bp.as_ptr(), m, n, kd)
+        },
+        _ => gemm_portable(c, a, lda, bp, m, n, kd),
+    }
+}
+
 /// The portable loops: each entry one chain of `mul_add`s in the order of `kd` (the FMA
 /// kernels' arithmetic). A pair of zero operands is skipped: adding `0 * b` (finite `b`) to a
 /// sum that started at `+0` changes no bit.
-fn gemm_portable(c: &mut [f32], a: &[u16], lda: usize, bp: &[u16], m: usize, n: usize, kd: usize) {
+fn gemm_portable<E: Operand>(
+    c: &mut [f32],
+    a: &[E],
+    lda: usize,
+    bp: &[E],
+    m: usize,
+    n: usize,
+    kd: usize,
+) {
     for i in 0..m {
         let row = &mut c[i * n..(i + 1) * n];
         row.fill(0.0);
         for p in 0..kd / 2 {
-            let a0 = bf16::to_f32(a[i * lda + 2 * p]);
-            let a1 = bf16::to_f32(a[i * lda + 2 * p + 1]);
+            let a0 = a[i * lda + 2 * p].to_f32();
+            let a1 = a[i * lda + 2 * p + 1].to_f32();
             if a0 == 0.0 && a1 == 0.0 {
                 continue;
             }
             let b = &bp[p * n * 2..(p + 1) * n * 2];
             for (j, cj) in row.iter_mut().enumerate() {
-                let s = a1.mul_add(bf16::to_f32(b[2 * j + 1]), *cj);
-                *cj = a0.mul_add(bf16::to_f32(b[2 * j]), s);
+                let s = a1.mul_add(b[2 * j + 1].to_f32(), *cj);
+                *cj = a0.mul_add(b[2 * j].to_f32(), s);
             }
         }
     }
@@ -471,7 +544,7 @@ unsafe fn gemm_fma_avx2(
         // SAFETY: the caller's contract; the scratch holds m x kd and kd x n floats
         unsafe {
             widen_avx2(aw.as_mut_ptr(), bw.as_mut_ptr(), a, lda, bp, m, n, kd);
-            blocks_avx2(c, aw.as_ptr(), bw.as_ptr(), m, n, kd);
+            blocks_avx2(c, aw.as_ptr(), kd, bw.as_ptr(), m, n, kd);
         }
     })
 }
@@ -517,30 +590,39 @@ unsafe fn widen_avx2(
     }
 }
 
-/// The blocks of [`gemm_fma_avx2`] on the widened operands.
+/// The blocks of [`gemm_fma_avx2`] and [`gemm_f32_avx2`] on float32 rows `aw` (leading
+/// dimension `lda`) and `B` in panels of 16 columns.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn blocks_avx2(c: *mut f32, aw: *const f32, bw: *const f32, m: usize, n: usize, kd: usize) {
+unsafe fn blocks_avx2(
+    c: *mut f32,
+    aw: *const f32,
+    lda: usize,
+    bw: *const f32,
+    m: usize,
+    n: usize,
+    kd: usize,
+) {
     const MR: usize = 6;
     for j in (0..n).step_by(16) {
         let panel = bw.add(j * kd);
         let mut i = 0;
         while i + MR <= m {
-            block_avx2::<MR>(c, aw, panel, n, kd, i, j);
+            block_avx2::<MR>(c, aw, lda, panel, n, kd, i, j);
             i += MR;
         }
         if i + 4 <= m {
-            block_avx2::<4>(c, aw, panel, n, kd, i, j);
+            block_avx2::<4>(c, aw, lda, panel, n, kd, i, j);
             i += 4;
         }
         if i + 2 <= m {
-            block_avx2::<2>(c, aw, panel, n, kd, i, j);
+            block_avx2::<2>(c, aw, lda, panel, n, kd, i, j);
         }
     }
 }
 
 /// `R` rows from row `i` x the 16 columns from column `j` of [`gemm_fma_avx2`]'s `C`, from the
-/// widened rows `aw` and the widened panel of `B` holding those columns.
+/// float32 rows `aw` (leading dimension `lda`) and the panel of `B` holding those columns.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -548,6 +630,7 @@ unsafe fn blocks_avx2(c: *mut f32, aw: *const f32, bw: *const f32, m: usize, n: 
 unsafe fn block_avx2<const R: usize>(
     c: *mut f32,
     aw: *const f32,
+    lda: usize,
     panel: *const f32,
     n: usize,
     kd: usize,
@@ -563,7 +646,7 @@ unsafe fn block_avx2<const R: usize>(
             let b0 = _mm256_loadu_ps(b);
             let b1 = _mm256_loadu_ps(b.add(8));
             for (r, acc) in acc.iter_mut().enumerate() {
-                let av = _mm256_broadcast_ss(&*aw.add((i + r) * kd + k));
+                let av = _mm256_broadcast_ss(&*aw.add((i + r) * lda + k));
                 acc[0] = _mm256_fmadd_ps(av, b0, acc[0]);
                 acc[1] = _mm256_fmadd_ps(av, b1, acc[1]);
             }
@@ -573,6 +656,69 @@ unsafe fn block_avx2<const R: usize>(
         let out = c.add((i + r) * n + j);
         _mm256_storeu_ps(out, acc[0]);
         _mm256_storeu_ps(out.add(8), acc[1]);
+    }
+}
+
+/// The AVX2 kernel for float32 operands: `B` (pair-packed float32) rearranged into the
+/// panels of 16 columns of [`gemm_fma_avx2`] in the calling thread's scratch, then the same
+/// blocks on `A`'s rows as they are: the same order of fused multiply-adds, so the same bits
+/// as [`gemm_portable`] on these operands.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA; `c`, `a` and `bp` hold what [`gemm`] checks.
+#[cfg(target_arch = "x86_64")]
+unsafe fn gemm_f32_avx2(
+    c: *mut f32,
+    a: *const f32,
+    lda: usize,
+    bp: *const f32,
+    m: usize,
+    n: usize,
+    kd: usize,
+) {
+    use std::cell::RefCell;
+    thread_local! {
+        /// `B` in panels, grown to the largest product this thread has run
+        static PANELS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    }
+    PANELS.with_borrow_mut(|bw| {
+        if bw.len() < kd * n {
+            bw.resize(kd * n, 0.0);
+        }
+        // SAFETY: the caller's contract; the scratch holds kd x n floats
+        unsafe {
+            panels_f32_avx2(bw.as_mut_ptr(), bp, n, kd);
+            blocks_avx2(c, a, lda, bw.as_ptr(), m, n, kd);
+        }
+    })
+}
+
+/// `bw[(j / 16 * kd + k) * 16 + j % 16] = B[k][j]` from the pair-packed float32 `bp`
+/// (`bp[(p * n + j) * 2 + r] = B[2p + r][j]`): eight columns' pairs at a time split into the
+/// even and the odd row.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn panels_f32_avx2(bw: *mut f32, bp: *const f32, n: usize, kd: usize) {
+    use std::arch::x86_64::*;
+    for jb in (0..n).step_by(16) {
+        let panel = bw.add(jb * kd);
+        for p in 0..kd / 2 {
+            for half in [0, 8] {
+                let src = bp.add((p * n + jb + half) * 2);
+                // columns j..j+4 and j+4..j+8 of both rows, interleaved
+                let v0 = _mm256_loadu_ps(src);
+                let v1 = _mm256_loadu_ps(src.add(8));
+                // per 128-bit lane: the even (odd) elements of v0's lane, then of v1's; the
+                // 64-bit quarters then come in column order 0-1, 4-5, 2-3, 6-7
+                let even = _mm256_shuffle_ps::<0b10_00_10_00>(v0, v1);
+                let odd = _mm256_shuffle_ps::<0b11_01_11_01>(v0, v1);
+                let order = |v: __m256| {
+                    _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(v)))
+                };
+                _mm256_storeu_ps(panel.add(2 * p * 16 + half), order(even));
+                _mm256_storeu_ps(panel.add((2 * p + 1) * 16 + half), order(odd));
+            }
+        }
     }
 }
 
@@ -660,6 +806,7 @@ unsafe fn gemm_amx(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bf16;
 
     fn product(kernel: Kernel, m: usize, n: usize, kd: usize, a: &[u16], b: &[u16]) -> Vec<f32> {
         let mut words = vec![0u32; kd / 2 * n];
@@ -733,7 +880,7 @@ mod tests {
     }
 
     #[test]
-    #[should_panic(expected = "multiples of 16 on the portable kernel")]
+    #[should_panic(expected = "multiples of 16 for bf16 operands on the portable kernel")]
     fn a_product_off_the_granule_is_refused() {
         let (m, n, kd) = (8, 16, 16);
         let mut c = vec![0.0; m * n];
@@ -765,6 +912,73 @@ mod tests {
         }
         if exact_bits == 0 {
             eprintln!("skipped: no FMA kernel but the portable one runs here");
+        }
+    }
+
+    /// `A (m x kd) · B (kd x n)` with float32 operands on `kernel` (B pair-packed first).
+    fn product_f32(
+        kernel: Kernel,
+        m: usize,
+        n: usize,
+        kd: usize,
+        a: &[f32],
+        b: &[f32],
+    ) -> Vec<f32> {
+        let mut pairs = vec![[0f32; 2]; kd / 2 * n];
+        crate::layout::pair_rows(&mut pairs, b, n, kd, n);
+        let mut c = vec![f32::NAN; m * n];
+        gemm(kernel, &mut c, a, kd, f32::unpair(&pairs), m, n, kd);
+        c
+    }
+
+    #[test]
+    fn float32_operands_are_summed_as_one_fma_chain_per_entry_on_every_kernel() {
+        // random float32 operands (no bfloat16 rounding): every kernel gives the bits of the
+        // chain `c = fma(a[2p], b[2p], fma(a[2p+1], b[2p+1], c))` written out here, at shapes
+        // with 6-, 4- and 2-row blocks and one or several panels
+        let mut s = 987u32;
+        let mut rnd = || {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        for (m, n, kd) in [(64, 96, 160), (48, 16, 48), (80, 32, 112), (16, 48, 16)] {
+            let a: Vec<f32> = (0..m * kd).map(|_| rnd()).collect();
+            let b: Vec<f32> = (0..kd * n).map(|_| rnd()).collect();
+            let want: Vec<f32> = (0..m * n)
+                .map(|e| {
+                    let (i, j) = (e / n, e % n);
+                    (0..kd / 2).fold(0f32, |c, p| {
+                        let odd = a[i * kd + 2 * p + 1].mul_add(b[(2 * p + 1) * n + j], c);
+                        a[i * kd + 2 * p].mul_add(b[2 * p * n + j], odd)
+                    })
+                })
+                .collect();
+            for kernel in Kernel::available() {
+                let got = product_f32(kernel, m, n, kd, &a, &b);
+                assert!(
+                    got.iter()
+                        .zip(&want)
+                        .all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "float32 on {} ({m}x{n}x{kd}) differs from the FMA chain",
+                    kernel.name()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn float32_products_keep_what_bfloat16_would_round_away() {
+        // 1 + 2^-10 is no bfloat16: float32 operands multiply it as it is
+        let (m, n, kd) = (16, 16, 16);
+        let a = vec![1.0 + 1.0 / 1024.0; m * kd];
+        let b = vec![1.0f32; kd * n];
+        for kernel in Kernel::available() {
+            let c = product_f32(kernel, m, n, kd, &a, &b);
+            assert!(
+                c.iter().all(|&v| v == 16.0 + 16.0 / 1024.0),
+                "{}",
+                kernel.name()
+            );
         }
     }
 

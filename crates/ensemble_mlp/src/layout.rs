@@ -1,10 +1,11 @@
-//! The data movements around the products: float32 to bfloat16 rows, row pairs interleaved into
-//! the layout of AMX's `B` operand, and 32-bit transposes.
+//! The data movements around the products: float32 to operand rows, row pairs interleaved into
+//! the layout of AMX's `B` operand, and transposes of pairs.
 //!
-//! A pair-packed matrix is stored as `u32` words, word `(p, j)` holding `B[2p][j]` in its low
-//! and `B[2p + 1][j]` in its high half: interleaving two rows is then one vectorisable pass.
+//! A pair-packed matrix is stored as pairs ([`Operand::Pair`]: a `u32` word of two bfloat16,
+//! or two float32), pair `(p, j)` holding `B[2p][j]` first and `B[2p + 1][j]` second:
+//! interleaving two rows is then one vectorisable pass, and a transpose moves whole pairs.
 
-use crate::bf16;
+use crate::operand::Operand;
 
 /// The bfloat16 bits of a pair-packed `u32` buffer, for the products.
 #[inline(always)]
@@ -20,32 +21,33 @@ pub fn as_u16_mut(words: &mut [u32]) -> &mut [u16] {
     unsafe { std::slice::from_raw_parts_mut(words.as_mut_ptr() as *mut u16, words.len() * 2) }
 }
 
-/// Two bfloat16 values in one word (`lo` first in memory).
+/// Interleaves the rows of the operands `src (rows_padded, cols)` (leading dimension `ld`) in
+/// pairs: `dst (rows_padded / 2, cols)` pairs; `rows_padded` is even and `src` holds that many
+/// rows.
 #[inline(always)]
-fn pair(lo: u16, hi: u16) -> u32 {
-    lo as u32 | (hi as u32) << 16
-}
-
-/// Interleaves the rows of the bfloat16 `src (rows_padded, cols)` (leading dimension `ld`) in
-/// pairs: `dst (rows_padded / 2, cols)` words; `rows_padded` is even and `src` holds that many rows.
-#[inline(always)]
-pub fn pair_rows(dst: &mut [u32], src: &[u16], ld: usize, rows_padded: usize, cols: usize) {
+pub fn pair_rows<E: Operand>(
+    dst: &mut [E::Pair],
+    src: &[E],
+    ld: usize,
+    rows_padded: usize,
+    cols: usize,
+) {
     for p in 0..rows_padded / 2 {
         let (r0, r1) = (
             &src[2 * p * ld..2 * p * ld + cols],
             &src[(2 * p + 1) * ld..(2 * p + 1) * ld + cols],
         );
         for ((d, &a), &b) in dst[p * cols..(p + 1) * cols].iter_mut().zip(r0).zip(r1) {
-            *d = pair(a, b);
+            *d = E::pair(a, b);
         }
     }
 }
 
-/// The float32 `w (rows, cols)` rounded to bfloat16 and paired by rows: `dst (rows_padded / 2,
-/// cols_padded)` words, zero where `w` has no entries.
+/// The float32 `w (rows, cols)` rounded to the operands and paired by rows: `dst (rows_padded /
+/// 2, cols_padded)` pairs, zero where `w` has no entries.
 #[inline(always)]
-pub fn pair_rows_f32(
-    dst: &mut [u32],
+pub fn pair_rows_f32<E: Operand>(
+    dst: &mut [E::Pair],
     w: &[f32],
     rows: usize,
     cols: usize,
@@ -61,16 +63,16 @@ pub fn pair_rows_f32(
                 &w[i1 * cols..(i1 + 1) * cols],
             );
             for ((d, &a), &b) in out[..cols].iter_mut().zip(r0).zip(r1) {
-                *d = pair(bf16::from_f32(a), bf16::from_f32(b));
+                *d = E::pair(E::from_f32(a), E::from_f32(b));
             }
         } else if i0 < rows {
             for (d, &a) in out[..cols].iter_mut().zip(&w[i0 * cols..(i0 + 1) * cols]) {
-                *d = bf16::from_f32(a) as u32;
+                *d = E::pair(E::from_f32(a), E::default());
             }
         } else {
-            out[..cols].fill(0);
+            out[..cols].fill(E::Pair::default());
         }
-        out[cols..].fill(0);
+        out[cols..].fill(E::Pair::default());
     }
 }
 
@@ -109,11 +111,47 @@ pub fn transpose_u32(
                 continue;
             }
             let _ = avx512;
-            for i in 0..16 {
-                for j in 0..16 {
-                    dst[(j0 + j) * ld_dst + i0 + i] = src[(i0 + i) * ld_src + j0 + j];
-                }
-            }
+            transpose_block(dst, ld_dst, src, ld_src, i0, j0);
+        }
+    }
+}
+
+/// [`transpose_u32`] for any element (float32 pairs, say), without vector registers.
+#[inline(always)]
+pub fn transpose<T: Copy>(
+    dst: &mut [T],
+    ld_dst: usize,
+    src: &[T],
+    ld_src: usize,
+    rows: usize,
+    cols: usize,
+) {
+    assert!(rows.is_multiple_of(16) && cols.is_multiple_of(16));
+    assert!(
+        rows == 0
+            || cols == 0
+            || (src.len() >= (rows - 1) * ld_src + cols && dst.len() >= (cols - 1) * ld_dst + rows)
+    );
+    for i0 in (0..rows).step_by(16) {
+        for j0 in (0..cols).step_by(16) {
+            transpose_block(dst, ld_dst, src, ld_src, i0, j0);
+        }
+    }
+}
+
+/// The 16 x 16 block at `(i0, j0)` of `src` transposed into `dst`.
+#[inline(always)]
+fn transpose_block<T: Copy>(
+    dst: &mut [T],
+    ld_dst: usize,
+    src: &[T],
+    ld_src: usize,
+    i0: usize,
+    j0: usize,
+) {
+    for i in 0..16 {
+        for j in 0..16 {
+            dst[(j0 + j) * ld_dst + i0 + i] = src[(i0 + i) * ld_src + j0 + j];
         }
     }
 }
@@ -161,12 +199,13 @@ unsafe fn transpose_block_avx512(src: *const u32, ld_src: usize, dst: *mut u32, 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bf16;
 
     #[test]
     fn transposes_agree_with_the_definition_on_both_paths() {
         let (rows, cols, ld_src, ld_dst) = (32, 48, 50, 40);
         let src: Vec<u32> = (0..rows * ld_src as u32 as usize)
-            .map(|i| i as u32 * 2654435761)
+            .map(|i| (i as u32).wrapping_mul(2654435761))
             .collect();
         #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
         let mut paths = vec![false];
@@ -212,7 +251,7 @@ mod tests {
     fn pairing_interleaves_rows_and_zero_pads() {
         let w = [1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0]; // 3 x 2
         let mut dst = vec![7u32; 2 * 4];
-        pair_rows_f32(&mut dst, &w, 3, 2, 4, 4);
+        pair_rows_f32::<u16>(&mut dst, &w, 3, 2, 4, 4);
         let words: Vec<(f32, f32)> = dst
             .iter()
             .map(|&d| (bf16::to_f32(d as u16), bf16::to_f32((d >> 16) as u16)))

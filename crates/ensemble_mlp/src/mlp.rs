@@ -18,9 +18,9 @@
 //! each agent's input both of its critics), weights of layer `l` `(members, dims[l], dims[l+1])`, biases
 //! `(members, dims[l+1])`, outputs `(members, batch, dims[L+1])`.
 
-use crate::bf16;
 use crate::gemm::{gemm, Kernel, Simd, TILE};
-use crate::layout::{as_u16, as_u16_mut, pair_rows, pair_rows_f32, transpose_u32};
+use crate::layout::{pair_rows, pair_rows_f32};
+use crate::operand::Operand;
 pub use crate::threads::Threads;
 
 /// An error in the shapes handed to a pass.
@@ -92,51 +92,54 @@ fn round_up(x: usize) -> usize {
     x.div_ceil(TILE) * TILE
 }
 
-/// The padded widths `pd[0..=L]` of `shape` on `kernel`: the input to the kernel's granule,
-/// the hidden widths to [`TILE`] (their transposes work in blocks of 16 pairs).
-fn padded_dims(shape: &MlpShape, kernel: Kernel) -> Vec<usize> {
-    let g = kernel.granule();
+/// The padded widths `pd[0..=L]` of `shape` for operands `E` on `kernel`: the input to the
+/// granule of `E`'s products there, the hidden widths to [`TILE`] (their transposes work in
+/// blocks of 16 pairs).
+fn padded_dims<E: Operand>(shape: &MlpShape, kernel: Kernel) -> Vec<usize> {
+    let g = E::granule(kernel);
     let hidden = &shape.dims[1..=shape.hidden_layers()];
     std::iter::once(shape.dims[0].div_ceil(g) * g)
         .chain(hidden.iter().map(|&d| round_up(d)))
         .collect()
 }
 
-/// Buffers of one ensemble MLP's passes at one shape (allocated once, reused by every call).
-pub struct Workspace {
+/// Buffers of one ensemble MLP's passes at one shape (allocated once, reused by every call),
+/// for products of operands `E` (`u16`: bfloat16, the default; `f32`: float32; see
+/// [`crate::operand`]).
+pub struct Workspace<E: Operand = u16> {
     shape: MlpShape,
     kernel: Kernel,
     /// the batch rounded up to the tile size, and the widths `dims[0..=L]` padded
     /// ([`padded_dims`])
     pb: usize,
     pd: Vec<usize>,
-    /// per input (up to `members` of them): its bfloat16 rows and their transpose
-    inputs: Vec<InputBufs>,
-    members: Vec<MemberBufs>,
+    /// per input (up to `members` of them): its rows of operands and their transpose
+    inputs: Vec<InputBufs<E>>,
+    members: Vec<MemberBufs<E>>,
     /// one per thread
-    scratch: Vec<Scratch>,
+    scratch: Vec<Scratch<E>>,
     threads: Threads,
     saved: Option<Saved>,
 }
 
 /// One network input, as the members reading it see it.
-struct InputBufs {
-    /// bfloat16 rows `(pb, pd[0])`
-    rows: Vec<u16>,
-    /// the rows transposed `(pd[0], pb)` (bfloat16, stored as words), for the first layer's
-    /// weights' gradient
-    cols: Vec<u32>,
+struct InputBufs<E: Operand> {
+    /// rows of operands `(pb, pd[0])`
+    rows: Vec<E>,
+    /// the rows transposed `(pd[0], pb)` (stored as pairs), for the first layer's weights'
+    /// gradient
+    cols: Vec<E::Pair>,
 }
 
 /// What one member's backward pass needs from its forward pass.
-struct MemberBufs {
-    /// per layer `l in 1..=L`: the bfloat16 input rows of layer `l` `(pb, pd[l])` (index 0
+struct MemberBufs<E: Operand> {
+    /// per layer `l in 1..=L`: the input rows of layer `l` `(pb, pd[l])` as operands (index 0
     /// unused: the first layer reads the member's input)
-    rows: Vec<Vec<u16>>,
+    rows: Vec<Vec<E>>,
     /// per hidden layer `l in 1..L`: its input transposed `(pd[l], pb)` (index 0 unused)
-    cols: Vec<Vec<u32>>,
+    cols: Vec<Vec<E::Pair>>,
     /// per hidden layer `l`: `W_l^T` paired `(pd[l+1] / 2, pd[l])`, for the input's gradient
-    wt_pairs: Vec<Vec<u32>>,
+    wt_pairs: Vec<Vec<E::Pair>>,
     /// the output layer's weights transposed `(dims[L+1], dims[L])`, as the forward pass saw them
     w_out: Vec<f32>,
     /// per hidden layer, with layer normalisation: the normalised pre-activations
@@ -149,27 +152,28 @@ struct MemberBufs {
 }
 
 /// One thread's scratch buffers.
-pub(crate) struct Scratch {
-    w_pairs: Vec<u32>,
-    w_rows: Vec<u32>,
-    x_pairs: Vec<u32>,
+pub(crate) struct Scratch<E: Operand> {
+    w_pairs: Vec<E::Pair>,
+    w_rows: Vec<E::Pair>,
+    x_pairs: Vec<E::Pair>,
     c: Vec<f32>,
     c_next: Vec<f32>,
-    dz_rows: Vec<u16>,
-    dz_pairs: Vec<u32>,
+    dz_rows: Vec<E>,
+    dz_pairs: Vec<E::Pair>,
     g: Vec<f32>,
 }
 
-impl Scratch {
-    fn new(pb: usize, widest: usize, out_len: usize) -> Scratch {
+impl<E: Operand> Scratch<E> {
+    fn new(pb: usize, widest: usize, out_len: usize) -> Scratch<E> {
+        let pairs = |n: usize| vec![E::Pair::default(); n];
         Scratch {
-            w_pairs: vec![0; widest * widest / 2],
-            w_rows: vec![0; widest * widest / 2],
-            x_pairs: vec![0; pb * widest / 2],
+            w_pairs: pairs(widest * widest / 2),
+            w_rows: pairs(widest * widest / 2),
+            x_pairs: pairs(pb * widest / 2),
             c: vec![0.0; pb * widest],
             c_next: vec![0.0; pb * widest],
-            dz_rows: vec![0; pb * widest],
-            dz_pairs: vec![0; pb * widest / 2],
+            dz_rows: vec![E::default(); pb * widest],
+            dz_pairs: pairs(pb * widest / 2),
             g: vec![0.0; (widest * widest).max(out_len)],
         }
     }
@@ -218,30 +222,42 @@ impl Keep {
 }
 
 impl Workspace {
-    /// Buffers for `shape`, computing with `kernel` ([`Kernel::detect`] for the fastest), on
-    /// the caller's thread (see [`Workspace::set_threads`]).
+    /// Buffers for `shape` with bfloat16 operands, computing with `kernel` ([`Kernel::detect`]
+    /// for the fastest), on the caller's thread (see [`Workspace::set_threads`]).
     pub fn new(shape: MlpShape, kernel: Kernel) -> Workspace {
+        Workspace::with_operands(shape, kernel)
+    }
+}
+
+impl<E: Operand> Workspace<E> {
+    /// Buffers for `shape` with operands `E` (`Workspace::<f32>::with_operands` for float32),
+    /// computing with `kernel`, or for float32 with its vector level's FMA kernel
+    /// ([`Operand::kernel_for`]), on the caller's thread (see [`Workspace::set_threads`]).
+    pub fn with_operands(shape: MlpShape, kernel: Kernel) -> Workspace<E> {
+        let kernel = E::kernel_for(kernel);
         let l_out = shape.hidden_layers();
         let pb = round_up(shape.batch);
-        let pd = padded_dims(&shape, kernel);
+        let pd = padded_dims::<E>(&shape, kernel);
         let widest = *pd.iter().max().unwrap();
         let out_len = shape.weight_len(l_out);
         let inputs = (0..shape.members)
             .map(|_| InputBufs {
-                rows: vec![0; pb * pd[0]],
-                cols: vec![0; pd[0] * pb / 2],
+                rows: vec![E::default(); pb * pd[0]],
+                cols: vec![E::Pair::default(); pd[0] * pb / 2],
             })
             .collect();
         let ln = shape.layer_norm;
         let members = (0..shape.members)
             .map(|_| MemberBufs {
                 rows: (0..=l_out)
-                    .map(|l| vec![0; if l == 0 { 0 } else { pb * pd[l] }])
+                    .map(|l| vec![E::default(); if l == 0 { 0 } else { pb * pd[l] }])
                     .collect(),
                 cols: (0..l_out)
-                    .map(|l| vec![0; if l == 0 { 0 } else { pd[l] * pb / 2 }])
+                    .map(|l| vec![E::Pair::default(); if l == 0 { 0 } else { pd[l] * pb / 2 }])
                     .collect(),
-                wt_pairs: (0..l_out).map(|l| vec![0; pd[l + 1] / 2 * pd[l]]).collect(),
+                wt_pairs: (0..l_out)
+                    .map(|l| vec![E::Pair::default(); pd[l + 1] / 2 * pd[l]])
+                    .collect(),
                 w_out: vec![0.0; out_len],
                 xhat: (0..l_out)
                     .map(|l| vec![0.0; if ln { pb * pd[l + 1] } else { 0 }])
@@ -288,6 +304,11 @@ impl Workspace {
     /// The kernel the products run on.
     pub fn kernel(&self) -> Kernel {
         self.kernel
+    }
+
+    /// `"bf16"` or `"fp32"`: the products' operands.
+    pub fn operands(&self) -> &'static str {
+        E::NAME
     }
 
     #[inline(always)]
@@ -422,14 +443,14 @@ impl Workspace {
         x: &[f32],
         inputs: usize,
         keep: Keep,
-        s: &mut Scratch,
+        s: &mut Scratch<E>,
     ) {
         let (batch, dims, pd, pb) = (self.shape.batch, &self.shape.dims, &self.pd, self.pb);
         let avx512 = self.kernel.simd() == Simd::Avx512;
         self.saved = None;
         for (m, input) in self.inputs[..inputs].iter_mut().enumerate() {
             let xm = &x[m * batch * dims[0]..(m + 1) * batch * dims[0]];
-            to_bf16_rows(&mut input.rows, xm, batch, dims[0], pd[0]);
+            to_operand_rows(&mut input.rows, xm, batch, dims[0], pd[0]);
             if keep.param_grad {
                 transposed_rows(
                     &mut input.cols,
@@ -459,7 +480,7 @@ impl Workspace {
         biases: &'a [&'a [f32]],
         out: &'a mut [f32],
         keep: Keep,
-    ) -> Vec<MemberTask<'a>> {
+    ) -> Vec<MemberTask<'a, E>> {
         let ctx = Ctx {
             dims: &self.shape.dims,
             pd: &self.pd,
@@ -474,8 +495,8 @@ impl Workspace {
             .iter_mut()
             .zip(out.chunks_mut(ctx.batch * n_out))
             .enumerate()
-            .map(|(m, (member, y))| -> MemberTask<'a> {
-                Box::new(move |s: &mut Scratch| {
+            .map(|(m, (member, y))| -> MemberTask<'a, E> {
+                Box::new(move |s: &mut Scratch<E>| {
                     let input = &shared[m % inputs];
                     member_forward(&ctx, m, member, input, s, weights, biases, y, keep)
                 })
@@ -604,7 +625,7 @@ impl Workspace {
         want_dx: bool,
         grads: Option<ParamGrads<'a>>,
         saved: Saved,
-    ) -> Vec<MemberTask<'a>> {
+    ) -> Vec<MemberTask<'a, E>> {
         let ctx = Ctx {
             dims: &self.shape.dims,
             pd: &self.pd,
@@ -641,8 +662,8 @@ impl Workspace {
             .zip(d_out.chunks(batch * n_out))
             .zip(member_grads)
             .enumerate()
-            .map(|(m, ((member, dy), g))| -> MemberTask<'a> {
-                Box::new(move |s: &mut Scratch| {
+            .map(|(m, ((member, dy), g))| -> MemberTask<'a, E> {
+                Box::new(move |s: &mut Scratch<E>| {
                     let input = &shared[m % saved.inputs];
                     member_backward(&ctx, member, input, s, dy, g, want_dx)
                 })
@@ -671,7 +692,7 @@ impl Workspace {
     }
 
     /// Scratch for `threads` threads running tasks of any of `shapes`' passes.
-    pub(crate) fn scratch_for(shapes: &[&MlpShape], threads: usize) -> Vec<Scratch> {
+    pub(crate) fn scratch_for(shapes: &[&MlpShape], threads: usize) -> Vec<Scratch<E>> {
         let (mut pb, mut widest, mut out_len) = (0, 0, 0);
         for s in shapes {
             let l_out = s.hidden_layers();
@@ -687,23 +708,27 @@ impl Workspace {
 
 /// One member's share of a pass (see [`Workspace::forward_tasks`]), run by whichever thread
 /// with that thread's scratch.
-pub(crate) type MemberTask<'a> = Box<dyn FnOnce(&mut Scratch) + Send + 'a>;
+pub(crate) type MemberTask<'a, E> = Box<dyn FnOnce(&mut Scratch<E>) + Send + 'a>;
 
 /// `tasks` spread over `threads` (contiguous runs, one per thread), each thread with its own
 /// `scratch` (at least one per thread, each large enough for every task).
-pub(crate) fn run_tasks(threads: &Threads, scratch: &mut [Scratch], tasks: Vec<MemberTask<'_>>) {
+pub(crate) fn run_tasks<E: Operand>(
+    threads: &Threads,
+    scratch: &mut [Scratch<E>],
+    tasks: Vec<MemberTask<'_, E>>,
+) {
     threads.run(tasks, scratch, |task, s| task(s));
 }
 
 /// One member's forward pass on the simd level of `ctx.kernel` (a copy of the loops compiled
 /// for it), whichever thread runs it.
 #[allow(clippy::too_many_arguments)]
-fn member_forward(
+fn member_forward<E: Operand>(
     ctx: &Ctx<'_>,
     m: usize,
-    member: &mut MemberBufs,
-    input: &InputBufs,
-    s: &mut Scratch,
+    member: &mut MemberBufs<E>,
+    input: &InputBufs<E>,
+    s: &mut Scratch<E>,
     weights: &[&[f32]],
     biases: &[&[f32]],
     y: &mut [f32],
@@ -712,12 +737,12 @@ fn member_forward(
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn avx512(
+    unsafe fn avx512<E: Operand>(
         ctx: &Ctx<'_>,
         m: usize,
-        member: &mut MemberBufs,
-        input: &InputBufs,
-        s: &mut Scratch,
+        member: &mut MemberBufs<E>,
+        input: &InputBufs<E>,
+        s: &mut Scratch<E>,
         weights: &[&[f32]],
         biases: &[&[f32]],
         y: &mut [f32],
@@ -728,12 +753,12 @@ fn member_forward(
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn avx2(
+    unsafe fn avx2<E: Operand>(
         ctx: &Ctx<'_>,
         m: usize,
-        member: &mut MemberBufs,
-        input: &InputBufs,
-        s: &mut Scratch,
+        member: &mut MemberBufs<E>,
+        input: &InputBufs<E>,
+        s: &mut Scratch<E>,
         weights: &[&[f32]],
         biases: &[&[f32]],
         y: &mut [f32],
@@ -756,12 +781,12 @@ fn member_forward(
 /// float32 output layer into `y` `(batch, dims[L+1])`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn member_forward_loops(
+fn member_forward_loops<E: Operand>(
     ctx: &Ctx<'_>,
     m: usize,
-    member: &mut MemberBufs,
-    input: &InputBufs,
-    s: &mut Scratch,
+    member: &mut MemberBufs<E>,
+    input: &InputBufs<E>,
+    s: &mut Scratch<E>,
     weights: &[&[f32]],
     biases: &[&[f32]],
     y: &mut [f32],
@@ -775,15 +800,15 @@ fn member_forward_loops(
         let (p_in, p_o) = (pd[l], pd[l + 1]);
         let w = &weights[l][m * n_in * n_o..(m + 1) * n_in * n_o];
         let b = &biases[l][m * n_o..(m + 1) * n_o];
-        pair_rows_f32(&mut s.w_pairs, w, n_in, n_o, p_in, p_o);
+        pair_rows_f32::<E>(&mut s.w_pairs, w, n_in, n_o, p_in, p_o);
         let (below, above) = member.rows.split_at_mut(l + 1);
-        let a: &[u16] = if l == 0 { &input.rows } else { &below[l] };
+        let a: &[E] = if l == 0 { &input.rows } else { &below[l] };
         gemm(
             ctx.kernel,
             &mut s.c,
             a,
             p_in,
-            as_u16(&s.w_pairs),
+            E::unpair(&s.w_pairs),
             pb,
             p_o,
             p_in,
@@ -791,9 +816,9 @@ fn member_forward_loops(
         let next = &mut above[0];
         if ctx.layer_norm {
             let (xhat, inv_std) = (&mut member.xhat[l], &mut member.inv_std[l]);
-            bias_norm_relu_to_bf16(next, xhat, inv_std, &s.c, b, pb, p_o, n_o);
+            bias_norm_relu_rows(next, xhat, inv_std, &s.c, b, pb, p_o, n_o);
         } else {
-            bias_relu_to_bf16(next, &s.c, b, pb, p_o, n_o);
+            bias_relu_rows(next, &s.c, b, pb, p_o, n_o);
         }
         if keep.param_grad && l + 1 < l_out {
             transposed_rows(
@@ -806,10 +831,10 @@ fn member_forward_loops(
             );
         }
         if keep.input_grad || (keep.param_grad && l > 0) {
-            // W^T paired over its rows is W's bfloat16 rows, as words, transposed
-            to_bf16_rows(as_u16_mut(&mut s.w_rows), w, n_in, n_o, p_o);
+            // W^T paired over its rows is W's rows of operands, as pairs, transposed
+            to_operand_rows(E::unpair_mut(&mut s.w_rows), w, n_in, n_o, p_o);
             let wt = &mut member.wt_pairs[l];
-            transpose_u32(wt, p_in, &s.w_rows, p_o / 2, p_in, p_o / 2, avx512);
+            E::transpose_pairs(wt, p_in, &s.w_rows, p_o / 2, p_in, p_o / 2, avx512);
         }
     }
     // the output layer in float32 on the widened last activations
@@ -822,22 +847,22 @@ fn member_forward_loops(
 }
 
 /// One member's backward pass on the simd level of `ctx.kernel`, as [`member_forward`].
-fn member_backward(
+fn member_backward<E: Operand>(
     ctx: &Ctx<'_>,
-    member: &mut MemberBufs,
-    input: &InputBufs,
-    s: &mut Scratch,
+    member: &mut MemberBufs<E>,
+    input: &InputBufs<E>,
+    s: &mut Scratch<E>,
     dy: &[f32],
     grads: Option<ParamGrads<'_>>,
     want_dx: bool,
 ) {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq")]
-    unsafe fn avx512(
+    unsafe fn avx512<E: Operand>(
         ctx: &Ctx<'_>,
-        member: &mut MemberBufs,
-        input: &InputBufs,
-        s: &mut Scratch,
+        member: &mut MemberBufs<E>,
+        input: &InputBufs<E>,
+        s: &mut Scratch<E>,
         dy: &[f32],
         grads: Option<ParamGrads<'_>>,
         want_dx: bool,
@@ -846,11 +871,11 @@ fn member_backward(
     }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn avx2(
+    unsafe fn avx2<E: Operand>(
         ctx: &Ctx<'_>,
-        member: &mut MemberBufs,
-        input: &InputBufs,
-        s: &mut Scratch,
+        member: &mut MemberBufs<E>,
+        input: &InputBufs<E>,
+        s: &mut Scratch<E>,
         dy: &[f32],
         grads: Option<ParamGrads<'_>>,
         want_dx: bool,
@@ -871,11 +896,11 @@ fn member_backward(
 /// parameters' gradients into `grads` (its share of the arrays) and, with `want_dx`, its
 /// input's gradient into `member.dx`.
 #[inline(always)]
-fn member_backward_loops(
+fn member_backward_loops<E: Operand>(
     ctx: &Ctx<'_>,
-    member: &mut MemberBufs,
-    input: &InputBufs,
-    s: &mut Scratch,
+    member: &mut MemberBufs<E>,
+    input: &InputBufs<E>,
+    s: &mut Scratch<E>,
     dy: &[f32],
     mut grads: Option<ParamGrads<'_>>,
     want_dx: bool,
@@ -897,7 +922,7 @@ fn member_backward_loops(
         // dz = dh * relu'(z) (through the normalisation, if any) as bfloat16 rows, the bias
         // gradient summed in float32
         let h_next = if ctx.layer_norm {
-            norm_relu_grad(
+            norm_relu_grad::<E>(
                 &mut s.c,
                 &member.xhat[l],
                 &member.inv_std[l],
@@ -915,8 +940,8 @@ fn member_backward_loops(
             // dW (p_in, p_o) = x^T (p_in, pb) . dz (pb, p_o), dz paired over the batch
             pair_rows(&mut s.dz_pairs, &s.dz_rows, p_o, pb, p_o);
             let cols = if l == 0 { &input.cols } else { &member.cols[l] };
-            let dz = as_u16(&s.dz_pairs);
-            gemm(ctx.kernel, &mut s.g, as_u16(cols), pb, dz, p_in, p_o, pb);
+            let dz = E::unpair(&s.dz_pairs);
+            gemm(ctx.kernel, &mut s.g, E::unpair(cols), pb, dz, p_in, p_o, pb);
             let gw = &mut *g.weights[l];
             for i in 0..n_in {
                 gw[i * n_o..(i + 1) * n_o].copy_from_slice(&s.g[i * p_o..i * p_o + n_o]);
@@ -924,7 +949,7 @@ fn member_backward_loops(
         }
         if l > 0 || want_dx {
             // dh of the layer below (pb, p_in) = dz (pb, p_o) . W^T
-            let wt = as_u16(&member.wt_pairs[l]);
+            let wt = E::unpair(&member.wt_pairs[l]);
             gemm(
                 ctx.kernel,
                 &mut s.c_next,
@@ -944,55 +969,62 @@ fn member_backward_loops(
     }
 }
 
-/// `x (batch, n)` float32 -> bfloat16 rows `(pb, pn)`, zero-padded.
+/// `x (batch, n)` float32 -> rows of operands `(pb, pn)`, zero-padded.
 #[inline(always)]
-fn to_bf16_rows(dst: &mut [u16], x: &[f32], batch: usize, n: usize, pn: usize) {
-    dst.fill(0);
+fn to_operand_rows<E: Operand>(dst: &mut [E], x: &[f32], batch: usize, n: usize, pn: usize) {
+    dst.fill(E::default());
     for b in 0..batch {
         for (d, &v) in dst[b * pn..b * pn + n]
             .iter_mut()
             .zip(&x[b * n..(b + 1) * n])
         {
-            *d = bf16::from_f32(v);
+            *d = E::from_f32(v);
         }
     }
 }
 
-/// `cols (pn, pb)` = the bfloat16 `rows (pb, pn)` transposed: the rows paired (into
-/// `scratch`), then transposed as words, each word being two consecutive rows' entries.
+/// `cols (pn, pb)` = the operands' `rows (pb, pn)` transposed: the rows paired (into
+/// `scratch`), then transposed as pairs, each pair being two consecutive rows' entries.
 #[inline(always)]
-fn transposed_rows(
-    cols: &mut [u32],
-    scratch: &mut [u32],
-    rows: &[u16],
+fn transposed_rows<E: Operand>(
+    cols: &mut [E::Pair],
+    scratch: &mut [E::Pair],
+    rows: &[E],
     pb: usize,
     pn: usize,
     avx512: bool,
 ) {
     pair_rows(scratch, rows, pn, pb, pn);
-    transpose_u32(cols, pb / 2, scratch, pn, pb / 2, pn, avx512);
+    E::transpose_pairs(cols, pb / 2, scratch, pn, pb / 2, pn, avx512);
 }
 
-/// `dst = bf16(relu(c + bias))` over `(pb, pn)`; columns beyond `n` stay zero.
+/// `dst = relu(c + bias)` rounded to the operands over `(pb, pn)`; columns beyond `n` stay zero.
 #[inline(always)]
-fn bias_relu_to_bf16(dst: &mut [u16], c: &[f32], bias: &[f32], pb: usize, pn: usize, n: usize) {
+fn bias_relu_rows<E: Operand>(
+    dst: &mut [E],
+    c: &[f32],
+    bias: &[f32],
+    pb: usize,
+    pn: usize,
+    n: usize,
+) {
     for b in 0..pb {
         let row = &c[b * pn..b * pn + n];
         let out = &mut dst[b * pn..(b + 1) * pn];
         for ((d, &v), &bi) in out[..n].iter_mut().zip(row).zip(bias) {
-            *d = bf16::from_f32((v + bi).max(0.0));
+            *d = E::from_f32((v + bi).max(0.0));
         }
-        out[n..].fill(0);
+        out[n..].fill(E::default());
     }
 }
 
 /// With layer normalisation: `xhat = (c + bias - mean) / sqrt(var + 1e-5)` over each row's `n`
-/// units, `dst = bf16(relu(xhat))`; `xhat` and each row's `1 / std` are kept for the backward
-/// pass. Columns beyond `n` stay zero.
+/// units, `dst = relu(xhat)` rounded to the operands; `xhat` and each row's `1 / std` are kept
+/// for the backward pass. Columns beyond `n` stay zero.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn bias_norm_relu_to_bf16(
-    dst: &mut [u16],
+fn bias_norm_relu_rows<E: Operand>(
+    dst: &mut [E],
     xhat: &mut [f32],
     inv_std: &mut [f32],
     c: &[f32],
@@ -1016,10 +1048,10 @@ fn bias_norm_relu_to_bf16(
         let out = &mut dst[b * pn..(b + 1) * pn];
         for (d, z) in out[..n].iter_mut().zip(z[..n].iter_mut()) {
             *z *= inv;
-            *d = bf16::from_f32(z.max(0.0));
+            *d = E::from_f32(z.max(0.0));
         }
         z[n..].fill(0.0);
-        out[n..].fill(0);
+        out[n..].fill(E::default());
     }
 }
 
@@ -1028,7 +1060,7 @@ fn bias_norm_relu_to_bf16(
 /// over each row's `n` units; rows beyond the batch and columns beyond `n` become zero.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn norm_relu_grad(
+fn norm_relu_grad<E: Operand>(
     dh: &mut [f32],
     xhat: &[f32],
     inv_std: &[f32],
@@ -1045,8 +1077,9 @@ fn norm_relu_grad(
         }
         let x = &xhat[b * pn..b * pn + n];
         for (g, &xv) in d[..n].iter_mut().zip(x) {
-            // relu' on the bfloat16 activation: positive exactly where xhat rounds above zero
-            if bf16::from_f32(xv.max(0.0)) == 0 {
+            // relu' on the activation as an operand: positive exactly where xhat rounds above
+            // zero
+            if E::from_f32(xv.max(0.0)) == E::default() {
                 *g = 0.0;
             }
         }
@@ -1107,18 +1140,18 @@ fn transpose_f32(wt: &mut [f32], w: &[f32], n_in: usize, n_o: usize) {
 
 /// `sum_i widen(h[i]) * w[i]`, in 16 lanes (a float sum is only vectorised when written so).
 #[inline(always)]
-fn dot_widened(h: &[u16], w: &[f32]) -> f32 {
+fn dot_widened<E: Operand>(h: &[E], w: &[f32]) -> f32 {
     let mut acc = [0f32; 16];
     let chunks = h.len() / 16;
     for c in 0..chunks {
         let (hc, wc) = (&h[c * 16..c * 16 + 16], &w[c * 16..c * 16 + 16]);
         for k in 0..16 {
-            acc[k] += bf16::to_f32(hc[k]) * wc[k];
+            acc[k] += hc[k].to_f32() * wc[k];
         }
     }
     let mut s: f32 = acc.iter().sum();
     for k in chunks * 16..h.len() {
-        s += bf16::to_f32(h[k]) * w[k];
+        s += h[k].to_f32() * w[k];
     }
     s
 }
@@ -1126,9 +1159,9 @@ fn dot_widened(h: &[u16], w: &[f32]) -> f32 {
 /// `y (batch, n_o) = widen(h) (batch, n_in) · w + bias`, float32, from `wt = w^T (n_o, n_in)`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn output_layer(
+fn output_layer<E: Operand>(
     y: &mut [f32],
-    h: &[u16],
+    h: &[E],
     ph: usize,
     wt: &[f32],
     bias: &[f32],
@@ -1148,11 +1181,11 @@ fn output_layer(
 /// the weights' gradient transposed `(n_o, n_in)` while it is summed.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn output_layer_param_grads(
+fn output_layer_param_grads<E: Operand>(
     gw: &mut [f32],
     gb: &mut [f32],
     scratch: &mut [f32],
-    h: &[u16],
+    h: &[E],
     ph: usize,
     dy: &[f32],
     batch: usize,
@@ -1168,7 +1201,7 @@ fn output_layer_param_grads(
             let d = dy[b * n_o + o];
             gb[o] += d;
             for (g, &hv) in gwt[o * n_in..(o + 1) * n_in].iter_mut().zip(hb) {
-                *g += bf16::to_f32(hv) * d;
+                *g += hv.to_f32() * d;
             }
         }
     }
@@ -1202,14 +1235,14 @@ fn output_layer_input_grad(
 }
 
 /// The ReLU's backward: `dh *= (h > 0)` in place over `(pb, pn)` (rows beyond the batch are
-/// zero), the result as bfloat16 rows into `dz`, and its column sums (the bias gradient,
+/// zero), the result as rows of operands into `dz`, and its column sums (the bias gradient,
 /// float32) into `bias_grad` when given.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn relu_grad(
-    dz: &mut [u16],
+fn relu_grad<E: Operand>(
+    dz: &mut [E],
     dh: &[f32],
-    h: Option<&[u16]>,
+    h: Option<&[E]>,
     pb: usize,
     pn: usize,
     batch: usize,
@@ -1223,14 +1256,14 @@ fn relu_grad(
     for b in 0..pb {
         let out = &mut dz[b * pn..(b + 1) * pn];
         if b >= batch {
-            out.fill(0);
+            out.fill(E::default());
             continue;
         }
         let d = &dh[b * pn..(b + 1) * pn];
         let Some(h) = h else {
             // the gradient is final already (normalised layers: `norm_relu_grad`)
             for (o, &g) in out.iter_mut().zip(d) {
-                *o = bf16::from_f32(g);
+                *o = E::from_f32(g);
             }
             if let Some(gb) = bias_grad.as_deref_mut() {
                 for (s, &g) in gb.iter_mut().zip(&d[..n]) {
@@ -1240,14 +1273,13 @@ fn relu_grad(
             continue;
         };
         let hb = &h[b * pn..(b + 1) * pn];
-        // h is a ReLU output: positive bits (sign clear, nonzero) mean h > 0
-        let active = |hv: u16| hv != 0 && hv & 0x8000 == 0;
+        // h is a ReLU output: the gradient passes where it is positive
         for ((o, &g), &hv) in out.iter_mut().zip(d).zip(hb) {
-            *o = bf16::from_f32(if active(hv) { g } else { 0.0 });
+            *o = E::from_f32(if hv.is_positive() { g } else { 0.0 });
         }
         if let Some(gb) = bias_grad.as_deref_mut() {
             for ((s, &g), &hv) in gb.iter_mut().zip(&d[..n]).zip(&hb[..n]) {
-                *s += if active(hv) { g } else { 0.0 };
+                *s += if hv.is_positive() { g } else { 0.0 };
             }
         }
     }
@@ -1261,11 +1293,17 @@ mod tests {
     #[test]
     fn the_input_is_padded_to_the_kernels_granule_and_hidden_widths_to_the_tile() {
         let critics = MlpShape::new(6, 256, vec![33, 128, 100, 1]).unwrap();
-        assert_eq!(padded_dims(&critics, Kernel::PORTABLE), [48, 128, 128]);
+        assert_eq!(
+            padded_dims::<u16>(&critics, Kernel::PORTABLE),
+            [48, 128, 128]
+        );
         // SAFETY: the token is only asked for its granule, never run
         let avx512 = unsafe { Kernel::new_unchecked(Product::Fma, Simd::Avx512) };
-        assert_eq!(padded_dims(&critics, avx512), [64, 128, 128]);
+        assert_eq!(padded_dims::<u16>(&critics, avx512), [64, 128, 128]);
         let actors = MlpShape::new(3, 256, vec![10, 128, 128, 2]).unwrap();
-        assert_eq!(padded_dims(&actors, Kernel::PORTABLE), [16, 128, 128]);
+        assert_eq!(
+            padded_dims::<u16>(&actors, Kernel::PORTABLE),
+            [16, 128, 128]
+        );
     }
 }

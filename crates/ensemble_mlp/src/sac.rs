@@ -33,6 +33,7 @@ use std::time::Instant;
 
 use crate::gemm::Kernel;
 use crate::mlp::{run_tasks, Keep, MlpError, MlpShape, ParamGrads, Scratch, Threads, Workspace};
+use crate::operand::Operand;
 
 const LOG_STD_MID: f32 = -1.5;
 const LOG_STD_HALF_RANGE: f32 = 3.5;
@@ -132,8 +133,9 @@ pub struct StepTimes {
     pub steps: u64,
 }
 
-/// The buffers of the steps of one learner.
-pub struct SacUpdate {
+/// The buffers of the steps of one learner, its networks' products on operands `E` (`u16`:
+/// bfloat16, the default; `f32`: float32; see [`crate::operand`]).
+pub struct SacUpdate<E: Operand = u16> {
     shape: SacShape,
     kernel: Kernel,
     threads: Threads,
@@ -141,14 +143,14 @@ pub struct SacUpdate {
     /// the actors' fixed linear prior `(agents, obs, act)`, if any
     prior: Option<Vec<f32>>,
     /// the actors at the current state (kept for their backward pass) and at the next
-    actor_ws: Workspace,
-    actor_next_ws: Workspace,
+    actor_ws: Workspace<E>,
+    actor_next_ws: Workspace<E>,
     /// the critics on the stored actions, the target critics on the next state's
-    critic_shared_ws: Workspace,
-    target_ws: Workspace,
-    critic_agents_ws: Workspace,
+    critic_shared_ws: Workspace<E>,
+    target_ws: Workspace<E>,
+    critic_agents_ws: Workspace<E>,
     /// one per thread, for the passes of several networks run at once
-    scratch: Vec<Scratch>,
+    scratch: Vec<Scratch<E>>,
     actor_grads: Vec<Vec<f32>>,
     critic_grads: Vec<Vec<f32>>,
     // scratch
@@ -231,8 +233,8 @@ fn split_params<'p>(params: &'p [&mut [f32]]) -> (Vec<&'p [f32]>, Vec<&'p [f32]>
 /// step of its parameters (both clocked).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn descend(
-    ws: &mut Workspace,
+fn descend<E: Operand>(
+    ws: &mut Workspace<E>,
     d_out: &[f32],
     grads: &mut [Vec<f32>],
     params: &mut [&mut [f32]],
@@ -326,12 +328,27 @@ fn softplus(x: f32) -> f32 {
 }
 
 impl SacUpdate {
-    /// Buffers for `shape` (`prior`: `(agents, obs, act)`), computing with `kernel`.
+    /// Buffers for `shape` (`prior`: `(agents, obs, act)`), the products on bfloat16 operands,
+    /// computing with `kernel`.
     pub fn new(
         shape: SacShape,
         prior: Option<Vec<f32>>,
         kernel: Kernel,
     ) -> Result<SacUpdate, MlpError> {
+        SacUpdate::with_operands(shape, prior, kernel)
+    }
+}
+
+impl<E: Operand> SacUpdate<E> {
+    /// Buffers for `shape` (`prior`: `(agents, obs, act)`), the products on operands `E`
+    /// (`SacUpdate::<f32>::with_operands` for float32), computing with `kernel`, or for
+    /// float32 with its vector level's FMA kernel ([`Operand::kernel_for`]).
+    pub fn with_operands(
+        shape: SacShape,
+        prior: Option<Vec<f32>>,
+        kernel: Kernel,
+    ) -> Result<SacUpdate<E>, MlpError> {
+        let kernel = E::kernel_for(kernel);
         let (n, b) = (shape.agents, shape.batch);
         if n == 0 || shape.obs == 0 || shape.act == 0 {
             return Err(MlpError::Shape(
@@ -352,18 +369,18 @@ impl SacUpdate {
         let actor_shape = MlpShape::new(n, b, ad.clone())?;
         let critic_shape =
             MlpShape::new(2 * n, b, cd.clone())?.with_layer_norm(shape.critic_layer_norm);
-        let scratch = Workspace::scratch_for(&[&actor_shape, &critic_shape], 1);
+        let scratch = Workspace::<E>::scratch_for(&[&actor_shape, &critic_shape], 1);
         let (obs, act, cin) = (shape.obs, shape.act, cd[0]);
         Ok(SacUpdate {
             kernel,
             threads: Threads::default(),
             times: StepTimes::default(),
             prior,
-            actor_ws: Workspace::new(actor_shape.clone(), kernel),
-            actor_next_ws: Workspace::new(actor_shape, kernel),
-            critic_shared_ws: Workspace::new(critic_shape.clone(), kernel),
-            target_ws: Workspace::new(critic_shape.clone(), kernel),
-            critic_agents_ws: Workspace::new(critic_shape, kernel),
+            actor_ws: Workspace::with_operands(actor_shape.clone(), kernel),
+            actor_next_ws: Workspace::with_operands(actor_shape, kernel),
+            critic_shared_ws: Workspace::with_operands(critic_shape.clone(), kernel),
+            target_ws: Workspace::with_operands(critic_shape.clone(), kernel),
+            critic_agents_ws: Workspace::with_operands(critic_shape, kernel),
             scratch,
             actor_grads: lens(&ad, n).into_iter().map(|l| vec![0.0; l]).collect(),
             critic_grads: lens(&cd, 2 * n).into_iter().map(|l| vec![0.0; l]).collect(),
@@ -397,6 +414,11 @@ impl SacUpdate {
         self.kernel
     }
 
+    /// `"bf16"` or `"fp32"`: the products' operands.
+    pub fn operands(&self) -> &'static str {
+        E::NAME
+    }
+
     /// Spreads the networks' members (every agent's actor, every agent's twin critics) over
     /// `threads` threads from now on (the caller's and helpers of this update's own); the
     /// results do not change (see [`Threads`]). The actors at both states and the critics on
@@ -414,7 +436,7 @@ impl SacUpdate {
             ws.set_threads(threads.clone());
         }
         let shapes = [self.actor_ws.shape(), self.critic_shared_ws.shape()];
-        self.scratch = Workspace::scratch_for(&shapes, threads.count());
+        self.scratch = Workspace::<E>::scratch_for(&shapes, threads.count());
         self.threads = threads;
         Ok(())
     }

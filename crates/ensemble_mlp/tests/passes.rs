@@ -1,7 +1,8 @@
-//! The fused passes against a plain float64 reference with the same bfloat16 roundings, on
-//! both kernels, at shapes that need padding and at the learners' own.
+//! The fused passes against a plain float64 reference with the same roundings (bfloat16
+//! operands, or float32 ones), on every kernel, at shapes that need padding and at the
+//! learners' own.
 
-use ensemble_mlp::{bf16, Keep, Kernel, MlpError, MlpShape, ParamGrads, Threads, Workspace};
+use ensemble_mlp::{Keep, Kernel, MlpError, MlpShape, Operand, ParamGrads, Threads, Workspace};
 
 /// A small deterministic generator (the tests need no statistical quality).
 struct Lcg(u64);
@@ -42,9 +43,9 @@ fn net(shape: &MlpShape, rng: &mut Lcg) -> Net {
 /// Output, input gradient, weight and bias gradients of one member.
 type Reference = (Vec<f64>, Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>);
 
-/// Forward and backward of member `m` in float64 with the fused passes' roundings: bfloat16
-/// inputs, weights, activations and hidden-layer gradients.
-fn reference(
+/// Forward and backward of member `m` in float64 with the fused passes' roundings: the
+/// inputs, weights, activations and hidden-layer gradients rounded to the operands `E`.
+fn reference<E: Operand>(
     shape: &MlpShape,
     net: &Net,
     x: &[f32],
@@ -54,7 +55,7 @@ fn reference(
 ) -> Reference {
     let (batch, dims) = (shape.batch, &shape.dims);
     let l_out = dims.len() - 2;
-    let r = |v: f64| bf16::round(v as f32) as f64;
+    let r = |v: f64| E::from_f32(v as f32).to_f32() as f64;
     let w = |l: usize, i: usize, o: usize| {
         net.w[l][m * dims[l] * dims[l + 1] + i * dims[l + 1] + o] as f64
     };
@@ -170,28 +171,35 @@ fn reference(
     (y, dh, gw, gb)
 }
 
-fn close(what: &str, got: &[f32], want: &[f64]) {
+/// How far the passes may be from the reference, relative to the largest value: float32 sums
+/// against float64 ones, and with bfloat16 operands a rare activation that rounds to the
+/// neighbouring bfloat16 value (a relative change of 2^-8 of one term). Float32 operands are
+/// held 20x tighter, closer than bfloat16 operands could come (their roundings alone move the
+/// results by about 2^-9).
+fn tolerance<E: Operand>() -> f64 {
+    if E::NAME == "bf16" {
+        2e-3
+    } else {
+        1e-4
+    }
+}
+
+fn close_to(what: &str, got: &[f32], want: &[f64], tol: f64) {
     assert_eq!(got.len(), want.len(), "{what}: lengths");
     let scale = want.iter().fold(1e-6f64, |a, &v| a.max(v.abs()));
     for (k, (&g, &w)) in got.iter().zip(want).enumerate() {
-        // float32 sums against float64 ones; a rare activation may round to the neighbouring
-        // bfloat16 value, a relative change of 2^-8 of one term
         assert!(
-            (g as f64 - w).abs() <= 2e-3 * scale,
+            (g as f64 - w).abs() <= tol * scale,
             "{what}[{k}]: {g} vs {w} (scale {scale})"
         );
     }
 }
 
-fn check(kernel: Kernel, members: usize, batch: usize, dims: &[usize], inputs: usize) {
-    check_shape(
-        kernel,
-        MlpShape::new(members, batch, dims.to_vec()).unwrap(),
-        inputs,
-    );
+fn close(what: &str, got: &[f32], want: &[f64]) {
+    close_to(what, got, want, tolerance::<u16>())
 }
 
-fn check_shape(kernel: Kernel, shape: MlpShape, inputs: usize) {
+fn check_shape<E: Operand>(kernel: Kernel, shape: MlpShape, inputs: usize) {
     let (members, batch, dims) = (shape.members, shape.batch, shape.dims.clone());
     let dims = dims.as_slice();
     let mut rng = Lcg(members as u64 * 1000 + batch as u64 + dims[1] as u64);
@@ -200,7 +208,8 @@ fn check_shape(kernel: Kernel, shape: MlpShape, inputs: usize) {
     let n_out = *dims.last().unwrap();
     let dy = rng.vec(members * batch * n_out, 1.0);
     let layers = dims.len() - 1;
-    let mut ws = Workspace::new(shape.clone(), kernel);
+    let mut ws = Workspace::<E>::with_operands(shape.clone(), kernel);
+    let close = |what: &str, got: &[f32], want: &[f64]| close_to(what, got, want, tolerance::<E>());
     let mut y = vec![f32::NAN; members * batch * n_out];
     let w: Vec<&[f32]> = net.w.iter().map(|v| v.as_slice()).collect();
     let b: Vec<&[f32]> = net.b.iter().map(|v| v.as_slice()).collect();
@@ -232,9 +241,10 @@ fn check_shape(kernel: Kernel, shape: MlpShape, inputs: usize) {
     }
     let mut gx_want = vec![0.0f64; gx.len()];
     for m in 0..members {
-        let (yr, dxr, gwr, gbr) = reference(&shape, &net, &x, inputs, &dy, m);
+        let (yr, dxr, gwr, gbr) = reference::<E>(&shape, &net, &x, inputs, &dy, m);
         let ctx = format!(
-            "{kernel:?} members {members} batch {batch} dims {dims:?} inputs {inputs} member {m}"
+            "{} operands on {kernel:?}, members {members} batch {batch} dims {dims:?} inputs {inputs} member {m}",
+            E::NAME
         );
         close(
             &format!("{ctx} y"),
@@ -260,7 +270,24 @@ fn check_shape(kernel: Kernel, shape: MlpShape, inputs: usize) {
             gx_want[xm * batch * dims[0] + k] += v;
         }
     }
-    close(&format!("{kernel:?} {dims:?} grad x"), &gx, &gx_want);
+    close(
+        &format!("{} on {kernel:?} {dims:?} grad x", E::NAME),
+        &gx,
+        &gx_want,
+    );
+}
+
+/// Every check of the passes against the reference, for operands `E` on every kernel.
+fn check_all<E: Operand>(checks: impl Fn(Kernel, &dyn Fn(Kernel, MlpShape, usize))) {
+    for kernel in kernels() {
+        checks(kernel, &|k, shape, inputs| {
+            check_shape::<E>(k, shape, inputs)
+        });
+    }
+}
+
+fn plain(members: usize, batch: usize, dims: &[usize]) -> MlpShape {
+    MlpShape::new(members, batch, dims.to_vec()).unwrap()
 }
 
 /// Every kernel this CPU can run (the portable one everywhere); those it cannot are reported
@@ -275,45 +302,94 @@ fn kernels() -> Vec<Kernel> {
     all
 }
 
+fn padded_shapes(kernel: Kernel, check: &dyn Fn(Kernel, MlpShape, usize)) {
+    check(kernel, plain(1, 5, &[3, 20, 2]), 1);
+    check(kernel, plain(2, 37, &[33, 48, 40, 1]), 1);
+    check(kernel, plain(4, 19, &[9, 32, 3]), 2); // two inputs, each read by two members
+    check(kernel, plain(3, 33, &[10, 64, 64, 4]), 3);
+}
+
+fn learners_shapes(kernel: Kernel, check: &dyn Fn(Kernel, MlpShape, usize)) {
+    check(kernel, plain(6, 256, &[33, 128, 128, 1]), 1); // twin critics of three agents
+    check(kernel, plain(6, 256, &[33, 128, 128, 1]), 3); // ... on each agent's joint action
+    check(kernel, plain(3, 256, &[10, 128, 128, 4]), 3); // three actors
+}
+
+fn layer_normalised_shapes(kernel: Kernel, check: &dyn Fn(Kernel, MlpShape, usize)) {
+    let ln = |m, b, d: &[usize]| plain(m, b, d).with_layer_norm(true);
+    check(kernel, ln(2, 37, &[33, 48, 40, 1]), 1);
+    check(kernel, ln(6, 256, &[33, 128, 128, 1]), 3);
+}
+
 #[test]
 fn passes_match_the_reference_at_padded_shapes() {
-    for kernel in kernels() {
-        check(kernel, 1, 5, &[3, 20, 2], 1);
-        check(kernel, 2, 37, &[33, 48, 40, 1], 1);
-        check(kernel, 4, 19, &[9, 32, 3], 2); // two inputs, each read by two members
-        check(kernel, 3, 33, &[10, 64, 64, 4], 3);
-    }
+    check_all::<u16>(padded_shapes);
 }
 
 #[test]
 fn passes_match_the_reference_at_the_learners_shapes() {
-    for kernel in kernels() {
-        check(kernel, 6, 256, &[33, 128, 128, 1], 1); // twin critics of three agents
-        check(kernel, 6, 256, &[33, 128, 128, 1], 3); // ... on each agent's joint action
-        check(kernel, 3, 256, &[10, 128, 128, 4], 3); // three actors
-    }
+    check_all::<u16>(learners_shapes);
 }
 
 #[test]
 fn layer_normalised_passes_match_the_reference() {
-    for kernel in kernels() {
-        let ln = |m, b, d: &[usize]| {
-            MlpShape::new(m, b, d.to_vec())
-                .unwrap()
-                .with_layer_norm(true)
-        };
-        check_shape(kernel, ln(2, 37, &[33, 48, 40, 1]), 1);
-        check_shape(kernel, ln(6, 256, &[33, 128, 128, 1]), 3);
-    }
+    check_all::<u16>(layer_normalised_shapes);
+}
+
+#[test]
+fn float32_operands_match_the_float32_reference_at_padded_shapes() {
+    check_all::<f32>(padded_shapes);
+}
+
+#[test]
+fn float32_operands_match_the_float32_reference_at_the_learners_shapes() {
+    check_all::<f32>(learners_shapes);
+}
+
+#[test]
+fn float32_operands_match_the_reference_with_layer_normalisation() {
+    check_all::<f32>(layer_normalised_shapes);
+}
+
+#[test]
+fn float32_operands_are_closer_to_float32_than_bfloat16_operands_can_be() {
+    // the tolerance of the float32 checks rejects the bfloat16 passes: against a reference
+    // without roundings, bfloat16 operands miss by more
+    let shape = plain(3, 256, &[10, 128, 128, 4]);
+    let fails = std::panic::catch_unwind(|| {
+        let (members, batch, dims) = (shape.members, shape.batch, shape.dims.clone());
+        let mut rng = Lcg(members as u64 * 1000 + batch as u64 + dims[1] as u64);
+        let net = net(&shape, &mut rng);
+        let x = rng.vec(3 * batch * dims[0], 1.0);
+        let dy = rng.vec(members * batch * dims[3], 1.0);
+        let mut ws = Workspace::new(shape.clone(), Kernel::PORTABLE);
+        let mut y = vec![0.0; members * batch * dims[3]];
+        let w: Vec<&[f32]> = net.w.iter().map(|v| v.as_slice()).collect();
+        let b: Vec<&[f32]> = net.b.iter().map(|v| v.as_slice()).collect();
+        ws.forward(&x, 3, &w, &b, &mut y, Keep::NOTHING).unwrap();
+        let (want, ..) = reference::<f32>(&shape, &net, &x, 3, &dy, 0);
+        close_to(
+            "bf16 vs float32",
+            &y[..batch * dims[3]],
+            &want,
+            tolerance::<f32>(),
+        );
+    });
+    assert!(fails.is_err(), "bfloat16 passes met the float32 tolerance");
 }
 
 /// The forward and backward outputs of one network on `kernel`, flattened.
 fn passes(kernel: Kernel, shape: &MlpShape, inputs: usize) -> Vec<f32> {
-    passes_on(kernel, shape, inputs, 1)
+    passes_on::<u16>(kernel, shape, inputs, 1)
 }
 
-/// [`passes`] with the members spread over `threads` threads.
-fn passes_on(kernel: Kernel, shape: &MlpShape, inputs: usize, threads: usize) -> Vec<f32> {
+/// [`passes`] with operands `E`, the members spread over `threads` threads.
+fn passes_on<E: Operand>(
+    kernel: Kernel,
+    shape: &MlpShape,
+    inputs: usize,
+    threads: usize,
+) -> Vec<f32> {
     let (members, batch, dims) = (shape.members, shape.batch, shape.dims.clone());
     let mut rng = Lcg(7);
     let net = net(shape, &mut rng);
@@ -322,7 +398,7 @@ fn passes_on(kernel: Kernel, shape: &MlpShape, inputs: usize, threads: usize) ->
     let dy = rng.vec(members * batch * n_out, 1.0);
     let w: Vec<&[f32]> = net.w.iter().map(|v| v.as_slice()).collect();
     let b: Vec<&[f32]> = net.b.iter().map(|v| v.as_slice()).collect();
-    let mut ws = Workspace::new(shape.clone(), kernel);
+    let mut ws = Workspace::<E>::with_operands(shape.clone(), kernel);
     ws.set_threads(Threads::new(threads).unwrap());
     assert_eq!(ws.threads(), threads);
     let mut y = vec![f32::NAN; members * batch * n_out];
@@ -380,6 +456,52 @@ fn fma_kernels_give_the_same_bits_at_every_vector_width() {
 }
 
 #[test]
+fn float32_operands_give_the_same_bits_on_every_kernel() {
+    // float32 products are one FMA chain per entry in one order on every kernel (AMX and
+    // AVX512-BF16 hand them to their level's FMA kernel)
+    for shape in [
+        MlpShape::new(2, 64, vec![12, 64, 32, 3]).unwrap(),
+        MlpShape::new(6, 256, vec![33, 128, 128, 1])
+            .unwrap()
+            .with_layer_norm(true),
+    ] {
+        let inputs = shape.members / 2;
+        let want = passes_on::<f32>(Kernel::PORTABLE, &shape, inputs, 1);
+        let others: Vec<Kernel> = kernels()
+            .into_iter()
+            .filter(|&k| k != Kernel::PORTABLE)
+            .collect();
+        if others.is_empty() {
+            eprintln!("skipped: only the portable kernel runs on this CPU");
+        }
+        for kernel in others {
+            let got = passes_on::<f32>(kernel, &shape, inputs, 1);
+            let same = got
+                .iter()
+                .zip(&want)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(
+                same,
+                "float32 on {} differs from the portable loops",
+                kernel.name()
+            );
+        }
+    }
+}
+
+#[test]
+fn float32_operands_run_on_the_fma_kernel_of_the_level_asked_for() {
+    let shape = MlpShape::new(1, 4, vec![2, 32, 1]).unwrap();
+    for kernel in Kernel::available() {
+        let ws = Workspace::<f32>::with_operands(shape.clone(), kernel);
+        assert_eq!(ws.kernel(), kernel.fma());
+        assert_eq!(ws.kernel().product(), ensemble_mlp::Product::Fma);
+        assert_eq!(ws.operands(), "fp32");
+    }
+    assert_eq!(Workspace::new(shape, Kernel::PORTABLE).operands(), "bf16");
+}
+
+#[test]
 fn every_thread_count_gives_the_same_bits() {
     // members split 1, 2+1, 1+1+1 (three actors) and 6, 3+3, 2+2+2, 1+...+1 (six critics,
     // every agent's input read by two of them: its gradient summed over threads)
@@ -389,9 +511,19 @@ fn every_thread_count_gives_the_same_bits() {
         .with_layer_norm(true);
     for kernel in kernels() {
         for (shape, inputs) in [(&actors, 3), (&critics, 3), (&critics, 1)] {
-            let want = passes_on(kernel, shape, inputs, 1);
+            let want = passes_on::<u16>(kernel, shape, inputs, 1);
+            let want32 = passes_on::<f32>(kernel, shape, inputs, 1);
             for threads in [2, 3, 6] {
-                let got = passes_on(kernel, shape, inputs, threads);
+                let got32 = passes_on::<f32>(kernel, shape, inputs, threads);
+                assert!(
+                    got32
+                        .iter()
+                        .zip(&want32)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "float32 on {} on {threads} threads, {inputs} inputs",
+                    kernel.name()
+                );
+                let got = passes_on::<u16>(kernel, shape, inputs, threads);
                 let same = got
                     .iter()
                     .zip(&want)

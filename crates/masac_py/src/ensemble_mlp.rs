@@ -2,8 +2,8 @@
 
 use crate::errors::{enter_native, NativeError};
 use ensemble_mlp::{
-    AdamSlots, Batch, Hyper, Keep, Kernel, MlpShape, ParamGrads, Params, SacShape, SacUpdate,
-    Workspace,
+    AdamSlots, Batch, Hyper, Keep, Kernel, MlpError, MlpShape, Operand, ParamGrads, Params,
+    SacShape, SacUpdate, Stats, Workspace,
 };
 use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn};
 use pyo3::prelude::*;
@@ -40,58 +40,150 @@ fn kernel_named(arg: &str, name: Option<&str>) -> Result<Kernel, NativeError> {
     }
 }
 
-/// The kernel the fused passes run on here: `"amx"` (Intel AMX tiles), `"avx512"` or
-/// `"avx2"` (float32 FMA microkernels), or `"portable"`; the `MASAC_SIMD` environment
-/// variable, when set, names the one to use.
-#[pyfunction]
-pub fn ensemble_mlp_kernel() -> PyResult<&'static str> {
-    Ok(kernel_named("kernel", None)?.name())
+/// The products' operands, `"bf16"` or `"fp32"` (see `ensemble_mlp::operand`).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Operands {
+    Bf16,
+    Fp32,
 }
 
-/// Every kernel this CPU and OS can run, the fastest first (`"portable"` last).
+impl Operands {
+    fn parse(name: &str) -> Result<Operands, NativeError> {
+        match name {
+            "bf16" => Ok(Operands::Bf16),
+            "fp32" => Ok(Operands::Fp32),
+            other => Err(NativeError::Value(format!(
+                "operands: expected 'bf16' or 'fp32', got {other:?}"
+            ))),
+        }
+    }
+
+    /// The kernel products of these operands run on when `kernel` is asked for.
+    fn kernel_for(self, kernel: Kernel) -> Kernel {
+        match self {
+            Operands::Bf16 => <u16 as Operand>::kernel_for(kernel),
+            Operands::Fp32 => <f32 as Operand>::kernel_for(kernel),
+        }
+    }
+}
+
+/// The kernel the fused passes on `operands` (`"bf16"` or `"fp32"`) run on here: `"amx"`
+/// (Intel AMX tiles), `"avx512-bf16"` (AVX512-BF16 dot products), `"avx512"` or `"avx2"`
+/// (float32 FMA microkernels), or `"portable"`; float32 operands run on an FMA kernel. The
+/// `MASAC_SIMD` environment variable, when set, names the one to use.
 #[pyfunction]
-pub fn ensemble_mlp_kernels() -> Vec<&'static str> {
-    Kernel::available().into_iter().map(Kernel::name).collect()
+#[pyo3(signature = (operands = "bf16"))]
+pub fn ensemble_mlp_kernel(operands: &str) -> PyResult<&'static str> {
+    let operands = Operands::parse(operands)?;
+    Ok(operands.kernel_for(kernel_named("kernel", None)?).name())
+}
+
+/// Every kernel this CPU and OS can run for `operands`, the fastest first (`"portable"` last).
+#[pyfunction]
+#[pyo3(signature = (operands = "bf16"))]
+pub fn ensemble_mlp_kernels(operands: &str) -> PyResult<Vec<&'static str>> {
+    let operands = Operands::parse(operands)?;
+    let mut names: Vec<&'static str> = Vec::new();
+    for k in Kernel::available() {
+        let name = operands.kernel_for(k).name();
+        if !names.contains(&name) {
+            names.push(name);
+        }
+    }
+    Ok(names)
+}
+
+/// One ensemble's buffers, for either kind of operands.
+enum AnyWorkspace {
+    Bf16(Workspace<u16>),
+    Fp32(Workspace<f32>),
+}
+
+/// `$body` with `$ws` bound to the workspace, whichever its operands.
+macro_rules! with_workspace {
+    ($any:expr, $ws:ident => $body:expr) => {
+        match $any {
+            AnyWorkspace::Bf16($ws) => $body,
+            AnyWorkspace::Fp32($ws) => $body,
+        }
+    };
+}
+
+/// One learner's update, for either kind of operands.
+enum AnyUpdate {
+    Bf16(SacUpdate<u16>),
+    Fp32(SacUpdate<f32>),
+}
+
+/// `$body` with `$u` bound to the update, whichever its operands.
+macro_rules! with_update {
+    ($any:expr, $u:ident => $body:expr) => {
+        match $any {
+            AnyUpdate::Bf16($u) => $body,
+            AnyUpdate::Fp32($u) => $body,
+        }
+    };
+}
+
+impl AnyUpdate {
+    fn step(
+        &mut self,
+        params: &mut Params<'_>,
+        batch: &Batch<'_>,
+        hyper: &Hyper,
+    ) -> Result<Stats, MlpError> {
+        with_update!(self, u => u.step(params, batch, hyper))
+    }
 }
 
 /// The buffers of an ensemble MLP's fused passes at one shape (members, batch, layer widths),
 /// and the passes themselves; see the `ensemble_mlp` crate for the arithmetic and layouts.
 #[pyclass(name = "EnsembleMlpWorkspace", module = "masac._native")]
 pub struct PyEnsembleMlp {
-    ws: Workspace,
+    ws: AnyWorkspace,
 }
 
 #[pymethods]
 impl PyEnsembleMlp {
     #[new]
-    #[pyo3(signature = (members, batch, dims, kernel = None, layer_norm = false))]
+    #[pyo3(signature = (members, batch, dims, kernel = None, layer_norm = false, operands = "bf16"))]
     fn new(
         members: usize,
         batch: usize,
         dims: Vec<usize>,
         kernel: Option<&str>,
         layer_norm: bool,
+        operands: &str,
     ) -> PyResult<Self> {
+        let operands = Operands::parse(operands)?;
         let kernel = kernel_named("kernel", kernel)?;
         let shape = MlpShape::new(members, batch, dims)
             .map_err(NativeError::from)?
             .with_layer_norm(layer_norm);
-        Ok(PyEnsembleMlp {
-            ws: Workspace::new(shape, kernel),
-        })
+        let ws = match operands {
+            Operands::Bf16 => AnyWorkspace::Bf16(Workspace::with_operands(shape, kernel)),
+            Operands::Fp32 => AnyWorkspace::Fp32(Workspace::with_operands(shape, kernel)),
+        };
+        Ok(PyEnsembleMlp { ws })
     }
 
-    /// `"amx"`, `"avx512"`, `"avx2"` or `"portable"`.
+    /// `"amx"`, `"avx512-bf16"`, `"avx512"`, `"avx2"` or `"portable"`.
     #[getter]
     fn kernel(&self) -> &'static str {
-        self.ws.kernel().name()
+        with_workspace!(&self.ws, ws => ws.kernel().name())
+    }
+
+    /// `"bf16"` or `"fp32"`: the products' operands.
+    #[getter]
+    fn operands(&self) -> &'static str {
+        with_workspace!(&self.ws, ws => ws.operands())
     }
 
     /// (members, batch, dims)
     #[getter]
     fn shape(&self) -> (usize, usize, Vec<usize>) {
-        let s = self.ws.shape();
-        (s.members, s.batch, s.dims.clone())
+        let s = with_workspace!(&self.ws, ws => ws.shape().clone());
+        (s.members, s.batch, s.dims)
     }
 
     /// Writes the outputs into `out` from `x` (`inputs` of them, member `m` reading input
@@ -122,19 +214,13 @@ impl PyEnsembleMlp {
             .collect::<Result<Vec<_>, _>>()?;
         let out = contiguous_mut("out", &mut out)?;
         let ws = &mut self.ws;
+        let keep = Keep {
+            param_grad,
+            input_grad,
+        };
         enter_native(py, || {
-            ws.forward(
-                x,
-                inputs,
-                &w,
-                &b,
-                out,
-                Keep {
-                    param_grad,
-                    input_grad,
-                },
-            )
-            .map_err(NativeError::from)
+            with_workspace!(ws, ws => ws.forward(x, inputs, &w, &b, out, keep))
+                .map_err(NativeError::from)
         })
     }
 
@@ -176,7 +262,7 @@ impl PyEnsembleMlp {
         };
         let ws = &mut self.ws;
         enter_native(py, || {
-            ws.backward(d_out, gx, grads).map_err(NativeError::from)
+            with_workspace!(ws, ws => ws.backward(d_out, gx, grads)).map_err(NativeError::from)
         })
     }
 }
@@ -193,7 +279,7 @@ type AdamArrays = (
 /// updates in place. The arrays are held, not copied: they must stay the learner's tensors.
 #[pyclass(name = "SacUpdate", module = "masac._native")]
 pub struct PySacUpdate {
-    update: SacUpdate,
+    update: AnyUpdate,
     hyper: Hyper,
     actor: Vec<Py<PyArrayDyn<f32>>>,
     critic: Vec<Py<PyArrayDyn<f32>>>,
@@ -226,7 +312,7 @@ fn slices<'py>(
 impl PySacUpdate {
     #[new]
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (agents, obs, act, batch, actor_hidden, critic_hidden, prior, actor, critic, target, log_alpha, actor_adam, critic_adam, alpha_adam, lr, betas, eps, tau, target_entropy, autotune_alpha, critic_layer_norm = false, kernel = None, threads = 1))]
+    #[pyo3(signature = (agents, obs, act, batch, actor_hidden, critic_hidden, prior, actor, critic, target, log_alpha, actor_adam, critic_adam, alpha_adam, lr, betas, eps, tau, target_entropy, autotune_alpha, critic_layer_norm = false, kernel = None, threads = 1, operands = "bf16"))]
     fn new(
         py: Python<'_>,
         agents: usize,
@@ -252,7 +338,9 @@ impl PySacUpdate {
         critic_layer_norm: bool,
         kernel: Option<&str>,
         threads: usize,
+        operands: &str,
     ) -> PyResult<Self> {
+        let operands = Operands::parse(operands)?;
         let prior = match prior {
             Some(p) => Some(contiguous("prior", &p)?.to_vec()),
             None => None,
@@ -267,9 +355,15 @@ impl PySacUpdate {
             critic_layer_norm,
         };
         let kernel = kernel_named("kernel", kernel)?;
-        let mut update = SacUpdate::new(shape, prior, kernel).map_err(NativeError::from)?;
-        update
-            .set_threads(threads)
+        let mut update = match operands {
+            Operands::Bf16 => AnyUpdate::Bf16(
+                SacUpdate::with_operands(shape, prior, kernel).map_err(NativeError::from)?,
+            ),
+            Operands::Fp32 => AnyUpdate::Fp32(
+                SacUpdate::with_operands(shape, prior, kernel).map_err(NativeError::from)?,
+            ),
+        };
+        with_update!(&mut update, u => u.set_threads(threads))
             .map_err(|e| NativeError::Value(e.to_string()))?;
         // every array is written in place: no two may share memory
         let mut seen = std::collections::HashSet::new();
@@ -312,20 +406,26 @@ impl PySacUpdate {
     /// The kernel the step runs on (see `ensemble_mlp_kernel`).
     #[getter]
     fn kernel(&self) -> &'static str {
-        self.update.kernel().name()
+        with_update!(&self.update, u => u.kernel().name())
+    }
+
+    /// `"bf16"` or `"fp32"`: the products' operands.
+    #[getter]
+    fn operands(&self) -> &'static str {
+        with_update!(&self.update, u => u.operands())
     }
 
     /// The threads the step spreads the networks' members over (the caller's and helpers of its own).
     #[getter]
     fn threads(&self) -> usize {
-        self.update.threads()
+        with_update!(&self.update, u => u.threads())
     }
 
     /// Seconds the steps so far spent in the networks' passes, the Adam steps, the Polyak
     /// averaging and in all (the element-wise work between the passes is the rest), and the
     /// number of steps.
     fn times<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
-        let t = self.update.times();
+        let t = with_update!(&self.update, u => u.times());
         let d = pyo3::types::PyDict::new(py);
         d.set_item("passes", t.passes)?;
         d.set_item("adam", t.adam)?;
