@@ -48,7 +48,7 @@ import masac.envs  # noqa: F401  (registers masac/AgileEye-v0)
 import numpy as np
 import torch
 from masac.agents import MASAC
-from masac.agents.config import PRECISIONS
+from masac.agents.config import FUSED_OPERANDS, PRECISIONS
 from masac.envs import AgileEyeBatchEnv
 
 HIDDEN = (128, 128)
@@ -251,7 +251,7 @@ def run(args) -> dict:
         learners = [SB3Learner(args.warmup)]
         for precision in args.precision:
             for compile in [False, True] if args.compile else [False]:
-                native = precision == "bf16-fused" or (precision == "auto" and not compile)
+                native = precision in FUSED_OPERANDS or (precision == "auto" and not compile)
                 for kernel in (args.kernels or [None]) if native else [None]:
                     for agents in ("single", "per_limb"):
                         learners.append(
@@ -284,7 +284,7 @@ def run(args) -> dict:
         if args.profile and threads == args.threads[0]:
             split = {}
             for lr in learners[1:]:
-                fused = lr.model.precision == "bf16-fused"
+                fused = lr.model.precision in FUSED_OPERANDS
                 split[lr.name] = (native_split if fused else profile_split)(lr.model, args.updates)
     out = {
         "machine": platform.processor() or platform.machine(),

@@ -172,7 +172,11 @@ def test_bf16_resumes_bit_for_bit(tmp_path):
 @pytest.mark.parametrize(
     ("option", "value", "said"),
     [
-        ("precision", "fp16", "precision: expected 'auto', 'fp32', 'bf16' or 'bf16-fused'"),
+        (
+            "precision",
+            "fp16",
+            "precision: expected 'auto', 'fp32', 'bf16', 'bf16-fused' or 'fp32-fused', got 'fp16'",
+        ),
         ("compile", "yes", "compile: expected True or False"),
         ("device", "tpu", "device: expected 'cpu', 'cuda' or 'auto'"),
         ("device", 3, "device: expected 'cpu', 'cuda' or 'auto'"),

@@ -6,12 +6,12 @@
 //!
 //! - **bfloat16** (`u16`, the raw bits; see [`crate::bf16`]): half the memory, and the operand
 //!   that AMX tiles and AVX512-BF16's dot products multiply natively. It rounds every operand
-//!   to 8 significant bits, which measurably slows learning (masac's demo tracked 8 % worse at
-//!   40,000 steps than in float32, BENCHMARKS.md).
+//!   to 8 significant bits.
 //! - **float32** (`f32`): no rounding at all, so the passes compute what torch's float32 does
 //!   (in another summation order). On a CPU whose products are float32 fused multiply-adds
-//!   anyway (AVX2, AVX-512F without BF16, the portable loops) it costs nothing but memory:
-//!   there bfloat16 operands are widened to float32 before they are multiplied.
+//!   anyway (AVX2, AVX-512F without BF16, the portable loops) the products cost the same:
+//!   there bfloat16 operands are widened to float32 before they are multiplied. What moves
+//!   around them is twice the bytes (a few per cent of a whole update, BENCHMARKS.md).
 //!
 //! Float32 products run on the float32 FMA kernels only: a kernel asked for with AMX tiles or
 //! AVX512-BF16 computes them on the FMA kernel of its vector level ([`Operand::kernel_for`]).

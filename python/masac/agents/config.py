@@ -20,10 +20,13 @@ from typing import Any
 
 from masac.errors import ConfigError, InvalidValueError
 
-__all__ = ["MASACConfig", "PRECISIONS", "ACTOR_PRIORS"]
+__all__ = ["MASACConfig", "PRECISIONS", "FUSED_OPERANDS", "ACTOR_PRIORS"]
 
+#: the fused precisions (the whole update native, the networks as fused passes) and the
+#: operands of their hidden layers' products
+FUSED_OPERANDS = {"bf16-fused": "bf16", "fp32-fused": "fp32"}
 #: the ``precision`` settings
-PRECISIONS = ("auto", "fp32", "bf16", "bf16-fused")
+PRECISIONS = ("auto", "fp32", "bf16", *FUSED_OPERANDS)
 #: the ``actor_prior`` settings
 ACTOR_PRIORS = (None, "pd", "pd-filtered")
 
@@ -93,10 +96,10 @@ class MASACConfig:
     #: threads the learner computes on while :meth:`~masac.agents.MASAC.learn` or
     #: :meth:`~masac.agents.MASAC.train_step` runs (set on entry and restored on return: the
     #: caller's setting is unchanged afterwards); None: torch's own setting. On the torch
-    #: path they are torch's threads. On the native path (``"bf16-fused"``) they are the
-    #: native update's, and torch itself runs on one thread meanwhile: its few small
-    #: operations around the update (the batch's input map, acting) gain nothing from a
-    #: second thread, and its idle threads spin on the cores the update needs. One thread
+    #: path they are torch's threads. On the native path (``"bf16-fused"``, ``"fp32-fused"``)
+    #: they are the native update's, and torch itself runs on one thread meanwhile: its few
+    #: small operations around the update (the batch's input map, acting) gain nothing from
+    #: a second thread, and its idle threads spin on the cores the update needs. One thread
     #: suits these small networks on a shared machine: on a 2-core one, two threads made
     #: every learner (SB3's SAC too) 3-5x slower while other jobs ran (BENCHMARKS.md).
     torch_threads: int | None = 1
@@ -105,10 +108,12 @@ class MASACConfig:
     #: targets, temperatures, weights, gradients and optimiser states float32),
     #: ``"bf16-fused"`` (the whole update native, the networks' hidden layers as bfloat16
     #: products with float32 sums on AMX tiles, AVX512-BF16, or float32 FMA on AVX-512 or
-    #: AVX2, everything else float32; CPU only, ReLU networks with or without
-    #: ``critic_layer_norm``, slow on a CPU with none of these) or ``"auto"``:
-    #: ``"bf16-fused"`` where one of those kernels runs (the device is the CPU, no ``crossq``
-    #: or ``compile``), else ``"fp32"``. The learner's ``precision`` and ``kernel``
+    #: AVX2, everything else float32), ``"fp32-fused"`` (the same native update with float32
+    #: operands: float32 FMA on AVX-512 or AVX2, float32 throughout) or ``"auto"``: on the
+    #: CPU without ``crossq`` or ``compile``, ``"bf16-fused"`` where a native kernel runs
+    #: (AMX, AVX512-BF16, AVX-512 or AVX2), else ``"fp32"``. The
+    #: fused precisions run ReLU networks, with or without ``critic_layer_norm``, on the CPU
+    #: only, and are slow on a CPU without AVX2. The learner's ``precision`` and ``kernel``
     #: attributes say which one runs. See ``docs/learners.md`` for what each costs and gains
     precision: str = "auto"
     #: compile the losses (forward and backward) with ``torch.compile`` on the first gradient
@@ -141,9 +146,8 @@ class MASACConfig:
         ):
             raise InvalidValueError(f"prior_gains: expected two non-negative numbers (kp, kd), got {gains!r}")
         if self.precision not in PRECISIONS:
-            raise InvalidValueError(
-                f"precision: expected 'auto', 'fp32', 'bf16' or 'bf16-fused', got {self.precision!r}"
-            )
+            choices = ", ".join(map(repr, PRECISIONS[:-1])) + f" or {PRECISIONS[-1]!r}"
+            raise InvalidValueError(f"precision: expected {choices}, got {self.precision!r}")
         for key in ("hidden", "critic_hidden"):
             widths = getattr(self, key)
             if key == "critic_hidden" and widths is None:
@@ -169,14 +173,14 @@ class MASACConfig:
             )
         if self.crossq and self.critic_layer_norm:
             raise InvalidValueError("crossq: its critics are batch-renormalised; set critic_layer_norm=False")
-        if self.precision == "bf16-fused":
+        if self.precision in FUSED_OPERANDS:
             for flag, why in (
                 ("crossq", "batch-renormalised critics"),
                 ("compile", "compiled losses (its passes are fused already)"),
             ):
                 if getattr(self, flag):
                     raise InvalidValueError(
-                        f"precision: 'bf16-fused' runs ReLU networks on the CPU, without "
+                        f"precision: {self.precision!r} runs ReLU networks on the CPU, without "
                         f"{why}; set {flag}=False or another precision"
                     )
 

@@ -11,7 +11,7 @@ For every agent ``i`` and a batch of ``B`` transitions:
 - Polyak averaging of the target critics with ``tau`` (not with ``crossq``, which has none).
 
 :class:`TorchUpdate` holds them as methods of the learner (:class:`masac.agents.MASAC`). With
-``precision="bf16-fused"`` the learner runs the same update natively instead
+``precision="bf16-fused"`` or ``"fp32-fused"`` the learner runs the same update natively instead
 (:mod:`masac.agents.native_update`); this one, with the networks' fused passes, is what that
 native update is tested against.
 """
@@ -147,7 +147,7 @@ class TorchUpdate:
 
     def _train_step_torch(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """The update on batch ``b`` with torch's autograd (every precision; with
-        ``"bf16-fused"`` the networks' passes are the native ones, the rest torch's: the
+        a fused precision the networks' passes are the native ones, the rest torch's: the
         reference the native update is tested against)."""
         c = self.config
         alpha = self.log_alpha.exp().detach()  # (N,)

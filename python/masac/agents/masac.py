@@ -31,7 +31,7 @@ Beside this module:
 - :mod:`masac.agents.losses`: the critics', actors' and temperatures' losses and the update step
   with torch's autograd (step 4);
 - :mod:`masac.agents.native_update`: the same update in one native call
-  (``precision="bf16-fused"``);
+  (``precision="bf16-fused"`` or ``"fp32-fused"``);
 - :mod:`masac.agents.precision`: which arithmetic and native kernel the updates run in;
 - :mod:`masac.agents.persistence`: ``save``, ``load``, ``load_env_settings`` and resuming;
 - :mod:`masac.agents.rollout`: what the loop carries between steps (and its checkpointed form);
@@ -50,7 +50,7 @@ import torch
 
 from masac.agents.config import MASACConfig
 from masac.agents.losses import TorchUpdate, adam
-from masac.agents.native_mlp import FUSED
+from masac.agents.native_mlp import FUSED_OPERANDS
 from masac.agents.native_update import NativeUpdate
 from masac.agents.networks import SquashedGaussianActors, TwinCritics
 from masac.agents.persistence import SaveLoad
@@ -160,17 +160,17 @@ class MASAC(SaveLoad, TorchUpdate, NativeUpdate):
         c.check(experience_assembling=self.ea is not None, episode_steps=env.episode_steps)
         #: where the networks live (from ``device``)
         self.device = _device(c.device)
-        if c.precision == "bf16-fused" and self.device.type != "cpu":
+        if c.precision in FUSED_OPERANDS and self.device.type != "cpu":
             raise InvalidValueError(
-                f"precision: 'bf16-fused' runs on the CPU only, got device={c.device!r}; "
+                f"precision: {c.precision!r} runs on the CPU only, got device={c.device!r}; "
                 "use 'bf16' or 'fp32' on a GPU"
             )
         #: the precision the updates run in (``config.precision`` with ``"auto"`` resolved)
         self.precision = resolve_precision(c, self.device)
         self._compute_dtype = COMPUTE_DTYPES[self.precision]
-        #: the native kernel of ``"bf16-fused"`` (``"amx"``, ``"avx512-bf16"``, ``"avx512"``,
-        #: ``"avx2"``, ``"portable"``: :func:`masac.agents.native_mlp.native_kernel`), None for
-        #: torch's
+        #: the native kernel of a fused precision (``"amx"``, ``"avx512-bf16"``, ``"avx512"``,
+        #: ``"avx2"``, ``"portable"``: :func:`masac.agents.native_mlp.native_kernel` of its
+        #: operands), None for torch's
         self.kernel = kernel_of(self.precision)
         self.rng = np.random.default_rng(c.seed)
         # Three seeds, drawn in this order: the generator of predict(), the one of the initial
@@ -219,7 +219,7 @@ class MASAC(SaveLoad, TorchUpdate, NativeUpdate):
         self._losses = {"critic": self._critic_loss, "actor": self._actor_loss}
         self._compiled: dict[str, Callable] = {}
         self._compile_failed = False
-        # precision "bf16-fused": the whole update in one native call, on the tensors' arrays
+        # a fused precision: the whole update in one native call, on the tensors' arrays
         # (built at the first update, after any checkpoint has been loaded into the tensors)
         self._native_update = None
         self._pending_stats: dict[str, torch.Tensor] | None = None
@@ -260,9 +260,9 @@ class MASAC(SaveLoad, TorchUpdate, NativeUpdate):
         noise = None
         if not deterministic:
             noise = torch.randn((self.n, x.shape[1], self.act_dim), generator=generator).to(self.device)
-        # "bf16-fused" is the arithmetic of the updates; the policy acts in float32, the
+        # a fused precision is the arithmetic of the updates; the policy acts in float32, the
         # arithmetic of an exported policy (so predict() and the export agree)
-        dt = None if self._compute_dtype == FUSED else self._compute_dtype
+        dt = None if self._operands else self._compute_dtype
         a, _ = self.actor(x, deterministic=deterministic, noise=noise, compute_dtype=dt)
         return a.transpose(0, 1).cpu().numpy().astype(np.float64)
 
@@ -411,7 +411,7 @@ class MASAC(SaveLoad, TorchUpdate, NativeUpdate):
         c = self.config
         before = torch.get_num_threads()
         if c.torch_threads is not None:
-            torch.set_num_threads(1 if self._compute_dtype == FUSED else c.torch_threads)
+            torch.set_num_threads(1 if self._operands else c.torch_threads)
         try:
             yield
         finally:
@@ -485,7 +485,7 @@ class MASAC(SaveLoad, TorchUpdate, NativeUpdate):
         """:meth:`train_step`, its statistics left as tensors (reading them waits for the
         device and costs a conversion: the learning loop reads them when it logs)."""
         b = self._batch()
-        if self._compute_dtype == FUSED:
+        if self._operands:
             # Eqs. 4-11, the temperatures and line 32 in one native call (masac._native.SacUpdate)
             return self._train_step_native(b)
         return self._train_step_torch(b)
@@ -496,6 +496,11 @@ class MASAC(SaveLoad, TorchUpdate, NativeUpdate):
             self._last_stats = {k: float(v.mean()) for k, v in self._pending_stats.items()}
             self._pending_stats = None
         return self._last_stats
+
+    @property
+    def _operands(self) -> str | None:
+        """The operands of the fused passes (``"bf16"``, ``"fp32"``), None on the torch path."""
+        return FUSED_OPERANDS.get(self.precision)
 
     @property
     def name(self) -> str:

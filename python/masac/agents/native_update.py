@@ -1,6 +1,9 @@
-"""The (MA)SAC update of ``precision="bf16-fused"`` in one native call: ``masac._native.SacUpdate``
+"""The (MA)SAC update of the fused precisions in one native call: ``masac._native.SacUpdate``
 (the crate ``ensemble_mlp``) runs Eqs. 4-11, the temperatures and the target critics' Polyak
-averaging of :mod:`masac.agents.losses` on the arrays of the learner's own tensors.
+averaging of :mod:`masac.agents.losses` on the arrays of the learner's own tensors. The
+networks' hidden-layer products take bfloat16 operands with ``precision="bf16-fused"`` and
+float32 ones with ``"fp32-fused"`` (:data:`masac.agents.native_mlp.FUSED_OPERANDS`); both sum
+in float32, and everything else is float32 either way.
 
 The native update reads and writes the tensors' memory in place (the networks, the target
 critics, the temperatures and the three Adams' states), so the learner's tensors are always its
@@ -18,7 +21,7 @@ class NativeUpdate:
     it reads are set by ``MASAC.__init__``)."""
 
     def _native(self):
-        """The native update of ``precision="bf16-fused"``: ``masac._native.SacUpdate`` on the
+        """The native update of a fused precision: ``masac._native.SacUpdate`` on the
         arrays of this learner's tensors, built once (Adam's states created as torch creates
         them, so that a checkpoint holds them either way)."""
         if self._native_update is None:
@@ -70,6 +73,7 @@ class NativeUpdate:
                 c.autotune_alpha,
                 c.critic_layer_norm,
                 kernel=self.kernel,
+                operands=self._operands,
                 threads=c.torch_threads or torch.get_num_threads(),
             )
         return self._native_update

@@ -5,8 +5,9 @@ Every agent has its own weights, but all agents run in one batched matrix produc
 agents: all agents' actors are one :class:`SquashedGaussianActors`, all agents' twin critics
 one :class:`TwinCritics`. With one agent they are the ordinary SAC networks.
 
-Fused passes: ``forward(..., compute_dtype="bf16-fused")`` runs a whole network (actor or
-critics) as masac's native fused passes (:mod:`masac.agents.native_mlp`).
+Fused passes: ``forward(..., compute_dtype="bf16-fused")`` (or ``"fp32-fused"``) runs a whole
+network (actor or critics) as masac's native fused passes (:mod:`masac.agents.native_mlp`),
+with the operands of that precision.
 
 Mixed precision: ``forward(..., compute_dtype=torch.bfloat16)`` runs the hidden layers (every
 layer but the output layer: their matrix products, biases and ReLUs) in bfloat16 on bfloat16
@@ -28,7 +29,7 @@ import math
 import torch
 from torch import nn
 
-from masac.agents.native_mlp import FUSED, _Workspaces
+from masac.agents.native_mlp import FUSED_OPERANDS, _Workspaces
 from masac.agents.native_mlp import ensemble_mlp as _fused_mlp
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -164,12 +165,13 @@ class EnsembleMLP(nn.Sequential):
     def forward(
         self, x: torch.Tensor, compute_dtype: torch.dtype | str | None = None, detach: bool = False
     ) -> torch.Tensor:
-        if compute_dtype == FUSED:
+        operands = FUSED_OPERANDS.get(compute_dtype)
+        if operands is not None:
             if self._norms or not self._output_layer:
                 raise ValueError(
-                    "precision 'bf16-fused' runs ReLU MLPs with or without layer norm, no batch norm"
+                    f"precision {compute_dtype!r} runs ReLU MLPs with or without layer norm, no batch norm"
                 )
-            return _fused_mlp(self._linears, self._workspaces, x, detach)
+            return _fused_mlp(self._linears, self._workspaces, x, detach, operands)
         if compute_dtype is not None:
             x = x.to(compute_dtype)
         *hidden, last = self._linears
@@ -238,8 +240,9 @@ class SquashedGaussianActors(nn.Module):
         noise: torch.Tensor | None = None,
         compute_dtype: torch.dtype | str | None = None,
     ):
-        if compute_dtype == FUSED:  # body and head as one network
-            out = _fused_mlp((*self.body._linears, self.head), self.body._workspaces, x)
+        operands = FUSED_OPERANDS.get(compute_dtype)
+        if operands is not None:  # body and head as one network
+            out = _fused_mlp((*self.body._linears, self.head), self.body._workspaces, x, operands=operands)
         else:
             h = self.body(x, compute_dtype).relu_()  # every body layer is a hidden layer
             out = self.head(h.float())
@@ -298,13 +301,13 @@ class TwinCritics(nn.Module):
         self,
         x: torch.Tensor,
         a: torch.Tensor,
-        compute_dtype: torch.dtype | None = None,
+        compute_dtype: torch.dtype | str | None = None,
         detach: bool = False,
     ) -> torch.Tensor:
         if a.dim() == 2:  # one input (batch, in) for all 2 * agents critics
             xa = torch.cat([x, a], dim=-1)
         else:  # per-agent joint actions: critic j belongs to agent j % agents
             xa = torch.cat([x.unsqueeze(0).expand(self.agents, -1, -1), a], dim=-1)
-            if compute_dtype != FUSED:  # the fused passes read input j % agents themselves
+            if compute_dtype not in FUSED_OPERANDS:  # the fused passes read input j % agents themselves
                 xa = xa.repeat(2, 1, 1)
         return self.q(xa, compute_dtype, detach).squeeze(-1).view(2, self.agents, -1)

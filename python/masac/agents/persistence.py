@@ -24,8 +24,8 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from masac.agents.native_mlp import FUSED
-from masac.agents.precision import COMPUTE_DTYPES, FMA_KERNELS, runnable_kernel
+from masac.agents.native_mlp import FUSED_OPERANDS
+from masac.agents.precision import COMPUTE_DTYPES, FMA_KERNELS, kernel_of
 from masac.agents.rollout import Rollout
 from masac.errors import CorruptFileError, InvalidValueError, MasacIOError
 from masac.files import atomic_write
@@ -122,15 +122,12 @@ class SaveLoad:
         """The saved precision and kernel where this host runs them, else a warning naming
         both (``strict``: an error)."""
         precision, kernel = saved["precision"], saved["kernel"]
-        if precision == "bf16-fused" and self.device.type != "cpu":
+        if precision in FUSED_OPERANDS and self.device.type != "cpu":
             here = (self.precision, self.kernel)
-        elif precision == "bf16-fused":
-            self.precision, self._compute_dtype = precision, FUSED
-            self.kernel = runnable_kernel(kernel)
-            here = (precision, self.kernel)
         else:
-            self.precision, self._compute_dtype, self.kernel = precision, COMPUTE_DTYPES[precision], None
-            here = (precision, None)
+            self.precision, self._compute_dtype = precision, COMPUTE_DTYPES[precision]
+            self.kernel = kernel_of(precision, kernel)
+            here = (precision, self.kernel)
         if here == (precision, kernel):
             return
 
@@ -139,7 +136,8 @@ class SaveLoad:
 
         why = f"{path} was trained in {said(precision, kernel)}, which this host cannot run; training goes on in {said(*here)}"
         if here[0] == precision and {here[1], kernel} <= FMA_KERNELS:
-            # the FMA kernels sum every entry alike: the same bits, at another speed
+            # the FMA kernels sum every entry alike, for either operands: the same bits, at
+            # another speed
             warnings.warn(f"{why}, the same arithmetic (the FMA kernels give the same bits)", stacklevel=3)
             return
         if strict:
@@ -212,7 +210,8 @@ class SaveLoad:
         trained on AMX loaded on a CPU without it, say) the load warns, naming both, and
         training goes on in this host's arithmetic, no longer bit for bit (``strict=True``
         refuses instead); one FMA kernel for another (``"avx512"``, ``"avx2"``,
-        ``"portable"``) gives the same bits, and the warning says so.
+        ``"portable"``) gives the same bits, and the warning says so. ``"fp32-fused"`` runs on
+        those kernels only, so its models go on bit for bit on any CPU.
         """
         from masac.agents.masac import MASAC, SAC
         from masac.buffer import EABuffer, EAConfig

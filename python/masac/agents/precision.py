@@ -1,8 +1,9 @@
 """The arithmetic a learner's updates run in: the ``precision`` setting resolved, and the native
-kernel of ``"bf16-fused"``.
+kernel of the fused precisions (``"bf16-fused"``, ``"fp32-fused"``).
 
 Every question to the native library about its kernels is asked here (a test that pretends to be
-another host patches ``native_kernel`` and ``native_kernels`` of this module).
+another host patches ``native_kernel`` and ``native_kernels`` of this module; both take the
+operands, ``"bf16"`` or ``"fp32"``).
 """
 
 from __future__ import annotations
@@ -10,32 +11,54 @@ from __future__ import annotations
 import torch
 
 from masac.agents.config import MASACConfig
-from masac.agents.native_mlp import FUSED, native_kernel, native_kernels
+from masac.agents.native_mlp import FUSED_OPERANDS, native_kernel, native_kernels
 
-#: the dtype of the hidden layers for each ``precision`` setting (None: float32 throughout)
-COMPUTE_DTYPES = {"fp32": None, "bf16": torch.bfloat16, "bf16-fused": FUSED}
+#: the dtype of the hidden layers for each ``precision`` setting (None: float32 throughout; a
+#: fused precision's own name routes the networks through the fused passes)
+COMPUTE_DTYPES = {"fp32": None, "bf16": torch.bfloat16, **{p: p for p in FUSED_OPERANDS}}
 
 
-#: the native kernels whose products are float32 FMA chains in one order: the same bits
-#: ("avx512-bf16" gave them too where it was tested, but flushes values below 2^-126 to zero)
+#: the native kernels whose products are float32 FMA chains in one order: the same bits, for
+#: either operands ("avx512-bf16" gave them too where it was tested, but flushes values below
+#: 2^-126 to zero)
 FMA_KERNELS = {"avx512", "avx2", "portable"}
+
+#: what ``"auto"`` runs on the CPU, by the native kernel of bfloat16 operands there
+_AUTO = {
+    "amx": "bf16-fused",
+    "avx512-bf16": "bf16-fused",
+    "avx512": "bf16-fused",
+    "avx2": "bf16-fused",
+    "portable": "fp32",
+}
 
 
 def resolve_precision(c: MASACConfig, device: torch.device) -> str:
-    """The precision a learner runs (``"auto"`` resolved: see ``MASACConfig.precision``)."""
+    """The precision a learner runs (``"auto"`` resolved: see ``MASACConfig.precision``).
+
+    ``"auto"`` on the CPU without ``crossq`` or ``compile`` follows the native kernel of
+    bfloat16 operands there:
+
+    - ``"amx"``, ``"avx512-bf16"``, ``"avx512"``, ``"avx2"``: ``"bf16-fused"``, the fastest
+      native update. On AVX2 ``"fp32-fused"`` runs the same products (float32 FMAs either way)
+      but moves twice the bytes around them: 3 % slower on one thread and 10 % on two
+      (BENCHMARKS.md), and it tracked no better at the demo's 40,000 steps (3 seeds), so it
+      is a choice, not the default.
+    - ``"portable"``: ``"fp32"`` (torch); the portable loops are slow.
+
+    Elsewhere (a GPU, ``crossq``, ``compile``): ``"fp32"``."""
     if c.precision != "auto":
         return c.precision
-    plain = not (c.crossq or c.compile)
-    native = native_kernel() != "portable"  # AMX tiles, or float32 FMA on AVX-512 or AVX2
-    return "bf16-fused" if plain and device.type == "cpu" and native else "fp32"
+    if c.crossq or c.compile or device.type != "cpu":
+        return "fp32"
+    return _AUTO[native_kernel()]
 
 
-def kernel_of(precision: str) -> str | None:
-    """The native kernel the updates of ``precision`` run on here: the fastest this CPU runs
-    (or ``MASAC_SIMD``'s) for ``"bf16-fused"``, None for torch's arithmetic."""
-    return native_kernel() if precision == "bf16-fused" else None
-
-
-def runnable_kernel(kernel: str | None) -> str:
-    """``kernel`` where this host runs it, else the one it would choose itself."""
-    return kernel if kernel in native_kernels() else native_kernel()
+def kernel_of(precision: str, saved: str | None = None) -> str | None:
+    """The native kernel the updates of ``precision`` run on here: ``saved`` (a checkpoint's)
+    where this CPU runs it for the precision's operands, else the fastest it runs for them
+    (or ``MASAC_SIMD``'s); None for torch's arithmetic."""
+    operands = FUSED_OPERANDS.get(precision)
+    if operands is None:
+        return None
+    return saved if saved in native_kernels(operands) else native_kernel(operands)
