@@ -373,6 +373,30 @@ def test_native_update_is_the_autograd_update_through_the_same_networks(agents, 
     assert max((x - y).abs().max() for x, y in zip(_state(native), _state(start), strict=True)) > 1e-4
 
 
+@pytest.mark.parametrize("options", [{}, {"critic_layer_norm": True, "actor_prior": "pd", "gamma": 0.8}])
+def test_the_native_float32_update_is_torchs_float32_update(options):
+    # "fp32-fused" against precision "fp32", torch's own networks and autograd, from the same
+    # state on the same batches: every state within float32 rounding after three steps, while
+    # bfloat16 operands land further away than that
+    rtol, atol = UPDATE_TOLERANCE[FP32]
+    torch_fp32 = _warm(precision="fp32", **options)
+    native, bf16 = _warm(precision=FP32, **options), _warm(precision=BF16, **options)
+    for x, y in zip(_state(native), _state(torch_fp32), strict=True):
+        assert torch.equal(x, y)  # the same start
+    for _ in range(3):
+        for m in (torch_fp32, native, bf16):
+            m._train_step()
+    assert torch_fp32.precision == "fp32" and native._native().operands == "fp32"
+    for x, y in zip(
+        _state(native) + _optimiser_states(native),
+        _state(torch_fp32) + _optimiser_states(torch_fp32),
+        strict=True,
+    ):
+        torch.testing.assert_close(x, y, rtol=rtol, atol=atol)
+    off, total = _states_apart(bf16, torch_fp32, rtol, atol)
+    assert off > 0.01 * total, (off, total)
+
+
 def test_the_float32_update_is_told_apart_from_the_bfloat16_one():
     # the tolerance of the float32 operands' update is tight enough to fail bfloat16 operands
     rtol, atol = UPDATE_TOLERANCE[FP32]
