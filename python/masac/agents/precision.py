@@ -41,7 +41,7 @@ def resolve_precision(c: MASACConfig, device: torch.device) -> str:
 
     - ``"amx"``, ``"avx512-bf16"``, ``"avx512"``, ``"avx2"``: ``"bf16-fused"``, the fastest
       native update. On AVX2 ``"fp32-fused"`` runs the same products (float32 FMAs either way)
-      but moves twice the bytes around them: 3 % slower on one thread and 10 % on two
+      but moves twice the bytes around them: 4 % slower on one thread and 9 % on two
       (BENCHMARKS.md), and it tracked no better at the demo's 40,000 steps (3 seeds), so it
       is a choice, not the default.
     - ``"portable"``: ``"fp32"`` (torch); the portable loops are slow.
