@@ -88,12 +88,7 @@ pub fn transpose_u32(
     cols: usize,
     avx512: bool,
 ) {
-    assert!(rows.is_multiple_of(16) && cols.is_multiple_of(16));
-    assert!(
-        rows == 0
-            || cols == 0
-            || (src.len() >= (rows - 1) * ld_src + cols && dst.len() >= (cols - 1) * ld_dst + rows)
-    );
+    check_transpose(dst.len(), ld_dst, src.len(), ld_src, rows, cols);
     for i0 in (0..rows).step_by(16) {
         for j0 in (0..cols).step_by(16) {
             #[cfg(target_arch = "x86_64")]
@@ -126,17 +121,24 @@ pub fn transpose<T: Copy>(
     rows: usize,
     cols: usize,
 ) {
-    assert!(rows.is_multiple_of(16) && cols.is_multiple_of(16));
-    assert!(
-        rows == 0
-            || cols == 0
-            || (src.len() >= (rows - 1) * ld_src + cols && dst.len() >= (cols - 1) * ld_dst + rows)
-    );
+    check_transpose(dst.len(), ld_dst, src.len(), ld_src, rows, cols);
     for i0 in (0..rows).step_by(16) {
         for j0 in (0..cols).step_by(16) {
             transpose_block(dst, ld_dst, src, ld_src, i0, j0);
         }
     }
+}
+
+/// Panics unless `rows` and `cols` are multiples of 16 and both buffers hold the transpose's
+/// rows.
+#[inline(always)]
+fn check_transpose(dst: usize, ld_dst: usize, src: usize, ld_src: usize, rows: usize, cols: usize) {
+    assert!(rows.is_multiple_of(16) && cols.is_multiple_of(16));
+    assert!(
+        rows == 0
+            || cols == 0
+            || (src >= (rows - 1) * ld_src + cols && dst >= (cols - 1) * ld_dst + rows)
+    );
 }
 
 /// The 16 x 16 block at `(i0, j0)` of `src` transposed into `dst`.
