@@ -234,3 +234,22 @@ def test_the_robot_file_stays_where_the_rust_core_and_the_wheel_read_it():
         in (root / "crates" / "agile_eye_sim" / "src" / "robot.rs").read_text()
     )
     assert 'path = "python/masac/robot.toml"' in (root / "pyproject.toml").read_text()
+
+
+def test_the_suite_collects_under_the_pytest_command_too():
+    # a test module that imports another's helpers (`from tests.test_learner_update import
+    # ...`) must collect under the `pytest` command, not only under `python -m pytest` (which
+    # puts the working directory on sys.path); it failed before pyproject.toml named the root
+    root = Path(__file__).resolve().parents[1]
+    pytest_command = Path(sys.executable).with_name("pytest")
+    if not pytest_command.exists():
+        pytest.skip(f"no pytest command beside {sys.executable}")
+    done = subprocess.run(
+        [str(pytest_command), "-q", "--collect-only", "tests/test_native_mlp.py"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert "error" not in done.stdout.splitlines()[-1]
