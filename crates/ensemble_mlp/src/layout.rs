@@ -77,7 +77,8 @@ pub fn pair_rows_f32<E: Operand>(
 }
 
 /// `dst (cols, rows) = src (rows, cols)` for 32-bit words, leading dimensions `ld_src` and
-/// `ld_dst`; `rows` and `cols` are multiples of 16.
+/// `ld_dst`; `rows` and `cols` are multiples of 16. `avx512`: the caller runs AVX-512, and the
+/// blocks are transposed in its registers (else by [`transpose`]).
 #[inline(always)]
 pub fn transpose_u32(
     dst: &mut [u32],
@@ -88,11 +89,11 @@ pub fn transpose_u32(
     cols: usize,
     avx512: bool,
 ) {
-    check_transpose(dst.len(), ld_dst, src.len(), ld_src, rows, cols);
-    for i0 in (0..rows).step_by(16) {
-        for j0 in (0..cols).step_by(16) {
-            #[cfg(target_arch = "x86_64")]
-            if avx512 {
+    #[cfg(target_arch = "x86_64")]
+    if avx512 {
+        check_transpose(dst.len(), ld_dst, src.len(), ld_src, rows, cols);
+        for i0 in (0..rows).step_by(16) {
+            for j0 in (0..cols).step_by(16) {
                 // SAFETY: the caller has AVX-512 (avx512 is only set then) and the block lies
                 // inside both slices (checked above)
                 unsafe {
@@ -103,15 +104,16 @@ pub fn transpose_u32(
                         ld_dst,
                     )
                 };
-                continue;
             }
-            let _ = avx512;
-            transpose_block(dst, ld_dst, src, ld_src, i0, j0);
         }
+        return;
     }
+    let _ = avx512;
+    transpose(dst, ld_dst, src, ld_src, rows, cols)
 }
 
-/// [`transpose_u32`] for any element (float32 pairs, say), without vector registers.
+/// `dst (cols, rows) = src (rows, cols)` for any element (32-bit words, float32 pairs), in
+/// blocks of 16 x 16 without vector registers; `rows` and `cols` are multiples of 16.
 #[inline(always)]
 pub fn transpose<T: Copy>(
     dst: &mut [T],
@@ -124,7 +126,11 @@ pub fn transpose<T: Copy>(
     check_transpose(dst.len(), ld_dst, src.len(), ld_src, rows, cols);
     for i0 in (0..rows).step_by(16) {
         for j0 in (0..cols).step_by(16) {
-            transpose_block(dst, ld_dst, src, ld_src, i0, j0);
+            for i in 0..16 {
+                for j in 0..16 {
+                    dst[(j0 + j) * ld_dst + i0 + i] = src[(i0 + i) * ld_src + j0 + j];
+                }
+            }
         }
     }
 }
@@ -139,23 +145,6 @@ fn check_transpose(dst: usize, ld_dst: usize, src: usize, ld_src: usize, rows: u
             || cols == 0
             || (src >= (rows - 1) * ld_src + cols && dst >= (cols - 1) * ld_dst + rows)
     );
-}
-
-/// The 16 x 16 block at `(i0, j0)` of `src` transposed into `dst`.
-#[inline(always)]
-fn transpose_block<T: Copy>(
-    dst: &mut [T],
-    ld_dst: usize,
-    src: &[T],
-    ld_src: usize,
-    i0: usize,
-    j0: usize,
-) {
-    for i in 0..16 {
-        for j in 0..16 {
-            dst[(j0 + j) * ld_dst + i0 + i] = src[(i0 + i) * ld_src + j0 + j];
-        }
-    }
 }
 
 /// A 16 x 16 block of words transposed in registers: a 4 x 4 transpose inside every 128-bit

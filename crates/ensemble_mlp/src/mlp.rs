@@ -2,12 +2,14 @@
 //!
 //! Member `m` maps an input row `x` (`dims[0]` wide) through hidden layers
 //! `h_{l+1} = relu(h_l W_l[m] + b_l[m])` and an output layer `y = h_L W_L[m] + b_L[m]`
-//! (`dims[L+1]` wide, no activation). The hidden layers' products take bfloat16 operands (the
-//! input, the activations, the weights rounded to bfloat16) with float32 sums; biases, ReLUs and
-//! the output layer are float32 (the output layer reads the bfloat16 activations, widened). The
-//! backward pass rounds each layer's gradient to bfloat16 for its two products and keeps the
-//! bias gradients float32. This is the arithmetic of torch's bfloat16 matrix products without
-//! the intermediate roundings of the sums.
+//! (`dims[L+1]` wide, no activation). The hidden layers' products take operands of the
+//! workspace's [`Operand`] type (the input, the activations, the weights rounded to it: bfloat16
+//! by default, or float32) with float32 sums; biases, ReLUs and the output layer are float32
+//! (the output layer reads the activations, widened). The backward pass rounds each layer's
+//! gradient to the operands for its two products and keeps the bias gradients float32. With
+//! bfloat16 operands this is the arithmetic of torch's bfloat16 matrix products without the
+//! intermediate roundings of the sums; with float32 ones, torch's float32 arithmetic up to the
+//! order of the sums.
 //!
 //! A [`Workspace`] holds what the backward pass needs from the forward pass (the activations,
 //! transposed for the weights' gradients, and the weights packed for the products), so that
@@ -77,7 +79,7 @@ impl MlpShape {
         self
     }
 
-    /// Hidden layers (the layers computed with bfloat16 products).
+    /// Hidden layers (the layers computed with the fused products).
     pub fn hidden_layers(&self) -> usize {
         self.dims.len() - 2
     }
@@ -435,7 +437,7 @@ impl<E: Operand> Workspace<E> {
     }
 
     /// The first part of a forward pass (checked arguments, see [`Workspace::check_forward`]),
-    /// on the caller's thread: the inputs converted to bfloat16 (and transposed, for the
+    /// on the caller's thread: the inputs converted to operands (and transposed, for the
     /// weights' gradients), what is kept noted. [`Workspace::forward_tasks`] is the rest.
     #[inline(always)]
     pub(crate) fn prepare_forward(
@@ -919,7 +921,7 @@ fn member_backward_loops<E: Operand>(
         let (n_in, n_o) = (dims[l], dims[l + 1]);
         let (p_in, p_o) = (pd[l], pd[l + 1]);
         let bias_grad = grads.as_mut().map(|g| &mut *g.biases[l]);
-        // dz = dh * relu'(z) (through the normalisation, if any) as bfloat16 rows, the bias
+        // dz = dh * relu'(z) (through the normalisation, if any) as rows of operands, the bias
         // gradient summed in float32
         let h_next = if ctx.layer_norm {
             norm_relu_grad::<E>(

@@ -2,8 +2,8 @@
 
 use crate::errors::{enter_native, NativeError};
 use ensemble_mlp::{
-    AdamSlots, Batch, Hyper, Keep, Kernel, MlpError, MlpShape, Operand, ParamGrads, Params,
-    SacShape, SacUpdate, Stats, Workspace,
+    AdamSlots, Batch, Hyper, Keep, Kernel, MlpShape, Operand, ParamGrads, Params, SacShape,
+    SacUpdate, Workspace,
 };
 use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn};
 use pyo3::prelude::*;
@@ -123,17 +123,6 @@ macro_rules! with_update {
             AnyUpdate::Fp32($u) => $body,
         }
     };
-}
-
-impl AnyUpdate {
-    fn step(
-        &mut self,
-        params: &mut Params<'_>,
-        batch: &Batch<'_>,
-        hyper: &Hyper,
-    ) -> Result<Stats, MlpError> {
-        with_update!(self, u => u.step(params, batch, hyper))
-    }
 }
 
 /// The buffers of an ensemble MLP's fused passes at one shape (members, batch, layer widths),
@@ -474,8 +463,7 @@ impl PySacUpdate {
         };
         let (update, hyper) = (&mut self.update, self.hyper);
         let stats = enter_native(py, || {
-            update
-                .step(&mut params, &batch, &hyper)
+            with_update!(update, u => u.step(&mut params, &batch, &hyper))
                 .map_err(NativeError::from)
         })?;
         Ok((

@@ -23,35 +23,23 @@ COMPUTE_DTYPES = {"fp32": None, "bf16": torch.bfloat16, **{p: p for p in FUSED_O
 #: 2^-126 to zero)
 FMA_KERNELS = {"avx512", "avx2", "portable"}
 
-#: what ``"auto"`` runs on the CPU, by the native kernel of bfloat16 operands there
-_AUTO = {
-    "amx": "bf16-fused",
-    "avx512-bf16": "bf16-fused",
-    "avx512": "bf16-fused",
-    "avx2": "bf16-fused",
-    "portable": "fp32",
-}
-
 
 def resolve_precision(c: MASACConfig, device: torch.device) -> str:
     """The precision a learner runs (``"auto"`` resolved: see ``MASACConfig.precision``).
 
-    ``"auto"`` on the CPU without ``crossq`` or ``compile`` follows the native kernel of
-    bfloat16 operands there:
-
-    - ``"amx"``, ``"avx512-bf16"``, ``"avx512"``, ``"avx2"``: ``"bf16-fused"``, the fastest
-      native update. On AVX2 ``"fp32-fused"`` runs the same products (float32 FMAs either way)
-      but moves twice the bytes around them: 4 % slower on one thread and 9 % on two
-      (BENCHMARKS.md), and it tracked no better at the demo's 40,000 steps (3 seeds), so it
-      is a choice, not the default.
-    - ``"portable"``: ``"fp32"`` (torch); the portable loops are slow.
+    ``"auto"`` on the CPU without ``crossq`` or ``compile`` is ``"bf16-fused"``, the fastest
+    native update, wherever a native kernel runs (AMX, AVX512-BF16, AVX-512, AVX2), and
+    ``"fp32"`` (torch) where only the slow portable loops do. On AVX2 ``"fp32-fused"`` runs
+    the same products (float32 FMAs either way) but moves twice the bytes around them: 4 %
+    slower on one thread and 9 % on two (BENCHMARKS.md), and it tracked no better at the
+    demo's 40,000 steps (3 seeds), so it is a choice, not the default.
 
     Elsewhere (a GPU, ``crossq``, ``compile``): ``"fp32"``."""
     if c.precision != "auto":
         return c.precision
     if c.crossq or c.compile or device.type != "cpu":
         return "fp32"
-    return _AUTO[native_kernel()]
+    return "bf16-fused" if native_kernel() != "portable" else "fp32"
 
 
 def kernel_of(precision: str, saved: str | None = None) -> str | None:
