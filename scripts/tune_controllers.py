@@ -14,7 +14,14 @@ Search ranges (every combination is tried):
   ``zeta = kd / (2 w)`` in 0.7..1, reference-filter window 10..30 samples;
 - computed torque on the whole preview (``computed-torque-preview``: an env with a preview of
   10, the filter reading all of it): ``w`` in 50..120 rad/s, ``zeta`` in 0.7..1, window 20..40
-  (a first grid, ``w`` 40..90 and window 15..40, found its best at ``w`` 90, on its edge).
+  (a first grid, ``w`` 40..90 and window 15..40, found its best at ``w`` 90, on its edge);
+- the torque PID on the whole preview (``pid-torque-preview``, no model: the error against the
+  same filter's fit at ``t_k``, the derivative on its velocity minus the measured speed):
+  ``kp`` in 10..20 N m/rad, ``ki`` in 700..2000 N m/(rad s), ``kd`` in 0.2..0.22 N m s/rad
+  (the 10 ms period's limit is near 0.25, where the loop starts to ring), window 25..35 (a first
+  grid, ``kp`` 15..30, ``ki`` 500..1400, ``kd`` 0.18..0.22 and window 20..40, found its best at
+  ``kp`` 15 and ``ki`` 1400, on its edge, and window 30); the integral bounded so that its term
+  stays within the 1 N m torque limit (anti-windup).
 
 Tuned for model error (the ``-robust`` controllers, ``masac.controllers.robust_gains``): the
 same controllers' gains for the robots the learned ``robust`` recipe trains on, a new perturbed
@@ -48,6 +55,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from masac.agents.pid import PREVIEW_PID_GAINS
 from masac.controllers import PREVIEW_CT_SAMPLES, ComputedTorque, PDGravity, TorquePID
 from masac.envs import AgileEyeBatchEnv
 from masac.evaluation import evaluate
@@ -64,6 +72,13 @@ CT_PREVIEW_GRID = {
     "w": [50.0, 60.0, 70.0, 80.0, 90.0, 100.0, 110.0, 120.0],
     "zeta": [0.7, 1.0],
     "window": [20, 25, 30, 40],
+}
+#: the torque PID reading a preview of PREVIEW_CT_SAMPLES samples (``pid-torque-preview``)
+PID_PREVIEW_GRID = {
+    "kp": [10.0, 15.0, 20.0],
+    "ki": [700.0, 1000.0, 1400.0, 2000.0],
+    "kd": [0.2, 0.22],
+    "window": [25, 30, 35],
 }
 #: the grids tuned for model error, and how a candidate's values become the controller's gains
 ROBUST_GRIDS = {
@@ -115,7 +130,13 @@ def main() -> None:
         "--controllers",
         nargs="+",
         default=["pd-gravity", "computed-torque"],
-        choices=["pd-gravity", "computed-torque", "computed-torque-preview", *ROBUST_GRIDS],
+        choices=[
+            "pd-gravity",
+            "computed-torque",
+            "computed-torque-preview",
+            "pid-torque-preview",
+            *ROBUST_GRIDS,
+        ],
         help="which controllers to tune (the -robust ones for --randomize)",
     )
     p.add_argument("--pd-grid", default="fine", choices=sorted(PD_GRIDS), help="the PD + gravity grid")
@@ -143,6 +164,8 @@ def main() -> None:
         tune_ct(a, t0)
     if "computed-torque-preview" in a.controllers:
         tune_ct(a, t0, preview=PREVIEW_CT_SAMPLES)
+    if "pid-torque-preview" in a.controllers:
+        tune_pid_preview(a, t0)
     for name in ROBUST_GRIDS:
         if name in a.controllers:
             tune_robust(a, name, t0)
@@ -180,6 +203,28 @@ def tune_ct(a, t0, preview: int = 2) -> None:
     write_csv(a.out / name, rows, a)
 
 
+def tune_pid_preview(a, t0) -> None:
+    """The torque PID's grid on an env showing PREVIEW_CT_SAMPLES samples ahead, its filter
+    reading all of them."""
+    rows, preview = [], PREVIEW_PID_GAINS["preview"]
+    for kp, ki, kd, window in itertools.product(*PID_PREVIEW_GRID.values()):
+        s = score(
+            lambda env: TorquePID(
+                env, kp=kp, ki=ki, kd=kd, window=window, preview=preview, integral_limit=1.0 / ki
+            ),
+            a.seeds,
+            a.episodes,
+            preview=PREVIEW_CT_SAMPLES,
+        )
+        rows.append({"kp": kp, "ki": ki, "kd": kd, "window": window, "rmse_sum": s})
+        print(
+            f"pid-torque-preview kp={kp:g} ki={ki:g} kd={kd:g} window={window}: {s:.5f}  "
+            f"({time.perf_counter() - t0:.0f} s)",
+            flush=True,
+        )
+    write_csv(a.out / "tuning_pid_torque_preview.csv", rows, a)
+
+
 def tune_robust(a, name: str, t0) -> None:
     """Every candidate of ``ROBUST_GRIDS[name]`` on robots drawn from ``--randomize``."""
     grid, rows = ROBUST_GRIDS[name], []
@@ -211,7 +256,7 @@ def write_csv(path: Path, rows: list[dict], a) -> None:
 def summarize(out: Path) -> None:
     """``tuning.md``: the best candidate of every grid searched so far."""
     lines = [
-        "# Gains of the model-based controllers, tuned on training seeds",
+        "# Gains of the baselines, tuned on training seeds",
         "",
         "Score: RMSE sum (rad), mean over the episodes of the training seeds (the evaluation "
         "seed 2024 is never used). Made by `python scripts/tune_controllers.py`.",
@@ -224,7 +269,7 @@ def summarize(out: Path) -> None:
         with path.open() as f:
             rows = list(csv.DictReader(f))
         best = min(rows, key=lambda r: float(r["rmse_sum"]))
-        gains = ", ".join(f"{k} = {float(best[k]):g}" for k in ("kp", "kd", "window") if k in best)
+        gains = ", ".join(f"{k} = {float(best[k]):g}" for k in ("kp", "ki", "kd", "window") if k in best)
         lines.append(
             f"| {path.stem.removeprefix('tuning_')} | {len(rows)} | {best['seeds']} x "
             f"{best['episodes']} | {gains} | {float(best['rmse_sum']):.5f} |"

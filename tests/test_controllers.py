@@ -85,6 +85,43 @@ def test_computed_torque_on_the_whole_preview_tracks_better_than_on_two_samples(
     assert round(ct, 4) == 0.0036 and round(ahead, 4) == 0.0018, (ct, ahead)
 
 
+def test_the_torque_pid_on_the_whole_preview_tracks_better_than_computed_torque_on_two_samples():
+    # no model: the README's table quotes it against computed torque (0.0036) and on the same
+    # preview (0.0018)
+    from masac.training import env_for, make_controller
+
+    env = env_for("pid-torque-preview", 8, seed=0, autoreset=False)
+    pid = evaluate(TorquePID(env), env, seed=2024).rmse_sum
+    ahead = evaluate(make_controller("pid-torque-preview", env), env, seed=2024).rmse_sum
+    assert round(ahead, 4) == 0.0023 and pid > 3 * ahead, (pid, ahead)
+
+
+def test_the_torque_pid_on_a_filter_refuses_what_it_cannot_read():
+    env = AgileEyeBatchEnv(num_envs=1)  # shows 2 samples ahead
+    with pytest.raises(InvalidValueError, match=r"preview: .* the env's preview \(2\), got 10"):
+        TorquePID(env, window=30, preview=10)
+    with pytest.raises(InvalidValueError, match="preview: read only by the filter, give window="):
+        TorquePID(env, preview=10)
+    with pytest.raises(InvalidValueError, match="window"):
+        TorquePID(env, window=2)
+    assert TorquePID(AgileEyeBatchEnv(num_envs=1, preview=10), window=30, preview=10).filter.ahead == 10
+    assert TorquePID(env, window=20).name == "TorquePID(kp=20, ki=100, kd=0.2, window=20)"
+
+
+def test_the_torque_pid_on_a_filter_restarts_it_with_each_episode():
+    # the filter's history is per episode: a robot that starts a new one commands as a fresh
+    # controller does on the same observation
+    env = AgileEyeBatchEnv(num_envs=2, seed=3, episode_steps=5, preview=10)
+    pid = TorquePID(env, window=30, preview=10)
+    obs = env.reset(seed=3)
+    for _ in range(5):  # the fifth step ends both episodes and the env starts new ones
+        obs = env.step(pid.predict(obs)[0])[0]
+    fresh = AgileEyeBatchEnv(num_envs=2, seed=3, episode_steps=5, preview=10)
+    np.testing.assert_array_equal(
+        pid.predict(obs)[0], TorquePID(fresh, window=30, preview=10).predict(obs)[0]
+    )
+
+
 def test_computed_torque_tracks_better_with_faster_gains_up_to_the_control_periods_limit():
     # the model_based module's docs: 60 rad/s (the published baseline) 0.0036, 120 rad/s at
     # damping 0.7 0.0029, 140 rad/s past the 10 ms period's limit

@@ -49,10 +49,18 @@ def test_residual_control_with_zero_actions_is_the_torque_pid():
 
 
 @pytest.mark.parametrize(
-    "base", ["computed-torque", "pd-gravity-robust", "computed-torque-robust", "computed-torque-preview"]
+    "base",
+    [
+        "computed-torque",
+        "pd-gravity-robust",
+        "computed-torque-robust",
+        "computed-torque-preview",
+        "pid-torque-preview",
+    ],
 )
-def test_residual_control_with_zero_actions_is_its_model_based_base(base):
-    from masac.controllers import PREVIEW_CT_GAINS, ComputedTorque
+def test_residual_control_with_zero_actions_is_its_base(base):
+    from masac.agents.pid import PREVIEW_PID_GAINS
+    from masac.controllers import PREVIEW_CT_GAINS, ComputedTorque, TorquePID
     from masac.controllers.robust_gains import ROBUST_CONTROLLERS
 
     kw = dict(num_envs=2, autoreset=False, episode_steps=200, seed=0, perturb="delay", preview=10)
@@ -61,16 +69,20 @@ def test_residual_control_with_zero_actions_is_its_model_based_base(base):
     controller, gains = {
         "computed-torque": (ComputedTorque, {}),
         "computed-torque-preview": (ComputedTorque, PREVIEW_CT_GAINS),
+        "pid-torque-preview": (TorquePID, PREVIEW_PID_GAINS),
     }.get(base) or ROBUST_CONTROLLERS[base]
     a = evaluate(Zero(res), res, seed=5)
     b = evaluate(controller(plain, **gains), plain, seed=5)
     np.testing.assert_array_equal(a.rmse, b.rmse)
 
 
-@pytest.mark.parametrize("base", ["torque-pid", "computed-torque-robust"])
+@pytest.mark.parametrize("base", ["torque-pid", "computed-torque-robust", "pid-torque-preview"])
 def test_a_residual_env_restores_its_episode_state_with_its_base_controller(base):
-    # the replay runs the base controller too, its memory restarting where each episode began
+    # the replay runs the base controller too, its memory (integrators, reference filters)
+    # restarting where each episode began
     kw = dict(num_envs=3, seed=4, episode_steps=7, residual=base, previous_action=True)
+    if base.endswith("-preview"):
+        kw["preview"] = 10
     env = AgileEyeBatchEnv(**kw)
     env.reset(seed=4)
     rng = np.random.default_rng(1)
@@ -105,6 +117,10 @@ def test_residual_control_refuses_what_it_cannot_do():
         match=r"residual: 'computed-torque-preview' cannot run on this env: preview: .* preview \(2\), got 10",
     ):
         AgileEyeBatchEnv(num_envs=1, residual="computed-torque-preview")
+    with pytest.raises(
+        InvalidValueError, match=r"residual: 'pid-torque-preview' cannot run on this env: preview"
+    ):
+        AgileEyeBatchEnv(num_envs=1, residual="pid-torque-preview")
 
 
 def test_the_pettingzoo_env_takes_the_options():

@@ -18,6 +18,7 @@ name            what                                                   mode
 ``computed-torque-robust`` computed torque, gains tuned for model error  torque
 ``computed-torque-predictive`` computed torque on a one-period prediction (delay) torque
 ``computed-torque-preview`` computed torque, its filter on a preview of 10     torque
+``pid-torque-preview`` the torque PID on a fit of the preview of 10 (no model)   torque
 ==============  =====================================================  ============
 
 The ``-robust`` gains were tuned for the randomized robots the learned ``robust`` recipe trains
@@ -29,7 +30,9 @@ four (``MODEL_ERROR_BASELINES``) are named controllers like the others (``make_c
 ``demo``, ``reproduce``) keeps the first four. ``computed-torque-preview``
 (``PREVIEW_BASELINES``) is computed torque whose reference filter reads the 10 samples ahead
 that the learned recipes are shown (its env has ``preview=10``): the model-based controller
-given the same view of the reference as they are; the model-error tables list it too.
+given the same view of the reference as they are, and ``pid-torque-preview`` the torque PID
+on the same filter (:data:`~masac.agents.pid.PREVIEW_PID_GAINS`: no model, the reference's
+velocity fed forward); the model-error tables list them too.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ MODEL_ERROR_BASELINES = (
     "computed-torque-predictive",
 )
 #: the baselines shown the learned recipes' longer preview (their env has ``preview=10``)
-PREVIEW_BASELINES = ("computed-torque-preview",)
+PREVIEW_BASELINES = ("computed-torque-preview", "pid-torque-preview")
 #: every named controller (``make_controller``, ``masac render``)
 CONTROLLERS = BASELINES + MODEL_ERROR_BASELINES + PREVIEW_BASELINES
 #: how tables and plots name the baselines
@@ -63,6 +66,7 @@ BASELINE_LABELS = {
     "computed-torque-robust": "computed torque (tuned for model error)",
     "computed-torque-predictive": "computed torque (predicting 1 period of delay)",
     "computed-torque-preview": "computed torque (filter on a preview of 10)",
+    "pid-torque-preview": "PID (torque, on a fit of the preview of 10)",
 }
 ALGORITHMS = LEARNERS + CONTROLLERS
 
@@ -91,6 +95,7 @@ def make_controller(
     with the :class:`~masac.agents.MASACConfig` defaults unless ``learner_kwargs`` say
     otherwise) or a PID baseline for ``env``."""
     from masac.agents import MASAC, SAC, TorquePID, VelocityPID
+    from masac.agents.pid import PREVIEW_PID_GAINS
     from masac.buffer import EAConfig
     from masac.controllers import PREVIEW_CT_GAINS, ComputedTorque, PDGravity, PredictiveComputedTorque
     from masac.controllers.robust_gains import ROBUST_CONTROLLERS
@@ -111,6 +116,8 @@ def make_controller(
         return PredictiveComputedTorque(env, delay=1)
     if algo == "computed-torque-preview":
         return ComputedTorque(env, **PREVIEW_CT_GAINS)
+    if algo == "pid-torque-preview":
+        return TorquePID(env, **PREVIEW_PID_GAINS)
     if algo == "pid-velocity":
         return VelocityPID(env)
     if algo == "pid-torque":
