@@ -15,8 +15,10 @@ fit's velocity: the same three gains and still no model, with the reference's no
 away and its velocity fed forward. On an env with ``preview=10`` and the filter reading all of
 it (the named ``pid-torque-preview``, :data:`PREVIEW_PID_GAINS`) the fit has samples on both
 sides of ``t_k`` and does not lag, and the integral's fast gain takes up the gravity and inertia
-torques a model would have supplied. Both read the reference from the ``tracking`` observation and keep one integrator per
-env and motor; they follow the learners' ``predict`` interface, so the evaluation treats them alike.
+torques a model would have supplied.
+
+Both read the reference from the ``tracking`` observation and keep one integrator per env and
+motor; they follow the learners' ``predict`` interface, so the evaluation treats them alike.
 """
 
 from __future__ import annotations

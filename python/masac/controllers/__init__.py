@@ -1,7 +1,9 @@
 """Classic and model-based controllers: the baselines a learned controller is compared with.
 
 - :class:`VelocityPID` (the paper's baseline, velocity mode) and :class:`TorquePID` (torque
-  mode): model-free, one loop per motor;
+  mode): model-free, one loop per motor; ``TorquePID(window=30, preview=10)`` with
+  :data:`~masac.agents.pid.PREVIEW_PID_GAINS` (the named ``pid-torque-preview``) on a fit of the
+  whole preview of 10, its velocity fed forward;
 - :class:`PDGravity` and :class:`ComputedTorque`: model-based, on the robot's closed-form
   dynamics (:mod:`masac.robots.agile_eye.dynamics`);
 - :data:`PREVIEW_CT_GAINS`: computed torque whose reference filter reads the whole preview of
