@@ -22,6 +22,8 @@ Search ranges (every combination is tried):
   grid, ``kp`` 15..30, ``ki`` 500..1400, ``kd`` 0.18..0.22 and window 20..40, found its best at
   ``kp`` 15 and ``ki`` 1400, on its edge, and window 30); the integral bounded so that its term
   stays within the 1 N m torque limit (anti-windup).
+- the same without its integral (``pd-torque-preview``, the base of the model-free residual
+  recipe): ``kp`` in 30..80 N m/rad, ``kd`` in 0.2..0.22, window 30.
 
 Tuned for model error (the ``-robust`` controllers, ``masac.controllers.robust_gains``): the
 same controllers' gains for the robots the learned ``robust`` recipe trains on, a new perturbed
@@ -80,6 +82,8 @@ PID_PREVIEW_GRID = {
     "kd": [0.2, 0.22],
     "window": [25, 30, 35],
 }
+#: the PD on the same preview (``pd-torque-preview``: the torque PID with ki = 0)
+PD_PREVIEW_GRID = {"kp": [30.0, 40.0, 60.0, 80.0], "ki": [0.0], "kd": [0.2, 0.22], "window": [30]}
 #: the grids tuned for model error, and how a candidate's values become the controller's gains
 ROBUST_GRIDS = {
     "pd-gravity-robust": {"kp": [1.5, 2.0, 2.5, 3.0, 3.5, 4.0], "kd": [0.03, 0.04, 0.05, 0.06, 0.08]},
@@ -135,6 +139,7 @@ def main() -> None:
             "computed-torque",
             "computed-torque-preview",
             "pid-torque-preview",
+            "pd-torque-preview",
             *ROBUST_GRIDS,
         ],
         help="which controllers to tune (the -robust ones for --randomize)",
@@ -165,7 +170,9 @@ def main() -> None:
     if "computed-torque-preview" in a.controllers:
         tune_ct(a, t0, preview=PREVIEW_CT_SAMPLES)
     if "pid-torque-preview" in a.controllers:
-        tune_pid_preview(a, t0)
+        tune_pid_preview(a, t0, "pid-torque-preview", PID_PREVIEW_GRID)
+    if "pd-torque-preview" in a.controllers:
+        tune_pid_preview(a, t0, "pd-torque-preview", PD_PREVIEW_GRID)
     for name in ROBUST_GRIDS:
         if name in a.controllers:
             tune_robust(a, name, t0)
@@ -203,14 +210,17 @@ def tune_ct(a, t0, preview: int = 2) -> None:
     write_csv(a.out / name, rows, a)
 
 
-def tune_pid_preview(a, t0) -> None:
-    """The torque PID's grid on an env showing PREVIEW_CT_SAMPLES samples ahead, its filter
-    reading all of them."""
+def tune_pid_preview(a, t0, name: str, grid: dict) -> None:
+    """The torque PID's ``grid`` on an env showing PREVIEW_CT_SAMPLES samples ahead, its filter
+    reading all of them (``name``: ``pid-torque-preview``, or ``pd-torque-preview`` with ki =
+    0)."""
     rows, preview = [], PREVIEW_PID_GAINS["preview"]
-    for kp, ki, kd, window in itertools.product(*PID_PREVIEW_GRID.values()):
+    for kp, ki, kd, window in itertools.product(*grid.values()):
+        # anti-windup: the integral term within the 1 N m torque limit
+        limit = 1.0 / ki if ki else 0.05
         s = score(
             lambda env: TorquePID(
-                env, kp=kp, ki=ki, kd=kd, window=window, preview=preview, integral_limit=1.0 / ki
+                env, kp=kp, ki=ki, kd=kd, window=window, preview=preview, integral_limit=limit
             ),
             a.seeds,
             a.episodes,
@@ -218,11 +228,11 @@ def tune_pid_preview(a, t0) -> None:
         )
         rows.append({"kp": kp, "ki": ki, "kd": kd, "window": window, "rmse_sum": s})
         print(
-            f"pid-torque-preview kp={kp:g} ki={ki:g} kd={kd:g} window={window}: {s:.5f}  "
+            f"{name} kp={kp:g} ki={ki:g} kd={kd:g} window={window}: {s:.5f}  "
             f"({time.perf_counter() - t0:.0f} s)",
             flush=True,
         )
-    write_csv(a.out / "tuning_pid_torque_preview.csv", rows, a)
+    write_csv(a.out / f"tuning_{name.replace('-', '_')}.csv", rows, a)
 
 
 def tune_robust(a, name: str, t0) -> None:

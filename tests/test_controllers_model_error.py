@@ -186,13 +186,14 @@ def test_the_new_names_are_named_controllers_but_not_in_the_nominal_comparison()
     args = build_parser().parse_args(["render", "computed-torque-predictive"])
     assert args.controller == "computed-torque-predictive"
     entries = baseline_entries()
-    assert [name for name, _, _ in entries][-6:] == [
+    assert [name for name, _, _ in entries][-7:] == [
         "PID (torque, tuned for model error)",
         "PD + gravity (tuned for model error)",
         "computed torque (tuned for model error)",
         "computed torque (predicting 1 period of delay)",
         "computed torque (filter on a preview of 10)",
         "PID (torque, on a fit of the preview of 10)",
+        "PD (torque, on a fit of the preview of 10)",
     ]
     # the preview baselines' env shows them the 10 samples their filters read
-    assert entries[-1][1]["preview"] == entries[-2][1]["preview"] == 10 and entries[0][1]["preview"] == 2
+    assert {entry[1]["preview"] for entry in entries[-3:]} == {10} and entries[0][1]["preview"] == 2

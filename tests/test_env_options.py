@@ -56,10 +56,11 @@ def test_residual_control_with_zero_actions_is_the_torque_pid():
         "computed-torque-robust",
         "computed-torque-preview",
         "pid-torque-preview",
+        "pd-torque-preview",
     ],
 )
 def test_residual_control_with_zero_actions_is_its_base(base):
-    from masac.agents.pid import PREVIEW_PID_GAINS
+    from masac.agents.pid import PREVIEW_PD_GAINS, PREVIEW_PID_GAINS
     from masac.controllers import PREVIEW_CT_GAINS, ComputedTorque, TorquePID
     from masac.controllers.robust_gains import ROBUST_CONTROLLERS
 
@@ -70,6 +71,7 @@ def test_residual_control_with_zero_actions_is_its_base(base):
         "computed-torque": (ComputedTorque, {}),
         "computed-torque-preview": (ComputedTorque, PREVIEW_CT_GAINS),
         "pid-torque-preview": (TorquePID, PREVIEW_PID_GAINS),
+        "pd-torque-preview": (TorquePID, PREVIEW_PD_GAINS),
     }.get(base) or ROBUST_CONTROLLERS[base]
     a = evaluate(Zero(res), res, seed=5)
     b = evaluate(controller(plain, **gains), plain, seed=5)

@@ -19,6 +19,7 @@ name            what                                                   mode
 ``computed-torque-predictive`` computed torque on a one-period prediction (delay) torque
 ``computed-torque-preview`` computed torque, its filter on a preview of 10     torque
 ``pid-torque-preview`` the torque PID on a fit of the preview of 10 (no model)   torque
+``pd-torque-preview`` the same without its integral (no model)                  torque
 ==============  =====================================================  ============
 
 The ``-robust`` gains were tuned for the randomized robots the learned ``robust`` recipe trains
@@ -32,7 +33,9 @@ four (``MODEL_ERROR_BASELINES``) are named controllers like the others (``make_c
 that the learned recipes are shown (its env has ``preview=10``): the model-based controller
 given the same view of the reference as they are, and ``pid-torque-preview`` the torque PID
 on the same filter (:data:`~masac.agents.pid.PREVIEW_PID_GAINS`: no model, the reference's
-velocity fed forward); the model-error tables list them too.
+velocity fed forward), ``pd-torque-preview`` the same without its integral
+(:data:`~masac.agents.pid.PREVIEW_PD_GAINS`, the base of the model-free residual recipe); the
+model-error tables list them too.
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ MODEL_ERROR_BASELINES = (
     "computed-torque-predictive",
 )
 #: the baselines shown the learned recipes' longer preview (their env has ``preview=10``)
-PREVIEW_BASELINES = ("computed-torque-preview", "pid-torque-preview")
+PREVIEW_BASELINES = ("computed-torque-preview", "pid-torque-preview", "pd-torque-preview")
 #: every named controller (``make_controller``, ``masac render``)
 CONTROLLERS = BASELINES + MODEL_ERROR_BASELINES + PREVIEW_BASELINES
 #: how tables and plots name the baselines
@@ -67,6 +70,7 @@ BASELINE_LABELS = {
     "computed-torque-predictive": "computed torque (predicting 1 period of delay)",
     "computed-torque-preview": "computed torque (filter on a preview of 10)",
     "pid-torque-preview": "PID (torque, on a fit of the preview of 10)",
+    "pd-torque-preview": "PD (torque, on a fit of the preview of 10)",
 }
 ALGORITHMS = LEARNERS + CONTROLLERS
 
@@ -95,7 +99,7 @@ def make_controller(
     with the :class:`~masac.agents.MASACConfig` defaults unless ``learner_kwargs`` say
     otherwise) or a PID baseline for ``env``."""
     from masac.agents import MASAC, SAC, TorquePID, VelocityPID
-    from masac.agents.pid import PREVIEW_PID_GAINS
+    from masac.agents.pid import PREVIEW_PD_GAINS, PREVIEW_PID_GAINS
     from masac.buffer import EAConfig
     from masac.controllers import PREVIEW_CT_GAINS, ComputedTorque, PDGravity, PredictiveComputedTorque
     from masac.controllers.robust_gains import ROBUST_CONTROLLERS
@@ -118,6 +122,8 @@ def make_controller(
         return ComputedTorque(env, **PREVIEW_CT_GAINS)
     if algo == "pid-torque-preview":
         return TorquePID(env, **PREVIEW_PID_GAINS)
+    if algo == "pd-torque-preview":
+        return TorquePID(env, **PREVIEW_PD_GAINS)
     if algo == "pid-velocity":
         return VelocityPID(env)
     if algo == "pid-torque":

@@ -161,3 +161,9 @@ PREVIEW_PID_GAINS = {
     "window": 30,
     "preview": 10,
 }
+#: ``pd-torque-preview``: the same filter without the integral (a PD on the fit, its velocity fed
+#: forward), the base of the model-free residual recipe ``pd-preview-residual``, which learns the
+#: gravity and inertia torques the integral would take up; kp and kd tuned on training seeds 0
+#: and 1 (``scripts/tune_controllers.py --controllers pd-torque-preview``; kp = 60 and above
+#: oscillate)
+PREVIEW_PD_GAINS = {"kp": 40.0, "ki": 0.0, "kd": 0.2, "window": 30, "preview": 10}

@@ -7,7 +7,8 @@
                     (--out/ALGO_N): a configuration file or preset (--config, --set), live
                     logs, checkpoints, --resume
   masac configs     the shipped configuration presets (default, paper, fast, fast-swept,
-                    robust, robust-residual, preview-residual), or one of them as TOML
+                    robust, robust-residual, preview-residual, pd-preview-residual), or
+                    one of them as TOML
   masac export      a saved model's deterministic joint policy as ONNX or a torch.export program
   masac sweep       learners x seeds x a grid of settings as Ray Tune trials, aggregated
   masac evaluate    evaluate saved models and baselines on the paper's metric

@@ -69,6 +69,7 @@ RESIDUAL_BASES = (
     "computed-torque-robust",
     "computed-torque-preview",
     "pid-torque-preview",
+    "pd-torque-preview",
 )
 #: which reference the reward compares the motor angles with (see the module docs)
 REWARD_TARGETS = ("shown", "clean")
@@ -136,9 +137,10 @@ class RobotBatchEnv:
             (:mod:`masac.controllers.robust_gains`): ``"pd-gravity-robust"``,
             ``"computed-torque-robust"``, or computed torque whose filter reads the whole
             preview (``"computed-torque-preview"``, needs ``preview >= 10``); the model-based
-            bases use the nominal model. ``"pid-torque-preview"`` is model-free: the torque PID
-            on a fit of the whole preview (:data:`~masac.agents.pid.PREVIEW_PID_GAINS`, needs
-            ``preview >= 10``). Torque
+            bases use the nominal model. ``"pid-torque-preview"`` and ``"pd-torque-preview"`` are
+            model-free: the torque PID on a fit of the whole preview, and the same without its
+            integral (:data:`~masac.agents.pid.PREVIEW_PID_GAINS`, ``PREVIEW_PD_GAINS``; both
+            need ``preview >= 10``). Torque
             mode, tracking observation; not with Experience Assembling (which relabels the
             references the base reads).
         residual_scale: the agents' share of the torque range under ``residual`` (an action of

@@ -132,6 +132,19 @@ _FAST_RECIPE: dict[str, dict[str, Any]] = {
     "env": {"preview": 10, "reward_target": "clean"},
 }
 
+
+def _preview_residual(base: str, steps: int) -> dict[str, dict[str, Any]]:
+    """The sections of residual control on ``base``, a controller reading the whole preview of
+    10, for ``steps``: MASAC without EA (which would relabel the references the base reads),
+    LayerNorm critics, gamma 0.9, the fast recipe's env with the references shown as a quadratic
+    fit over 10 samples ahead and 10 behind."""
+    return {
+        "training": {"algo": "masac", "steps": steps},
+        "learner": {"critic_layer_norm": True, "gamma": 0.9},
+        "env": {**_FAST_RECIPE["env"], "history": 10, "reference_features": "fit", "residual": base},
+    }
+
+
 #: Shipped presets: overrides of the defaults, by section (``masac configs`` lists them).
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {
@@ -184,14 +197,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         "whole preview of 10 (computed-torque-preview, the nominal model), the references "
         "shown as a quadratic fit over 10 samples ahead and 10 behind, 90,000 steps; the "
         "tracker that beats computed torque with an exact model",
-        "training": {"algo": "masac", "steps": 90_000},
-        "learner": {"critic_layer_norm": True, "gamma": 0.9},
-        "env": {
-            **_FAST_RECIPE["env"],
-            "history": 10,
-            "reference_features": "fit",
-            "residual": "computed-torque-preview",
-        },
+        **_preview_residual("computed-torque-preview", 90_000),
+    },
+    "pd-preview-residual": {
+        "description": "model-free residual control (results/recipes): preview-residual on the "
+        "torque PD whose error and velocity come from a fit of the whole preview of 10 "
+        "(pd-torque-preview: no model of the robot anywhere, the gravity and inertia torques "
+        "left to the agents to learn), 150,000 steps",
+        **_preview_residual("pd-torque-preview", 150_000),
     },
 }
 
