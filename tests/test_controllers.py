@@ -94,6 +94,9 @@ def test_the_torque_pid_on_the_whole_preview_tracks_better_than_computed_torque_
     pid = evaluate(TorquePID(env), env, seed=2024).rmse_sum
     ahead = evaluate(make_controller("pid-torque-preview", env), env, seed=2024).rmse_sum
     assert round(ahead, 4) == 0.0023 and pid > 3 * ahead, (pid, ahead)
+    # without its integral (the model-free residual recipe's base) the gravity torques are missing
+    pd = evaluate(make_controller("pd-torque-preview", env), env, seed=2024).rmse_sum
+    assert round(pd, 4) == 0.0051 and ahead < pd < pid, (pd, ahead, pid)
 
 
 def test_the_torque_pid_on_a_filter_refuses_what_it_cannot_read():
