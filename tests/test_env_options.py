@@ -6,6 +6,7 @@ import pytest
 from masac.agents.pid import TorquePID
 from masac.buffer import EAConfig
 from masac.envs import AgileEyeBatchEnv, AgileEyeParallelEnv
+from masac.envs.batch import RESIDUAL_BASES
 from masac.errors import InvalidValueError
 from masac.evaluation import evaluate
 
@@ -48,17 +49,8 @@ def test_residual_control_with_zero_actions_is_the_torque_pid():
     assert not np.array_equal(before, res.sim.theta)
 
 
-@pytest.mark.parametrize(
-    "base",
-    [
-        "computed-torque",
-        "pd-gravity-robust",
-        "computed-torque-robust",
-        "computed-torque-preview",
-        "pid-torque-preview",
-        "pd-torque-preview",
-    ],
-)
+# every base but the torque PID, whose own test is above
+@pytest.mark.parametrize("base", [b for b in RESIDUAL_BASES if b not in (None, "torque-pid")])
 def test_residual_control_with_zero_actions_is_its_base(base):
     from masac.agents.pid import PREVIEW_PD_GAINS, PREVIEW_PID_GAINS
     from masac.controllers import PREVIEW_CT_GAINS, ComputedTorque, TorquePID
