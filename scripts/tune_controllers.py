@@ -21,7 +21,7 @@ Search ranges (every combination is tried):
   (the 10 ms period's limit is near 0.25, where the loop starts to ring), window 25..35 (a first
   grid, ``kp`` 15..30, ``ki`` 500..1400, ``kd`` 0.18..0.22 and window 20..40, found its best at
   ``kp`` 15 and ``ki`` 1400, on its edge, and window 30); the integral bounded so that its term
-  stays within the 1 N m torque limit (anti-windup).
+  stays within the torque limit (anti-windup).
 - the same without its integral (``pd-torque-preview``, the base of the model-free residual
   recipe): ``kp`` in 30..80 N m/rad, ``kd`` in 0.2..0.22, window 30.
 
@@ -216,11 +216,9 @@ def tune_pid_preview(a, t0, name: str, grid: dict) -> None:
     0)."""
     rows, preview = [], PREVIEW_PID_GAINS["preview"]
     for kp, ki, kd, window in itertools.product(*grid.values()):
-        # anti-windup: the integral term within the 1 N m torque limit
-        limit = 1.0 / ki if ki else 0.05
-        s = score(
+        s = score(  # integral_limit None: the integral term within the torque limit (anti-windup)
             lambda env: TorquePID(
-                env, kp=kp, ki=ki, kd=kd, window=window, preview=preview, integral_limit=limit
+                env, kp=kp, ki=ki, kd=kd, window=window, preview=preview, integral_limit=None
             ),
             a.seeds,
             a.episodes,

@@ -111,6 +111,16 @@ def test_the_torque_pid_on_a_filter_refuses_what_it_cannot_read():
     assert TorquePID(env, window=20).name == "TorquePID(kp=20, ki=100, kd=0.2, window=20)"
 
 
+def test_the_torque_pid_without_an_integral_limit_keeps_its_integral_term_within_the_torque_limit():
+    env = AgileEyeBatchEnv(num_envs=1, preview=10)
+    pid = TorquePID(env, kp=0.0, ki=1000.0, kd=0.0, integral_limit=None)
+    obs = env.reset(seed=0).copy()
+    obs[:, :, 0] += 0.5  # every motor measured 0.5 rad past its reference
+    for _ in range(200):  # unbounded, the integral would reach -1 rad s (a term of -1000 N m)
+        pid.predict(obs)
+    np.testing.assert_allclose(pid.ki * pid.integral, -env.sim.limits["torque_limit"])
+
+
 def test_the_torque_pid_on_a_filter_restarts_it_with_each_episode():
     # the filter's history is per episode: a robot that starts a new one commands as a fresh
     # controller does on the same observation

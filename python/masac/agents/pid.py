@@ -31,9 +31,9 @@ from masac.errors import InvalidValueError
 class _PIDBase:
     control_mode = "torque"
 
-    def __init__(self, env, kp: float, ki: float, kd: float = 0.0, integral_limit: float = 1.0):
+    def __init__(self, env, kp: float, ki: float, kd: float = 0.0, integral_limit: float | None = 1.0):
         self.kp, self.ki, self.kd = float(kp), float(ki), float(kd)
-        self.integral_limit = float(integral_limit)
+        self.integral_limit = None if integral_limit is None else float(integral_limit)
         self.name = f"{type(self).__name__}(kp={kp:g}, ki={ki:g}" + (f", kd={kd:g})" if kd else ")")
         self.bind(env)
 
@@ -49,6 +49,10 @@ class _PIDBase:
         self.env = env
         self.dt = env.sim.control_period
         self.integral = np.zeros((env.num_envs, env.dof))
+        if self.integral_limit is not None:
+            self._integral_bound = self.integral_limit
+        else:  # anti-windup: the integral term within the drive's limit (torque or speed)
+            self._integral_bound = np.asarray(env.action_scale) / self.ki if self.ki else 0.0
         self._episode = env.episode_id.copy()
 
     def _error(self, s: dict[str, np.ndarray], new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -73,7 +77,7 @@ class _PIDBase:
         self.integral[new] = 0.0
         self._episode = self.env.episode_id.copy()
         e, edot = self._error(observed_signals(self.env, obs), new)
-        self.integral = np.clip(self.integral + e * self.dt, -self.integral_limit, self.integral_limit)
+        self.integral = np.clip(self.integral + e * self.dt, -self._integral_bound, self._integral_bound)
         u = self.kp * e + self.ki * self.integral + self.kd * edot
         a = u / self.env.action_scale
         return np.clip(a, -1.0, 1.0).reshape(obs.shape[0], self.env.num_agents, -1), state
@@ -96,7 +100,8 @@ class TorquePID(_PIDBase):
         kp: proportional gain (N m / rad).
         ki: integral gain (N m / (rad s)).
         kd: derivative gain (N m s / rad).
-        integral_limit: bound of the integral (rad s).
+        integral_limit: bound of the integral (rad s); ``None``: its term stays within the
+            torque limit (``torque_limit / ki``, anti-windup).
         window: ``None`` (the default, the published ``pid-torque``): the error is taken
             against the reference of ``t_{k+1}`` as shown and the derivative acts on the
             measured speed; an int (>= 3): against the position at ``t_k`` of a
@@ -115,15 +120,14 @@ class TorquePID(_PIDBase):
         kp: float = 20.0,
         ki: float = 100.0,
         kd: float = 0.2,
-        integral_limit: float = 0.05,
+        integral_limit: float | None = 0.05,
         window: int | None = None,
         *,
         preview: int = 2,
     ):
-        if window is None and preview != 2:
-            raise InvalidValueError(
-                f"preview: read only by the filter, give window= too (got preview={preview!r})"
-            )
+        from masac.controllers.model_based import check_preview_has_window
+
+        check_preview_has_window(window, preview)
         self.window, self.preview = window, preview
         super().__init__(env, kp, ki, kd, integral_limit)
         if window is not None:  # the filter's settings join the gains in the name
@@ -152,12 +156,12 @@ class TorquePID(_PIDBase):
 #: (``scripts/tune_controllers.py --controllers pid-torque-preview``,
 #: ``results/model_based/tuning.md``); its filter reads the whole preview of 10 that
 #: ``computed-torque-preview``'s env shows (``PREVIEW_CT_SAMPLES``), and its integral is bounded
-#: so that its term stays within the 1 N m torque limit (anti-windup)
+#: so that its term stays within the torque limit (anti-windup)
 PREVIEW_PID_GAINS = {
     "kp": 15.0,
     "ki": 1400.0,
     "kd": 0.22,
-    "integral_limit": 1.0 / 1400.0,
+    "integral_limit": None,
     "window": 30,
     "preview": 10,
 }

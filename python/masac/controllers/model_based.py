@@ -65,6 +65,16 @@ def observed_signals(env, obs: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
+def check_preview_has_window(window, preview) -> None:
+    """A controller whose reference filter is optional (``window=None``: none) reads
+    ``preview`` only through it: a ``preview`` other than the default 2 without a ``window`` is
+    an ``InvalidValueError`` naming ``preview``."""
+    if window is None and preview != 2:
+        raise InvalidValueError(
+            f"preview: read only by the filter, give window= too (got preview={preview!r})"
+        )
+
+
 def shown_preview(env, preview) -> int:
     """``preview``, checked against the samples ``env`` shows ahead: an int from 2 to the
     env's preview (``InvalidValueError`` naming ``preview`` otherwise)."""
@@ -153,10 +163,7 @@ class PDGravity(_ModelBased):
         *,
         preview: int = 2,
     ):
-        if window is None and preview != 2:
-            raise InvalidValueError(
-                f"preview: read only by the filter, give window= too (got preview={preview!r})"
-            )
+        check_preview_has_window(window, preview)
         self.kp, self.kd, self.window, self.preview = float(kp), float(kd), window, preview
         extra = ("" if window is None else f", window={window}") + (
             "" if preview == 2 else f", preview={preview}"
