@@ -63,6 +63,7 @@ class SB3Learner:
 
     def __init__(self, warmup: int):
         from stable_baselines3 import SAC
+        from stable_baselines3.common.logger import Logger
 
         env = gymnasium.make("masac/AgileEye-v0")
         self.model = SAC(
@@ -77,6 +78,8 @@ class SB3Learner:
             gradient_steps=1,
             device="cpu",
         )
+        # no outputs: SB3's default logger would leave an empty SB3-<date> folder in /tmp
+        self.model.set_logger(Logger(folder=None, output_formats=[]))
         self.model.learn(total_timesteps=warmup + 10)  # fill the buffer, warm up
 
     def updates(self, n: int) -> float:

@@ -185,8 +185,13 @@ def test_vector_env_matches_single_envs():
         np.testing.assert_array_equal(ob[:1], os_)
 
 
-def test_stable_baselines3_sac_trains_on_the_registered_env():
+def test_stable_baselines3_sac_trains_on_the_registered_env(tmp_path, monkeypatch):
     from stable_baselines3 import SAC
+    from stable_baselines3.common.logger import Logger
+
+    # SB3's default logger makes an empty SB3-<date> folder in the system's temp directory per
+    # run; a logger without outputs leaves nothing behind.
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
 
     env = gymnasium.make("masac/AgileEye-v0", episode_steps=200)
     model = SAC(
@@ -198,7 +203,9 @@ def test_stable_baselines3_sac_trains_on_the_registered_env():
         verbose=0,
         policy_kwargs=dict(net_arch=[64, 64]),
     )
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=2_000)
+    assert not list(tmp_path.glob("SB3-*"))
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(action.astype(np.float32))

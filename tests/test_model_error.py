@@ -53,6 +53,24 @@ def test_a_model_saved_with_a_perturbed_env_carries_it():
     assert again.randomized
 
 
+@pytest.mark.parametrize("robot", ["agile_eye", "delta"])
+@pytest.mark.parametrize(
+    ("perturb", "named"),
+    [
+        ({"payload_mass": -1.0}, "perturb.payload_mass: must be finite and >= 0"),
+        ({"link_mass_scale": 0.0}, "perturb.link_mass_scale: must be finite and > 0"),
+        ({"actuation_delay": 20}, "perturb.actuation_delay: must be at most 10"),
+        ({"payload_offset": [0.0, 0.0, float("nan")]}, "perturb.payload_offset: must be finite"),
+    ],
+)
+def test_an_out_of_range_model_error_names_the_field_of_perturb_on_every_robot(robot, perturb, named):
+    # One model-error type and one check for every robot: the message names the argument the
+    # user passed, `perturb`, never an internal name.
+    with pytest.raises(InvalidValueError) as caught:
+        AgileEyeBatchEnv(num_envs=1, robot=robot, perturb=perturb)
+    assert str(caught.value).startswith(named)
+
+
 def test_bad_perturbations_name_the_argument():
     with pytest.raises(InvalidValueError, match="perturb"):
         AgileEyeBatchEnv(num_envs=1, perturb="heavy")

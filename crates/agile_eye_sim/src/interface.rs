@@ -16,7 +16,8 @@
 //! - Mechanism: [`AgileEyeMechanism`] wraps [`crate::mechanism::Mechanism`]; its state layout
 //!   lists the three motors, the three elbows and leg 1's platform joint (seven coordinates)
 //!   and two loop closures.
-//! - Model error: [`crate::perturbation::Perturbation`] and its presets, field for field.
+//! - Model error: the interface's own [`ModelError`], with the presets and meaning of
+//!   [`crate::perturbation`].
 //! - References: the interface's default, `"random"` and `"home"` (the Agile Eye has no named
 //!   paths); the robot file: `robot.toml`'s schema ([`crate::robot`]).
 
@@ -27,7 +28,7 @@ use crate::kinematics::{
     velocity_matrices, ROTATION_TOLERANCE,
 };
 use crate::mechanism::{self, Mechanism};
-use crate::perturbation::{Perturbation, PRESETS};
+use crate::perturbation::{self, PRESETS};
 use crate::robot::Robot;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use parallel_robot::bodies::{Body, BodyPose, Shape};
@@ -510,37 +511,6 @@ impl Simulated for Robot {
     }
 }
 
-fn model_error_of(p: &Perturbation) -> ModelError {
-    ModelError {
-        payload_mass: p.payload_mass,
-        payload_offset: p.payload_offset,
-        link_mass_scale: p.link_mass_scale,
-        platform_mass_scale: p.platform_mass_scale,
-        motor_damping_scale: p.motor_damping_scale,
-        passive_damping_scale: p.passive_damping_scale,
-        torque_constant_scale: p.torque_constant_scale,
-        actuation_delay: p.actuation_delay,
-        encoder_noise_std: p.encoder_noise_std,
-        velocity_noise_std: p.velocity_noise_std,
-    }
-}
-
-/// The Agile Eye's perturbation of an interface model error (the same fields).
-pub fn perturbation_of(e: &ModelError) -> Perturbation {
-    Perturbation {
-        payload_mass: e.payload_mass,
-        payload_offset: e.payload_offset,
-        link_mass_scale: e.link_mass_scale,
-        platform_mass_scale: e.platform_mass_scale,
-        motor_damping_scale: e.motor_damping_scale,
-        passive_damping_scale: e.passive_damping_scale,
-        torque_constant_scale: e.torque_constant_scale,
-        actuation_delay: e.actuation_delay,
-        encoder_noise_std: e.encoder_noise_std,
-        velocity_noise_std: e.velocity_noise_std,
-    }
-}
-
 /// The robot file is `robot.toml`'s schema ([`crate::robot`]), its errors the interface's.
 impl RobotFile for Robot {
     fn from_toml(text: &str) -> RobotResult<Self> {
@@ -558,12 +528,11 @@ impl ModelErrors for Robot {
     }
 
     fn model_error_preset(&self, name: &str) -> RobotResult<ModelError> {
-        Ok(model_error_of(&Perturbation::preset(name)?))
+        Ok(perturbation::preset(name)?)
     }
 
     fn with_model_error(&self, error: &ModelError) -> RobotResult<Self> {
-        let p = perturbation_of(error);
-        p.validate()?;
-        Ok(p.apply(self))
+        error.validate_as(perturbation::ARG)?;
+        Ok(perturbation::apply(error, self))
     }
 }

@@ -29,6 +29,6 @@ pub mod signal;
 pub mod sim;
 
 pub use error::{SimError, SimResult};
-pub use perturbation::{Perturbation, Randomization};
+pub use perturbation::{ModelError, Randomization};
 pub use robot::Robot;
 pub use sim::{Batch, ControlMode, Env, Seeds, SimConfig};

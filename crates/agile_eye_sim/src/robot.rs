@@ -202,8 +202,9 @@ pub fn with_point_mass(b: &BodyInertia, m: f64, p: &Vector3<f64>) -> BodyInertia
     }
 }
 
-/// The largest [`Actuators::actuation_delay`] accepted, in control periods.
-pub const MAX_ACTUATION_DELAY: usize = 10;
+/// The largest [`Actuators::actuation_delay`] accepted, in control periods (the interface's,
+/// which every robot shares).
+pub use parallel_robot::model_error::MAX_ACTUATION_DELAY;
 
 /// The pointing axis at home, `d0 = z_C = -(1, 1, 1)/sqrt(3)`.
 pub fn pointing_axis_home() -> Vector3<f64> {

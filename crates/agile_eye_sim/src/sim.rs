@@ -16,7 +16,7 @@ use crate::error::{check_finite, SimError, SimResult};
 use crate::kinematics::{cam, camera_euler_to_r, ik};
 pub use crate::mechanism::bed_kinematics;
 use crate::mechanism::{BaseMotion, Mechanism, Pose, SolverSettings};
-use crate::perturbation::{Perturbation, Randomization};
+use crate::perturbation::{self, ModelError, Randomization};
 use crate::robot::Robot;
 use crate::signal::SmoothSignal;
 use ::nalgebra::{Matrix3, Vector3};
@@ -203,7 +203,7 @@ pub struct Env {
     /// The robot this episode simulates: `cfg.robot`, or a draw of `cfg.randomization`.
     robot: Robot,
     /// The draw that made `robot` (the identity without randomization).
-    perturbation: Perturbation,
+    perturbation: ModelError,
     /// Commands waiting out the actuation delay (oldest first).
     pending: VecDeque<[f64; 3]>,
     /// Draws the randomized robots (its own stream, so randomization leaves the task's
@@ -244,7 +244,7 @@ impl Env {
             thetadot: [0.0; 3],
             r: M3::identity(),
             robot: cfg.robot.clone(),
-            perturbation: Perturbation::default(),
+            perturbation: ModelError::default(),
             pending: VecDeque::new(),
             measured_theta: [0.0; 3],
             measured_thetadot: [0.0; 3],
@@ -282,7 +282,7 @@ impl Env {
         self.user_ref = user_ref;
         if let Some(rand) = &cfg.randomization {
             self.perturbation = rand.sample(&mut self.randomization_rng);
-            self.robot = self.perturbation.apply(&cfg.robot);
+            self.robot = perturbation::apply(&self.perturbation, &cfg.robot);
         } else if self.robot != cfg.robot {
             self.robot = cfg.robot.clone();
         }
@@ -499,7 +499,7 @@ impl Env {
         &self.robot
     }
     /// The perturbation drawn for this episode (the identity without randomization).
-    pub fn perturbation(&self) -> &Perturbation {
+    pub fn perturbation(&self) -> &ModelError {
         &self.perturbation
     }
     /// Platform orientation in B.
@@ -871,7 +871,7 @@ impl Batch {
     }
     /// Each env's drawn perturbation: the field names and a flat `(num_envs, fields)` array.
     pub fn perturbations(&self) -> (Vec<&'static str>, Vec<f64>) {
-        let names = Perturbation::default()
+        let names = ModelError::default()
             .values()
             .iter()
             .map(|(k, _)| *k)

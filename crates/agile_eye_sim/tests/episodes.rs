@@ -2,7 +2,7 @@
 //! Eye's own simulator (`agile_eye_sim::sim`, bed off, home reference), bit for bit: the same
 //! start, drives, actuation delay, encoder noise and model error, in torque and velocity mode.
 
-use agile_eye_sim::{Batch, ControlMode, Perturbation, Robot, SimConfig};
+use agile_eye_sim::{perturbation, Batch, ControlMode, Robot, SimConfig};
 use parallel_robot::{
     BatchConfig, ClosedFormDynamics, ControlMode as Mode, EpisodeReference, ModelErrors,
     ParallelRobot,
@@ -41,8 +41,16 @@ fn the_generic_layer_reproduces_the_agile_eye_simulator_bit_for_bit() {
     let robot = Robot::default_robot();
     for (mode, torque) in [(ControlMode::Torque, true), (ControlMode::Velocity, false)] {
         for preset in ["nominal", "all"] {
-            let p = Perturbation::preset(preset).unwrap();
-            let own_cfg = SimConfig::new(p.apply(&robot), mode, false, false, None, None).unwrap();
+            let p = perturbation::preset(preset).unwrap();
+            let own_cfg = SimConfig::new(
+                perturbation::apply(&p, &robot),
+                mode,
+                false,
+                false,
+                None,
+                None,
+            )
+            .unwrap();
             let mut own = Batch::new(own_cfg, 2, 11, 1).unwrap();
             let generic_mode = if torque { Mode::Torque } else { Mode::Velocity };
             let e = robot.model_error_preset(preset).unwrap();

@@ -3,7 +3,7 @@
 
 use agile_eye_sim::dynamics::Dynamics;
 use agile_eye_sim::kinematics::{fk, jacobian};
-use agile_eye_sim::perturbation::{Perturbation, Randomization};
+use agile_eye_sim::perturbation::{self, ModelError, Randomization};
 use agile_eye_sim::{Batch, ControlMode, Robot, Seeds, SimConfig};
 use nalgebra::Vector3;
 
@@ -28,8 +28,8 @@ fn holding_drift(robot: &Robot, model: &Dynamics, theta: [f64; 3]) -> f64 {
 #[test]
 fn a_payload_changes_the_holding_torques_as_its_static_moment_predicts() {
     let nominal = Robot::default_robot();
-    let payload = Perturbation::preset("payload").unwrap();
-    let heavy = payload.apply(&nominal);
+    let payload = perturbation::preset("payload").unwrap();
+    let heavy = perturbation::apply(&payload, &nominal);
     let (d_nom, d_heavy) = (Dynamics::new(&nominal), Dynamics::new(&heavy));
     let theta = [0.2, -0.1, 0.15];
     let base = d_nom.base_of_bed(&[0.0; 9]);
@@ -74,7 +74,7 @@ fn commands(n: usize) -> Vec<[f64; 3]> {
 #[test]
 fn one_period_of_delay_is_the_nominal_robot_one_command_late() {
     let nominal = Robot::default_robot();
-    let late = Perturbation::preset("delay").unwrap().apply(&nominal);
+    let late = perturbation::apply(&perturbation::preset("delay").unwrap(), &nominal);
     let cmds = commands(60);
     let mut shifted = vec![[0.0; 3]];
     shifted.extend_from_slice(&cmds[..cmds.len() - 1]);
@@ -91,11 +91,13 @@ fn one_period_of_delay_is_the_nominal_robot_one_command_late() {
 #[test]
 fn a_weaker_torque_constant_is_the_nominal_robot_with_smaller_commands() {
     let nominal = Robot::default_robot();
-    let weak = Perturbation {
-        torque_constant_scale: 0.5,
-        ..Default::default()
-    }
-    .apply(&nominal);
+    let weak = perturbation::apply(
+        &ModelError {
+            torque_constant_scale: 0.5,
+            ..Default::default()
+        },
+        &nominal,
+    );
     let cmds = commands(40);
     let halved: Vec<[f64; 3]> = cmds.iter().map(|c| c.map(|x| 0.5 * x)).collect();
     assert_eq!(trajectory(weak, &cmds), trajectory(nominal, &halved));
@@ -104,7 +106,7 @@ fn a_weaker_torque_constant_is_the_nominal_robot_with_smaller_commands() {
 #[test]
 fn encoder_noise_changes_what_is_measured_not_the_robot() {
     let nominal = Robot::default_robot();
-    let noisy = Perturbation::preset("noise").unwrap().apply(&nominal);
+    let noisy = perturbation::apply(&perturbation::preset("noise").unwrap(), &nominal);
     // A closed loop on the true state (PD + gravity compensation) keeps the robot up for 3 s.
     let model = Dynamics::new(&nominal);
     let run = |robot: Robot, check: &mut dyn FnMut(&Batch)| {

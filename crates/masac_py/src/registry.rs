@@ -163,8 +163,7 @@ pub fn load(robot: &str) -> NativeResult<Box<dyn DynRobot>> {
 fn model_error<R: Robot>(robot: &R, perturb: Option<&str>) -> NativeResult<ModelError> {
     match perturb {
         None => Ok(ModelError::default()),
-        Some(t) if t.contains('=') => toml::from_str::<ModelError>(t)
-            .map_err(|e| NativeError::Value(format!("perturb: {}", e.message().trim()))),
+        Some(t) if t.contains('=') => Ok(ModelError::from_toml_str(t, "perturb")?),
         Some(name) => Ok(robot.model_error_preset(name)?),
     }
 }

@@ -5,8 +5,9 @@
 
 use crate::arrays::{exact_shape, slice, to_out, Array};
 use crate::errors::{enter_native, leading_shape, NativeError};
+use agile_eye_sim::perturbation;
 use agile_eye_sim::sim::{reference_from_euler, reference_from_rotations};
-use agile_eye_sim::{Batch, ControlMode, Perturbation, Randomization, Robot, Seeds, SimConfig};
+use agile_eye_sim::{Batch, ControlMode, ModelError, Randomization, Robot, Seeds, SimConfig};
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -54,11 +55,11 @@ impl PySimBatch {
             let is_toml = |t: &str| t.contains('=');
             if let Some(p) = &perturb {
                 let p = if is_toml(p) {
-                    Perturbation::from_toml_str(p)?
+                    ModelError::from_toml_str(p, perturbation::ARG)?
                 } else {
-                    Perturbation::preset(p)?
+                    perturbation::preset(p)?
                 };
-                robot = p.apply(&robot);
+                robot = perturbation::apply(&p, &robot);
             }
             let randomization = match &randomize {
                 Some(r) if is_toml(r) => Some(Randomization::from_toml_str(r)?),

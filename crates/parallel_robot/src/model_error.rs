@@ -58,8 +58,23 @@ impl Default for ModelError {
 }
 
 impl ModelError {
+    /// A model error from TOML text (`key = value` lines, every key optional), checked by
+    /// [`ModelError::validate_as`]; `arg` names the argument the text came from in errors.
+    pub fn from_toml_str(text: &str, arg: &str) -> RobotResult<Self> {
+        let e: Self = toml::from_str(text)
+            .map_err(|e| RobotError::invalid(arg, e.message().trim().to_string()))?;
+        e.validate_as(arg)?;
+        Ok(e)
+    }
+
     /// Range checks, naming the field as `model_error.field`.
     pub fn validate(&self) -> RobotResult<()> {
+        self.validate_as("model_error")
+    }
+
+    /// Range checks, naming the field as `arg.field`: the bindings name the argument a user
+    /// passed (`perturb.payload_mass`), whichever robot it was for.
+    pub fn validate_as(&self, arg: &str) -> RobotResult<()> {
         let positive = [
             ("link_mass_scale", self.link_mass_scale),
             ("platform_mass_scale", self.platform_mass_scale),
@@ -68,7 +83,7 @@ impl ModelError {
         for (k, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return Err(RobotError::invalid(
-                    format!("model_error.{k}"),
+                    format!("{arg}.{k}"),
                     format!("must be finite and > 0, got {v}"),
                 ));
             }
@@ -83,20 +98,20 @@ impl ModelError {
         for (k, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(RobotError::invalid(
-                    format!("model_error.{k}"),
+                    format!("{arg}.{k}"),
                     format!("must be finite and >= 0, got {v}"),
                 ));
             }
         }
         if self.payload_offset.iter().any(|v| !v.is_finite()) {
             return Err(RobotError::invalid(
-                "model_error.payload_offset",
+                format!("{arg}.payload_offset"),
                 format!("must be finite, got {:?}", self.payload_offset),
             ));
         }
         if self.actuation_delay > MAX_ACTUATION_DELAY {
             return Err(RobotError::invalid(
-                "model_error.actuation_delay",
+                format!("{arg}.actuation_delay"),
                 format!(
                     "must be at most {MAX_ACTUATION_DELAY}, got {}",
                     self.actuation_delay
@@ -104,6 +119,25 @@ impl ModelError {
             ));
         }
         Ok(())
+    }
+
+    /// The values as `(name, value)` pairs, the payload offset as three entries (for infos
+    /// and logs).
+    pub fn values(&self) -> Vec<(&'static str, f64)> {
+        vec![
+            ("payload_mass", self.payload_mass),
+            ("payload_offset_x", self.payload_offset[0]),
+            ("payload_offset_y", self.payload_offset[1]),
+            ("payload_offset_z", self.payload_offset[2]),
+            ("link_mass_scale", self.link_mass_scale),
+            ("platform_mass_scale", self.platform_mass_scale),
+            ("motor_damping_scale", self.motor_damping_scale),
+            ("passive_damping_scale", self.passive_damping_scale),
+            ("torque_constant_scale", self.torque_constant_scale),
+            ("actuation_delay", self.actuation_delay as f64),
+            ("encoder_noise_std", self.encoder_noise_std),
+            ("velocity_noise_std", self.velocity_noise_std),
+        ]
     }
 }
 
@@ -129,5 +163,21 @@ mod tests {
             ..Default::default()
         };
         assert!(e.validate().is_err());
+    }
+
+    #[test]
+    fn toml_errors_name_the_argument_given() {
+        let e = ModelError::from_toml_str("payload_mass = 0.2\nactuation_delay = 2", "perturb");
+        assert_eq!(e.unwrap().actuation_delay, 2);
+        for (text, field) in [
+            ("payload_mass = -1", "perturb.payload_mass"),
+            ("payload_offset = [0.0, 0.0, inf]", "perturb.payload_offset"),
+            ("payload_mas = 1", "perturb"),
+        ] {
+            match ModelError::from_toml_str(text, "perturb") {
+                Err(RobotError::InvalidValue { arg, .. }) => assert_eq!(arg, field, "{text}"),
+                other => panic!("{text}: {other:?}"),
+            }
+        }
     }
 }
