@@ -133,15 +133,21 @@ _FAST_RECIPE: dict[str, dict[str, Any]] = {
 }
 
 
-def _preview_residual(base: str, steps: int) -> dict[str, dict[str, Any]]:
+def _preview_residual(base: str, steps: int, **env: Any) -> dict[str, dict[str, Any]]:
     """The sections of residual control on ``base``, a controller reading the whole preview of
     10, for ``steps``: MASAC without EA (which would relabel the references the base reads),
     LayerNorm critics, gamma 0.9, the fast recipe's env with the references shown as a quadratic
-    fit over 10 samples ahead and 10 behind."""
+    fit over 10 samples ahead and 10 behind; ``env``: further env settings."""
     return {
         "training": {"algo": "masac", "steps": steps},
         "learner": {"critic_layer_norm": True, "gamma": 0.9},
-        "env": {**_FAST_RECIPE["env"], "history": 10, "reference_features": "fit", "residual": base},
+        "env": {
+            **_FAST_RECIPE["env"],
+            "history": 10,
+            "reference_features": "fit",
+            "residual": base,
+            **env,
+        },
     }
 
 
@@ -199,12 +205,17 @@ PRESETS: dict[str, dict[str, Any]] = {
         "tracker that beats computed torque with an exact model",
         **_preview_residual("computed-torque-preview", 90_000),
     },
+    # The agents' share is 0.15 of the torque range, not the env's 0.2: the torques they learn
+    # (gravity and inertia) stay below 0.15 N m (the trained agents' largest correction on the
+    # evaluation episodes is 0.149 N m, 99 % of them below 0.133), and over three training
+    # seeds the smaller share tracks better on every seed (0.0038 +- 0.0002 against 0.0045 +-
+    # 0.0003, results/recipes/README.md): the same action resolution on a finer torque.
     "pd-preview-residual": {
         "description": "model-free residual control (results/recipes): preview-residual on the "
         "torque PD whose error and velocity come from a fit of the whole preview of 10 "
         "(pd-torque-preview: no model of the robot anywhere, the gravity and inertia torques "
-        "left to the agents to learn), 150,000 steps",
-        **_preview_residual("pd-torque-preview", 150_000),
+        "left to the agents to learn), the agents' share 0.15 of the torque range, 150,000 steps",
+        **_preview_residual("pd-torque-preview", 150_000, residual_scale=0.15),
     },
 }
 
