@@ -209,13 +209,15 @@ PRESETS: dict[str, dict[str, Any]] = {
     # (gravity and inertia) stay below 0.15 N m (the trained agents' largest correction on the
     # evaluation episodes is 0.149 N m, 99 % of them below 0.133), and over three training
     # seeds the smaller share tracks better on every seed (0.0038 +- 0.0002 against 0.0045 +-
-    # 0.0003, results/recipes/README.md): the same action resolution on a finer torque.
+    # 0.0003 after 150,000 steps, results/recipes/README.md): the same action resolution on a
+    # finer torque. 300,000 steps take it to 0.0033 +- 0.0002, below computed torque with an
+    # exact model (0.00365) on every seed.
     "pd-preview-residual": {
         "description": "model-free residual control (results/recipes): preview-residual on the "
         "torque PD whose error and velocity come from a fit of the whole preview of 10 "
         "(pd-torque-preview: no model of the robot anywhere, the gravity and inertia torques "
-        "left to the agents to learn), the agents' share 0.15 of the torque range, 150,000 steps",
-        **_preview_residual("pd-torque-preview", 150_000, residual_scale=0.15),
+        "left to the agents to learn), the agents' share 0.15 of the torque range, 300,000 steps",
+        **_preview_residual("pd-torque-preview", 300_000, residual_scale=0.15),
     },
 }
 
