@@ -532,7 +532,7 @@ impl ModelErrors for Robot {
     }
 
     fn with_model_error(&self, error: &ModelError) -> RobotResult<Self> {
-        error.validate_as(perturbation::ARG)?;
+        error.validate()?;
         Ok(perturbation::apply(error, self))
     }
 }

@@ -20,9 +20,7 @@ pub use parallel_robot::ModelError;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-/// The argument the bindings take a model error in, which its errors name (`perturb.field`;
-/// [`ModelError::from_toml_str`] reads one from TOML text).
-pub const ARG: &str = "perturb";
+pub use parallel_robot::model_error::ARG;
 
 /// The named model errors, in the order evaluations report them.
 pub const PRESETS: [&str; 6] = ["nominal", "payload", "mismatch", "delay", "noise", "all"];

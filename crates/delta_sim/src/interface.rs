@@ -258,7 +258,7 @@ impl ModelErrors for Delta {
             }
             other => {
                 return Err(RobotError::invalid(
-                    "perturb",
+                    parallel_robot::model_error::ARG,
                     format!("unknown preset {other:?}; expected one of {PRESETS:?}"),
                 ))
             }

@@ -163,7 +163,10 @@ pub fn load(robot: &str) -> NativeResult<Box<dyn DynRobot>> {
 fn model_error<R: Robot>(robot: &R, perturb: Option<&str>) -> NativeResult<ModelError> {
     match perturb {
         None => Ok(ModelError::default()),
-        Some(t) if t.contains('=') => Ok(ModelError::from_toml_str(t, "perturb")?),
+        Some(t) if t.contains('=') => Ok(ModelError::from_toml_str(
+            t,
+            parallel_robot::model_error::ARG,
+        )?),
         Some(name) => Ok(robot.model_error_preset(name)?),
     }
 }

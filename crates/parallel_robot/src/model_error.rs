@@ -11,6 +11,10 @@
 use crate::error::{RobotError, RobotResult};
 use serde::{Deserialize, Serialize};
 
+/// The argument the layers above take a model error in (`perturb`): each robot's unknown-preset
+/// error and the bindings' checks ([`ModelError::from_toml_str`]) name it.
+pub const ARG: &str = "perturb";
+
 /// The largest actuation delay accepted, in control periods.
 pub const MAX_ACTUATION_DELAY: usize = 10;
 
