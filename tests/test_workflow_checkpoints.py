@@ -181,11 +181,55 @@ def test_a_run_folder_that_holds_a_run_is_refused_unless_overwrite(tmp_path):
 
 def test_resume_refuses_a_new_configuration(tmp_path, capsys):
     train(_config(), tmp_path, callback=lambda m: m.num_timesteps < 60)
+    for option in (["--envs", "4"], ["--seed", "3"], ["--set", "learner.batch_size=16"]):
+        with pytest.raises(SystemExit) as exit_:
+            cli.main(["train", "--resume", str(tmp_path), *option])
+        assert exit_.value.code == 2
+        (line,) = capsys.readouterr().err.splitlines()
+        assert f"argument {option[0]}" in line and "keeps its configuration" in line
+    assert run_status(tmp_path)["timesteps"] == 60
+
+
+def test_a_finished_run_trains_on_to_more_steps_bit_for_bit(tmp_path, whole):
+    train(_config(steps=120), tmp_path)
+    assert run_status(tmp_path)["status"] == "finished"
+    # on to 240, stopped at 180 on the way: the new target is the run's from then on
+    model = resume(tmp_path, steps=240, callback=lambda m: m.num_timesteps < 180)
+    assert model.num_timesteps == 180
+    status = run_status(tmp_path)
+    assert (status["status"], status["target"]) == ("stopped", 240)
+    assert RunConfig.load(tmp_path / "config.toml").training.steps == 240
+    resume(tmp_path)
+    assert run_status(tmp_path)["status"] == "finished"
+    _assert_same(whole, tmp_path)  # the same as the run trained to 240 at once
+
+
+def test_masac_train_resume_with_steps_trains_a_finished_run_on(tmp_path, capsys, whole):
+    train(_config(steps=120), tmp_path)
+    assert cli.main(["train", "--resume", str(tmp_path), "--steps", "240", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "goes on from step 120 to 240 (was 120)" in out and "MASAC-EA: 240 steps" in out
+    _assert_same(whole, tmp_path)
+    # the target reached: nothing more to do, with or without --steps
+    assert cli.main(["train", "--resume", str(tmp_path), "--steps", "240"]) == 0
+    assert "the run has finished (240 steps)" in capsys.readouterr().out
+
+
+def test_resume_refuses_fewer_steps_than_the_run_has_trained(tmp_path, capsys):
+    from masac.errors import InvalidValueError
+
+    train(_config(), tmp_path, callback=lambda m: m.num_timesteps < 120)
+    state = (tmp_path / "run.json").read_bytes()
     with pytest.raises(SystemExit) as exit_:
-        cli.main(["train", "--resume", str(tmp_path), "--steps", "500"])
+        cli.main(["train", "--resume", str(tmp_path), "--steps", "90"])
     assert exit_.value.code == 2
     (line,) = capsys.readouterr().err.splitlines()
-    assert "argument --steps" in line and "keeps its configuration" in line
+    assert "argument --steps" in line and "90 is fewer than the 120 steps" in line
+    for bad in (0, -5, 2.5, "240", True):
+        with pytest.raises(InvalidValueError, match=r"^steps: "):
+            resume(tmp_path, steps=bad)
+    assert (tmp_path / "run.json").read_bytes() == state  # nothing was touched
+    assert RunConfig.load(tmp_path / "config.toml").training.steps == 240
 
 
 def test_ctrl_c_in_masac_train_says_how_to_resume_with_exit_code_130(tmp_path, monkeypatch, capsys):

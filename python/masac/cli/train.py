@@ -67,7 +67,9 @@ def add_parser(sub) -> None:
         metavar="RUN_DIR",
         type=run_folder,
         default=None,
-        help="go on with the run in RUN_DIR from its last checkpoint, in its own configuration",
+        help="go on with the run in RUN_DIR from its last checkpoint, in its own configuration; "
+        "with --steps N: on to N steps (a finished run trains on, bit for bit the run trained to "
+        "N at once)",
     )
     p.add_argument(
         "--strict",
@@ -95,11 +97,15 @@ def run(args: argparse.Namespace) -> int:
 
     progress = not args.no_progress
     if args.resume is not None:
-        given = list(given_options(args)) + [
+        given = [o for o in given_options(args) if o != "--steps"] + [
             o for o, v in (("--config", args.config), ("--set", args.set)) if v
         ]
         if given:
-            raise UsageError(given[0], "a resumed run keeps its configuration: leave it out with --resume")
+            raise UsageError(
+                given[0],
+                "a resumed run keeps its configuration but its steps (--steps goes on to a new "
+                "target): leave it out with --resume",
+            )
     elif args.strict:
         raise UsageError("--strict", "goes with --resume (a new run loads no model)")
     if args.resume is not None:
@@ -115,9 +121,16 @@ def run(args: argparse.Namespace) -> int:
                 return 0
         except (MasacError, OSError) as exc:
             raise UsageError("--resume", error_message(exc)) from None
-        if status["status"] == "finished":
+        longer = args.steps is not None and args.steps != status["target"]
+        if status["status"] == "finished" and not longer:
             print(f"{out}: the run has finished ({status['timesteps']} steps) -> {status.get('model')}")
             return 0
+        if longer:
+            print(
+                f"masac train: the run in {out} goes on from step {status['timesteps']} to "
+                f"{args.steps} (was {status['target']})",
+                flush=True,
+            )
         from masac.viewer.commands import training_view
 
         view = training_view(args, out / "config.toml")
@@ -125,11 +138,17 @@ def run(args: argparse.Namespace) -> int:
         try:
             hooks = view.hooks() if view else {}
             model = interruptible(
-                lambda: workflow.resume(out, progress_bar=progress, strict=args.strict, **hooks), out
+                lambda: workflow.resume(
+                    out, progress_bar=progress, strict=args.strict, steps=args.steps, **hooks
+                ),
+                out,
             )
         except (CorruptFileError, ConfigError, InvalidValueError) as exc:
             # what the run folder holds cannot be resumed: no checkpoint, a damaged one, ...
             # (a failure of the training itself is reported as what it is, by main)
+            text = str(exc)
+            if text.startswith("steps: "):  # a target the run has passed already
+                raise UsageError("--steps", text[len("steps: ") :]) from None
             raise UsageError("--resume", error_message(exc)) from None
     else:
         if args.algo is None and args.config is None:

@@ -31,6 +31,7 @@ put back.
 from __future__ import annotations
 
 import contextlib
+import numbers
 import os
 import signal
 import sys
@@ -146,13 +147,20 @@ def resume(
     on_checkpoint: Callable[[Path, dict[str, Any]], None] | None = None,
     on_evaluation: Callable[[dict[str, float]], None] | None = None,
     strict: bool = False,
+    steps: int | None = None,
 ):
     """Goes on with the run in ``run_dir`` from its latest checkpoint (or from the checkpoint
     folder ``checkpoint``, e.g. one Ray Tune kept) to its target, and returns the learner. A
     finished run is returned as it is. ``strict``: refuse to go on where this host cannot run
     the arithmetic the run trained in (precision and kernel; otherwise a warning names both and
-    the run goes on, no longer bit for bit). The other arguments are :func:`train`'s."""
+    the run goes on, no longer bit for bit). ``steps``: a new target (``training.steps``), at
+    least the checkpoint's steps: a finished run trains on to it, and the run's
+    ``config.toml`` says so. Nothing in a run depends on its target but where it stops, so a
+    run trained to N steps and then on to M is bit for bit the run trained to M at once. The
+    other arguments are :func:`train`'s."""
     run_dir = Path(run_dir)
+    if steps is not None:
+        steps = _new_target(steps)
     if checkpoint is None:
         folder = ckpt.latest_checkpoint(run_dir)
         if folder is None:
@@ -163,9 +171,25 @@ def resume(
         folder = Path(checkpoint)
     model, state, config = ckpt.load_checkpoint(folder, strict=strict)
     run_dir.mkdir(parents=True, exist_ok=True)
-    if not (run_dir / "config.toml").is_file():
+    if steps is not None and steps != int(state["target"]):
+        if steps < model.num_timesteps:
+            raise InvalidValueError(
+                f"steps: {steps} is fewer than the {model.num_timesteps} steps the run has trained "
+                f"already (its checkpoint {folder.name}): give at least {model.num_timesteps}"
+            )
+        config = config.with_overrides([f"training.steps={steps}"])
+        state = {**state, "target": steps}
+        config.save(run_dir / "config.toml")  # before the training: a stop now resumes to steps
+    elif not (run_dir / "config.toml").is_file():
         config.save(run_dir / "config.toml")
     return _learn(model, config, run_dir, state, True, progress_bar, callback, on_checkpoint, on_evaluation)
+
+
+def _new_target(steps: Any) -> int:
+    """``resume``'s ``steps``: a whole number of environment steps, at least 1."""
+    if isinstance(steps, bool) or not isinstance(steps, numbers.Integral) or steps < 1:
+        raise InvalidValueError(f"steps: a whole number of environment steps, at least 1 (got {steps!r})")
+    return int(steps)
 
 
 def _learn(model, config, run_dir, state, resumed, progress_bar, callback, on_checkpoint, on_evaluation):
