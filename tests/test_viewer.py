@@ -5,6 +5,7 @@ line and exit 2. Servers bind 127.0.0.1 and are stopped by the tests themselves.
 
 from __future__ import annotations
 
+import shutil
 import socket
 import subprocess
 import sys
@@ -225,6 +226,30 @@ def browser():
         pytest.skip("no chromium on the PATH: apt-get install chromium (scripts/setup.sh installs it)")
     with Browser(width=1024, height=640, timeout=240) as b:
         yield b
+
+
+def test_a_closed_browser_leaves_nothing_in_the_temporary_folder(monkeypatch):
+    """Chromium's profile and its own temporary files (a killed Chromium leaves its
+    ``org.chromium.Chromium.*`` folder behind) go, with the browser, on close."""
+    pytest.importorskip("websockets")
+    import tempfile
+
+    from masac.viewer.browser import Browser, find_chromium
+
+    if find_chromium() is None:
+        pytest.skip("no chromium on the PATH: apt-get install chromium (scripts/setup.sh installs it)")
+    # a short folder of its own (pytest's tmp_path is too long for Chromium's socket path)
+    scratch = Path(tempfile.mkdtemp(prefix="mc"))
+    try:
+        monkeypatch.setenv("TMPDIR", str(scratch))
+        monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+        with Browser(width=320, height=240, timeout=240) as b:
+            b.goto("about:blank")
+            assert b.evaluate("1 + 1") == 2
+            assert list(scratch.iterdir())  # it did write there, while open
+        assert list(scratch.iterdir()) == []
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 def canvas(browser) -> np.ndarray | None:

@@ -14,6 +14,7 @@ import base64
 import io
 import itertools
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -48,7 +49,14 @@ class Browser:
             raise MissingDependencyError(
                 "no chromium on the PATH (Debian: apt-get install chromium; scripts/setup.sh does it)"
             )
-        self._profile = tempfile.mkdtemp(prefix="masac-chromium-")
+        # one throw-away folder for all Chromium writes: the profile, and its own temporary
+        # files (its singleton socket, /tmp/org.chromium.Chromium.*), which a killed Chromium
+        # never removes: close() removes the folder. Short names: the socket's path must stay
+        # under the 108 bytes of a Unix socket address
+        self._root = tempfile.mkdtemp(prefix="masac-")
+        self._profile = os.path.join(self._root, "profile")
+        scratch = os.path.join(self._root, "t")
+        os.mkdir(scratch)
         self._proc = subprocess.Popen(
             [
                 exe,
@@ -73,6 +81,7 @@ class Browser:
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
+            env={**os.environ, "TMPDIR": scratch},
         )
         try:
             port = self._devtools_port(timeout)
@@ -193,7 +202,7 @@ class Browser:
             pass
         if self._proc.stderr is not None:
             self._proc.stderr.close()
-        shutil.rmtree(self._profile, ignore_errors=True)
+        shutil.rmtree(self._root, ignore_errors=True)
 
     def __enter__(self):
         return self
