@@ -42,6 +42,26 @@ def test_the_key_decides_over_the_geometry(tmp_path):
     assert _native.robot_file_kind(marked_eye) == "agile_eye"
 
 
+@pytest.mark.parametrize("robot", ["agile_eye", "delta"])
+def test_a_robot_file_mistake_is_named_section_dot_key_on_every_robot(robot, tmp_path, capsys):
+    from masac import cli
+
+    good = robot_file_text(robot)
+    unknown = good.replace("\ngravity = 9.81", "\ngravity = 9.81\ngravityy = 1.0", 1)
+    missing = good.replace("\nphysics_dt = 0.001", "\n", 1)
+    assert unknown != good and missing != good
+    for text, key in ((unknown, "simulation.gravityy"), (missing, "simulation.physics_dt")):
+        path = tmp_path / "mine.toml"
+        path.write_text(text)
+        with pytest.raises(ConfigError, match=f'key "{key}"'):
+            make_batch(path)
+        with pytest.raises(SystemExit) as exit_:
+            cli.main(["train", "masac", "--robot", str(path), "--steps", "10"])
+        assert exit_.value.code == 2
+        (line,) = capsys.readouterr().err.splitlines()
+        assert "argument --robot" in line and f'key "{key}"' in line
+
+
 def test_an_unknown_robot_key_is_an_error_naming_robot_and_the_robots(tmp_path):
     text = robot_file_text("delta").replace('robot = "delta"', 'robot = "scara"')
     with pytest.raises(InvalidValueError, match='^robot: .*"scara"') as info:

@@ -10,6 +10,7 @@
 use crate::error::{SimError, SimResult};
 use crate::kinematics::{elbow_axis_home, motor_axis, platform_axis_home};
 use nalgebra::{Matrix3, Vector3};
+use parallel_robot::RobotError;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -211,62 +212,27 @@ pub fn pointing_axis_home() -> Vector3<f64> {
     -Vector3::new(1.0, 1.0, 1.0) / 3f64.sqrt()
 }
 
-fn parse_error_key(text: &str, err: &toml::de::Error) -> (String, String) {
-    let msg = err.message().to_string();
-    // serde names the field between backticks: "missing field `x`", "unknown field `x`, ...".
-    let field = msg
-        .split('`')
-        .nth(1)
-        .map(|s| s.to_string())
-        .unwrap_or_default();
-    // The section is the last `[table]` header before the error's position.
-    let section = err.span().and_then(|span| {
-        // A missing key's span is its whole table, an unknown key's span the key itself: in
-        // both cases the table is the last header that starts before the span ends.
-        text[..span.end.min(text.len())]
-            .lines()
-            .rev()
-            .find_map(|l| {
-                let t = l.trim();
-                (t.starts_with('[') && !t.starts_with("[["))
-                    .then(|| t.trim_matches(|c| c == '[' || c == ']').trim().to_string())
-            })
-    });
-    let key = match (section, field.is_empty()) {
-        (Some(_), false) if msg.starts_with("missing field") && text_is_table(text, &field) => {
-            field.clone()
-        }
-        (Some(s), false) => format!("{s}.{field}"),
-        (None, false) => field.clone(),
-        (Some(s), true) => s,
-        (None, true) => String::new(),
-    };
-    (key, msg.trim().to_string())
-}
-
-/// Whether `name` is one of the top-level tables (a missing table is reported by its own name).
-fn text_is_table(_text: &str, name: &str) -> bool {
-    matches!(
-        name,
-        "name"
-            | "geometry"
-            | "inertia"
-            | "actuators"
-            | "simulation"
-            | "bed"
-            | "reference"
-            | "payload"
-            | "sensors"
-    )
-}
+/// The file's top-level tables and keys: a missing one is reported by its own name.
+const TOP_LEVEL: &[&str] = &[
+    "name",
+    "geometry",
+    "inertia",
+    "actuators",
+    "simulation",
+    "bed",
+    "reference",
+    "payload",
+    "sensors",
+];
 
 impl Robot {
     /// Parses and validates a robot file's text.
     pub fn from_toml_str(text: &str) -> SimResult<Self> {
-        let robot: Robot = toml::from_str(text).map_err(|e| {
-            let (key, msg) = parse_error_key(text, &e);
-            SimError::Config { key, msg }
-        })?;
+        let robot: Robot =
+            parallel_robot::robot_file::parse(text, TOP_LEVEL).map_err(|e| match e {
+                RobotError::Config { key, msg } => SimError::Config { key, msg },
+                other => SimError::invalid("robot description", other.to_string()),
+            })?;
         robot.validate()?;
         Ok(robot)
     }

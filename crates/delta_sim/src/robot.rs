@@ -215,15 +215,23 @@ fn config(key: &str, msg: String) -> RobotError {
     }
 }
 
+/// The file's top-level tables and keys: a missing one is reported by its own name.
+const TOP_LEVEL: &[&str] = &[
+    "name",
+    "geometry",
+    "inertia",
+    "actuators",
+    "simulation",
+    "task",
+    "trajectories",
+    "payload",
+    "sensors",
+];
+
 impl Delta {
     /// Parses and validates a robot file's text.
     pub fn from_toml_str(text: &str) -> RobotResult<Self> {
-        let d: Delta = toml::from_str(text).map_err(|e| {
-            let msg = e.message().trim().to_string();
-            // serde names the field between backticks ("missing field `x`").
-            let key = msg.split('`').nth(1).unwrap_or_default().to_string();
-            config(&key, msg)
-        })?;
+        let d: Delta = parallel_robot::robot_file::parse(text, TOP_LEVEL)?;
         d.validate()?;
         Ok(d)
     }
@@ -491,7 +499,7 @@ mod tests {
     fn bad_files_name_the_key() {
         let text = DEFAULT_DELTA_TOML.replace("forearm_length = 1.055", "");
         match Delta::from_toml_str(&text) {
-            Err(RobotError::Config { key, .. }) => assert_eq!(key, "forearm_length"),
+            Err(RobotError::Config { key, .. }) => assert_eq!(key, "geometry.forearm_length"),
             other => panic!("{other:?}"),
         }
         let text = DEFAULT_DELTA_TOML.replace("gear_ratio = 55.0", "gear_ratio = -55.0");
@@ -516,9 +524,27 @@ mod tests {
         }
         let text = DEFAULT_DELTA_TOML.replace("gravity = 9.81", "gravity = 9.81\ngravityy = 1.0");
         match Delta::from_toml_str(&text) {
-            Err(RobotError::Config { key, .. }) => assert_eq!(key, "gravityy"),
+            Err(RobotError::Config { key, .. }) => assert_eq!(key, "simulation.gravityy"),
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn parse_errors_name_the_table_as_the_agile_eye_does() {
+        let key = |text: &str| match Delta::from_toml_str(text) {
+            Err(RobotError::Config { key, .. }) => key,
+            other => panic!("{other:?}"),
+        };
+        let no_dt = DEFAULT_DELTA_TOML.replace("physics_dt = 0.001", "");
+        assert_eq!(key(&no_dt), "simulation.physics_dt");
+        let start = DEFAULT_DELTA_TOML.find("[simulation]").unwrap();
+        let end = start + DEFAULT_DELTA_TOML[start + 1..].find("\n[").unwrap() + 1;
+        let no_table = format!(
+            "{}{}",
+            &DEFAULT_DELTA_TOML[..start],
+            &DEFAULT_DELTA_TOML[end..]
+        );
+        assert_eq!(key(&no_table), "simulation");
     }
 
     #[test]

@@ -10,6 +10,7 @@
 //! - [`robot`]: the traits: [`ParallelRobot`] (coordinates, limbs, kinematics, actuators),
 //!   [`ClosedFormDynamics`], [`Simulated`], [`ModelErrors`] and [`RobotFile`]; [`Robot`] is all
 //!   of them.
+//! - [`robot_file`]: a robot file's TOML parsed, its errors named `section.key` ([`robot_file::parse`]).
 //! - [`mechanism`]: one robot as a rapier world ([`Mechanism`]) and its [`StateLayout`].
 //! - [`base`]: the motion of the robot's base ([`BaseMotion`]).
 //! - [`bodies`]: what the robot's rigid bodies look like ([`Body`], [`Shape`]), for a viewer.
@@ -36,6 +37,7 @@ pub mod mechanism;
 pub mod model_error;
 pub mod reference;
 pub mod robot;
+pub mod robot_file;
 pub mod signal;
 pub mod task;
 pub mod task_space;
