@@ -53,7 +53,7 @@ def test_residual_control_with_zero_actions_is_the_torque_pid():
 @pytest.mark.parametrize("base", [b for b in RESIDUAL_BASES if b not in (None, "torque-pid")])
 def test_residual_control_with_zero_actions_is_its_base(base):
     from masac.agents.pid import PREVIEW_PD_GAINS, PREVIEW_PID_GAINS
-    from masac.controllers import PREVIEW_CT_GAINS, ComputedTorque, TorquePID
+    from masac.controllers import PREVIEW_CT_GAINS, ComputedTorque, PDGravity, TorquePID
     from masac.controllers.robust_gains import ROBUST_CONTROLLERS
 
     kw = dict(num_envs=2, autoreset=False, episode_steps=200, seed=0, perturb="delay", preview=10)
@@ -61,6 +61,7 @@ def test_residual_control_with_zero_actions_is_its_base(base):
     plain = AgileEyeBatchEnv(**kw)
     controller, gains = {
         "computed-torque": (ComputedTorque, {}),
+        "pd-gravity": (PDGravity, {}),
         "computed-torque-preview": (ComputedTorque, PREVIEW_CT_GAINS),
         "pid-torque-preview": (TorquePID, PREVIEW_PID_GAINS),
         "pd-torque-preview": (TorquePID, PREVIEW_PD_GAINS),
@@ -91,6 +92,66 @@ def test_a_residual_env_restores_its_episode_state_with_its_base_controller(base
     for _ in range(5):  # and they go on alike
         a = rng.uniform(-1, 1, (3, 3, 1))
         np.testing.assert_array_equal(again.step(a)[0], env.step(a)[0])
+
+
+DELTA_BASES = {"torque-pid": "pid-torque", "pd-gravity": "pd-gravity", "computed-torque": "computed-torque"}
+
+
+@pytest.mark.parametrize("base", sorted(DELTA_BASES))
+def test_residual_control_on_the_delta_with_zero_actions_is_its_base(base):
+    from masac.envs import RobotBatchEnv
+    from masac.envs.batch import ROBOT_RESIDUAL_BASES
+    from masac.robots.controllers import NAMED_CONTROLLERS, EnvPolicy
+
+    assert set(ROBOT_RESIDUAL_BASES[1:]) == set(DELTA_BASES)
+    kw = dict(num_envs=2, robot="delta", autoreset=False, episode_steps=150, seed=0, perturb="payload")
+    res = RobotBatchEnv(residual=base, **kw)
+    plain = RobotBatchEnv(**kw)
+    policy = EnvPolicy(NAMED_CONTROLLERS[DELTA_BASES[base]]())
+    policy.bind(plain)
+    a = evaluate(Zero(res), res, seed=5)
+    b = evaluate(policy, plain, seed=5)
+    np.testing.assert_array_equal(a.rmse, b.rmse)
+    assert a.rmse.sum(axis=-1).max() < 0.05  # it tracks: the base is at work
+    # the agents' actions act, within their share of the torque range
+    res.reset(seed=5)
+    plain.reset(seed=5)
+    res.step(np.ones((2, 3, 1)))
+    base_action, _ = policy.predict(plain.parts)
+    plain.step(np.clip(base_action + 0.2, -1, 1))
+    np.testing.assert_array_equal(res.sim.theta, plain.sim.theta)
+
+
+@pytest.mark.parametrize("base", ["torque-pid", "computed-torque"])
+def test_a_residual_delta_env_restores_its_episode_state_with_its_base_controller(base):
+    from masac.envs import RobotBatchEnv
+
+    kw = dict(num_envs=3, robot="delta", seed=4, episode_steps=7, residual=base, preview=3)
+    env = RobotBatchEnv(**kw)
+    env.reset(seed=4)
+    rng = np.random.default_rng(1)
+    history = np.zeros((3, 7, 3, 1))
+    for _ in range(11):  # robots mid-episode, one autoreset behind each
+        a = rng.uniform(-1, 1, (3, 3, 1))
+        history[np.arange(3), env.step_in_episode] = a
+        obs = env.step(a)[0]
+    again = RobotBatchEnv(**kw)
+    np.testing.assert_array_equal(again.restore_episode_state(env.episode_state(), history), obs)
+    for _ in range(5):
+        a = rng.uniform(-1, 1, (3, 3, 1))
+        np.testing.assert_array_equal(again.step(a)[0], env.step(a)[0])
+
+
+def test_residual_control_on_the_delta_refuses_the_agile_eye_bases():
+    from masac.envs import RobotBatchEnv
+
+    with pytest.raises(
+        InvalidValueError,
+        match=r"^residual: the delta has the residual bases \('torque-pid', 'pd-gravity', 'computed-torque'\).*'pd-torque-preview'",
+    ):
+        RobotBatchEnv(1, robot="delta", residual="pd-torque-preview", preview=10)
+    with pytest.raises(InvalidValueError, match="^residual: the base controller needs control_mode='torque'"):
+        RobotBatchEnv(1, robot="delta", residual="torque-pid", control_mode="velocity")
 
 
 def test_residual_control_refuses_what_it_cannot_do():

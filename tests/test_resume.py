@@ -87,6 +87,23 @@ def test_a_residual_learner_on_a_model_based_base_resumes_bit_for_bit(tmp_path):
     _assert_same_training(whole, resumed)
 
 
+def test_a_residual_learner_on_the_delta_resumes_bit_for_bit(tmp_path):
+    # the Delta's base (a baseline of masac.robots.controllers, reading the simulator) is
+    # replayed with the episodes in progress, its integrators restarting where each began
+    from masac.envs import RobotBatchEnv
+
+    def model():
+        env = RobotBatchEnv(2, robot="delta", seed=3, episode_steps=40, residual="torque-pid")
+        return MASAC(env, seed=4, **TINY)
+
+    whole = model().learn(2 * N, log_interval=LOG)
+    first = model().learn(N + 10, log_interval=LOG)  # stopped in the middle of episodes
+    resumed = MASAC.load(first.save(tmp_path / "half.pt", include_buffer=True))
+    assert resumed.env.robot_name == "delta" and resumed.env.residual == "torque-pid"
+    resumed.learn(N - 10, log_interval=LOG, reset_num_timesteps=False)
+    _assert_same_training(whole, resumed)
+
+
 def test_two_learn_calls_on_one_model_are_one_run():
     whole = _model(ea=True).learn(2 * N, log_interval=LOG)
     split = _model(ea=True).learn(N, log_interval=LOG)

@@ -64,6 +64,7 @@ PREVIEW = (1, 2)
 RESIDUAL_BASES = (
     None,
     "torque-pid",
+    "pd-gravity",
     "computed-torque",
     "pd-gravity-robust",
     "computed-torque-robust",
@@ -71,6 +72,9 @@ RESIDUAL_BASES = (
     "pid-torque-preview",
     "pd-torque-preview",
 )
+#: the residual bases of every robot: the joint-space baselines of :mod:`masac.robots.controllers`
+#: with the robot's own gains (the others are tuned for the Agile Eye)
+ROBOT_RESIDUAL_BASES = (None, "torque-pid", "pd-gravity", "computed-torque")
 #: which reference the reward compares the motor angles with (see the module docs)
 REWARD_TARGETS = ("shown", "clean")
 #: how the observed reference samples become network inputs (``reference_features``)
@@ -131,9 +135,12 @@ class RobotBatchEnv:
         residual: ``None``, or the base controller of residual control, run inside the env on
             the observation it shows, to which the agents' actions are added, so that learning
             starts from the base's tracking: ``"torque-pid"`` (model-free, masac's
-            :class:`~masac.agents.pid.TorquePID` with its default gains), computed torque with
-            its nominal gains (``"computed-torque"``, :class:`~masac.controllers.ComputedTorque`),
-            or a model-based baseline with the gains tuned for model error
+            :class:`~masac.agents.pid.TorquePID` with its default gains), PD + gravity
+            compensation (``"pd-gravity"``) or computed torque (``"computed-torque"``,
+            :class:`~masac.controllers.ComputedTorque`) with their nominal gains; on every
+            robot these three (:data:`ROBOT_RESIDUAL_BASES`: the joint-space baselines of
+            :mod:`masac.robots.controllers` with the robot's own gains, reading its simulator);
+            on the Agile Eye also a model-based baseline with the gains tuned for model error
             (:mod:`masac.controllers.robust_gains`): ``"pd-gravity-robust"``,
             ``"computed-torque-robust"``, or computed torque whose filter reads the whole
             preview (``"computed-torque-preview"``, needs ``preview >= 10``); the model-based
@@ -272,8 +279,12 @@ class RobotBatchEnv:
                 physics_dt=physics_dt,
                 control_period=control_period,
                 randomize=randomize,
-                residual=residual,
             )
+            if residual not in ROBOT_RESIDUAL_BASES:
+                raise InvalidValueError(
+                    f"residual: the {self.robot_name} has the residual bases "
+                    f"{ROBOT_RESIDUAL_BASES[1:]} (the others are tuned for the Agile Eye), got {residual!r}"
+                )
             if not isinstance(reference, str):
                 raise InvalidValueError(
                     f"reference: the {self.robot_name} takes a reference name ('random' or a named path), "
@@ -358,6 +369,8 @@ class RobotBatchEnv:
                 self._base = make_controller("pid-torque" if residual == "torque-pid" else residual, self)
             except InvalidValueError as e:
                 raise InvalidValueError(f"residual: {residual!r} cannot run on this env: {e}") from None
+            if self.robot_name != "agile_eye":
+                self._base.bind(self)  # a baseline of masac.robots.controllers reads the simulator
 
     def _refuse_agile_eye_options(self, **given: Any) -> None:
         """Options only the Agile Eye's simulator has, refused for another robot by name."""
@@ -366,7 +379,6 @@ class RobotBatchEnv:
             "physics_dt": "keeps its robot file's physics step",
             "control_period": "keeps its robot file's control period",
             "randomize": "has no domain randomization yet (use perturb= for a model-error preset)",
-            "residual": "has no residual base controller in the env (use its baselines in masac.robots.controllers)",
         }
         for name, value in given.items():
             if value is not None and value is not False:

@@ -538,11 +538,16 @@ class EnvPolicy:
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """``(actions, None)``: actions ``(num_envs, agents, act_dim)`` of the env's robots now
-        (``observation`` only fixes the batch's size; the controller reads the simulator)."""
+        (``observation`` only fixes the batch's size; the controller reads the simulator).
+        ``episode_start``: the robots whose episode starts now (default: those the env counts
+        at step 0; an env replaying its episodes says which)."""
         env = self.env
         if env is None:
             raise InvalidValueError("predict: call bind(env) first")
-        fresh = np.flatnonzero(env.step_in_episode == 0)
+        starting = (
+            env.step_in_episode == 0 if episode_start is None else np.asarray(episode_start, dtype=bool)
+        )
+        fresh = np.flatnonzero(starting)
         if fresh.size:
             self.controller.reset(env.sim, env_ids=fresh)
         u = self.controller.command(env.sim) / np.asarray(env.action_scale, dtype=np.float64)
