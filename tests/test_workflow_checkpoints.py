@@ -206,6 +206,9 @@ def test_a_finished_run_trains_on_to_more_steps_bit_for_bit(tmp_path, whole):
 
 def test_masac_train_resume_with_steps_trains_a_finished_run_on(tmp_path, capsys, whole):
     train(_config(steps=120), tmp_path)
+    assert cli.main(["train", "--resume", str(tmp_path), "--steps", "240", "--print-config"]) == 0
+    assert "steps = 240\n" in capsys.readouterr().out  # what it would go on in; nothing changed
+    assert RunConfig.load(tmp_path / "config.toml").training.steps == 120
     assert cli.main(["train", "--resume", str(tmp_path), "--steps", "240", "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "goes on from step 120 to 240 (was 120)" in out and "MASAC-EA: 240 steps" in out

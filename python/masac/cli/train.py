@@ -117,7 +117,10 @@ def run(args: argparse.Namespace) -> int:
             if args.print_config:
                 from masac.workflow.config import RunConfig
 
-                print(RunConfig.load(out / "config.toml").to_toml(), end="")
+                config = RunConfig.load(out / "config.toml")
+                if args.steps is not None:  # the configuration the run would go on in
+                    config = config.with_overrides([f"training.steps={args.steps}"])
+                print(config.to_toml(), end="")
                 return 0
         except (MasacError, OSError) as exc:
             raise UsageError("--resume", error_message(exc)) from None
