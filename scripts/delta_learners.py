@@ -66,7 +66,9 @@ def controllers(runs: list[str]) -> list[tuple[str, int | None, str]]:
         if settings.get("robot") != ROBOT:
             sys.exit(f"{run}: a model of the {settings.get('robot') or 'agile_eye'}, not of the {ROBOT}")
         model = MASAC.load(str(path), buffer=False)
-        out.append((f"{model.name} ({model.num_timesteps:,} steps)", model.config.seed, str(path)))
+        # a residual learner is grouped apart from the plain one: its name says its base
+        on = f" on {settings['residual']}" if settings.get("residual") else ""
+        out.append((f"{model.name}{on} ({model.num_timesteps:,} steps)", model.config.seed, str(path)))
     out += [(BASELINE_LABELS[a], None, f"baseline:{a}") for a in BASELINES if a in NAMED_CONTROLLERS]
     return out
 
