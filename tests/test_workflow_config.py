@@ -75,7 +75,7 @@ def test_the_presets_hold_what_they_promise():
     env = AgileEyeBatchEnv(2, **exact.env)
     assert env.residual == "computed-torque-preview" and len(env.preview) == 10 and len(env.history) == 10
     model_free = RunConfig.preset("pd-preview-residual")  # the same on the model-free PD, longer
-    assert model_free.learner == exact.learner and model_free.training.steps == 300_000
+    assert model_free.learner == exact.learner and model_free.training.steps == 600_000
     assert model_free.env == {**exact.env, "residual": "pd-torque-preview", "residual_scale": 0.15}
     assert AgileEyeBatchEnv(2, **model_free.env).residual == "pd-torque-preview"
     assert set(PRESETS) == {

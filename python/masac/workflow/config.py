@@ -211,13 +211,14 @@ PRESETS: dict[str, dict[str, Any]] = {
     # seeds the smaller share tracks better on every seed (0.0038 +- 0.0002 against 0.0045 +-
     # 0.0003 after 150,000 steps, results/recipes/README.md): the same action resolution on a
     # finer torque. 300,000 steps take it to 0.0033 +- 0.0002, below computed torque with an
-    # exact model (0.00365) on every seed.
+    # exact model (0.00365) on every seed; 600,000 steps (the curves still fell at 300,000) to
+    # 0.0029 +- 0.0002, better on every seed again (p = 0.015).
     "pd-preview-residual": {
         "description": "model-free residual control (results/recipes): preview-residual on the "
         "torque PD whose error and velocity come from a fit of the whole preview of 10 "
         "(pd-torque-preview: no model of the robot anywhere, the gravity and inertia torques "
-        "left to the agents to learn), the agents' share 0.15 of the torque range, 300,000 steps",
-        **_preview_residual("pd-torque-preview", 300_000, residual_scale=0.15),
+        "left to the agents to learn), the agents' share 0.15 of the torque range, 600,000 steps",
+        **_preview_residual("pd-torque-preview", 600_000, residual_scale=0.15),
     },
 }
 
