@@ -71,6 +71,24 @@ def test_residual_control_with_zero_actions_is_its_base(base):
     np.testing.assert_array_equal(a.rmse, b.rmse)
 
 
+def _assert_restores_and_goes_on_alike(make_env) -> None:
+    """Robots stepped mid-episode (one autoreset behind each) and an env rebuilt from their
+    episode state and actions show the same observations, then go on alike."""
+    env = make_env()
+    env.reset(seed=4)
+    rng = np.random.default_rng(1)
+    history = np.zeros((3, 7, 3, 1))
+    for _ in range(11):
+        a = rng.uniform(-1, 1, (3, 3, 1))
+        history[np.arange(3), env.step_in_episode] = a
+        obs = env.step(a)[0]
+    again = make_env()
+    np.testing.assert_array_equal(again.restore_episode_state(env.episode_state(), history), obs)
+    for _ in range(5):
+        a = rng.uniform(-1, 1, (3, 3, 1))
+        np.testing.assert_array_equal(again.step(a)[0], env.step(a)[0])
+
+
 @pytest.mark.parametrize("base", ["torque-pid", "computed-torque-robust", "pid-torque-preview"])
 def test_a_residual_env_restores_its_episode_state_with_its_base_controller(base):
     # the replay runs the base controller too, its memory (integrators, reference filters)
@@ -78,20 +96,7 @@ def test_a_residual_env_restores_its_episode_state_with_its_base_controller(base
     kw = dict(num_envs=3, seed=4, episode_steps=7, residual=base, previous_action=True)
     if base.endswith("-preview"):
         kw["preview"] = 10
-    env = AgileEyeBatchEnv(**kw)
-    env.reset(seed=4)
-    rng = np.random.default_rng(1)
-    history = np.zeros((3, 7, 3, 1))
-    for _ in range(11):  # robots mid-episode, one autoreset behind each
-        a = rng.uniform(-1, 1, (3, 3, 1))
-        history[np.arange(3), env.step_in_episode] = a
-        obs = env.step(a)[0]
-    state = env.episode_state()
-    again = AgileEyeBatchEnv(**kw)
-    np.testing.assert_array_equal(again.restore_episode_state(state, history), obs)
-    for _ in range(5):  # and they go on alike
-        a = rng.uniform(-1, 1, (3, 3, 1))
-        np.testing.assert_array_equal(again.step(a)[0], env.step(a)[0])
+    _assert_restores_and_goes_on_alike(lambda: AgileEyeBatchEnv(**kw))
 
 
 DELTA_BASES = {"torque-pid": "pid-torque", "pd-gravity": "pd-gravity", "computed-torque": "computed-torque"}
@@ -127,19 +132,7 @@ def test_a_residual_delta_env_restores_its_episode_state_with_its_base_controlle
     from masac.envs import RobotBatchEnv
 
     kw = dict(num_envs=3, robot="delta", seed=4, episode_steps=7, residual=base, preview=3)
-    env = RobotBatchEnv(**kw)
-    env.reset(seed=4)
-    rng = np.random.default_rng(1)
-    history = np.zeros((3, 7, 3, 1))
-    for _ in range(11):  # robots mid-episode, one autoreset behind each
-        a = rng.uniform(-1, 1, (3, 3, 1))
-        history[np.arange(3), env.step_in_episode] = a
-        obs = env.step(a)[0]
-    again = RobotBatchEnv(**kw)
-    np.testing.assert_array_equal(again.restore_episode_state(env.episode_state(), history), obs)
-    for _ in range(5):
-        a = rng.uniform(-1, 1, (3, 3, 1))
-        np.testing.assert_array_equal(again.step(a)[0], env.step(a)[0])
+    _assert_restores_and_goes_on_alike(lambda: RobotBatchEnv(**kw))
 
 
 def test_residual_control_on_the_delta_refuses_the_agile_eye_bases():
