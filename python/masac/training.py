@@ -112,7 +112,9 @@ def make_controller(
                 f"algo: {algo!r} is tuned for the Agile Eye's model error only; the {env.robot_name} "
                 f"has {', '.join(NAMED_CONTROLLERS)}"
             )
-        return EnvPolicy(NAMED_CONTROLLERS[algo](), name=BASELINE_LABELS[algo])
+        policy = EnvPolicy(NAMED_CONTROLLERS[algo](), name=BASELINE_LABELS[algo])
+        policy.bind(env)  # bound to env, as the Agile Eye's controllers are by their constructors
+        return policy
     if algo in ROBUST_CONTROLLERS:
         cls, gains = ROBUST_CONTROLLERS[algo]
         return cls(env, **gains)

@@ -10,7 +10,6 @@
 use crate::error::{SimError, SimResult};
 use crate::kinematics::{elbow_axis_home, motor_axis, platform_axis_home};
 use nalgebra::{Matrix3, Vector3};
-use parallel_robot::RobotError;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -228,11 +227,10 @@ const TOP_LEVEL: &[&str] = &[
 impl Robot {
     /// Parses and validates a robot file's text.
     pub fn from_toml_str(text: &str) -> SimResult<Self> {
-        let robot: Robot =
-            parallel_robot::robot_file::parse(text, TOP_LEVEL).map_err(|e| match e {
-                RobotError::Config { key, msg } => SimError::Config { key, msg },
-                other => SimError::invalid("robot description", other.to_string()),
-            })?;
+        let robot: Robot = toml::from_str(text).map_err(|e| {
+            let (key, msg) = parallel_robot::robot_file::error_key(text, &e, TOP_LEVEL);
+            SimError::Config { key, msg }
+        })?;
         robot.validate()?;
         Ok(robot)
     }

@@ -19,8 +19,9 @@ pub fn parse<T: DeserializeOwned>(text: &str, top_level: &[&str]) -> RobotResult
     })
 }
 
-/// The key a TOML parse error is about, and its message.
-fn error_key(text: &str, err: &toml::de::Error, top_level: &[&str]) -> (String, String) {
+/// The key a TOML parse error of `text` is about (named as [`parse`] names it), and its
+/// message: for a robot crate with an error type of its own.
+pub fn error_key(text: &str, err: &toml::de::Error, top_level: &[&str]) -> (String, String) {
     let msg = err.message().trim().to_string();
     // serde names the field between backticks: "missing field `x`", "unknown field `x`, ...".
     let field = msg.split('`').nth(1).unwrap_or_default().to_string();

@@ -369,8 +369,6 @@ class RobotBatchEnv:
                 self._base = make_controller("pid-torque" if residual == "torque-pid" else residual, self)
             except InvalidValueError as e:
                 raise InvalidValueError(f"residual: {residual!r} cannot run on this env: {e}") from None
-            if self.robot_name != "agile_eye":
-                self._base.bind(self)  # a baseline of masac.robots.controllers reads the simulator
 
     def _refuse_agile_eye_options(self, **given: Any) -> None:
         """Options only the Agile Eye's simulator has, refused for another robot by name."""
