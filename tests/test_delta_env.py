@@ -45,7 +45,7 @@ def test_robot_files_are_recognised_by_their_geometry(tmp_path):
 
 @pytest.mark.parametrize(
     ("option", "value"),
-    [("bed", True), ("randomize", "default"), ("physics_dt", 0.0005), ("control_period", 0.02)],
+    [("bed", True), ("physics_dt", 0.0005), ("control_period", 0.02)],
 )
 def test_options_only_the_agile_eye_has_are_refused_by_name(option, value):
     with pytest.raises(InvalidValueError, match=f"^{option}: the delta"):

@@ -156,6 +156,8 @@ OUT_OF_RANGE = [
     ("ea.max_assembled_share=1.0", "ea.max_assembled_share: must be in (0, 1)"),
     ("ea.batch_assembled_fraction=1.5", "ea.batch_assembled_fraction: must be in [0, 1]"),
     ("env.episode_steps=0", "env.episode_steps: expected an integer >= 1, got 0"),
+    ("env.perturb={payload_mass=-1.0}", "env.perturb.payload_mass: must be finite and >= 0"),
+    ("env.randomize={link_mass_scale=[1.2, 0.8]}", "env.randomize.link_mass_scale: must be [low, high]"),
     ("training.eval_interval=3000", "training.eval_interval: expected a multiple of training.log_interval"),
 ]
 
@@ -174,6 +176,25 @@ def test_a_value_out_of_its_range_is_one_error_naming_the_key_and_its_range(over
         assert exit_.value.code == 2
         (line,) = capsys.readouterr().err.splitlines()
         assert line.startswith(f"masac train: error: argument --set: {error}"), line
+
+
+def test_a_field_of_a_value_set_on_the_command_line_blames_the_set_not_another_option(capsys):
+    # a mistake inside --set's value was blamed on the last option given (here --robot)
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(
+            [
+                "train",
+                "masac",
+                "--robot",
+                "delta",
+                "--set",
+                "env.randomize={payload_mass=[0.5, 0.1]}",
+                "--print-config",
+            ]
+        )
+    assert exit_.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("masac train: error: argument --set: env.randomize.payload_mass: must be"), line
 
 
 def test_overrides_are_applied_together_then_checked():

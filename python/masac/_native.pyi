@@ -126,6 +126,7 @@ class RobotSimBatch:
         num_threads: int = 1,
         perturb: str | None = None,
         closure_threshold: float | None = None,
+        randomize: str | None = None,
     ) -> None: ...
     def reset(
         self,
@@ -149,6 +150,7 @@ class RobotSimBatch:
     def jacobian(self, theta: NDArray[np.float64]) -> NDArray[np.float64]: ...
     def singularity_measure(self, theta: NDArray[np.float64]) -> NDArray[np.float64]: ...
     def body_poses(self) -> NDArray[np.float64]: ...
+    def perturbations(self) -> tuple[list[str], NDArray[np.float64]]: ...
     body_names: list[str]
     body_shapes: list[tuple[str, list[dict[str, Any]]]]
     robot_name: str
@@ -162,6 +164,8 @@ class RobotSimBatch:
     reference: str
     reference_names: list[str]
     model_error_presets: list[str]
+    randomization_presets: list[str]
+    randomized: bool
     control_mode: str
     physics_dt: float
     control_period: float

@@ -28,7 +28,7 @@ use crate::kinematics::{
     velocity_matrices, ROTATION_TOLERANCE,
 };
 use crate::mechanism::{self, Mechanism};
-use crate::perturbation::{self, PRESETS};
+use crate::perturbation::{self, PRESETS, RANDOMIZATION_PRESETS};
 use crate::robot::Robot;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use parallel_robot::bodies::{Body, BodyPose, Shape};
@@ -36,8 +36,8 @@ use parallel_robot::error::check_len;
 use parallel_robot::mechanism::{JointKind, StateLayout, TreeJoint};
 use parallel_robot::{
     Actuation, BaseMotion, ClosedFormDynamics, Limb, ModelError, ModelErrors, ParallelRobot,
-    RobotError, RobotFile, RobotResult, SensorNoise, Simulated, So3, So3Bounds, SolverSettings,
-    TaskSpec, Timing,
+    Randomization, RobotError, RobotFile, RobotResult, SensorNoise, Simulated, So3, So3Bounds,
+    SolverSettings, TaskSpec, Timing,
 };
 
 type V3 = Vector3<f64>;
@@ -534,5 +534,13 @@ impl ModelErrors for Robot {
     fn with_model_error(&self, error: &ModelError) -> RobotResult<Self> {
         error.validate()?;
         Ok(perturbation::apply(error, self))
+    }
+
+    fn randomization_presets(&self) -> Vec<&'static str> {
+        RANDOMIZATION_PRESETS.to_vec()
+    }
+
+    fn randomization_preset(&self, name: &str) -> RobotResult<Randomization> {
+        Ok(perturbation::randomization_preset(name)?)
     }
 }

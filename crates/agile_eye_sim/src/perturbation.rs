@@ -8,17 +8,16 @@
 //! model, as a lab meets model error; [`preset`] names the values evaluations report (listed
 //! in [`PRESETS`], documented in `docs/model_error.md`).
 //!
-//! A [`Randomization`] draws a model error per episode from ranges (domain randomization), so
-//! that a learner can be trained for robustness. Draws come from the env's seeded generator,
-//! after the bed's and the reference's, so the same seed gives the same episodes with or
-//! without randomization, and the same randomized robots every time.
+//! A [`Randomization`] (the robot interface's, [`parallel_robot::randomization`]) draws a model
+//! error per episode from ranges (domain randomization), so that a learner can be trained for
+//! robustness; [`randomization_preset`] names the Agile Eye's. Draws come from a generator of
+//! the env's own, so the same seed gives the same bed, references and noise with or without
+//! randomization, and the same randomized robots every time.
 
 use crate::error::{SimError, SimResult};
 use crate::robot::Robot;
 use nalgebra::Vector3;
-pub use parallel_robot::ModelError;
-use rand::Rng;
-use serde::{Deserialize, Serialize};
+pub use parallel_robot::{ModelError, Randomization};
 
 pub use parallel_robot::model_error::ARG;
 
@@ -108,169 +107,31 @@ pub fn apply(error: &ModelError, robot: &Robot) -> Robot {
     r
 }
 
-/// Ranges `[low, high]` to draw a [`ModelError`] from, uniformly and independently per
-/// field (the delay uniformly among the whole numbers in its range). The default draws the
-/// identity; [`Randomization::preset`] `"default"` spans every evaluation preset.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Randomization {
-    pub payload_mass: [f64; 2],
-    /// Range of each of the offset's three components (m).
-    pub payload_offset: [f64; 2],
-    pub link_mass_scale: [f64; 2],
-    pub platform_mass_scale: [f64; 2],
-    pub motor_damping_scale: [f64; 2],
-    pub passive_damping_scale: [f64; 2],
-    pub torque_constant_scale: [f64; 2],
-    pub actuation_delay: [usize; 2],
-    pub encoder_noise_std: [f64; 2],
-    pub velocity_noise_std: [f64; 2],
-}
-
-impl Default for Randomization {
-    fn default() -> Self {
-        Self {
-            payload_mass: [0.0; 2],
-            payload_offset: [0.0; 2],
-            link_mass_scale: [1.0; 2],
-            platform_mass_scale: [1.0; 2],
-            motor_damping_scale: [1.0; 2],
-            passive_damping_scale: [1.0; 2],
-            torque_constant_scale: [1.0; 2],
-            actuation_delay: [0; 2],
-            encoder_noise_std: [0.0; 2],
-            velocity_noise_std: [0.0; 2],
-        }
-    }
-}
-
-/// The named randomizations.
+/// The named randomizations of the Agile Eye.
 pub const RANDOMIZATION_PRESETS: [&str; 1] = ["default"];
 
-impl Randomization {
-    /// `"default"`: payload 0-0.12 kg within 4 cm of O per axis, masses x0.7-1.3, friction
-    /// x0.5-4, torque constant x0.85-1.15, delay 0-1 periods, encoder noise up to 1.5 mrad and
-    /// 0.075 rad/s: every evaluation preset lies inside these ranges.
-    pub fn preset(name: &str) -> SimResult<Self> {
-        match name {
-            "default" => Ok(Self {
-                payload_mass: [0.0, 0.12],
-                payload_offset: [-0.04, 0.04],
-                link_mass_scale: [0.7, 1.3],
-                platform_mass_scale: [0.7, 1.3],
-                motor_damping_scale: [0.5, 4.0],
-                passive_damping_scale: [0.5, 4.0],
-                torque_constant_scale: [0.85, 1.15],
-                actuation_delay: [0, 1],
-                encoder_noise_std: [0.0, 1.5e-3],
-                velocity_noise_std: [0.0, 0.075],
-            }),
-            other => Err(SimError::invalid(
-                "randomize",
-                format!("unknown preset {other:?}; expected one of {RANDOMIZATION_PRESETS:?}"),
-            )),
-        }
-    }
-
-    /// Ranges from TOML text (`key = [low, high]` lines, every key optional).
-    pub fn from_toml_str(text: &str) -> SimResult<Self> {
-        let r: Self = toml::from_str(text)
-            .map_err(|e| SimError::invalid("randomize", e.message().trim().to_string()))?;
-        r.validate()?;
-        Ok(r)
-    }
-
-    /// Every range ordered, and both its ends a valid perturbation.
-    pub fn validate(&self) -> SimResult<()> {
-        let ranges = [
-            ("payload_mass", self.payload_mass),
-            ("payload_offset", self.payload_offset),
-            ("link_mass_scale", self.link_mass_scale),
-            ("platform_mass_scale", self.platform_mass_scale),
-            ("motor_damping_scale", self.motor_damping_scale),
-            ("passive_damping_scale", self.passive_damping_scale),
-            ("torque_constant_scale", self.torque_constant_scale),
-            ("encoder_noise_std", self.encoder_noise_std),
-            ("velocity_noise_std", self.velocity_noise_std),
-        ];
-        for (k, [lo, hi]) in ranges {
-            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                return Err(SimError::invalid(
-                    format!("randomize.{k}"),
-                    format!("must be [low, high] with low <= high, got [{lo}, {hi}]"),
-                ));
-            }
-        }
-        if self.actuation_delay[0] > self.actuation_delay[1] {
-            return Err(SimError::invalid(
-                "randomize.actuation_delay",
-                format!(
-                    "must be [low, high] with low <= high, got {:?}",
-                    self.actuation_delay
-                ),
-            ));
-        }
-        for end in [self.low(), self.high()] {
-            end.validate_as(ARG)
-                .map_err(|e| SimError::invalid("randomize", e.to_string()))?;
-        }
-        Ok(())
-    }
-
-    fn end(&self, k: usize) -> ModelError {
-        let o = self.payload_offset[k];
-        ModelError {
-            payload_mass: self.payload_mass[k],
-            payload_offset: [o; 3],
-            link_mass_scale: self.link_mass_scale[k],
-            platform_mass_scale: self.platform_mass_scale[k],
-            motor_damping_scale: self.motor_damping_scale[k],
-            passive_damping_scale: self.passive_damping_scale[k],
-            torque_constant_scale: self.torque_constant_scale[k],
-            actuation_delay: self.actuation_delay[k],
-            encoder_noise_std: self.encoder_noise_std[k],
-            velocity_noise_std: self.velocity_noise_std[k],
-        }
-    }
-
-    fn low(&self) -> ModelError {
-        self.end(0)
-    }
-
-    fn high(&self) -> ModelError {
-        self.end(1)
-    }
-
-    /// One draw.
-    pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> ModelError {
-        let mut u = |[lo, hi]: [f64; 2]| lo + (hi - lo) * rng.random::<f64>();
-        let payload_mass = u(self.payload_mass);
-        let payload_offset = [
-            u(self.payload_offset),
-            u(self.payload_offset),
-            u(self.payload_offset),
-        ];
-        let link_mass_scale = u(self.link_mass_scale);
-        let platform_mass_scale = u(self.platform_mass_scale);
-        let motor_damping_scale = u(self.motor_damping_scale);
-        let passive_damping_scale = u(self.passive_damping_scale);
-        let torque_constant_scale = u(self.torque_constant_scale);
-        let encoder_noise_std = u(self.encoder_noise_std);
-        let velocity_noise_std = u(self.velocity_noise_std);
-        let [dlo, dhi] = self.actuation_delay;
-        let actuation_delay = rng.random_range(dlo..=dhi);
-        ModelError {
-            payload_mass,
-            payload_offset,
-            link_mass_scale,
-            platform_mass_scale,
-            motor_damping_scale,
-            passive_damping_scale,
-            torque_constant_scale,
-            actuation_delay,
-            encoder_noise_std,
-            velocity_noise_std,
-        }
+/// A named domain randomization ([`parallel_robot::randomization`]). `"default"`: payload
+/// 0-0.12 kg within 4 cm of O per axis, masses x0.7-1.3, friction x0.5-4, torque constant
+/// x0.85-1.15, delay 0-1 periods, encoder noise up to 1.5 mrad and 0.075 rad/s: every
+/// evaluation preset lies inside these ranges, with room around each.
+pub fn randomization_preset(name: &str) -> SimResult<Randomization> {
+    match name {
+        "default" => Ok(Randomization {
+            payload_mass: [0.0, 0.12],
+            payload_offset: [-0.04, 0.04],
+            link_mass_scale: [0.7, 1.3],
+            platform_mass_scale: [0.7, 1.3],
+            motor_damping_scale: [0.5, 4.0],
+            passive_damping_scale: [0.5, 4.0],
+            torque_constant_scale: [0.85, 1.15],
+            actuation_delay: [0, 1],
+            encoder_noise_std: [0.0, 1.5e-3],
+            velocity_noise_std: [0.0, 0.075],
+        }),
+        other => Err(SimError::invalid(
+            parallel_robot::randomization::ARG,
+            format!("unknown preset {other:?}; expected one of {RANDOMIZATION_PRESETS:?}"),
+        )),
     }
 }
 
@@ -319,30 +180,18 @@ mod tests {
     }
 
     #[test]
-    fn randomization_draws_inside_its_ranges_reproducibly() {
-        use rand::SeedableRng;
-        let r = Randomization::preset("default").unwrap();
-        let mut a = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let mut b = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let mut delays = [0usize; 2];
-        for _ in 0..200 {
-            let p = r.sample(&mut a);
-            assert_eq!(p, r.sample(&mut b));
-            p.validate().unwrap();
-            assert!((0.7..=1.3).contains(&p.link_mass_scale));
-            assert!(p.payload_offset.iter().all(|o| o.abs() <= 0.04));
-            delays[p.actuation_delay] += 1;
+    fn the_default_randomization_holds_every_preset() {
+        let r = randomization_preset("default").unwrap();
+        r.validate().unwrap();
+        for name in PRESETS {
+            assert!(r.contains(&preset(name).unwrap()), "{name}");
         }
-        assert!(delays[0] > 50 && delays[1] > 50, "{delays:?}");
-        let bad = Randomization::from_toml_str("link_mass_scale = [1.2, 0.8]");
-        match bad {
-            Err(SimError::InvalidValue { arg, .. }) => assert_eq!(arg, "randomize.link_mass_scale"),
+        match randomization_preset("wide") {
+            Err(SimError::InvalidValue { arg, msg }) => {
+                assert_eq!(arg, "randomize");
+                assert!(msg.contains("\"default\""), "{msg}");
+            }
             other => panic!("{other:?}"),
         }
-        let unknown = Randomization::from_toml_str("link_mass = [0.8, 1.2]");
-        assert!(
-            matches!(unknown, Err(SimError::InvalidValue { .. })),
-            "{unknown:?}"
-        );
     }
 }

@@ -96,3 +96,70 @@ fn the_generic_layer_reproduces_the_agile_eye_simulator_bit_for_bit() {
         }
     }
 }
+
+#[test]
+fn the_generic_layer_randomizes_the_agile_eye_as_its_own_simulator_does() {
+    let robot = Robot::default_robot();
+    let ranges = perturbation::randomization_preset("default").unwrap();
+    let mut own_cfg =
+        SimConfig::new(robot.clone(), ControlMode::Torque, false, false, None, None).unwrap();
+    own_cfg.randomization = Some(ranges.clone());
+    let mut own = Batch::new(own_cfg, 2, 11, 1).unwrap();
+    let cfg = BatchConfig::new(
+        robot.clone(),
+        Mode::Torque,
+        EpisodeReference::Home,
+        parallel_robot::ModelError::default(),
+    )
+    .unwrap()
+    .with_randomization(ranges)
+    .unwrap();
+    let mut generic = parallel_robot::Batch::new(cfg, 2, 11, 1).unwrap();
+    let mut robots = Vec::new();
+    for episode in 0..2 {
+        let (names, drawn) = own.perturbations();
+        assert_eq!((names.clone(), bits(&drawn)), {
+            let (n, v) = generic.perturbations();
+            (n, bits(&v))
+        });
+        robots.push(drawn);
+        let q0 = own.theta();
+        assert_eq!(
+            bits(&q0),
+            bits(&generic.theta()),
+            "episode {episode}: start"
+        );
+        for k in 0..60 {
+            let c = commands(
+                &robot,
+                true,
+                k,
+                &own.measured_theta(),
+                &own.measured_thetadot(),
+                &q0,
+            );
+            own.step(&c).unwrap();
+            generic.step(&c).unwrap();
+            let what = format!("episode {episode}, step {k}");
+            assert_eq!(bits(&own.theta()), bits(&generic.theta()), "{what}");
+            assert_eq!(
+                bits(&own.measured_theta()),
+                bits(&generic.measured_theta()),
+                "{what}"
+            );
+            assert_eq!(
+                bits(&own.motor_torque()),
+                bits(&generic.motor_torque()),
+                "{what}"
+            );
+        }
+        own.reset(agile_eye_sim::Seeds::Keep, None, None, None)
+            .unwrap();
+        generic
+            .reset(parallel_robot::Seeds::Keep, None, None)
+            .unwrap();
+    }
+    // Each env and each episode had a robot of its own.
+    assert_ne!(robots[0], robots[1]);
+    assert_ne!(robots[0][..12], robots[0][12..]);
+}

@@ -3,7 +3,7 @@
 
 use agile_eye_sim::dynamics::Dynamics;
 use agile_eye_sim::kinematics::{fk, jacobian};
-use agile_eye_sim::perturbation::{self, ModelError, Randomization};
+use agile_eye_sim::perturbation::{self, ModelError};
 use agile_eye_sim::{Batch, ControlMode, Robot, Seeds, SimConfig};
 use nalgebra::Vector3;
 
@@ -145,7 +145,7 @@ fn randomization_is_seeded_new_each_episode_and_keeps_the_task_draws() {
     let robot = Robot::default_robot();
     let mut cfg =
         SimConfig::new(robot.clone(), ControlMode::Torque, true, true, None, None).unwrap();
-    cfg.randomization = Some(Randomization::preset("default").unwrap());
+    cfg.randomization = Some(perturbation::randomization_preset("default").unwrap());
     let plain = SimConfig::new(robot, ControlMode::Torque, true, true, None, None).unwrap();
     let mut a = Batch::new(cfg.clone(), 3, 5, 1).unwrap();
     let mut b = Batch::new(cfg, 3, 5, 1).unwrap();

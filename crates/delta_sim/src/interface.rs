@@ -15,8 +15,8 @@ use nalgebra::{DMatrix, DVector, Vector3};
 use parallel_robot::error::check_len;
 use parallel_robot::{
     Actuation, BaseMotion, Body, ClosedFormDynamics, EpisodeReference, Limb, ModelError,
-    ModelErrors, ParallelRobot, RobotError, RobotFile, RobotResult, SensorNoise, Simulated,
-    SolverSettings, TaskSpec, Timing, R3,
+    ModelErrors, ParallelRobot, Randomization, RobotError, RobotFile, RobotResult, SensorNoise,
+    Simulated, SolverSettings, TaskSpec, Timing, R3,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -237,7 +237,44 @@ impl Simulated for Delta {
     }
 }
 
+/// The named randomizations of the Delta.
+pub const RANDOMIZATION_PRESETS: [&str; 1] = ["default"];
+
+/// The `"default"` randomization: a picked object of 0 to 1.2 kg up to 2 cm off the
+/// platform's centre per axis (an object gripped off-centre), links and platform x0.7-1.3,
+/// shoulder friction x0.5-4, torque constant x0.85-1.15, 0-1 period of delay, encoder noise up
+/// to 0.3 mrad and 0.015 rad/s: every preset of [`PRESETS`] lies inside, with room around
+/// each (the ranges of the Agile Eye's, scaled to the Delta's payload and encoders).
+fn default_randomization() -> Randomization {
+    Randomization {
+        payload_mass: [0.0, 1.2],
+        payload_offset: [-0.02, 0.02],
+        link_mass_scale: [0.7, 1.3],
+        platform_mass_scale: [0.7, 1.3],
+        motor_damping_scale: [0.5, 4.0],
+        passive_damping_scale: [0.5, 4.0],
+        torque_constant_scale: [0.85, 1.15],
+        actuation_delay: [0, 1],
+        encoder_noise_std: [0.0, 3e-4],
+        velocity_noise_std: [0.0, 0.015],
+    }
+}
+
 impl ModelErrors for Delta {
+    fn randomization_presets(&self) -> Vec<&'static str> {
+        RANDOMIZATION_PRESETS.to_vec()
+    }
+
+    fn randomization_preset(&self, name: &str) -> RobotResult<Randomization> {
+        match name {
+            "default" => Ok(default_randomization()),
+            other => Err(parallel_robot::randomization::unknown_preset(
+                other,
+                &RANDOMIZATION_PRESETS,
+            )),
+        }
+    }
+
     fn model_error_presets(&self) -> Vec<&'static str> {
         PRESETS.to_vec()
     }

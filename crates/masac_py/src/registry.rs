@@ -18,8 +18,8 @@
 
 use crate::errors::{NativeError, NativeResult};
 use parallel_robot::{
-    Actuation, Batch, BatchConfig, Body, ControlMode, Limb, Mechanism, ModelError, PoseOf, Robot,
-    RobotError, RobotResult, Seeds, TaskSpace,
+    Actuation, Batch, BatchConfig, Body, ControlMode, Limb, Mechanism, ModelError, PoseOf,
+    Randomization, Robot, RobotError, RobotResult, Seeds, TaskSpace,
 };
 
 /// How a robot file written before the `robot` key existed is recognised as one robot's.
@@ -171,6 +171,18 @@ fn model_error<R: Robot>(robot: &R, perturb: Option<&str>) -> NativeResult<Model
     }
 }
 
+/// `randomize`: a randomization preset of the robot, or TOML text of `field = [low, high]`.
+fn randomization<R: Robot>(
+    robot: &R,
+    randomize: Option<&str>,
+) -> NativeResult<Option<Randomization>> {
+    Ok(match randomize {
+        None => None,
+        Some(t) if t.contains('=') => Some(Randomization::from_toml_str(t)?),
+        Some(name) => Some(robot.randomization_preset(name)?),
+    })
+}
+
 /// The array shape of one pose: `(3, 3)` for a rotation, `(k,)` otherwise.
 fn pose_shape<S: TaskSpace>(pose: &S::Pose) -> Vec<usize> {
     match S::to_flat(pose).len() {
@@ -212,6 +224,9 @@ pub struct BatchOptions<'a> {
     pub reference: &'a str,
     /// A model-error preset of the robot or TOML text of model-error fields.
     pub perturb: Option<&'a str>,
+    /// Domain randomization: a randomization preset of the robot or TOML text of
+    /// `field = [low, high]` ranges.
+    pub randomize: Option<&'a str>,
     /// Replaces the robot's closure threshold.
     pub closure_threshold: Option<f64>,
     pub num_envs: usize,
@@ -241,6 +256,8 @@ pub trait DynRobot: Send + Sync {
     fn reference_names(&self) -> Vec<&'static str>;
     /// The model-error presets, in the order evaluations report them.
     fn model_error_presets(&self) -> Vec<&'static str>;
+    /// The names of the robot's domain randomizations.
+    fn randomization_presets(&self) -> Vec<&'static str>;
     /// The description as TOML text.
     fn to_toml(&self) -> String;
     /// `question` of the kinematics over the rows of `input` (poses flattened for `Ik`, motor
@@ -289,6 +306,9 @@ where
     }
     fn model_error_presets(&self) -> Vec<&'static str> {
         parallel_robot::ModelErrors::model_error_presets(self)
+    }
+    fn randomization_presets(&self) -> Vec<&'static str> {
+        parallel_robot::ModelErrors::randomization_presets(self)
     }
     fn to_toml(&self) -> String {
         parallel_robot::RobotFile::to_toml(self)
@@ -377,6 +397,9 @@ where
         let reference = self.named_reference(o.reference)?;
         let error = model_error(self, o.perturb)?;
         let mut cfg = BatchConfig::new(self.clone(), o.control_mode, reference, error)?;
+        if let Some(r) = randomization(self, o.randomize)? {
+            cfg = cfg.with_randomization(r)?;
+        }
         if let Some(t) = o.closure_threshold {
             cfg.closure_threshold = t;
         }
@@ -434,6 +457,10 @@ pub trait DynBatch: Send + Sync {
     fn failure_reasons(&self) -> Vec<String>;
     /// Per-motor RMSE `(num_envs, dof)` and pose RMSE `(num_envs,)`.
     fn tracking_rmse(&self) -> (Vec<f64>, Vec<f64>);
+    /// Each env's randomized model error of this episode: field names, `(num_envs, fields)`.
+    fn perturbations(&self) -> (Vec<&'static str>, Vec<f64>);
+    /// Whether every episode draws a new robot.
+    fn randomized(&self) -> bool;
 }
 
 impl<R: Robot> DynBatch for Batch<R>
@@ -533,6 +560,12 @@ where
     fn tracking_rmse(&self) -> (Vec<f64>, Vec<f64>) {
         Batch::tracking_rmse(self)
     }
+    fn perturbations(&self) -> (Vec<&'static str>, Vec<f64>) {
+        Batch::perturbations(self)
+    }
+    fn randomized(&self) -> bool {
+        self.config().randomization.is_some()
+    }
 }
 
 #[cfg(test)]
@@ -625,6 +658,7 @@ mod tests {
                 control_mode: ControlMode::Torque,
                 reference: "home",
                 perturb: None,
+                randomize: None,
                 closure_threshold: None,
                 num_envs: 2,
                 seed: 0,

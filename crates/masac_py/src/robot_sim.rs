@@ -131,11 +131,13 @@ impl PyRobotSimBatch {
     /// `robot`: a built-in name (`robot_names()`) or a path to a robot file. `reference`:
     /// `"random"` (a new random smooth reference every episode), `"home"`, or one of the
     /// robot's named paths (the Delta: `"adept"`, `"circle"`, `"figure_eight"`). `perturb`:
-    /// a model-error preset of the robot or TOML text of model-error fields.
+    /// a model-error preset of the robot or TOML text of model-error fields. `randomize`: domain
+    /// randomization, a randomization preset of the robot (`randomization_presets`) or TOML
+    /// text of `field = [low, high]` ranges: a new robot every episode, on top of `perturb`.
     #[new]
     #[pyo3(signature = (robot = "delta", num_envs = 1, control_mode = "torque",
         reference = "random", seed = 0, num_threads = 1, perturb = None,
-        closure_threshold = None))]
+        closure_threshold = None, randomize = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -147,6 +149,7 @@ impl PyRobotSimBatch {
         num_threads: usize,
         perturb: Option<String>,
         closure_threshold: Option<f64>,
+        randomize: Option<String>,
     ) -> PyResult<Self> {
         let mode: ControlMode = control_mode.parse().map_err(NativeError::from)?;
         if let Some(t) = closure_threshold {
@@ -164,6 +167,7 @@ impl PyRobotSimBatch {
                 control_mode: mode,
                 reference: &reference_name,
                 perturb: perturb.as_deref(),
+                randomize: randomize.as_deref(),
                 closure_threshold,
                 num_envs,
                 seed,
@@ -448,6 +452,23 @@ impl PyRobotSimBatch {
         let (m, p) = self.inner.tracking_rmse();
         let n = self.n();
         Ok((self.motors(py, m)?, to_out(py, p, vec![n])?))
+    }
+    /// Each env's randomized model error of this episode: (field names, `(num_envs, fields)`);
+    /// no error (scales of 1) without `randomize`.
+    fn perturbations<'py>(&self, py: Python<'py>) -> PyResult<(Vec<&'static str>, Array<'py>)> {
+        let (names, values) = self.inner.perturbations();
+        let k = names.len();
+        Ok((names, to_out(py, values, vec![self.n(), k])?))
+    }
+    /// Whether every episode draws a new robot (`randomize`).
+    #[getter]
+    fn randomized(&self) -> bool {
+        self.inner.randomized()
+    }
+    /// The names of the robot's domain randomizations (`randomize=`).
+    #[getter]
+    fn randomization_presets(&self) -> Vec<&'static str> {
+        self.inner.robot().randomization_presets()
     }
     /// The nominal model's mass matrix `(..., dof, dof)` at `theta` `(..., dof)`.
     fn mass_matrix<'py>(

@@ -63,7 +63,7 @@ impl PySimBatch {
             }
             let randomization = match &randomize {
                 Some(r) if is_toml(r) => Some(Randomization::from_toml_str(r)?),
-                Some(r) => Some(Randomization::preset(r)?),
+                Some(r) => Some(perturbation::randomization_preset(r)?),
                 None => None,
             };
             let mut cfg = SimConfig::new(robot, mode, bed, reference, physics_dt, control_period)?;

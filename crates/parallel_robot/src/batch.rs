@@ -32,14 +32,19 @@
 //! an actuation delay and encoder noise ([`SensorNoise`], drawn once per control instant on a
 //! generator of its own and shown in the measured state). The nominal robot
 //! ([`BatchConfig::robot`]) is the controller's model and gives the references' kinematics.
+//! With domain randomization ([`BatchConfig::with_randomization`], [`crate::randomization`])
+//! every reset draws a model error from the ranges and simulates the batch's robot with it on
+//! top: that episode's drives, delay, encoder noise and rapier world (the draw:
+//! [`Episode::model_error`], [`Batch::perturbations`]).
 //!
 //! # Determinism
 //! Episode `i` of a batch seeded with `s` draws from `ChaCha8Rng::seed_from_u64(s)` on stream
 //! `i` ([`Seeds::Batch`]); an explicit per-env seed uses stream 0 ([`Seeds::PerEnv`]). At every
 //! reset an episode draws, in this order: the random reference's signals (always, even when
 //! the reference is a path or home, so that the choice does not move the other draws), then
-//! one `u64` that seeds its IK noise. The encoder noise comes from a generator of its own,
-//! seeded from the same seed and stream. Every reset builds a fresh rapier world, so an
+//! one `u64` that seeds its IK noise. The encoder noise and the randomized robots come from
+//! generators of their own, seeded from the same seed and stream, so that neither moves the
+//! task's draws. Every reset builds a fresh rapier world, so an
 //! episode depends on its seed (and its given start state) alone, bit for bit; threads only
 //! spread the episodes, so results depend neither on `num_envs` nor on the thread count.
 //!
@@ -55,6 +60,7 @@ use crate::drive::{ControlMode, Drive};
 use crate::error::{check_finite, RobotError, RobotResult};
 use crate::mechanism::{Mechanism, SolverSettings};
 use crate::model_error::ModelError;
+use crate::randomization::Randomization;
 use crate::reference::IkNoise;
 use crate::robot::{Actuation, PoseOf, Robot, SensorNoise};
 use crate::task::TaskSpec;
@@ -133,6 +139,9 @@ pub struct BatchConfig<R: Robot> {
     pub steps_per_control: usize,
     /// An episode whose closure error (before any projection) exceeds this has failed.
     pub closure_threshold: f64,
+    /// Domain randomization: every episode simulates `simulated` with a model error drawn
+    /// from these ranges on top ([`BatchConfig::with_randomization`]); `None`: `simulated`.
+    pub randomization: Option<Randomization>,
 }
 
 impl<R: Robot> BatchConfig<R> {
@@ -181,7 +190,16 @@ impl<R: Robot> BatchConfig<R> {
             control_mode,
             solver,
             steps_per_control: steps as usize,
+            randomization: None,
         })
+    }
+
+    /// Draws a new robot for every episode from `randomization` (checked; errors name
+    /// `randomize`), on top of the batch's model error.
+    pub fn with_randomization(mut self, randomization: Randomization) -> RobotResult<Self> {
+        randomization.validate()?;
+        self.randomization = Some(randomization);
+        Ok(self)
     }
 
     /// The physics step (s).
@@ -203,6 +221,8 @@ impl<R: Robot> BatchConfig<R> {
 /// The salt of the encoder-noise generator (the Agile Eye simulator's, so that the two layers
 /// read alike).
 const SENSOR_SALT: u64 = 0xbf58_476d_1ce4_e5b9;
+/// The salt of the randomized robots' generator (the Agile Eye simulator's too).
+const RANDOMIZATION_SALT: u64 = 0x9e37_79b9_7f4a_7c15;
 
 fn task_rng(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
@@ -215,6 +235,13 @@ pub struct Episode<R: Robot> {
     mech: R::Mechanism,
     rng: ChaCha8Rng,
     sensor_rng: ChaCha8Rng,
+    /// Draws the randomized robots (a generator of its own, so that randomization leaves the
+    /// task's draws as they are).
+    randomization_rng: ChaCha8Rng,
+    /// This episode's robot when randomized (`None`: the batch's `simulated`), and the draw
+    /// that made it (no error without randomization).
+    randomized: Option<R>,
+    drawn: ModelError,
     smooth: SmoothReference<R::Space>,
     noise: IkNoise,
     drive: Drive,
@@ -250,6 +277,9 @@ impl<R: Robot> Episode<R> {
             mech,
             rng: task_rng(seed, stream),
             sensor_rng: task_rng(seed ^ SENSOR_SALT, stream),
+            randomization_rng: task_rng(seed ^ RANDOMIZATION_SALT, stream),
+            randomized: None,
+            drawn: ModelError::default(),
             smooth: SmoothReference {
                 bounds: cfg.task.bounds.clone(),
                 signals: Vec::new(),
@@ -288,16 +318,25 @@ impl<R: Robot> Episode<R> {
         if let Some((s, stream)) = seed {
             self.rng = task_rng(s, stream);
             self.sensor_rng = task_rng(s ^ SENSOR_SALT, stream);
+            self.randomization_rng = task_rng(s ^ RANDOMIZATION_SALT, stream);
         }
         self.smooth =
             SmoothReference::sample(&cfg.task.bounds, cfg.task.frequency_band, &mut self.rng);
         self.noise = IkNoise::new(cfg.task.ik_noise_std, cfg.robot.dof(), self.rng.random());
+        if let Some(ranges) = &cfg.randomization {
+            self.drawn = ranges.sample(&mut self.randomization_rng);
+            self.randomized = Some(cfg.simulated.with_model_error(&self.drawn)?);
+        }
+        let simulated = self.randomized.as_ref().unwrap_or(&cfg.simulated);
+        self.drive = Drive::new(cfg.control_mode, simulated.actuation());
+        self.sensors = simulated.sensor_noise();
+        self.delay = simulated.actuation().actuation_delay;
         let dof = cfg.robot.dof();
         self.pending.clear();
         self.pending
             .extend(std::iter::repeat_n(vec![0.0; dof], self.delay));
         // A fresh world every episode: the episode depends on its seed and start state alone.
-        self.mech = cfg.simulated.build_mechanism(&cfg.solver)?;
+        self.mech = simulated.build_mechanism(&cfg.solver)?;
         let (q, qdot) = match state {
             Some((q, qd)) => (q.to_vec(), qd.to_vec()),
             None => (
@@ -497,6 +536,12 @@ impl<R: Robot> Episode<R> {
     pub fn mechanism(&self) -> &R::Mechanism {
         &self.mech
     }
+    /// The model error this episode's robot was drawn with on top of the batch's (domain
+    /// randomization; no error without it).
+    pub fn model_error(&self) -> &ModelError {
+        &self.drawn
+    }
+
     /// Every rigid body's pose in B as rapier holds it ([`Mechanism::body_poses`]); after a
     /// failure, the bodies of the step that failed.
     pub fn body_poses(&mut self) -> Vec<BodyPose> {
@@ -847,7 +892,23 @@ impl<R: Robot> Batch<R> {
             .flat_map(|e| e.body_poses().into_iter().flatten())
             .collect()
     }
-    /// The simulated robot's drives.
+    /// Each env's randomized model error of this episode: the field names
+    /// ([`ModelError::values`]) and the values, flat `(num_envs, fields)` (no error without
+    /// randomization).
+    pub fn perturbations(&self) -> (Vec<&'static str>, Vec<f64>) {
+        let names = ModelError::default()
+            .values()
+            .into_iter()
+            .map(|(k, _)| k)
+            .collect();
+        let values = self
+            .episodes
+            .iter()
+            .flat_map(|e| e.model_error().values().into_iter().map(|(_, v)| v))
+            .collect();
+        (names, values)
+    }
+    /// The simulated robot's drives (the batch's, before any randomization).
     pub fn actuation(&self) -> Actuation {
         self.cfg.simulated.actuation()
     }

@@ -27,6 +27,9 @@
 //! - [`simulation_is_deterministic`]: the same inputs give the same bits;
 //! - [`model_error_presets_apply`]: every preset validates, "nominal" changes nothing, and
 //!   every perturbed robot builds;
+//! - [`randomizations_hold_the_presets`]: every named randomization validates, `"default"`
+//!   holds every model-error preset, its draws build, and a randomized batch draws a new robot
+//!   per episode, reproducibly, leaving the references' draws as they are;
 //! - [`named_references_build`]: every reference name builds a batch configuration, an
 //!   unknown one is refused naming `reference`;
 //! - [`robot_file_round_trips`]: the robot written as TOML reads back as the same robot.
@@ -446,6 +449,97 @@ pub fn model_error_presets_apply<R: Robot>(robot: &R, _tol: &Tolerances) {
     }
 }
 
+/// Every name of [`crate::ModelErrors::randomization_presets`] (`"default"` among them) gives
+/// valid ranges, `"default"` holds every model-error preset (an evaluation preset is a robot
+/// the training may meet), its draws are robots that build, and an unknown name is an error
+/// naming `randomize`. A batch randomized by `"default"` gives its envs different robots, a
+/// new one at every reset, the same ones for the same seed, and the same references as the
+/// batch without randomization.
+pub fn randomizations_hold_the_presets<R: Robot>(robot: &R, _tol: &Tolerances) {
+    use crate::{Batch, BatchConfig, ControlMode, ModelError, Seeds};
+    let names = robot.randomization_presets();
+    assert!(names.contains(&"default"), "{names:?}");
+    for name in &names {
+        robot
+            .randomization_preset(name)
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .validate()
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+    let ranges = robot.randomization_preset("default").unwrap();
+    for preset in robot.model_error_presets() {
+        let e = robot.model_error_preset(preset).unwrap();
+        assert!(
+            ranges.contains(&e),
+            "\"default\" misses the preset {preset:?}: {e:?}"
+        );
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for _ in 0..10 {
+        let e = ranges.sample(&mut rng);
+        let drawn = robot
+            .with_model_error(&e)
+            .unwrap_or_else(|err| panic!("{e:?}: {err}"));
+        drawn
+            .build_mechanism(&drawn.default_solver())
+            .unwrap_or_else(|err| panic!("{e:?}: {err}"));
+    }
+    match robot.randomization_preset("no such randomization") {
+        Err(crate::RobotError::InvalidValue { arg, .. }) => assert_eq!(arg, "randomize"),
+        other => panic!("{other:?}"),
+    }
+
+    let config = || {
+        BatchConfig::new(
+            robot.clone(),
+            ControlMode::Torque,
+            robot.named_reference("random").unwrap(),
+            ModelError::default(),
+        )
+        .unwrap()
+    };
+    let randomized = || {
+        Batch::new(
+            config().with_randomization(ranges.clone()).unwrap(),
+            3,
+            5,
+            1,
+        )
+        .unwrap()
+    };
+    let (mut a, b) = (randomized(), randomized());
+    let plain = Batch::new(config(), 3, 5, 1).unwrap();
+    let (names, first) = a.perturbations();
+    let fields = names.len();
+    assert_eq!(first.len(), 3 * fields);
+    assert_eq!(
+        b.perturbations().1,
+        first,
+        "the same seed draws the same robots"
+    );
+    assert!(
+        first[..fields] != first[fields..2 * fields],
+        "two envs drew the same robot"
+    );
+    assert!(
+        plain
+            .perturbations()
+            .1
+            .iter()
+            .zip(ModelError::default().values().iter().cycle())
+            .all(|(v, (_, identity))| v == identity),
+        "a batch without randomization reports an error"
+    );
+    let offsets = [0, 1, 10];
+    assert_eq!(
+        a.reference_window_clean(&offsets).unwrap(),
+        plain.reference_window_clean(&offsets).unwrap(),
+        "randomization moved the references' draws"
+    );
+    a.reset(Seeds::Keep, None, None).unwrap();
+    assert_ne!(a.perturbations().1, first, "a reset drew no new robots");
+}
+
 /// Every name of [`crate::ParallelRobot::reference_names`] (`"random"` and `"home"` first)
 /// builds an episode reference that a batch configuration accepts (a named path is reachable
 /// over a whole episode), and an unknown name is an error naming `reference`.
@@ -531,6 +625,10 @@ macro_rules! conformance_tests {
         #[test]
         fn conformance_model_error_presets_apply() {
             $crate::conformance::model_error_presets_apply(&$robot, &$tol)
+        }
+        #[test]
+        fn conformance_randomizations_hold_the_presets() {
+            $crate::conformance::randomizations_hold_the_presets(&$robot, &$tol)
         }
         #[test]
         fn conformance_named_references_build() {

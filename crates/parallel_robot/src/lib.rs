@@ -35,6 +35,7 @@ pub mod drive;
 pub mod error;
 pub mod mechanism;
 pub mod model_error;
+pub mod randomization;
 pub mod reference;
 pub mod robot;
 pub mod robot_file;
@@ -49,6 +50,7 @@ pub use drive::{control_step, ControlMode, Drive};
 pub use error::{RobotError, RobotResult};
 pub use mechanism::{JointKind, Mechanism, SolverSettings, StateLayout, TreeJoint};
 pub use model_error::ModelError;
+pub use randomization::Randomization;
 pub use reference::{motor_reference, IkNoise};
 pub use robot::{
     Actuation, ClosedFormDynamics, Limb, ModelErrors, ParallelRobot, PoseOf, Robot, RobotFile,

@@ -27,6 +27,7 @@ use crate::bodies::Body;
 use crate::error::{RobotError, RobotResult};
 use crate::mechanism::{Mechanism, SolverSettings};
 use crate::model_error::ModelError;
+use crate::randomization::Randomization;
 use crate::task::TaskSpec;
 use crate::task_space::TaskSpace;
 use nalgebra::{DMatrix, DVector, Vector3};
@@ -267,6 +268,32 @@ pub trait ModelErrors: ParallelRobot {
     /// The robot with `error` applied (the description the simulation runs while a model-based
     /// controller keeps `self`).
     fn with_model_error(&self, error: &ModelError) -> RobotResult<Self>;
+
+    /// The names of the robot's domain randomizations ([`ModelErrors::randomization_preset`]).
+    fn randomization_presets(&self) -> Vec<&'static str> {
+        vec!["default"]
+    }
+
+    /// A named domain randomization ([`crate::randomization`]); the error names `randomize`.
+    /// `"default"` must hold every model-error preset (the conformance tests check it). Unless
+    /// a robot names wider ranges, it is the smallest ranges that do
+    /// ([`Randomization::spanning`]).
+    fn randomization_preset(&self, name: &str) -> RobotResult<Randomization> {
+        match name {
+            "default" => {
+                let presets = self
+                    .model_error_presets()
+                    .into_iter()
+                    .map(|p| self.model_error_preset(p))
+                    .collect::<RobotResult<Vec<_>>>()?;
+                Ok(Randomization::spanning(&presets))
+            }
+            other => Err(crate::randomization::unknown_preset(
+                other,
+                &self.randomization_presets(),
+            )),
+        }
+    }
 }
 
 /// The robot file: the TOML text a robot is read from and written back to.

@@ -369,6 +369,9 @@ def config_mistake(exc: Exception, given: list[tuple[str, str]], fallback: str) 
     message = error_message(exc)
     key = message.split(":", 1)[0].split("[", 1)[0].strip().strip("'\"")
     key = key.split("=", 1)[0].strip()
+    # "env.randomize.link_mass_scale" is a field of the value --set gave "env.randomize"
+    while key not in by_key and "." in key:
+        key = key.rsplit(".", 1)[0]
     return UsageError(by_key.get(key, fallback), message)
 
 

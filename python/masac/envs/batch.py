@@ -278,7 +278,6 @@ class RobotBatchEnv:
                 bed=bed,
                 physics_dt=physics_dt,
                 control_period=control_period,
-                randomize=randomize,
             )
             if residual not in ROBOT_RESIDUAL_BASES:
                 raise InvalidValueError(
@@ -298,6 +297,7 @@ class RobotBatchEnv:
                 reference=reference,
                 seed=seed,
                 perturb=perturb,
+                randomize=randomize,
                 num_threads=int(num_threads),
             )
         self._settings["bed"] = bed
@@ -376,7 +376,6 @@ class RobotBatchEnv:
             "bed": "has no disturbance bed",
             "physics_dt": "keeps its robot file's physics step",
             "control_period": "keeps its robot file's control period",
-            "randomize": "has no domain randomization yet (use perturb= for a model-error preset)",
         }
         for name, value in given.items():
             if value is not None and value is not False:

@@ -99,7 +99,8 @@ _FORWARDED = frozenset(
     """robot_name robot_toml num_envs dof limbs task_space pose_unit closure_unit reference
     reference_names model_error_presets control_mode physics_dt control_period episode_steps
     closure_threshold limits theta thetadot measured_theta measured_thetadot motor_torque pose
-    reference_pose pose_error time closure_error max_drift failed failure_reasons body_names""".split()
+    reference_pose pose_error time closure_error max_drift failed failure_reasons body_names
+    randomized randomization_presets""".split()
 )
 
 
@@ -124,6 +125,13 @@ class RobotSim:
 
     def __dir__(self):
         return sorted(set(super().__dir__()) | _FORWARDED)
+
+    @property
+    def perturbations(self) -> dict[str, np.ndarray]:
+        """This episode's randomized model error of every env: field name -> ``(n,)`` values
+        (no error, scales of 1, without ``randomize``)."""
+        names, values = self._native.perturbations()
+        return {k: values[:, j].copy() for j, k in enumerate(names)}
 
     def _motors(self, name: str, value: Any, rows: int | None = None) -> np.ndarray:
         arr = as_f64(name, value)
@@ -279,6 +287,7 @@ def make_batch(
     seed: int | None = None,
     *,
     perturb: Any = None,
+    randomize: Any = None,
     num_threads: int = 1,
     closure_threshold: float | None = None,
 ) -> RobotSim:
@@ -298,6 +307,12 @@ def make_batch(
             (``{"payload_mass": 0.5}``). The closed-form model the batch exposes
             (``mass_matrix``, ``bias``, ``gravity_torque``, ``inverse_dynamics``) stays the
             nominal one.
+        randomize: domain randomization, a new perturbed robot every episode: a randomization
+            preset of the robot (``sim.randomization_presets``; ``"default"``, or ``True``,
+            holds every model-error preset) or a dict of ``[low, high]`` ranges per model-error
+            field (``{"payload_mass": [0.0, 0.5]}``), on top of ``perturb``. Drawn from the
+            env's seed on a generator of its own (the references of a seed stay the same);
+            this episode's draws are in ``sim.perturbations``.
         num_threads: threads spreading the envs (1: the calling thread; 0: all cores).
         closure_threshold: closure error (``sim.closure_unit``) that fails an episode; the
             robot's own by default.
@@ -321,5 +336,6 @@ def make_batch(
         int(num_threads),
         _options_text("perturb", perturb),
         closure_threshold,
+        _options_text("randomize", "default" if randomize is True else randomize),
     )
     return RobotSim(native)

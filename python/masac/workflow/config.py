@@ -571,7 +571,8 @@ def _keyed(section: str, exc: BaseException, fields: Mapping[str, Mapping[str, A
     if text.startswith((f"{section}.", f"{section}:")):  # already named: not "ea: ea: ..."
         return ConfigError(text)
     name, colon, rest = text.partition(":")
-    if colon and name.strip() in fields[section]:
+    # a field of the value itself keeps its name under the key: "randomize.link_mass_scale: ..."
+    if colon and name.strip().split(".", 1)[0] in fields[section]:
         return ConfigError(f"{section}.{name.strip()}:{rest}")
     return ConfigError(f"{section}: {text}")
 
