@@ -66,9 +66,12 @@ def controllers(runs: list[str]) -> list[tuple[str, int | None, str]]:
         if settings.get("robot") != ROBOT:
             sys.exit(f"{run}: a model of the {settings.get('robot') or 'agile_eye'}, not of the {ROBOT}")
         model = MASAC.load(str(path), buffer=False)
-        # a residual learner is grouped apart from the plain one: its name says its base
+        # a residual or randomized learner is grouped apart from the plain one: its name says so
         on = f" on {settings['residual']}" if settings.get("residual") else ""
-        out.append((f"{model.name}{on} ({model.num_timesteps:,} steps)", model.config.seed, str(path)))
+        randomized = ", randomized" if settings.get("randomize") not in (None, False) else ""
+        out.append(
+            (f"{model.name}{on}{randomized} ({model.num_timesteps:,} steps)", model.config.seed, str(path))
+        )
     out += [(BASELINE_LABELS[a], None, f"baseline:{a}") for a in BASELINES if a in NAMED_CONTROLLERS]
     return out
 
@@ -85,7 +88,10 @@ def settings_and_policy(what: str):
 
 
 def run(settings: dict, make, episodes: int, seed: int, **env_options) -> dict:
-    env = RobotBatchEnv.from_spec_dict(settings, num_envs=episodes, autoreset=False, **env_options)
+    # a learner trained with domain randomization is evaluated on each scenario's robot alone
+    env = RobotBatchEnv.from_spec_dict(
+        settings, num_envs=episodes, autoreset=False, **{"randomize": None, **env_options}
+    )
     r = evaluate(make(env), env, seed=seed)
     return {
         "rmse_sum": r.rmse_sum,
