@@ -193,3 +193,16 @@ def test_an_address_where_no_ray_cluster_runs_names_the_argument(tmp_path, monke
     (line,) = capsys.readouterr().err.splitlines()
     assert "argument --address: no Ray cluster to join at 'auto'" in line, line
     assert "Could not find any running Ray instance" in line
+
+
+@pytest.mark.parametrize("command", ["configs", "train", "evaluate", "kinematics"])
+def test_an_unknown_option_is_named_by_the_command_it_was_given_to(command, capsys):
+    # it was answered by the top-level parser: "masac: error: ... (see: masac --help)"
+    from masac import cli
+
+    with pytest.raises(SystemExit) as exit_:
+        cli.main([command, "--bogus"])
+    assert exit_.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"masac {command}: error: unrecognized arguments: --bogus"), line
+    assert line.endswith(f"(see: masac {command} --help)"), line

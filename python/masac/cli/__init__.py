@@ -78,7 +78,10 @@ def main(argv: list[str] | None = None) -> int:
     """Runs the ``masac`` command line; returns its exit code. A mistake in the arguments, or a
     file or value that masac refuses, ends with one line on stderr and exit code 2."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # the command's own parser names it: "masac configs: error: unrecognized arguments"
+        args.parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return int(args.func(args))
     except UsageError as exc:
