@@ -69,8 +69,13 @@ def controllers(runs: list[str]) -> list[tuple[str, int | None, str]]:
         # a residual or randomized learner is grouped apart from the plain one: its name says so
         on = f" on {settings['residual']}" if settings.get("residual") else ""
         randomized = ", randomized" if settings.get("randomize") not in (None, False) else ""
+        shown = ", previous action" if settings.get("previous_action") else ""
         out.append(
-            (f"{model.name}{on}{randomized} ({model.num_timesteps:,} steps)", model.config.seed, str(path))
+            (
+                f"{model.name}{on}{randomized}{shown} ({model.num_timesteps:,} steps)",
+                model.config.seed,
+                str(path),
+            )
         )
     out += [(BASELINE_LABELS[a], None, f"baseline:{a}") for a in BASELINES if a in NAMED_CONTROLLERS]
     return out
@@ -88,9 +93,14 @@ def settings_and_policy(what: str):
 
 
 def run(settings: dict, make, episodes: int, seed: int, **env_options) -> dict:
-    # a learner trained with domain randomization is evaluated on each scenario's robot alone
+    # every controller on the same episodes: the robot file's length unless the scenario says
+    # (a learner may have trained on shorter ones), each scenario's robot alone (a learner
+    # trained with domain randomization draws no new robots here)
     env = RobotBatchEnv.from_spec_dict(
-        settings, num_envs=episodes, autoreset=False, **{"randomize": None, **env_options}
+        settings,
+        num_envs=episodes,
+        autoreset=False,
+        **{"randomize": None, "episode_steps": None, **env_options},
     )
     r = evaluate(make(env), env, seed=seed)
     return {

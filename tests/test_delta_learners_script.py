@@ -23,13 +23,20 @@ def _model(tmp_path: Path, name: str, **env_options) -> str:
 def test_a_randomized_learner_is_grouped_apart_and_evaluated_on_each_scenarios_robot(tmp_path, monkeypatch):
     plain = _model(tmp_path, "plain")
     randomized = _model(tmp_path, "randomized", randomize="default")
-    groups = [g for g, _, what in delta_learners.controllers([plain, randomized]) if what.endswith(".pt")]
-    assert groups == ["MASAC (40 steps)", "MASAC, randomized (40 steps)"]
+    shown = _model(tmp_path, "shown", randomize="default", previous_action=True)
+    groups = [
+        g for g, _, what in delta_learners.controllers([plain, randomized, shown]) if what.endswith(".pt")
+    ]
+    assert groups == [
+        "MASAC (40 steps)",
+        "MASAC, randomized (40 steps)",
+        "MASAC, randomized, previous action (40 steps)",
+    ]
 
     seen = []
 
     def evaluate(policy, env, seed):
-        seen.append((env.randomized, env.sim.perturbations["payload_mass"].copy()))
+        seen.append((env.randomized, env.sim.perturbations["payload_mass"].copy(), env.episode_steps))
         raise StopIteration
 
     monkeypatch.setattr(delta_learners, "evaluate", evaluate)
@@ -37,6 +44,8 @@ def test_a_randomized_learner_is_grouped_apart_and_evaluated_on_each_scenarios_r
     assert settings["randomize"] == "default"
     with pytest.raises(StopIteration):
         delta_learners.run(settings, make, 2, 2024, perturb="payload")
-    ((was_randomized, payload),) = seen
-    # the payload preset's robot alone: no draw on top of it
+    ((was_randomized, payload, steps),) = seen
+    # the payload preset's robot alone: no draw on top of it; the robot file's 20 s episodes,
+    # not the 20 steps the model trained on
     assert not was_randomized and list(payload) == [0.0, 0.0]
+    assert steps == 2000
