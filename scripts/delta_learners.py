@@ -236,7 +236,7 @@ def report(a, rows: list[dict], file_cycle: float, elapsed: float) -> str:
     lines = [
         "# The Delta: learned controllers against the baselines",
         "",
-        f"Made by `python scripts/delta_learners.py {' '.join(shlex.quote(x) for x in a.runs)}` in "
+        f"Made by `python scripts/delta_learners.py {' '.join(shlex.quote(x) for x in sys.argv[1:])}` in "
         f"{elapsed / 60:.1f} min on {cpu_line()} (shared with other jobs).",
         "",
         f"Each cell: the RMSE sum over the three motors against the noise-free reference (rad) / the "
