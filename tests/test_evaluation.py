@@ -72,6 +72,25 @@ def test_a_scenario_puts_its_settings_on_top_of_the_controllers():
     assert Scenario().env(trained.spec_dict()).episode_steps == AgileEyeBatchEnv(1).episode_steps
 
 
+@pytest.mark.parametrize("robot", ["agile_eye", "delta"])
+def test_a_scenario_runs_the_nominal_robot_for_a_controller_trained_randomized(robot):
+    # the scenario kept the training's randomization: a randomized learner met new robots where
+    # the baselines beside it ran the nominal one
+    from masac.envs import RobotBatchEnv
+    from masac.evaluation import Scenario, evaluate
+    from masac.training import make_controller
+
+    trained = RobotBatchEnv(1, robot=robot, randomize="default", seed=0).spec_dict()
+    plain = RobotBatchEnv(1, robot=robot, seed=0).spec_dict()
+    scenario = Scenario(episodes=3, episode_steps=60)
+    env, nominal = scenario.env(trained), scenario.env(plain)
+    assert not env.randomized
+    assert all((v == v[0]).all() for v in env.sim.perturbations.values())
+    # the same episodes, bit for bit, as the nominal robot's
+    runs = [evaluate(make_controller("pd-gravity", e), e, seed=scenario.seed).rmse for e in (env, nominal)]
+    np.testing.assert_array_equal(*runs)
+
+
 def test_fewer_episodes_are_the_first_of_the_standard_ones():
     """A run's periodic evaluation (training.eval_episodes = 4, eval_seed 2024) and
     ``--episodes 4`` run the first 4 of the standard scenario's 8 episodes, episode by episode."""

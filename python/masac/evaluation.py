@@ -26,8 +26,9 @@ import numpy as np
 from masac import task
 from masac.errors import InvalidValueError
 
-#: env settings that a :class:`Scenario` decides, whatever a controller was trained with
-SCENARIO_SETTINGS = ("bed", "episode_steps")
+#: env settings that a :class:`Scenario` decides, whatever a controller was trained with (the
+#: robot is the nominal one: a controller trained with domain randomization meets no new draws)
+SCENARIO_SETTINGS = ("bed", "episode_steps", "randomize")
 
 
 @dataclass(frozen=True)
@@ -35,7 +36,8 @@ class Scenario:
     """What the controllers of a comparison are evaluated on: ``episodes`` robots side by side,
     one episode each, seeded by ``seed``; the bed moving (``bed=True``, as in the paper) or at
     rest; episodes of ``episode_steps`` control steps (None: the robot file's length) with
-    random references."""
+    random references, on the robot's nominal description (a controller trained with domain
+    randomization is evaluated without it, as the baselines are)."""
 
     episodes: int = 8
     seed: int = 2024
@@ -61,7 +63,12 @@ class Scenario:
 
         bed = self.bed if robot_kind(settings.get("robot")) == "agile_eye" else None
         return RobotBatchEnv.from_spec_dict(
-            settings, num_envs=self.episodes, autoreset=False, bed=bed, episode_steps=self.episode_steps
+            settings,
+            num_envs=self.episodes,
+            autoreset=False,
+            bed=bed,
+            episode_steps=self.episode_steps,
+            randomize=None,
         )
 
 
