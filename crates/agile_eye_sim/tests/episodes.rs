@@ -36,6 +36,46 @@ fn bits(v: &[f64]) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
+/// Steps both batches `steps` periods under the same commands (from the Agile Eye simulator's
+/// measured state) and asserts the same bits of every state after each; returns the start.
+fn step_alike(
+    own: &mut Batch,
+    generic: &mut parallel_robot::Batch<Robot>,
+    robot: &Robot,
+    torque: bool,
+    steps: usize,
+    what: &str,
+) -> Vec<f64> {
+    let q0 = own.theta();
+    assert_eq!(bits(&q0), bits(&generic.theta()), "{what}: start");
+    for k in 0..steps {
+        let c = commands(
+            robot,
+            torque,
+            k,
+            &own.measured_theta(),
+            &own.measured_thetadot(),
+            &q0,
+        );
+        own.step(&c).unwrap();
+        generic.step(&c).unwrap();
+        let at = format!("{what}, step {k}");
+        assert_eq!(bits(&own.theta()), bits(&generic.theta()), "{at}");
+        assert_eq!(bits(&own.thetadot()), bits(&generic.thetadot()), "{at}");
+        assert_eq!(
+            bits(&own.measured_theta()),
+            bits(&generic.measured_theta()),
+            "{at}"
+        );
+        assert_eq!(
+            bits(&own.motor_torque()),
+            bits(&generic.motor_torque()),
+            "{at}"
+        );
+    }
+    q0
+}
+
 #[test]
 fn the_generic_layer_reproduces_the_agile_eye_simulator_bit_for_bit() {
     let robot = Robot::default_robot();
@@ -57,33 +97,8 @@ fn the_generic_layer_reproduces_the_agile_eye_simulator_bit_for_bit() {
             let cfg =
                 BatchConfig::new(robot.clone(), generic_mode, EpisodeReference::Home, e).unwrap();
             let mut generic = parallel_robot::Batch::new(cfg, 2, 11, 1).unwrap();
-            let q0 = own.theta();
-            assert_eq!(bits(&q0), bits(&generic.theta()), "{preset}: start");
-            for k in 0..100 {
-                let c = commands(
-                    &robot,
-                    torque,
-                    k,
-                    &own.measured_theta(),
-                    &own.measured_thetadot(),
-                    &q0,
-                );
-                own.step(&c).unwrap();
-                generic.step(&c).unwrap();
-                let what = format!("{preset}, torque {torque}, step {k}");
-                assert_eq!(bits(&own.theta()), bits(&generic.theta()), "{what}");
-                assert_eq!(bits(&own.thetadot()), bits(&generic.thetadot()), "{what}");
-                assert_eq!(
-                    bits(&own.measured_theta()),
-                    bits(&generic.measured_theta()),
-                    "{what}"
-                );
-                assert_eq!(
-                    bits(&own.motor_torque()),
-                    bits(&generic.motor_torque()),
-                    "{what}"
-                );
-            }
+            let what = format!("{preset}, torque {torque}");
+            let q0 = step_alike(&mut own, &mut generic, &robot, torque, 100, &what);
             assert!(own.failed().iter().chain(&generic.failed()).all(|f| !f));
             // The motion was real: the motors moved by about the commanded amplitude.
             let moved = own
@@ -123,36 +138,8 @@ fn the_generic_layer_randomizes_the_agile_eye_as_its_own_simulator_does() {
             (n, bits(&v))
         });
         robots.push(drawn);
-        let q0 = own.theta();
-        assert_eq!(
-            bits(&q0),
-            bits(&generic.theta()),
-            "episode {episode}: start"
-        );
-        for k in 0..60 {
-            let c = commands(
-                &robot,
-                true,
-                k,
-                &own.measured_theta(),
-                &own.measured_thetadot(),
-                &q0,
-            );
-            own.step(&c).unwrap();
-            generic.step(&c).unwrap();
-            let what = format!("episode {episode}, step {k}");
-            assert_eq!(bits(&own.theta()), bits(&generic.theta()), "{what}");
-            assert_eq!(
-                bits(&own.measured_theta()),
-                bits(&generic.measured_theta()),
-                "{what}"
-            );
-            assert_eq!(
-                bits(&own.motor_torque()),
-                bits(&generic.motor_torque()),
-                "{what}"
-            );
-        }
+        let what = format!("episode {episode}");
+        step_alike(&mut own, &mut generic, &robot, true, 60, &what);
         own.reset(agile_eye_sim::Seeds::Keep, None, None, None)
             .unwrap();
         generic
