@@ -28,7 +28,7 @@ use crate::kinematics::{
     velocity_matrices, ROTATION_TOLERANCE,
 };
 use crate::mechanism::{self, Mechanism};
-use crate::perturbation::{self, PRESETS, RANDOMIZATION_PRESETS};
+use crate::perturbation::{self, PRESETS};
 use crate::robot::Robot;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use parallel_robot::bodies::{Body, BodyPose, Shape};
@@ -534,10 +534,6 @@ impl ModelErrors for Robot {
     fn with_model_error(&self, error: &ModelError) -> RobotResult<Self> {
         error.validate()?;
         Ok(perturbation::apply(error, self))
-    }
-
-    fn randomization_presets(&self) -> Vec<&'static str> {
-        RANDOMIZATION_PRESETS.to_vec()
     }
 
     fn randomization_preset(&self, name: &str) -> RobotResult<Randomization> {

@@ -237,9 +237,6 @@ impl Simulated for Delta {
     }
 }
 
-/// The named randomizations of the Delta.
-pub const RANDOMIZATION_PRESETS: [&str; 1] = ["default"];
-
 /// The `"default"` randomization: a picked object of 0 to 1.2 kg up to 2 cm off the
 /// platform's centre per axis (an object gripped off-centre), links and platform x0.7-1.3,
 /// shoulder friction x0.5-4, torque constant x0.85-1.15, 0-1 period of delay, encoder noise up
@@ -261,16 +258,12 @@ fn default_randomization() -> Randomization {
 }
 
 impl ModelErrors for Delta {
-    fn randomization_presets(&self) -> Vec<&'static str> {
-        RANDOMIZATION_PRESETS.to_vec()
-    }
-
     fn randomization_preset(&self, name: &str) -> RobotResult<Randomization> {
         match name {
             "default" => Ok(default_randomization()),
             other => Err(parallel_robot::randomization::unknown_preset(
                 other,
-                &RANDOMIZATION_PRESETS,
+                &self.randomization_presets(),
             )),
         }
     }

@@ -143,30 +143,20 @@ impl Randomization {
 
     /// Whether `error` lies inside every range (a preset the training has shown).
     pub fn contains(&self, error: &ModelError) -> bool {
-        let e = error;
-        let values = [
-            e.payload_mass,
-            e.payload_offset[0]
-                .min(e.payload_offset[1])
-                .min(e.payload_offset[2]),
-            e.link_mass_scale,
-            e.platform_mass_scale,
-            e.motor_damping_scale,
-            e.passive_damping_scale,
-            e.torque_constant_scale,
-            e.encoder_noise_std,
-            e.velocity_noise_std,
-        ];
-        let top = e.payload_offset[0]
-            .max(e.payload_offset[1])
-            .max(e.payload_offset[2]);
         let inside = |[lo, hi]: [f64; 2], v: f64| lo <= v && v <= hi;
-        self.float_ranges()
-            .iter()
-            .zip(values)
-            .all(|((_, r), v)| inside(*r, v))
-            && inside(self.payload_offset, top)
+        let e = error;
+        inside(self.payload_mass, e.payload_mass)
+            && e.payload_offset
+                .iter()
+                .all(|&o| inside(self.payload_offset, o))
+            && inside(self.link_mass_scale, e.link_mass_scale)
+            && inside(self.platform_mass_scale, e.platform_mass_scale)
+            && inside(self.motor_damping_scale, e.motor_damping_scale)
+            && inside(self.passive_damping_scale, e.passive_damping_scale)
+            && inside(self.torque_constant_scale, e.torque_constant_scale)
             && (self.actuation_delay[0]..=self.actuation_delay[1]).contains(&e.actuation_delay)
+            && inside(self.encoder_noise_std, e.encoder_noise_std)
+            && inside(self.velocity_noise_std, e.velocity_noise_std)
     }
 
     /// The model error at one end of every range (`k = 0`: low, `1`: high).
