@@ -1,8 +1,10 @@
 """The Delta's model-based baselines: gains tuned on training seeds, then the results table.
 
 Four joint-space controllers of :mod:`masac.robots.controllers` (velocity PID, torque PID,
-PD + gravity compensation, computed torque with the nominal model), each tuned by a grid search
-and then evaluated on episodes it never saw:
+PD + gravity compensation, computed torque with the nominal model), and the velocity PID and
+computed torque again with their reference fits reading the 10 samples ahead the learned
+recipes are shown (``preview 10``), each tuned by a grid search and then evaluated on episodes
+it never saw:
 
 1. **Tuning.** Every candidate of the controller's grid (``GRIDS`` below; every combination is
    tried) runs the random-reference task on the *training* seeds ``--train-seeds`` (default 0
@@ -58,7 +60,17 @@ GRIDS = {
     "torque PID": {"kp": [4000.0, 8000.0, 16000.0, 32000.0], "kd": [40.0, 80.0, 160.0], "ti": [0.125, 0.5]},
     "PD + gravity": {"kp": [2000.0, 4000.0, 8000.0, 16000.0, 32000.0], "kd": [20.0, 40.0, 80.0, 160.0]},
     "computed torque": {"w": [20.0, 30.0, 45.0, 60.0, 90.0], "zeta": [0.7, 1.0], "window": [3, 10, 20]},
+    # The same two, their fits reading the 10 samples ahead the learned recipes are shown.
+    "velocity PID, preview 10": {"kp": [10.0, 20.0, 40.0], "ti": [0.1, 0.5], "window": [10, 20, 30]},
+    "computed torque, preview 10": {
+        "w": [45.0, 60.0, 75.0, 90.0, 105.0],
+        "zeta": [0.7, 1.0],
+        "window": [20, 30, 40],
+    },
 }
+
+#: The newest reference sample the ``preview 10`` controllers' fits read (``t_{k+10}``).
+PREVIEW_SAMPLES = 10
 
 
 def build(name: str, p: dict, planned_path: bool = False):
@@ -66,15 +78,18 @@ def build(name: str, p: dict, planned_path: bool = False):
     motor references of a planned path, its feedforward from plain finite differences
     (``window`` 3) since there is no noise to average away."""
     view = {"clean_reference": True} if planned_path else {}
-    if name == "velocity PID":
-        fd = {"window": 3} if planned_path else {}
-        return VelocityPID(kp=p["kp"], ki=p["kp"] / p["ti"], feedforward=p["feedforward"], **fd, **view)
+    # A planned path's setpoints need no filter: the preview controllers run them as the others.
+    ahead = {} if planned_path or "preview" not in name else {"preview": PREVIEW_SAMPLES}
+    if name.startswith("velocity PID"):
+        fd = {"window": 3} if planned_path else {"window": p["window"]} if "window" in p else {}
+        feedforward = p.get("feedforward", True)
+        return VelocityPID(kp=p["kp"], ki=p["kp"] / p["ti"], feedforward=feedforward, **fd, **view, **ahead)
     if name == "torque PID":
         return TorquePID(kp=p["kp"], ki=p["kp"] / p["ti"], kd=p["kd"], **view)
     if name == "PD + gravity":
         return PDGravity(kp=p["kp"], kd=p["kd"], **view)
     window = 3 if planned_path else p["window"]
-    return ComputedTorque(kp=p["w"] ** 2, kd=2.0 * p["zeta"] * p["w"], window=window, **view)
+    return ComputedTorque(kp=p["w"] ** 2, kd=2.0 * p["zeta"] * p["w"], window=window, **view, **ahead)
 
 
 def tune(name: str, a, log) -> tuple[dict, list[dict]]:
@@ -332,7 +347,10 @@ def report(a, rows, tuning_rows, best, file_cycle, elapsed) -> str:
         "",
         "Grid units: torque gains in N m/rad, N m s/rad; `ti` the integral time (s, ki = kp / ti); "
         "computed torque's `w` (rad/s) and `zeta` (kp = w², kd = 2 zeta w); `window` the reference "
-        "samples fitted for the feedforward (3: plain finite differences).",
+        "samples fitted for the feedforward (3: plain finite differences). The *preview 10* "
+        f"controllers' fits read the samples up to t_(k+{PREVIEW_SAMPLES}), the view the learned "
+        "recipes' observation shows (`env.preview = 10`); the others' up to t_(k+2). On a planned "
+        "path they run as the others (window 3, no filter needed).",
         "",
     ]
     return "\n".join(lines)

@@ -1,8 +1,9 @@
 """The Delta's learned controllers against its baselines, every one on the same episodes.
 
 Takes trained models (``masac train --robot delta ...`` run folders or model files; several
-training seeds of a learner are grouped by the learner's name) and evaluates each, and the four
-named baselines of :mod:`masac.robots.controllers` driven through the same env
+training seeds of a learner are grouped by the learner's name) and evaluates each, and the
+named baselines of :mod:`masac.robots.controllers` (the four, and computed torque on the preview
+of 10) driven through the same env
 (:class:`~masac.robots.controllers.EnvPolicy`), on:
 
 1. **Random references**, ``--episodes`` 8 episodes of the robot file's 20 s on ``--eval-seed``
@@ -40,7 +41,7 @@ from masac.evaluation import evaluate
 from masac.files import write_csv_atomic, write_text_atomic
 from masac.plots import save_figure, subplots
 from masac.robots.controllers import NAMED_CONTROLLERS
-from masac.training import BASELINE_LABELS, BASELINES, env_for, make_controller
+from masac.training import BASELINE_LABELS, BASELINES, PREVIEW_BASELINES, env_for, make_controller
 
 ROBOT = "delta"
 
@@ -77,7 +78,8 @@ def controllers(runs: list[str]) -> list[tuple[str, int | None, str]]:
                 str(path),
             )
         )
-    out += [(BASELINE_LABELS[a], None, f"baseline:{a}") for a in BASELINES if a in NAMED_CONTROLLERS]
+    named = [a for a in BASELINES + PREVIEW_BASELINES if a in NAMED_CONTROLLERS]
+    out += [(BASELINE_LABELS[a], None, f"baseline:{a}") for a in named]
     return out
 
 

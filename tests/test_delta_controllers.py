@@ -98,20 +98,52 @@ class _QuadraticReference:
         return self.r(kk * self.control_period)
 
 
-@pytest.mark.parametrize("window", [3, 10])
-def test_the_reference_fit_recovers_a_quadratic_reference_and_its_derivatives(window):
+@pytest.mark.parametrize("window, preview", [(3, 2), (10, 2), (3, 10), (30, 10)])
+def test_the_reference_fit_recovers_a_quadratic_reference_and_its_derivatives(window, preview):
     robot = _QuadraticReference(k=[0, 1, 50])  # at the start (few samples) and later
-    pos, vel, acc = _ReferenceFit(window, robot.control_period, at=0.0)(robot, clean=True)
+    pos, vel, acc = _ReferenceFit(window, robot.control_period, 0.0, preview)(robot, clean=True)
     t = robot.time
     assert np.allclose(pos, robot.r(t), atol=1e-9)
     assert np.allclose(vel, robot.c[1] + 2 * robot.c[2] * t[:, None], atol=1e-7)
     assert np.allclose(acc, np.broadcast_to(2 * robot.c[2], acc.shape), atol=1e-5)
     # Window 3 is the plain finite difference of the three newest samples (t_k .. t_{k+2}).
-    if window == 3:
+    if (window, preview) == (3, 2):
         s = robot.reference_window([0, 1, 2])
         dt = robot.control_period
         assert np.allclose(vel, (-3 * s[:, 0] + 4 * s[:, 1] - s[:, 2]) / (2 * dt))
         assert np.allclose(acc, (s[:, 0] - 2 * s[:, 1] + s[:, 2]) / dt**2)
+
+
+def test_a_fit_reading_the_preview_reads_the_samples_ahead():
+    """With ``preview=10`` the fit reads up to t_{k+10}; its samples are the newest ones."""
+    robot = _QuadraticReference(k=[40])
+    fit = _ReferenceFit(30, robot.control_period, 0.0, 10)
+    assert fit.offsets == list(range(-19, 11))
+    # A reference whose last sample alone moves: only a fit that reads it sees it.
+    bumped = _QuadraticReference(k=[40])
+    plain = bumped.reference_window
+    bumped.reference_window = lambda offsets, clean=False: (
+        plain(offsets) + (np.asarray(offsets) == 10)[None, :, None]
+    )
+    assert not np.allclose(fit(bumped, True)[0], fit(robot, True)[0])
+    assert np.allclose(
+        _ReferenceFit(30, 0.01, 0.0)(bumped, True)[0], _ReferenceFit(30, 0.01, 0.0)(robot, True)[0]
+    )
+
+
+def test_computed_torque_on_the_preview_tracks_closer_and_says_so_in_its_name():
+    """Reading the 10 samples ahead, the fit's position at t_k no longer lags the reference:
+    computed torque tracks the Delta closer than on the samples up to t_{k+2}."""
+    plain = ComputedTorque(window=30)
+    ahead = ComputedTorque(window=30, preview=10)
+    assert "preview" not in plain.name and ahead.name.endswith(", preview=10)")
+    a = run_episodes("delta", plain, EPISODES, SEED, steps=STEPS)
+    b = run_episodes("delta", ahead, EPISODES, SEED, steps=STEPS)
+    assert not (a.failed.any() or b.failed.any())
+    assert (b.rmse_sum < 0.85 * a.rmse_sum).all(), (b.rmse_sum, a.rmse_sum)
+    # The velocity PID's feedforward and PD + gravity's fit take the preview too.
+    assert VelocityPID(window=20, preview=10).name.endswith("window=20, preview=10)")
+    assert PDGravity(window=20, preview=10).name.endswith("window=20, preview=10)")
 
 
 def test_a_reset_restarts_the_integrators_of_the_envs_named():
@@ -136,6 +168,12 @@ def test_bad_arguments_are_typed_errors_naming_the_argument():
         (lambda: VelocityPID(feedforward="yes"), "feedforward"),
         (lambda: VelocityPID(integral_limit=-0.1), "integral_limit"),
         (lambda: PDGravity(clean_reference=1), "clean_reference"),
+        (lambda: ComputedTorque(preview=11), "preview"),
+        (lambda: ComputedTorque(preview=1), "preview"),
+        (lambda: ComputedTorque(preview=True), "preview"),
+        (lambda: ComputedTorque(preview=10.0), "preview"),
+        (lambda: PDGravity(preview=10), "preview"),
+        (lambda: VelocityPID(feedforward=False, preview=10), "preview"),
     ]:
         with pytest.raises(InvalidValueError, match=f"^{arg}: "):
             make()

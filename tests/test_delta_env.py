@@ -122,6 +122,22 @@ def test_every_named_baseline_runs_on_the_delta_and_the_table_shows_the_platform
         make_controller("pd-gravity-robust", env)
 
 
+def test_computed_torque_on_the_preview_runs_on_the_delta_in_the_env_it_needs():
+    """``computed-torque-preview`` gets an env that shows the 10 samples ahead its fit reads,
+    tracks the Delta closer than computed torque on the same episodes, and is refused by an
+    env that shows fewer."""
+    scenario = Scenario(episodes=2, episode_steps=200)
+    sums = {}
+    for algo in ("computed-torque", "computed-torque-preview"):
+        env = scenario.env(env_for(algo, 1, robot="delta").spec_dict())
+        assert len(env.preview) == (10 if algo.endswith("-preview") else 2)
+        sums[algo] = evaluate(make_controller(algo, env), env, seed=scenario.seed, name=algo).rmse_sum
+    assert np.all(np.asarray(sums["computed-torque-preview"]) < 0.85 * np.asarray(sums["computed-torque"])), sums
+    short = scenario.env(env_for("computed-torque", 1, robot="delta").spec_dict())
+    with pytest.raises(InvalidValueError, match=r"^preview: .* the env shows 2 samples ahead"):
+        make_controller("computed-torque-preview", short)
+
+
 def test_an_env_policy_restarts_its_memory_with_each_episode():
     env = RobotBatchEnv(2, robot="delta", autoreset=True, episode_steps=20, seed=0)
     policy = EnvPolicy(PDGravity())

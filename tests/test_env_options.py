@@ -99,7 +99,12 @@ def test_a_residual_env_restores_its_episode_state_with_its_base_controller(base
     _assert_restores_and_goes_on_alike(lambda: AgileEyeBatchEnv(**kw))
 
 
-DELTA_BASES = {"torque-pid": "pid-torque", "pd-gravity": "pd-gravity", "computed-torque": "computed-torque"}
+DELTA_BASES = {
+    "torque-pid": "pid-torque",
+    "pd-gravity": "pd-gravity",
+    "computed-torque": "computed-torque",
+    "computed-torque-preview": "computed-torque-preview",
+}
 
 
 @pytest.mark.parametrize("base", sorted(DELTA_BASES))
@@ -110,6 +115,8 @@ def test_residual_control_on_the_delta_with_zero_actions_is_its_base(base):
 
     assert set(ROBOT_RESIDUAL_BASES[1:]) == set(DELTA_BASES)
     kw = dict(num_envs=2, robot="delta", autoreset=False, episode_steps=150, seed=0, perturb="payload")
+    if base.endswith("-preview"):
+        kw["preview"] = 10  # what its fit reads
     res = RobotBatchEnv(residual=base, **kw)
     plain = RobotBatchEnv(**kw)
     policy = EnvPolicy(NAMED_CONTROLLERS[DELTA_BASES[base]]())
@@ -127,11 +134,12 @@ def test_residual_control_on_the_delta_with_zero_actions_is_its_base(base):
     np.testing.assert_array_equal(res.sim.theta, plain.sim.theta)
 
 
-@pytest.mark.parametrize("base", ["torque-pid", "computed-torque"])
+@pytest.mark.parametrize("base", ["torque-pid", "computed-torque", "computed-torque-preview"])
 def test_a_residual_delta_env_restores_its_episode_state_with_its_base_controller(base):
     from masac.envs import RobotBatchEnv
 
-    kw = dict(num_envs=3, robot="delta", seed=4, episode_steps=7, residual=base, preview=3)
+    preview = 10 if base.endswith("-preview") else 3
+    kw = dict(num_envs=3, robot="delta", seed=4, episode_steps=7, residual=base, preview=preview)
     _assert_restores_and_goes_on_alike(lambda: RobotBatchEnv(**kw))
 
 
@@ -140,9 +148,17 @@ def test_residual_control_on_the_delta_refuses_the_agile_eye_bases():
 
     with pytest.raises(
         InvalidValueError,
-        match=r"^residual: the delta has the residual bases \('torque-pid', 'pd-gravity', 'computed-torque'\).*'pd-torque-preview'",
+        match=r"^residual: the delta has the residual bases \('torque-pid', 'pd-gravity', 'computed-torque', "
+        r"'computed-torque-preview'\).*'pd-torque-preview'",
     ):
         RobotBatchEnv(1, robot="delta", residual="pd-torque-preview", preview=10)
+    # computed torque on the preview reads the 10 samples ahead: the env must show them
+    with pytest.raises(
+        InvalidValueError,
+        match=r"^residual: 'computed-torque-preview' cannot run on this env: preview: .* up to t_\(k\+10\), "
+        r"the env shows 4 samples ahead \(build it with preview=10\)",
+    ):
+        RobotBatchEnv(1, robot="delta", residual="computed-torque-preview", preview=4)
     with pytest.raises(InvalidValueError, match="^residual: the base controller needs control_mode='torque'"):
         RobotBatchEnv(1, robot="delta", residual="torque-pid", control_mode="velocity")
 

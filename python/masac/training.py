@@ -109,7 +109,7 @@ def make_controller(
 
         if algo not in NAMED_CONTROLLERS:
             raise InvalidValueError(
-                f"algo: {algo!r} is tuned for the Agile Eye's model error only; the {env.robot_name} "
+                f"algo: {algo!r} is tuned for the Agile Eye only; the {env.robot_name} "
                 f"has {', '.join(NAMED_CONTROLLERS)}"
             )
         policy = EnvPolicy(NAMED_CONTROLLERS[algo](), name=BASELINE_LABELS[algo])

@@ -74,7 +74,7 @@ RESIDUAL_BASES = (
 )
 #: the residual bases of every robot: the joint-space baselines of :mod:`masac.robots.controllers`
 #: with the robot's own gains (the others are tuned for the Agile Eye)
-ROBOT_RESIDUAL_BASES = (None, "torque-pid", "pd-gravity", "computed-torque")
+ROBOT_RESIDUAL_BASES = (None, "torque-pid", "pd-gravity", "computed-torque", "computed-torque-preview")
 #: which reference the reward compares the motor angles with (see the module docs)
 REWARD_TARGETS = ("shown", "clean")
 #: how the observed reference samples become network inputs (``reference_features``)
@@ -138,8 +138,9 @@ class RobotBatchEnv:
             :class:`~masac.agents.pid.TorquePID` with its default gains), PD + gravity
             compensation (``"pd-gravity"``) or computed torque (``"computed-torque"``,
             :class:`~masac.controllers.ComputedTorque`) with their nominal gains; on every
-            robot these three (:data:`ROBOT_RESIDUAL_BASES`: the joint-space baselines of
-            :mod:`masac.robots.controllers` with the robot's own gains, reading its simulator);
+            robot these three and ``"computed-torque-preview"`` (:data:`ROBOT_RESIDUAL_BASES`:
+            the joint-space baselines of :mod:`masac.robots.controllers` with the robot's own
+            gains, reading its simulator; the last needs ``preview >= 10``);
             on the Agile Eye also a model-based baseline with the gains tuned for model error
             (:mod:`masac.controllers.robust_gains`): ``"pd-gravity-robust"``,
             ``"computed-torque-robust"``, or computed torque whose filter reads the whole

@@ -20,7 +20,11 @@ estimates them from those noisy samples as a real controller would: the derivati
 least-squares quadratic through the last ``window`` samples (:func:`masac.reference_fit.
 fit_weights`, a Savitzky-Golay differentiator). ``window = 3`` is the plain finite difference of
 the three newest samples; longer windows average the noise away and lag a fast reference more.
-At an episode's start only the samples since ``t_0`` are fitted.
+At an episode's start only the samples since ``t_0`` are fitted. Built with ``preview=P`` (up to
+:data:`MAX_PREVIEW`, 10: the samples ahead the learned recipes' observation shows with
+``env.preview = 10``), a fit reads the samples up to ``t_{k+P}`` instead: with samples on both
+sides of the instant it is asked about it no longer lags the reference (the named
+``computed-torque-preview``).
 
 - :class:`TorquePID`: ``tau = kp e + ki int(e) dt - kd thetadot`` (N m), ``e = r(t_{k+1}) -
   theta(t_k)``, the derivative on the measured speed (a derivative of the noisy reference would
@@ -41,8 +45,10 @@ The default gains are the Delta's, tuned on training seeds by ``scripts/delta_ba
 (grids and scores in ``results/delta/baselines.md``): velocity PID kp = 20 /s, ki = 200 /s^2 with
 the feedforward (window 10); torque PID kp = 16000 N m/rad, ki = 32000 N m/(rad s), kd = 160
 N m s/rad; PD + gravity kp = 8000, kd = 80; computed torque kp = 8100, kd = 180 (90 rad/s,
-critically damped, the grid's fastest), window 20. Another robot needs its own (the Agile
-Eye's torques are a hundred times smaller).
+critically damped, the grid's fastest), window 20; on the preview of 10
+(``computed-torque-preview``, :data:`PREVIEW_CT_GAINS`) kp = 11025, kd = 147 (105 rad/s,
+damping ratio 0.7), window 30. Another robot needs its own (the Agile Eye's torques are a
+hundred times smaller).
 
 Integrators are clamped so that their term never exceeds the drive's limit (the joint torque
 limit, or the speed limit in velocity mode) unless ``integral_limit`` says otherwise.
@@ -60,6 +66,7 @@ episodes that failed and why.
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 from dataclasses import dataclass
@@ -80,11 +87,15 @@ __all__ = [
     "run_episodes",
     "EnvPolicy",
     "NAMED_CONTROLLERS",
+    "PREVIEW_CT_GAINS",
+    "MAX_PREVIEW",
 ]
 
 #: The newest reference sample a controller reads, in control steps after ``t_k``: the
 #: Agile Eye's tracking observation shows ``t_{k+1}`` and ``t_{k+2}``.
 PREVIEW = 2
+#: The longest preview a controller may read: the learned recipes' (``env.preview = 10``).
+MAX_PREVIEW = 10
 
 
 def _gain(name: str, value: Any) -> float:
@@ -109,25 +120,44 @@ def _window(value: Any, allow_none: bool = False) -> int | None:
     return int(value)
 
 
+def _preview(value: Any, window: int | None) -> int:
+    """The newest reference sample a fit reads, in control steps after ``t_k``: an int from
+    ``PREVIEW`` to ``MAX_PREVIEW`` (a fit starts an episode on its first three samples), and a
+    ``window`` to read it through (a controller without a fit reads ``t_{k+1}`` alone)."""
+    is_int = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+    if not is_int or not PREVIEW <= value <= MAX_PREVIEW:
+        raise InvalidValueError(f"preview: expected an int from {PREVIEW} to {MAX_PREVIEW}, got {value!r}")
+    if window is None and value != PREVIEW:
+        raise InvalidValueError(
+            f"preview: read only through the fit, give window= too (got preview={value!r})"
+        )
+    return int(value)
+
+
+def _preview_label(preview: int) -> str:
+    """How a controller's name shows a preview other than the default."""
+    return "" if preview == PREVIEW else f", preview={preview}"
+
+
 class _ReferenceFit:
     """The position, velocity and acceleration of the motor references at ``t_k + at`` steps,
     from a least-squares quadratic through the last ``window`` samples shown (up to
-    ``t_{k+PREVIEW}``). Its weights depend only on how many samples an env has, so they are
+    ``t_{k+preview}``). Its weights depend only on how many samples an env has, so they are
     computed once per count."""
 
-    def __init__(self, window: int, dt: float, at: float):
-        self.window = window
-        self.offsets = list(range(PREVIEW + 1 - window, PREVIEW + 1))
+    def __init__(self, window: int, dt: float, at: float, preview: int = PREVIEW):
+        self.window, self.preview = window, preview
+        self.offsets = list(range(preview + 1 - window, preview + 1))
         self.weights = {}
         for m in range(3, window + 1):
-            times = (np.arange(PREVIEW + 1 - m, PREVIEW + 1) - at) * dt
+            times = (np.arange(preview + 1 - m, preview + 1) - at) * dt
             self.weights[m] = fit_weights(times, degree=2)  # (3, m)
 
     def __call__(self, robot, clean: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         samples = robot.reference_window(self.offsets, clean=clean)  # (n, window, dof)
         # Control instants since each episode's start: earlier samples do not exist yet.
         k = np.rint(np.asarray(robot.time) / robot.control_period).astype(np.int64)
-        count = np.minimum(self.window, k + PREVIEW + 1)
+        count = np.minimum(self.window, k + self.preview + 1)
         out = np.empty((3, *samples.shape[::2]))
         for m in np.unique(count):
             rows = count == m
@@ -274,22 +304,32 @@ class PDGravity(JointController):
         window: ``None``: ``e`` against the reference of ``t_{k+1}`` as shown; an int (>= 3):
             against the position at ``t_{k+1}`` of the quadratic fit through the last
             ``window`` samples, which averages the IK noise away.
+        preview: with ``window``, the newest sample the fit reads (``t_{k+preview}``, 2 to
+            :data:`MAX_PREVIEW`): samples on both sides of ``t_{k+1}`` make the fit's position
+            lag the reference less.
         clean_reference: read the noise-free reference (an oracle; see the module).
     """
 
     def __init__(
-        self, kp: float = 8000.0, kd: float = 80.0, window: int | None = None, clean_reference: bool = False
+        self,
+        kp: float = 8000.0,
+        kd: float = 80.0,
+        window: int | None = None,
+        clean_reference: bool = False,
+        preview: int = PREVIEW,
     ):
         super().__init__(clean_reference)
         self.kp, self.kd, self.window = _gain("kp", kp), _gain("kd", kd), _window(window, allow_none=True)
+        self.preview = _preview(preview, self.window)
         self.name = (
             f"PD+gravity(kp={self.kp:g}, kd={self.kd:g}"
             + ("" if self.window is None else f", window={self.window}")
+            + _preview_label(self.preview)
             + ")"
         )
 
     def _bind(self, robot):
-        self._fit = None if self.window is None else _ReferenceFit(self.window, self.dt, at=1.0)
+        self._fit = None if self.window is None else _ReferenceFit(self.window, self.dt, 1.0, self.preview)
 
     def _command(self, robot):
         q, qd = robot.measured_theta, robot.measured_thetadot
@@ -307,18 +347,31 @@ class ComputedTorque(JointController):
         kp, kd: the error dynamics' gains (1/s^2, 1/s): ``edd + kd edot + kp e = 0``
             (natural frequency ``sqrt(kp)``, damping ratio ``kd / (2 sqrt(kp))``).
         window: reference samples fitted (>= 3; 3 is the plain finite difference).
+        preview: the newest sample the fit reads (``t_{k+preview}``, 2 to :data:`MAX_PREVIEW`):
+            with samples on both sides of ``t_k`` the fit no longer lags the reference
+            (``computed-torque-preview``: :data:`PREVIEW_CT_GAINS`).
         clean_reference: read the noise-free reference (an oracle; see the module).
     """
 
     def __init__(
-        self, kp: float = 8100.0, kd: float = 180.0, window: int = 20, clean_reference: bool = False
+        self,
+        kp: float = 8100.0,
+        kd: float = 180.0,
+        window: int = 20,
+        clean_reference: bool = False,
+        preview: int = PREVIEW,
     ):
         super().__init__(clean_reference)
         self.kp, self.kd, self.window = _gain("kp", kp), _gain("kd", kd), _window(window)
-        self.name = f"computed torque(kp={self.kp:g}, kd={self.kd:g}, window={self.window})"
+        self.preview = _preview(preview, self.window)
+        self.name = (
+            f"computed torque(kp={self.kp:g}, kd={self.kd:g}, window={self.window}"
+            + _preview_label(self.preview)
+            + ")"
+        )
 
     def _bind(self, robot):
-        self._fit = _ReferenceFit(self.window, self.dt, at=0.0)
+        self._fit = _ReferenceFit(self.window, self.dt, 0.0, self.preview)
 
     def _command(self, robot):
         q, qd = robot.measured_theta, robot.measured_thetadot
@@ -342,6 +395,8 @@ class VelocityPID(_Integrating):
         integral_limit: bound of the integral (rad s); ``None``: the integral term stays
             within the drives' speed limit.
         clean_reference: read the noise-free reference (an oracle; see the module).
+        preview: with the feedforward, the newest sample its fit reads (``t_{k+preview}``, 2
+            to :data:`MAX_PREVIEW`).
     """
 
     control_mode = "velocity"
@@ -356,20 +411,24 @@ class VelocityPID(_Integrating):
         window: int = 10,
         integral_limit: float | None = None,
         clean_reference: bool = False,
+        preview: int = PREVIEW,
     ):
         super().__init__(kp, ki, kd, integral_limit, clean_reference)
         if not isinstance(feedforward, (bool, np.bool_)):
             raise InvalidValueError(f"feedforward: expected a bool, got {feedforward!r}")
         self.feedforward, self.window = bool(feedforward), _window(window)
+        self.preview = _preview(preview, self.window if self.feedforward else None)
         self.name = (
             f"velocity PID(kp={self.kp:g}, ki={self.ki:g}"
             + (f", kd={self.kd:g}" if self.kd else "")
-            + (f", feedforward window={self.window})" if self.feedforward else ", no feedforward)")
+            + (f", feedforward window={self.window}" if self.feedforward else ", no feedforward")
+            + _preview_label(self.preview)
+            + ")"
         )
 
     def _bind(self, robot):
         super()._bind(robot)
-        self._fit = _ReferenceFit(self.window, self.dt, at=0.5) if self.feedforward else None
+        self._fit = _ReferenceFit(self.window, self.dt, 0.5, self.preview) if self.feedforward else None
 
     def _command(self, robot):
         q, qd = robot.measured_theta, robot.measured_thetadot
@@ -532,6 +591,13 @@ class EnvPolicy:
                 f"env: {type(self.controller).__name__} runs in {self.controller.control_mode} mode, "
                 f"the env is in {env.control_mode} mode"
             )
+        # A controller reading further ahead than the default sees no more than the env shows.
+        ahead, shown = getattr(self.controller, "preview", PREVIEW), len(getattr(env, "preview", ()))
+        if ahead > max(PREVIEW, shown):
+            raise InvalidValueError(
+                f"preview: {self.name} reads the reference up to t_(k+{ahead}), the env shows "
+                f"{shown} samples ahead (build it with preview={ahead})"
+            )
         self.env = env
         self.controller.robot = None  # bind anew: the env's simulator may be another one
         self.controller.reset(env.sim)
@@ -554,11 +620,19 @@ class EnvPolicy:
         return np.clip(u, -1.0, 1.0).reshape(env.num_envs, env.num_agents, env.agent_act_dim), None
 
 
-#: The named baselines (``masac.training.BASELINES``) of a robot of :mod:`masac.robots`, with
-#: its default gains: name -> controller class.
+#: Computed torque whose fit reads the 10 samples ahead the learned recipes are shown (the
+#: named ``computed-torque-preview``): the Delta's gains, tuned on training seeds by
+#: ``scripts/delta_baselines.py`` (``results/delta/baselines.md``, "computed torque, preview 10":
+#: 105 rad/s, damping ratio 0.7, the grid's fastest; 60-90 rad/s score within 0.4 %).
+PREVIEW_CT_GAINS = {"kp": 11025.0, "kd": 147.0, "window": 30, "preview": MAX_PREVIEW}
+
+#: The named baselines (``masac.training.BASELINES``, and ``computed-torque-preview`` of
+#: ``PREVIEW_BASELINES``) of a robot of :mod:`masac.robots`: name -> a constructor of the
+#: controller with its default gains.
 NAMED_CONTROLLERS = {
     "pid-velocity": VelocityPID,
     "pid-torque": TorquePID,
     "pd-gravity": PDGravity,
     "computed-torque": ComputedTorque,
+    "computed-torque-preview": functools.partial(ComputedTorque, **PREVIEW_CT_GAINS),
 }
