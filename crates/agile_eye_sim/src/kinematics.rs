@@ -14,6 +14,8 @@
 
 use crate::error::{check_finite, check_items, SimError, SimResult};
 use nalgebra::{Matrix3, Vector3};
+/// The axis rotations and ZYX Euler angles, shared with the task space of every robot.
+pub use parallel_robot::rotations::{euler_zyx_to_r, r_to_euler_zyx, rot_x, rot_y, rot_z};
 use std::f64::consts::PI;
 
 /// Tolerance on `|R^T R - I|` (and on `det R - 1`) for a matrix to count as a rotation.
@@ -72,24 +74,6 @@ pub fn closure_residual(theta: &[f64; 3], r: &Matrix3<f64>) -> [f64; 3] {
     let w = elbow_axes(theta);
     let v = platform_axes(r);
     [w[0].dot(&v[0]), w[1].dot(&v[1]), w[2].dot(&v[2])]
-}
-
-/// Rotation about x by `a`.
-pub fn rot_x(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
-}
-
-/// Rotation about y by `a`.
-pub fn rot_y(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
-}
-
-/// Rotation about z by `a`.
-pub fn rot_z(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
 }
 
 /// Wraps an angle into `(-pi, pi]`.
@@ -222,19 +206,6 @@ pub fn motor_rates(theta: &[f64; 3], r: &Matrix3<f64>, omega: &Vector3<f64>) -> 
 /// `v_i = +-u_i`).
 pub fn singularity_index(r: &Matrix3<f64>) -> f64 {
     r[(0, 0)] * r[(1, 1)] * r[(2, 2)] + r[(0, 1)] * r[(1, 2)] * r[(2, 0)]
-}
-
-/// `R = Rz(yaw) Ry(pitch) Rx(roll)` from `[yaw, pitch, roll]`.
-pub fn euler_zyx_to_r(e: &[f64; 3]) -> Matrix3<f64> {
-    rot_z(e[0]) * rot_y(e[1]) * rot_x(e[2])
-}
-
-/// `[yaw, pitch, roll]` of `R = Rz(yaw) Ry(pitch) Rx(roll)`, pitch in `[-pi/2, pi/2]`.
-pub fn r_to_euler_zyx(r: &Matrix3<f64>) -> [f64; 3] {
-    let yaw = r[(1, 0)].atan2(r[(0, 0)]);
-    let pitch = (-r[(2, 0)]).atan2((r[(0, 0)].powi(2) + r[(1, 0)].powi(2)).sqrt());
-    let roll = r[(2, 1)].atan2(r[(2, 2)]);
-    [yaw, pitch, roll]
 }
 
 /// The camera frame C in B: columns `x_C, y_C, z_C` (docs/robot_and_task.md §1). `z_C` is the pointing axis.

@@ -150,3 +150,29 @@ fn the_generic_layer_randomizes_the_agile_eye_as_its_own_simulator_does() {
     assert_ne!(robots[0], robots[1]);
     assert_ne!(robots[0][..12], robots[0][12..]);
 }
+
+#[test]
+fn the_task_space_converts_the_camera_angles_as_the_kinematics_do_bit_for_bit() {
+    // The generic layer's references of the Agile Eye go through its task's SO(3) bounds; the
+    // Agile Eye's simulator and kinematics through `camera_euler_to_r`. One set of rotation
+    // functions serves both, so the same angles give the same matrix and back.
+    use agile_eye_sim::kinematics::{camera_euler_to_r, r_to_camera_euler};
+    let bounds = Robot::default_robot().task().bounds;
+    for e in [
+        [0.0, 0.0, 0.0],
+        [0.3, -0.2, 0.45],
+        [-1.1, 0.7, -0.05],
+        [2.9, -1.2, 3.0],
+    ] {
+        let r = camera_euler_to_r(&e);
+        assert_eq!(
+            bits(bounds.pose_of_angles(&e).as_slice()),
+            bits(r.as_slice())
+        );
+        assert_eq!(
+            bits(&bounds.angles_of_pose(&r)),
+            bits(&r_to_camera_euler(&r)),
+            "{e:?}"
+        );
+    }
+}

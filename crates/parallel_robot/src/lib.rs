@@ -39,6 +39,7 @@ pub mod randomization;
 pub mod reference;
 pub mod robot;
 pub mod robot_file;
+pub mod rotations;
 pub mod signal;
 pub mod task;
 pub mod task_space;

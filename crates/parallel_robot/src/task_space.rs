@@ -14,6 +14,7 @@
 //! - how a task bounds the poses a reference may visit ([`TaskSpace::Bounds`]), and how random
 //!   smooth references inside those bounds are drawn ([`SmoothReference`]).
 
+use crate::rotations::{euler_zyx_to_r, r_to_euler_zyx};
 use crate::signal::SmoothSignal;
 use nalgebra::{DVector, Matrix3, Rotation3, Vector3};
 use rand::Rng;
@@ -85,24 +86,15 @@ pub struct So3Bounds {
     pub amplitudes: [f64; 3],
 }
 
-fn rot(axis: usize, a: f64) -> Matrix3<f64> {
-    Rotation3::from_axis_angle(&Vector3::ith_axis(axis), a).into_inner()
-}
-
 impl So3Bounds {
     /// `F Rz(yaw) Ry(pitch) Rx(roll) F^T` of `[yaw, pitch, roll]`.
     pub fn pose_of_angles(&self, e: &[f64]) -> Matrix3<f64> {
-        self.frame * rot(2, e[0]) * rot(1, e[1]) * rot(0, e[2]) * self.frame.transpose()
+        self.frame * euler_zyx_to_r(&[e[0], e[1], e[2]]) * self.frame.transpose()
     }
 
     /// The `[yaw, pitch, roll]` of a pose (pitch in `[-pi/2, pi/2]`).
     pub fn angles_of_pose(&self, r: &Matrix3<f64>) -> [f64; 3] {
-        let q = self.frame.transpose() * r * self.frame;
-        [
-            q[(1, 0)].atan2(q[(0, 0)]),
-            (-q[(2, 0)]).atan2(q[(0, 0)].hypot(q[(1, 0)])),
-            q[(2, 1)].atan2(q[(2, 2)]),
-        ]
+        r_to_euler_zyx(&(self.frame.transpose() * r * self.frame))
     }
 }
 
@@ -389,6 +381,7 @@ impl<S: TaskSpace> SmoothReference<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rotations::{rot_x, rot_z};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -423,7 +416,7 @@ mod tests {
 
     fn so3_bounds() -> So3Bounds {
         So3Bounds {
-            frame: rot(2, 0.3) * rot(0, -0.7),
+            frame: rot_z(0.3) * rot_x(-0.7),
             amplitudes: [0.35, 0.5, 0.5],
         }
     }
@@ -432,8 +425,8 @@ mod tests {
     fn so3_difference_is_the_spatial_rotation_vector() {
         difference_and_retract_are_inverse::<So3>(&so3_bounds());
         // A small rotation about z by 0.01 rad applied on the left: angular velocity (0, 0, 0.01).
-        let a = rot(0, 0.4);
-        let d = So3::difference(&a, &(rot(2, 0.01) * a));
+        let a = rot_x(0.4);
+        let d = So3::difference(&a, &(rot_z(0.01) * a));
         assert!((d - DVector::from_column_slice(&[0.0, 0.0, 0.01])).norm() < 1e-15);
         // Near a half turn the axis comes from the symmetric part, with the angle's sign.
         for angle in [3.0, -3.1, std::f64::consts::PI - 1e-5] {
