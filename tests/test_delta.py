@@ -215,3 +215,82 @@ def test_a_reset_takes_the_env_ids_and_seeds_as_the_agile_eye_s_does():
             sim.reset(env_ids=[0, 2], seed=[1])
         with pytest.raises(InvalidValueError, match="^seed: expected an int"):
             sim.reset(seed=[1.5, 2.0, 3.0])
+
+
+def _circle(home: np.ndarray, steps: int, period: float, radius: float = 0.05) -> np.ndarray:
+    """A horizontal circle through ``home`` (m), ``steps`` control instants of 10 ms."""
+    t = np.arange(steps) * 0.01
+    a = 2 * np.pi * t / period
+    return home + np.stack([radius * np.sin(a), radius * (np.cos(a) - 1.0), 0.0 * t], axis=1)
+
+
+def test_a_reset_follows_a_trajectory_of_your_own_until_the_next_reset():
+    from masac.robots.controllers import ComputedTorque
+
+    sim = make_batch("delta", num_envs=3, reference="home", seed=0)
+    home = sim.reference_pose[0].copy()
+    fast, slow = _circle(home, 150, 1.0), _circle(home, 150, 3.0)
+    # one trajectory for every env, then one each (env 2 keeps the batch's reference)
+    sim.reset(env_ids=[0, 1], reference=np.stack([fast, slow]))
+    ctrl = ComputedTorque()
+    ctrl.reset(sim)
+    poses = []
+    for _ in range(200):  # past the trajectories' end: their last pose is held
+        poses.append(sim.reference_pose.copy())
+        sim.step(ctrl.command(sim))
+    poses = np.array(poses)
+    np.testing.assert_array_equal(poses[:150, 0], fast)
+    np.testing.assert_array_equal(poses[:150, 1], slow)
+    np.testing.assert_array_equal(poses[150:, 0], np.broadcast_to(fast[-1], (50, 3)))
+    np.testing.assert_array_equal(poses[:, 2], np.broadcast_to(home, (200, 3)))
+    # the motors' reference is the trajectory's inverse kinematics, and the metric scores it
+    np.testing.assert_allclose(sim.reference_window([0], clean=True)[0, 0], sim.ik(fast[-1]), atol=1e-12)
+    per_motor, pose_rmse = sim.tracking_rmse()
+    assert not any(sim.failed) and 1e-5 < pose_rmse[0] < 2e-3, pose_rmse
+    assert pose_rmse[0] > pose_rmse[1]  # the faster circle is the harder one
+    # a trajectory moves none of the task's draws: the IK noise on it is the batch's
+    a, b = make_batch("delta", num_envs=1, seed=3), make_batch("delta", num_envs=1, seed=3)
+    b.reset(seed=3, reference=fast)
+    a.reset(seed=3)
+    offsets = list(range(8))
+    noise = [s.reference_window(offsets) - s.reference_window(offsets, clean=True) for s in (a, b)]
+    np.testing.assert_allclose(noise[0], noise[1], atol=1e-12)
+    assert np.abs(noise[0]).max() > 1e-4
+    # a reset without a trajectory goes back to the batch's reference
+    sim.reset(env_ids=[0])
+    np.testing.assert_array_equal(sim.reference_pose[0], home)
+    # the same trajectory, the same bits
+    again = make_batch("delta", num_envs=3, reference="home", seed=0)
+    again.reset(env_ids=[0, 1], reference=np.stack([fast, slow]))
+    np.testing.assert_array_equal(again.reference_window([0, 5], clean=True), _fresh_window(fast, slow))
+
+
+def _fresh_window(fast, slow):
+    sim = make_batch("delta", num_envs=3, reference="home", seed=0)
+    sim.reset(env_ids=[0, 1], reference=np.stack([fast, slow]))
+    return sim.reference_window([0, 5], clean=True)
+
+
+def test_a_trajectory_of_your_own_is_checked_naming_reference():
+    sim = make_batch("delta", num_envs=2, reference="home", seed=0)
+    home = sim.reference_pose[0]
+    for bad, error, match in [
+        (np.zeros((0, 3)), InvalidValueError, "needs >= 1 pose"),
+        (np.zeros((5, 2)), ShapeError, r"expected shape \(T, 3\) or \(2, T, 3\), got \(5, 2\)"),
+        (np.zeros((3, 5, 3)), ShapeError, r"expected shape \(T, 3\) or \(2, T, 3\)"),
+        (np.tile(home, (4, 1)) + [0.0, 0.0, 5.0], InvalidValueError, "trajectory 0, pose 0 is not reachable"),
+        (
+            np.where(np.arange(12).reshape(4, 3) == 7, np.nan, np.tile(home, (4, 1))),
+            NonFiniteError,
+            r"index \[2, 1\]",
+        ),
+        ([["a", "b", "c"]], DTypeError, ""),
+    ]:
+        with pytest.raises(error, match=f"^reference: .*{match}"):
+            sim.reset(reference=bad)
+    # the Agile Eye's poses are rotations: a matrix that is not one is refused
+    eye = make_batch("agile_eye", num_envs=1, reference="home", seed=0)
+    with pytest.raises(InvalidValueError, match="^reference: .*not a rotation matrix"):
+        eye.reset(reference=np.full((2, 3, 3), 0.5))
+    eye.reset(reference=np.eye(3)[None])
+    np.testing.assert_array_equal(eye.reference_pose[0], np.eye(3))

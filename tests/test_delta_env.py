@@ -132,7 +132,9 @@ def test_computed_torque_on_the_preview_runs_on_the_delta_in_the_env_it_needs():
         env = scenario.env(env_for(algo, 1, robot="delta").spec_dict())
         assert len(env.preview) == (10 if algo.endswith("-preview") else 2)
         sums[algo] = evaluate(make_controller(algo, env), env, seed=scenario.seed, name=algo).rmse_sum
-    assert np.all(np.asarray(sums["computed-torque-preview"]) < 0.85 * np.asarray(sums["computed-torque"])), sums
+    assert np.all(np.asarray(sums["computed-torque-preview"]) < 0.85 * np.asarray(sums["computed-torque"])), (
+        sums
+    )
     short = scenario.env(env_for("computed-torque", 1, robot="delta").spec_dict())
     with pytest.raises(InvalidValueError, match=r"^preview: .* the env shows 2 samples ahead"):
         make_controller("computed-torque-preview", short)

@@ -431,11 +431,14 @@ pub trait DynBatch: Send + Sync {
     fn closure_unit(&self) -> &'static str;
     /// The simulated robot's drives.
     fn actuation(&self) -> Actuation;
+    /// `references`: flat poses of `count` trajectories of equal length (one for every reset
+    /// env, or one for all), each pose `pose_shape` values.
     fn reset(
         &mut self,
         seeds: Seeds,
         env_ids: Option<&[usize]>,
         state: Option<(&[f64], &[f64])>,
+        references: Option<(&[f64], usize)>,
     ) -> RobotResult<()>;
     fn step(&mut self, commands: &[f64]) -> RobotResult<()>;
     fn theta(&self) -> Vec<f64>;
@@ -499,8 +502,35 @@ where
         seeds: Seeds,
         env_ids: Option<&[usize]>,
         state: Option<(&[f64], &[f64])>,
+        references: Option<(&[f64], usize)>,
     ) -> RobotResult<()> {
-        Batch::reset(self, seeds, env_ids, state)
+        let references = match references {
+            None => None,
+            Some((flat, count)) => {
+                let size = self.robot().pose_shape().iter().product::<usize>();
+                let per = flat.len() / count.max(1);
+                if count == 0 || per == 0 || flat.len() % count != 0 || per % size != 0 {
+                    return Err(RobotError::invalid(
+                        "reference",
+                        format!(
+                            "{} values do not make {count} trajectories of poses",
+                            flat.len()
+                        ),
+                    ));
+                }
+                let trajectories = flat
+                    .chunks(per)
+                    .map(|t| {
+                        t.chunks(size)
+                            .map(|p| <R::Space as TaskSpace>::from_flat("reference", p))
+                            .collect::<RobotResult<Vec<_>>>()
+                            .map(std::sync::Arc::new)
+                    })
+                    .collect::<RobotResult<Vec<_>>>()?;
+                Some(trajectories)
+            }
+        };
+        Batch::reset_with_references(self, seeds, env_ids, state, references)
     }
     fn step(&mut self, commands: &[f64]) -> RobotResult<()> {
         Batch::step(self, commands)

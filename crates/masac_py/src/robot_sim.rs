@@ -184,8 +184,13 @@ impl PyRobotSimBatch {
     /// Starts new episodes (all envs, or `env_ids`). `seed`: one batch seed (env i uses
     /// stream i), or `seeds`: one per reset env; neither: each env's generator runs on.
     /// `theta`/`thetadot` `(len(env_ids), dof)`: the start state (both or neither), else the
-    /// noise-free reference of t = 0 at rest.
-    #[pyo3(signature = (seed = None, seeds = None, env_ids = None, theta = None, thetadot = None))]
+    /// noise-free reference of t = 0 at rest. `reference`: the platform's poses at the control
+    /// instants, `(T, *pose_shape)` for every reset env or `(len(env_ids), T, *pose_shape)`, one
+    /// trajectory each (the last pose held), followed in place of the batch's reference until
+    /// the env's next reset.
+    #[pyo3(signature = (seed = None, seeds = None, env_ids = None, theta = None, thetadot = None,
+        reference = None))]
+    #[allow(clippy::too_many_arguments)]
     fn reset(
         &mut self,
         py: Python<'_>,
@@ -194,6 +199,7 @@ impl PyRobotSimBatch {
         env_ids: Option<Vec<usize>>,
         theta: Option<PyReadonlyArrayDyn<'_, f64>>,
         thetadot: Option<PyReadonlyArrayDyn<'_, f64>>,
+        reference: Option<PyReadonlyArrayDyn<'_, f64>>,
     ) -> PyResult<()> {
         let m = env_ids.as_ref().map(|v| v.len()).unwrap_or(self.n());
         let dof = self.dof();
@@ -218,9 +224,36 @@ impl PyRobotSimBatch {
                 )
             }
         };
+        let pose = self.pose_dims();
+        let references = match &reference {
+            None => None,
+            Some(r) => {
+                let shape = r.shape();
+                let count = if shape.len() == pose.len() + 1 && shape[1..] == pose[..] {
+                    1
+                } else if shape.len() == pose.len() + 2 && shape[0] == m && shape[2..] == pose[..] {
+                    m
+                } else {
+                    let dims = |d: &[usize]| d.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+                    return Err(NativeError::Shape(format!(
+                        "reference: expected shape (T, {p}) or ({m}, T, {p}), got ({got})",
+                        p = dims(&pose).join(", "),
+                        got = dims(shape).join(", ")
+                    ))
+                    .into());
+                };
+                if shape[shape.len() - pose.len() - 1] == 0 {
+                    return Err(NativeError::Value(
+                        "reference: a trajectory needs >= 1 pose".into(),
+                    )
+                    .into());
+                }
+                Some((slice("reference", r)?, count))
+            }
+        };
         let inner = &mut self.inner;
         enter_native(py, move || {
-            Ok(inner.reset(seeds, env_ids.as_deref(), state)?)
+            Ok(inner.reset(seeds, env_ids.as_deref(), state, references)?)
         })
     }
 

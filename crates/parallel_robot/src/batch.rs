@@ -3,7 +3,8 @@
 //! A [`Batch`] holds `num_envs` independent robots of one [`Robot`] type, each running its own
 //! episode of the task: a reference of the platform's pose ([`EpisodeReference`]: a random
 //! smooth one inside the task's bounds, drawn anew every episode, the home pose held, or a
-//! named path such as the Delta's Adept cycle), the motors' reference its inverse kinematics
+//! named path such as the Delta's Adept cycle; or, for one episode, poses given at its reset:
+//! [`Batch::reset_with_references`]), the motors' reference its inverse kinematics
 //! plus the task's IK noise ([`IkNoise`]), the drives in torque or velocity mode
 //! ([`Drive`]), the robot file's control period and physics step, and failure detection. It is
 //! the Agile Eye simulator's episode layer (`agile_eye_sim::sim`) stated once for every robot;
@@ -242,6 +243,9 @@ pub struct Episode<R: Robot> {
     /// that made it (no error without randomization).
     randomized: Option<R>,
     drawn: ModelError,
+    /// The poses this episode follows at its control instants (the last held) when its reset
+    /// was given them, in place of the batch's reference.
+    given: Option<Arc<Vec<PoseOf<R>>>>,
     smooth: SmoothReference<R::Space>,
     noise: IkNoise,
     drive: Drive,
@@ -280,6 +284,7 @@ impl<R: Robot> Episode<R> {
             randomization_rng: task_rng(seed ^ RANDOMIZATION_SALT, stream),
             randomized: None,
             drawn: ModelError::default(),
+            given: None,
             smooth: SmoothReference {
                 bounds: cfg.task.bounds.clone(),
                 signals: Vec::new(),
@@ -309,12 +314,23 @@ impl<R: Robot> Episode<R> {
 
     /// Starts a new episode. `seed`: reseed first, `(seed, stream)`. `state`: the motor
     /// coordinates and speeds to start from, else the noise-free reference of t = 0 at rest.
+    /// `given`: the platform's reference poses at the episode's control instants (the last
+    /// held), in place of the batch's reference for this episode; the task's draws are made
+    /// all the same, so that giving a path moves no other draw.
     pub fn reset(
         &mut self,
         cfg: &BatchConfig<R>,
         seed: Option<(u64, u64)>,
         state: Option<(&[f64], &[f64])>,
+        given: Option<Arc<Vec<PoseOf<R>>>>,
     ) -> RobotResult<()> {
+        if given.as_ref().is_some_and(|g| g.is_empty()) {
+            return Err(RobotError::invalid(
+                "reference",
+                "a trajectory needs >= 1 pose",
+            ));
+        }
+        self.given = given;
         if let Some((s, stream)) = seed {
             self.rng = task_rng(s, stream);
             self.sensor_rng = task_rng(s ^ SENSOR_SALT, stream);
@@ -360,6 +376,9 @@ impl<R: Robot> Episode<R> {
 
     /// The reference pose at control instant `k`.
     pub fn reference_pose_at(&self, cfg: &BatchConfig<R>, k: u64) -> PoseOf<R> {
+        if let Some(poses) = &self.given {
+            return poses[(k as usize).min(poses.len() - 1)];
+        }
         let t = k as f64 * cfg.control_period();
         match &cfg.reference {
             EpisodeReference::Random => self.smooth.pose(t),
@@ -688,6 +707,20 @@ impl<R: Robot> Batch<R> {
         env_ids: Option<&[usize]>,
         state: Option<(&[f64], &[f64])>,
     ) -> RobotResult<()> {
+        self.reset_with_references(seeds, env_ids, state, None)
+    }
+
+    /// [`Batch::reset`], the reset envs following given references: one trajectory of
+    /// platform poses at the control instants for every reset env, or one for all (the last
+    /// pose held; see [`Episode::reset`]). Every pose must be reachable (errors name
+    /// `reference`, the trajectory and the pose).
+    pub fn reset_with_references(
+        &mut self,
+        seeds: Seeds,
+        env_ids: Option<&[usize]>,
+        state: Option<(&[f64], &[f64])>,
+        references: Option<Vec<Arc<Vec<PoseOf<R>>>>>,
+    ) -> RobotResult<()> {
         let n = self.episodes.len();
         let dof = self.dof();
         let ids = resolve_ids(env_ids, n)?;
@@ -713,6 +746,31 @@ impl<R: Robot> Batch<R> {
                 check_finite(arg, x)?;
             }
         }
+        if let Some(r) = &references {
+            if r.len() != 1 && r.len() != m {
+                return Err(RobotError::Shape {
+                    arg: "reference".into(),
+                    expected: format!("one trajectory or {m}"),
+                    got: format!("{}", r.len()),
+                });
+            }
+            for (j, poses) in r.iter().enumerate() {
+                if poses.is_empty() {
+                    return Err(RobotError::invalid(
+                        "reference",
+                        format!("trajectory {j}: a trajectory needs >= 1 pose"),
+                    ));
+                }
+                for (k, pose) in poses.iter().enumerate() {
+                    self.cfg.robot.ik(pose).map_err(|e| {
+                        RobotError::invalid(
+                            "reference",
+                            format!("trajectory {j}, pose {k} is not reachable: {e}"),
+                        )
+                    })?;
+                }
+            }
+        }
         let mut pos = vec![usize::MAX; n];
         for (j, &i) in ids.iter().enumerate() {
             pos[i] = j;
@@ -726,7 +784,10 @@ impl<R: Robot> Batch<R> {
                 Seeds::PerEnv(s) => Some((s[j], 0)),
             };
             let st = state.map(|(q, qd)| (&q[dof * j..dof * (j + 1)], &qd[dof * j..dof * (j + 1)]));
-            ep.reset(cfg, seed, st).map_err(|e| match e {
+            let given = references
+                .as_ref()
+                .map(|r| r[if r.len() == 1 { 0 } else { j }].clone());
+            ep.reset(cfg, seed, st, given).map_err(|e| match e {
                 RobotError::InvalidValue { arg, msg } => RobotError::InvalidValue {
                     arg,
                     msg: format!("env {i}: {msg}"),

@@ -139,11 +139,23 @@ class RobotSim:
             raise ShapeError(f"{name}: expected shape ({rows}, {self.dof}), got {arr.shape}")
         return arr
 
-    def reset(self, seed: Any = None, env_ids: Any = None, theta: Any = None, thetadot: Any = None) -> None:
+    def reset(
+        self,
+        seed: Any = None,
+        env_ids: Any = None,
+        theta: Any = None,
+        thetadot: Any = None,
+        reference: Any = None,
+    ) -> None:
         """Starts new episodes (all envs, or ``env_ids``). ``seed``: an int (env ``i`` uses
         stream ``i`` of it), one int per reset env, or ``None`` (each env's generator runs on).
         ``theta``/``thetadot`` ``(len(env_ids), dof)``: the start state (``thetadot`` defaults
-        to zero), else the noise-free reference of t = 0 at rest."""
+        to zero), else the noise-free reference of t = 0 at rest. ``reference``: a trajectory of
+        your own, the platform's poses at the control instants ``(T, *pose_shape)`` for every
+        reset env, or ``(len(env_ids), T, *pose_shape)``, one each (positions in m for the
+        Delta, rotation matrices for the Agile Eye); the last pose is held, every pose must be
+        reachable, and the env follows it until its next reset (then the batch's ``reference``
+        again). The metric scores the envs against it."""
         ids, kw = reset_targets(self.num_envs, env_ids, seed)
         m = self.num_envs if ids is None else len(ids)
         if theta is not None or thetadot is not None:
@@ -152,6 +164,8 @@ class RobotSim:
             th = self._motors("theta", theta, m)
             thd = np.zeros_like(th) if thetadot is None else self._motors("thetadot", thetadot, m)
             kw["theta"], kw["thetadot"] = th, thd
+        if reference is not None:
+            kw["reference"] = as_finite_f64("reference", reference)
         self._native.reset(env_ids=ids, **kw)
 
     def step(self, command: Any) -> None:
