@@ -197,6 +197,20 @@ def test_a_field_of_a_value_set_on_the_command_line_blames_the_set_not_another_o
     assert line.startswith("masac train: error: argument --set: env.randomize.payload_mass: must be"), line
 
 
+def test_a_rule_between_two_keys_blames_the_one_the_command_line_changed(capsys):
+    # the preset's eval_interval (10000) is no multiple of the log_interval --set gave:
+    # the mistake was blamed on --config, which the user had not changed
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(
+            ["train", "masac", "--config", "fast", "--set", "training.log_interval=600", "--print-config"]
+        )
+    assert exit_.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(
+        "masac train: error: argument --set: training.eval_interval: expected a multiple of training.log_interval (600)"
+    ), line
+
+
 def test_overrides_are_applied_together_then_checked():
     """A log interval and the evaluation interval that falls on it, in either order."""
     for overrides in (

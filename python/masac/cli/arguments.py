@@ -372,6 +372,12 @@ def config_mistake(exc: Exception, given: list[tuple[str, str]], fallback: str) 
     # "env.randomize.link_mass_scale" is a field of the value --set gave "env.randomize"
     while key not in by_key and "." in key:
         key = key.rsplit(".", 1)[0]
+    if key not in by_key:
+        # a rule between two keys ("a multiple of training.log_interval") is broken by the
+        # one the command line changed, when the key it reports came from the file
+        for other, argument in by_key.items():
+            if "." in other and other in message:
+                return UsageError(argument, message)
     return UsageError(by_key.get(key, fallback), message)
 
 
