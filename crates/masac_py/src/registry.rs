@@ -508,8 +508,7 @@ where
             None => None,
             Some((flat, count)) => {
                 let size = self.robot().pose_shape().iter().product::<usize>();
-                let per = flat.len() / count.max(1);
-                if count == 0 || per == 0 || flat.len() % count != 0 || per % size != 0 {
+                if count == 0 || !flat.len().is_multiple_of(count * size) {
                     return Err(RobotError::invalid(
                         "reference",
                         format!(
@@ -518,10 +517,12 @@ where
                         ),
                     ));
                 }
-                let trajectories = flat
-                    .chunks(per)
-                    .map(|t| {
-                        t.chunks(size)
+                // An empty trajectory is refused by the batch, which names it.
+                let per = flat.len() / count;
+                let trajectories = (0..count)
+                    .map(|j| {
+                        flat[j * per..(j + 1) * per]
+                            .chunks(size)
                             .map(|p| <R::Space as TaskSpace>::from_flat("reference", p))
                             .collect::<RobotResult<Vec<_>>>()
                             .map(std::sync::Arc::new)

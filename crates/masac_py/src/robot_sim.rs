@@ -242,12 +242,6 @@ impl PyRobotSimBatch {
                     ))
                     .into());
                 };
-                if shape[shape.len() - pose.len() - 1] == 0 {
-                    return Err(NativeError::Value(
-                        "reference: a trajectory needs >= 1 pose".into(),
-                    )
-                    .into());
-                }
                 Some((slice("reference", r)?, count))
             }
         };

@@ -623,7 +623,7 @@ class EnvPolicy:
 #: Computed torque whose fit reads the 10 samples ahead the learned recipes are shown (the
 #: named ``computed-torque-preview``): the Delta's gains, tuned on training seeds by
 #: ``scripts/delta_baselines.py`` (``results/delta/baselines.md``, "computed torque, preview 10":
-#: 105 rad/s, damping ratio 0.7, the grid's fastest; 60-90 rad/s score within 0.4 %).
+#: 105 rad/s, damping ratio 0.7, the grid's fastest; 75-90 rad/s score within 0.4 %).
 PREVIEW_CT_GAINS = {"kp": 11025.0, "kd": 147.0, "window": 30, "preview": MAX_PREVIEW}
 
 #: The named baselines (``masac.training.BASELINES``, and ``computed-torque-preview`` of
