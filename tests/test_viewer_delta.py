@@ -286,7 +286,7 @@ def test_a_model_of_the_delta_is_viewed_beside_the_baselines(tmp_path):
 
 def test_the_agile_eye_through_the_robot_interface_is_drawn_from_the_same_bodies():
     """The generic layer's Agile Eye names the same rapier bodies as its own simulator, at the
-    same poses (in its base frame B: the simulator's world frame turns B by CAM^T), and draws
+    same poses in the world frame (B turned by CAM^T, camera up, the bed at rest), and draws
     its links on the spheres of its robot file."""
     from masac import kinematics as kin
     from masac.sim import AgileEyeSim
@@ -298,7 +298,11 @@ def test_the_agile_eye_through_the_robot_interface_is_drawn_from_the_same_bodies
     own.reset(theta=generic.theta, thetadot=np.zeros((1, 3)))
     for mine, theirs in zip(generic.body_poses()[0], own.body_poses()[0], strict=True):
         np.testing.assert_allclose(theirs[:3], mine[:3], atol=1e-12)
-        np.testing.assert_allclose(rotation(theirs[3:]), kin.CAM.T @ rotation(mine[3:]), atol=1e-9)
+        np.testing.assert_allclose(rotation(theirs[3:]), rotation(mine[3:]), atol=1e-9)
+    # the world frame is not B: the platform is drawn turned by CAM^T from rapier's pose in B
+    platform = generic.body_names.index("platform")
+    drawn = rotation(generic.body_poses()[0][platform][3:])
+    np.testing.assert_allclose(drawn, kin.CAM.T @ generic.pose[0], atol=1e-9)
     geometry = tomllib.loads(generic.robot_toml)["geometry"]
     shapes = generic.body_shapes()
     for name, radius in (("proximal_2", "proximal_radius"), ("distal_3", "distal_radius")):

@@ -186,6 +186,7 @@ class RobotSimBatch:
     max_drift: NDArray[np.float64]
     failed: list[bool]
     failure_reasons: list[str]
+    beyond_position_limit: list[bool]
 
 class EABuffer:
     """The Experience-Assembling replay buffer (see masac.buffer.EABuffer)."""

@@ -62,8 +62,8 @@ pub struct Dynamics {
     rotor_inertia: f64,
     motor_damping: f64,
     passive_damping: f64,
-    gravity: f64,
-    pivot_depth: f64,
+    /// The robot's disturbance bed (its gravity and pivot), for [`Dynamics::base_of_bed`].
+    bed: parallel_robot::DisturbanceBed,
 }
 
 /// The kinematic quantities of one state that every dynamics term needs.
@@ -93,15 +93,14 @@ impl Dynamics {
             rotor_inertia: a.rotor_inertia,
             motor_damping: a.motor_damping,
             passive_damping: a.passive_damping,
-            gravity: robot.simulation.gravity,
-            pivot_depth: robot.bed.pivot_depth,
+            bed: crate::interface::disturbance_bed(robot),
         }
     }
 
     /// The base motion of bed state `bed` (roll, pitch, yaw, their rates, their accelerations),
     /// for this robot's gravity and pivot depth.
     pub fn base_of_bed(&self, bed: &[f64; 9]) -> BaseMotion {
-        BaseMotion::of_bed(self.gravity, self.pivot_depth, bed)
+        self.bed.base_motion(bed)
     }
 
     fn pose(&self, theta: &[f64; 3], thetadot: &[f64; 3]) -> SimResult<Pose> {

@@ -35,9 +35,9 @@ use parallel_robot::bodies::{Body, BodyPose, Shape};
 use parallel_robot::error::check_len;
 use parallel_robot::mechanism::{JointKind, StateLayout, TreeJoint};
 use parallel_robot::{
-    Actuation, BaseMotion, ClosedFormDynamics, Limb, ModelError, ModelErrors, ParallelRobot,
-    Randomization, RobotError, RobotFile, RobotResult, SensorNoise, Simulated, So3, So3Bounds,
-    SolverSettings, TaskSpec, Timing,
+    Actuation, BaseMotion, ClosedFormDynamics, DisturbanceBed, Limb, ModelError, ModelErrors,
+    ParallelRobot, PositionLimitRule, Randomization, RobotError, RobotFile, RobotResult,
+    SensorNoise, Simulated, So3, So3Bounds, SolverSettings, TaskSpec, Timing,
 };
 
 type V3 = Vector3<f64>;
@@ -77,12 +77,16 @@ fn q3(arg: &str, q: &[f64]) -> RobotResult<[f64; 3]> {
     Ok([q[0], q[1], q[2]])
 }
 
-fn base_of(b: &BaseMotion) -> mechanism::BaseMotion {
-    mechanism::BaseMotion {
-        omega: b.omega,
-        omega_dot: b.omega_dot,
-        accel_o: b.accel_o,
-        gravity: b.gravity,
+/// The Agile Eye's disturbance bed (docs/robot_and_task.md §6): the robot file's `[bed]`,
+/// gravity, and the camera-up frame `CAM` as the base's orientation at rest.
+pub fn disturbance_bed(robot: &Robot) -> DisturbanceBed {
+    let b = &robot.bed;
+    DisturbanceBed {
+        amplitudes: [b.amplitude_roll, b.amplitude_pitch, b.amplitude_yaw],
+        frequency_band: b.frequency_band,
+        pivot_depth: b.pivot_depth,
+        gravity: robot.simulation.gravity,
+        base_from_world: cam(),
     }
 }
 
@@ -194,6 +198,17 @@ impl ParallelRobot for Robot {
         }
     }
 
+    /// The bed of docs/robot_and_task.md §6 ([`disturbance_bed`]).
+    fn bed(&self) -> Option<DisturbanceBed> {
+        Some(disturbance_bed(self))
+    }
+
+    /// The task truncates an episode at the end of the control period a motor is beyond
+    /// `position_limit` in (docs/robot_and_task.md §5); the physics runs on until then.
+    fn position_limit_rule(&self) -> PositionLimitRule {
+        PositionLimitRule::Report
+    }
+
     /// Gravity in B with the bed at rest: `CAM (0, 0, -g)` (the camera up).
     fn gravity(&self) -> V3 {
         cam() * V3::new(0.0, 0.0, -self.simulation.gravity)
@@ -218,21 +233,19 @@ impl ClosedFormDynamics for Robot {
     }
 
     fn bias(&self, q: &[f64], qdot: &[f64], base: &BaseMotion) -> RobotResult<DVector<f64>> {
-        let h = Dynamics::new(self).bias(&q3("q", q)?, &q3("qdot", qdot)?, &base_of(base))?;
+        let h = Dynamics::new(self).bias(&q3("q", q)?, &q3("qdot", qdot)?, base)?;
         Ok(dvec(&h))
     }
 
     fn gravity_torque(&self, q: &[f64], base: &BaseMotion) -> RobotResult<DVector<f64>> {
-        Ok(dvec(
-            &Dynamics::new(self).gravity(&q3("q", q)?, &base_of(base))?,
-        ))
+        Ok(dvec(&Dynamics::new(self).gravity(&q3("q", q)?, base)?))
     }
 
     /// The joint friction `D thetadot`: the bias with friction minus the bias without, in
     /// free fall at rest (the rest of the two biases is the same computation).
     fn friction_torque(&self, q: &[f64], qdot: &[f64]) -> RobotResult<DVector<f64>> {
         let (th, thd) = (q3("q", q)?, q3("qdot", qdot)?);
-        let still = mechanism::BaseMotion::at_rest(V3::zeros());
+        let still = BaseMotion::at_rest(V3::zeros());
         let mut frictionless = self.clone();
         frictionless.actuators.motor_damping = 0.0;
         frictionless.actuators.passive_damping = 0.0;
@@ -256,7 +269,7 @@ impl ClosedFormDynamics for Robot {
             &q3("q", q)?,
             &q3("qdot", qdot)?,
             &q3("qddot", qddot)?,
-            &base_of(base),
+            base,
         )?;
         Ok(dvec(&tau))
     }
@@ -272,7 +285,7 @@ impl ClosedFormDynamics for Robot {
             &q3("q", q)?,
             &q3("qdot", qdot)?,
             &q3("tau", tau)?,
-            &base_of(base),
+            base,
         )?;
         Ok(dvec(&a))
     }
@@ -434,7 +447,7 @@ impl parallel_robot::Mechanism for AgileEyeMechanism {
     }
 
     fn step(&mut self, tau: &[f64], base: &BaseMotion) -> RobotResult<()> {
-        self.inner.step(&q3("tau", tau)?, &base_of(base));
+        self.inner.step(&q3("tau", tau)?, base);
         Ok(())
     }
 

@@ -32,8 +32,7 @@
 
 use crate::error::{SimError, SimResult};
 use crate::kinematics::{
-    cam, elbow_axis_home, fk, jacobian, motor_axis, platform_axis_home, rot_x, rot_y, rot_z,
-    rotation_angle, wrap_angle,
+    elbow_axis_home, fk, jacobian, motor_axis, platform_axis_home, rotation_angle, wrap_angle,
 };
 use crate::robot::{BodyInertia, BodyInertias, Robot};
 use ::nalgebra::{Matrix3, Rotation3, Unit, Vector3};
@@ -99,74 +98,9 @@ pub const DEFAULT_PGS_ITERATIONS: usize = 16;
 /// Default for the per-step projection.
 pub const DEFAULT_PROJECTION: bool = true;
 
-/// The motion of the base frame B during one physics step, everything expressed in B.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BaseMotion {
-    /// Angular velocity of B (rad/s).
-    pub omega: V3,
-    /// Angular acceleration of B (rad/s^2).
-    pub omega_dot: V3,
-    /// Linear acceleration of O (m/s^2).
-    pub accel_o: V3,
-    /// Gravity (m/s^2).
-    pub gravity: V3,
-}
-
-impl BaseMotion {
-    /// A base at rest with gravity `g` (in B).
-    pub fn at_rest(gravity: V3) -> Self {
-        Self {
-            omega: V3::zeros(),
-            omega_dot: V3::zeros(),
-            accel_o: V3::zeros(),
-            gravity,
-        }
-    }
-
-    /// The base motion of a robot on the disturbance bed, from the bed's `(roll, pitch, yaw)`,
-    /// their rates and their accelerations (`bed`, nine values in that order), the magnitude of
-    /// gravity and the bed's `pivot_depth` (docs/robot_and_task.md §6). The bed at zero is the
-    /// base at rest, camera up.
-    pub fn of_bed(gravity: f64, pivot_depth: f64, bed: &[f64; 9]) -> Self {
-        let x = [bed[0], bed[1], bed[2]];
-        let xd = [bed[3], bed[4], bed[5]];
-        let xdd = [bed[6], bed[7], bed[8]];
-        let g_w = V3::new(0.0, 0.0, -gravity);
-        let (r_bed, om, omd) = bed_kinematics(&x, &xd, &xdd);
-        let r_bw = cam() * r_bed.transpose();
-        let n = r_bed * V3::z();
-        let a_o = pivot_depth * (omd.cross(&n) + om.cross(&om.cross(&n)));
-        BaseMotion {
-            omega: r_bw * om,
-            omega_dot: r_bw * omd,
-            accel_o: r_bw * a_o,
-            gravity: r_bw * g_w,
-        }
-    }
-
-    /// Whether the base rotates (then the Euler, centrifugal and Coriolis loads are non-zero).
-    pub fn rotates(&self) -> bool {
-        self.omega != V3::zeros() || self.omega_dot != V3::zeros()
-    }
-}
-
-/// `R_bed = Rz(yaw) Ry(pitch) Rx(roll)`, its angular velocity and acceleration in W, from
-/// (roll, pitch, yaw) and their first two derivatives.
-pub fn bed_kinematics(x: &[f64; 3], xd: &[f64; 3], xdd: &[f64; 3]) -> (M3, V3, V3) {
-    let [r, p, y] = *x;
-    let [rd, pd, yd] = *xd;
-    let [rdd, pdd, ydd] = *xdd;
-    let rz = rot_z(y);
-    let rzy = rz * rot_y(p);
-    let ez = V3::z();
-    let ay = rz * V3::y();
-    let ax = rzy * V3::x();
-    let omega = yd * ez + pd * ay + rd * ax;
-    let ay_dot = (yd * ez).cross(&ay);
-    let ax_dot = (yd * ez + pd * ay).cross(&ax);
-    let omega_dot = ydd * ez + pdd * ay + pd * ay_dot + rdd * ax + rd * ax_dot;
-    (rzy * rot_x(r), omega, omega_dot)
-}
+/// The motion of the base frame B during one physics step, everything in B (the robot
+/// interface's: a moving base is [`parallel_robot::DisturbanceBed::base_motion`]).
+pub use parallel_robot::base::{bed_kinematics, BaseMotion};
 
 /// The loads the base's motion puts on one body, as a force at its centre of mass and a torque
 /// (both in B): gravity and the acceleration of O as a uniform field, and, when the base

@@ -389,7 +389,7 @@ impl Env {
         if !cfg.bed {
             return BaseMotion::at_rest(cam() * V3::new(0.0, 0.0, -g));
         }
-        BaseMotion::of_bed(g, cfg.robot.bed.pivot_depth, &self.bed_signal(cfg, t))
+        crate::interface::disturbance_bed(&cfg.robot).base_motion(&self.bed_signal(cfg, t))
     }
 
     /// Advances one control period under `command` (torques or speeds, validated finite by the

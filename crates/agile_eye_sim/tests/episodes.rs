@@ -176,3 +176,173 @@ fn the_task_space_converts_the_camera_angles_as_the_kinematics_do_bit_for_bit() 
         );
     }
 }
+
+/// Steps both batches with the bed moving and compares everything the envs read: the state,
+/// the encoders, the torques, the reference window (noisy and clean), the bed, the bodies in
+/// the world frame and the position-limit flag.
+fn step_alike_on_the_bed(
+    own: &mut Batch,
+    generic: &mut parallel_robot::Batch<Robot>,
+    robot: &Robot,
+    steps: usize,
+    what: &str,
+) {
+    let q0 = own.theta();
+    let window = [-3, 0, 1, 10];
+    for k in 0..steps {
+        let at = format!("{what}, step {k}");
+        assert_eq!(bits(&own.theta()), bits(&generic.theta()), "{at}");
+        assert_eq!(bits(&own.thetadot()), bits(&generic.thetadot()), "{at}");
+        assert_eq!(
+            bits(&own.measured_thetadot()),
+            bits(&generic.measured_thetadot()),
+            "{at}"
+        );
+        assert_eq!(
+            bits(&own.motor_torque()),
+            bits(&generic.motor_torque()),
+            "{at}"
+        );
+        assert_eq!(
+            bits(&own.reference_window(&window)),
+            bits(&generic.reference_window(&window).unwrap()),
+            "{at}: reference"
+        );
+        assert_eq!(
+            bits(&own.reference_window_clean(&window)),
+            bits(&generic.reference_window_clean(&window).unwrap()),
+            "{at}: clean reference"
+        );
+        assert_eq!(
+            bits(&own.bed_euler()),
+            bits(&generic.bed_angles()),
+            "{at}: bed"
+        );
+        assert_eq!(bits(&own.bed_rates()), bits(&generic.bed_rates()), "{at}");
+        assert_eq!(
+            bits(&own.body_poses()),
+            bits(&generic.body_poses()),
+            "{at}: bodies"
+        );
+        assert_eq!(
+            own.beyond_position_limit(),
+            generic.beyond_position_limit(),
+            "{at}"
+        );
+        assert_eq!(own.failed(), generic.failed(), "{at}");
+        let c = commands(
+            robot,
+            true,
+            k,
+            &own.measured_theta(),
+            &own.measured_thetadot(),
+            &q0,
+        );
+        own.step(&c).unwrap();
+        generic.step(&c).unwrap();
+    }
+}
+
+#[test]
+fn the_generic_layer_reproduces_the_agile_eye_on_its_moving_bed_bit_for_bit() {
+    // The bed rocking the base, a random reference with IK noise, an actuation delay, encoder
+    // noise and heavier links ("all"), and a new robot every episode on top.
+    let robot = Robot::default_robot();
+    assert!(robot.reference.ik_noise_std > 0.0);
+    let preset = "all";
+    let p = perturbation::preset(preset).unwrap();
+    assert!(p.actuation_delay > 0);
+    let ranges = perturbation::randomization_preset("default").unwrap();
+    let mut own_cfg = SimConfig::new(
+        perturbation::apply(&p, &robot),
+        ControlMode::Torque,
+        true,
+        true,
+        None,
+        None,
+    )
+    .unwrap();
+    own_cfg.randomization = Some(ranges.clone());
+    let mut own = Batch::new(own_cfg, 3, 5, 2).unwrap();
+    let cfg = BatchConfig::new(
+        robot.clone(),
+        Mode::Torque,
+        EpisodeReference::Random,
+        robot.model_error_preset(preset).unwrap(),
+    )
+    .unwrap()
+    .with_moving_bed()
+    .unwrap()
+    .with_randomization(ranges)
+    .unwrap();
+    let mut generic = parallel_robot::Batch::new(cfg, 3, 5, 2).unwrap();
+    for episode in 0..2 {
+        let what = format!("episode {episode}");
+        step_alike_on_the_bed(&mut own, &mut generic, &robot, 60, &what);
+        // The bed moved the base, and the references differ between envs.
+        let bed = generic.bed_angles();
+        assert!(bed.iter().any(|x| x.abs() > 1e-3), "{what}: {bed:?}");
+        let r = generic.reference_window_clean(&[0]).unwrap();
+        assert_ne!(bits(&r[..3]), bits(&r[3..6]));
+        own.reset(agile_eye_sim::Seeds::Batch(17 + episode), None, None, None)
+            .unwrap();
+        generic
+            .reset(parallel_robot::Seeds::Batch(17 + episode), None, None)
+            .unwrap();
+    }
+}
+
+#[test]
+fn the_generic_layer_reports_the_agile_eyes_position_limit_without_stopping() {
+    // Started near the limit and driven through it: both layers report the motor beyond it
+    // at the same step and run on (the task truncates the episode, not the simulator).
+    let robot = Robot::default_robot();
+    let own_cfg = SimConfig::new(
+        robot.clone(),
+        ControlMode::Velocity,
+        false,
+        false,
+        None,
+        None,
+    )
+    .unwrap();
+    let mut own = Batch::new(own_cfg, 1, 3, 1).unwrap();
+    let cfg = BatchConfig::new(
+        robot.clone(),
+        Mode::Velocity,
+        EpisodeReference::Home,
+        parallel_robot::ModelError::default(),
+    )
+    .unwrap();
+    let mut generic = parallel_robot::Batch::new(cfg, 1, 3, 1).unwrap();
+    let limit = robot.actuators.position_limit;
+    let start = [limit - 0.03, 0.0, 0.0];
+    own.reset(
+        agile_eye_sim::Seeds::Keep,
+        None,
+        Some((&start, &[0.0; 3])),
+        None,
+    )
+    .unwrap();
+    generic
+        .reset(parallel_robot::Seeds::Keep, None, Some((&start, &[0.0; 3])))
+        .unwrap();
+    let mut first_beyond = None;
+    for k in 0..10 {
+        let c = [1.0, 0.0, 0.0];
+        own.step(&c).unwrap();
+        generic.step(&c).unwrap();
+        assert_eq!(bits(&own.theta()), bits(&generic.theta()), "step {k}");
+        assert_eq!(own.beyond_position_limit(), generic.beyond_position_limit());
+        assert!(
+            !generic.failed()[0],
+            "step {k}: {:?}",
+            generic.failure_reasons()
+        );
+        if generic.beyond_position_limit()[0] && first_beyond.is_none() {
+            first_beyond = Some(k);
+        }
+    }
+    let k = first_beyond.expect("the motor crossed its limit");
+    assert!(generic.theta()[0] > limit + 0.02, "it ran on past step {k}");
+}

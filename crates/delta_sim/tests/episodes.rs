@@ -226,3 +226,20 @@ fn bad_input_is_named() {
         "offsets"
     );
 }
+
+#[test]
+fn the_delta_has_no_bed_to_move() {
+    let cfg = config(EpisodeReference::Random, "nominal");
+    assert!(cfg.bed.is_none());
+    match cfg.clone().with_moving_bed() {
+        Err(RobotError::InvalidValue { arg, msg }) => {
+            assert_eq!(arg, "bed");
+            assert!(msg.contains("delta"), "{msg}");
+        }
+        other => panic!("expected an error naming bed, got {:?}", other.map(|_| ())),
+    }
+    let mut b = Batch::new(cfg, 1, 3, 1).unwrap();
+    let c = pd_gravity(&mut b, true);
+    b.step(&c).unwrap();
+    assert_eq!(b.bed_angles(), vec![0.0; 3]);
+}

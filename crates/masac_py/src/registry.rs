@@ -458,6 +458,8 @@ pub trait DynBatch: Send + Sync {
     fn max_drift(&self) -> Vec<f64>;
     fn failed(&self) -> Vec<bool>;
     fn failure_reasons(&self) -> Vec<String>;
+    /// Whether a motor is beyond its position limits (reported, or where the episode stopped).
+    fn beyond_position_limit(&self) -> Vec<bool>;
     /// Per-motor RMSE `(num_envs, dof)` and pose RMSE `(num_envs,)`.
     fn tracking_rmse(&self) -> (Vec<f64>, Vec<f64>);
     /// Each env's randomized model error of this episode: field names, `(num_envs, fields)`.
@@ -587,6 +589,9 @@ where
     }
     fn failure_reasons(&self) -> Vec<String> {
         Batch::failure_reasons(self)
+    }
+    fn beyond_position_limit(&self) -> Vec<bool> {
+        Batch::beyond_position_limit(self)
     }
     fn tracking_rmse(&self) -> (Vec<f64>, Vec<f64>) {
         Batch::tracking_rmse(self)

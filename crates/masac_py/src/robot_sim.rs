@@ -472,6 +472,12 @@ impl PyRobotSimBatch {
     fn failure_reasons(&self) -> Vec<String> {
         self.inner.failure_reasons()
     }
+    /// Whether a motor is beyond its position limits: reported with the episode running on
+    /// (the Agile Eye), or where the episode stopped (the Delta).
+    #[getter]
+    fn beyond_position_limit(&self) -> Vec<bool> {
+        self.inner.beyond_position_limit()
+    }
     /// The metric over each episode so far: per-motor RMSE against the noise-free reference
     /// `(num_envs, dof)` (`tracking_task::rmse_per_joint`) and the platform's pose RMSE
     /// `(num_envs,)` in `pose_unit`; NaN before the first step.

@@ -6,11 +6,11 @@
 //! named path such as the Delta's Adept cycle; or, for one episode, poses given at its reset:
 //! [`Batch::reset_with_references`]), the motors' reference its inverse kinematics
 //! plus the task's IK noise ([`IkNoise`]), the drives in torque or velocity mode
-//! ([`Drive`]), the robot file's control period and physics step, and failure detection. It is
-//! the Agile Eye simulator's episode layer (`agile_eye_sim::sim`) stated once for every robot;
-//! the Agile Eye keeps its own, whose bed and bit-for-bit results this layer does not touch.
-//! With the bed off, the two give the Agile Eye the same bits, model error, delay and encoder
-//! noise included (`crates/agile_eye_sim/tests/episodes.rs`).
+//! ([`Drive`]), the robot file's control period and physics step, the robot's disturbance bed
+//! when it has one ([`crate::DisturbanceBed`], the Agile Eye's), and failure detection. It is
+//! the Agile Eye simulator's episode layer (`agile_eye_sim::sim`) stated once for every robot,
+//! and gives the Agile Eye the same bits, bed, random reference, IK noise, model error, delay,
+//! encoder noise and randomization included (`crates/agile_eye_sim/tests/episodes.rs`).
 //!
 //! # One control period
 //! A command (one value per motor: N m in torque mode, rad/s in velocity mode) is held for
@@ -25,7 +25,16 @@
 //! - a closure error above [`BatchConfig::closure_threshold`] (the robot's
 //!   [`crate::Simulated::closure_threshold`] by default), rapier's drift before any projection;
 //! - a singular configuration (the robot's Jacobian refuses it);
-//! - a motor outside its position limits ([`Actuation::position_limits`]).
+//! - a motor outside its position limits ([`Actuation::position_limits`]), for a robot whose
+//!   rule is [`PositionLimitRule::Stop`]. Under [`PositionLimitRule::Report`] (the Agile Eye)
+//!   the episode runs on and reports it ([`Batch::beyond_position_limit`]); the task truncates
+//!   the episode at the end of that period.
+//!
+//! # The moving base
+//! A robot with a disturbance bed ([`crate::ParallelRobot::bed`]) draws the bed's roll, pitch
+//! and yaw signals at every reset. With [`BatchConfig::with_moving_bed`] every physics step
+//! loads the mechanism with the bed's [`BaseMotion`] at that instant; otherwise the base is at
+//! rest. The bodies' poses ([`Batch::body_poses`]) are in the world frame, carried by the bed.
 //!
 //! # Model error
 //! The batch simulates `robot.with_model_error(model_error)` ([`BatchConfig::simulated`]):
@@ -41,9 +50,9 @@
 //! # Determinism
 //! Episode `i` of a batch seeded with `s` draws from `ChaCha8Rng::seed_from_u64(s)` on stream
 //! `i` ([`Seeds::Batch`]); an explicit per-env seed uses stream 0 ([`Seeds::PerEnv`]). At every
-//! reset an episode draws, in this order: the random reference's signals (always, even when
-//! the reference is a path or home, so that the choice does not move the other draws), then
-//! one `u64` that seeds its IK noise. The encoder noise and the randomized robots come from
+//! reset an episode draws, in this order: the bed's signals (a robot with a bed, moving or
+//! not), the random reference's signals (always, even when the reference is a path or home, so
+//! that the choice does not move the other draws), then one `u64` that seeds its IK noise. The encoder noise and the randomized robots come from
 //! generators of their own, seeded from the same seed and stream, so that neither moves the
 //! task's draws. Every reset builds a fresh rapier world, so an
 //! episode depends on its seed (and its given start state) alone, bit for bit; threads only
@@ -63,11 +72,11 @@ use crate::mechanism::{Mechanism, SolverSettings};
 use crate::model_error::ModelError;
 use crate::randomization::Randomization;
 use crate::reference::IkNoise;
-use crate::robot::{Actuation, PoseOf, Robot, SensorNoise};
+use crate::robot::{Actuation, PoseOf, PositionLimitRule, Robot, SensorNoise};
 use crate::task::TaskSpec;
 use crate::task_space::{SmoothReference, TaskSpace};
-use crate::BaseMotion;
-use nalgebra::DVector;
+use crate::{BaseMotion, BedSignals, DisturbanceBed};
+use nalgebra::{DVector, Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -143,6 +152,16 @@ pub struct BatchConfig<R: Robot> {
     /// Domain randomization: every episode simulates `simulated` with a model error drawn
     /// from these ranges on top ([`BatchConfig::with_randomization`]); `None`: `simulated`.
     pub randomization: Option<Randomization>,
+    /// The simulated robot's disturbance bed, if it has one ([`ParallelRobot::bed`]): its
+    /// signals are drawn at every reset, whether it moves or not.
+    ///
+    /// [`ParallelRobot::bed`]: crate::ParallelRobot::bed
+    pub bed: Option<DisturbanceBed>,
+    /// Whether the bed moves the base ([`BatchConfig::with_moving_bed`]); off, the base is at
+    /// rest.
+    pub bed_moves: bool,
+    /// What an episode does at the motors' position limits (the robot's rule by default).
+    pub position_limits: PositionLimitRule,
 }
 
 impl<R: Robot> BatchConfig<R> {
@@ -184,6 +203,9 @@ impl<R: Robot> BatchConfig<R> {
         Ok(Self {
             task: robot.task(),
             closure_threshold: simulated.closure_threshold(),
+            bed: simulated.bed(),
+            bed_moves: false,
+            position_limits: robot.position_limit_rule(),
             robot,
             simulated,
             model_error,
@@ -200,6 +222,19 @@ impl<R: Robot> BatchConfig<R> {
     pub fn with_randomization(mut self, randomization: Randomization) -> RobotResult<Self> {
         randomization.validate()?;
         self.randomization = Some(randomization);
+        Ok(self)
+    }
+
+    /// Lets the robot's disturbance bed move its base; a robot without one is an error naming
+    /// `bed`.
+    pub fn with_moving_bed(mut self) -> RobotResult<Self> {
+        if self.bed.is_none() {
+            return Err(RobotError::invalid(
+                "bed",
+                format!("the {} has no disturbance bed", self.robot.name()),
+            ));
+        }
+        self.bed_moves = true;
         Ok(self)
     }
 
@@ -249,7 +284,12 @@ pub struct Episode<R: Robot> {
     smooth: SmoothReference<R::Space>,
     noise: IkNoise,
     drive: Drive,
+    /// The base at rest (the base's motion when the bed does not move).
     base: BaseMotion,
+    /// This episode's bed signals (at rest for a robot without a bed).
+    bed: BedSignals,
+    /// A motor is beyond its position limits now ([`PositionLimitRule::Report`]).
+    beyond: bool,
     sensors: SensorNoise,
     delay: usize,
     pending: VecDeque<Vec<f64>>,
@@ -292,6 +332,8 @@ impl<R: Robot> Episode<R> {
             noise: IkNoise::new(0.0, dof, 0),
             drive: cfg.drive(),
             base: cfg.simulated.base_at_rest(),
+            bed: BedSignals::AT_REST,
+            beyond: false,
             sensors: cfg.simulated.sensor_noise(),
             delay: cfg.simulated.actuation().actuation_delay,
             pending: VecDeque::new(),
@@ -335,6 +377,9 @@ impl<R: Robot> Episode<R> {
             self.rng = task_rng(s, stream);
             self.sensor_rng = task_rng(s ^ SENSOR_SALT, stream);
             self.randomization_rng = task_rng(s ^ RANDOMIZATION_SALT, stream);
+        }
+        if let Some(bed) = &cfg.bed {
+            self.bed = bed.sample(&mut self.rng);
         }
         self.smooth =
             SmoothReference::sample(&cfg.task.bounds, cfg.task.frequency_band, &mut self.rng);
@@ -403,6 +448,12 @@ impl<R: Robot> Episode<R> {
         self.qdot = self.mech.motor_velocities().as_slice().to_vec();
         self.pose = self.mech.platform_pose();
         self.closure = self.mech.closure_error();
+        let limits = &self.drive.actuation.position_limits;
+        self.beyond = self
+            .q
+            .iter()
+            .zip(limits)
+            .any(|(x, [lo, hi])| *x < *lo || *x > *hi);
     }
 
     /// The encoders' reading of the current state.
@@ -454,9 +505,10 @@ impl<R: Robot> Episode<R> {
             return Some(Failure::Singular);
         }
         let limits = &self.drive.actuation.position_limits;
-        if q.iter()
-            .zip(limits)
-            .any(|(x, [lo, hi])| *x < *lo || *x > *hi)
+        if cfg.position_limits == PositionLimitRule::Stop
+            && q.iter()
+                .zip(limits)
+                .any(|(x, [lo, hi])| *x < *lo || *x > *hi)
         {
             return Some(Failure::PositionLimit);
         }
@@ -486,7 +538,8 @@ impl<R: Robot> Episode<R> {
             for (sum, t) in self.motor_torque.iter_mut().zip(&tau) {
                 *sum += share * t;
             }
-            self.mech.step(&tau, &self.base)?;
+            let base = self.base_motion(cfg, self.n_phys as f64 * cfg.physics_dt());
+            self.mech.step(&tau, &base)?;
             self.n_phys += 1;
             if let Some(f) = self.check(cfg) {
                 self.failure = Some(f);
@@ -561,10 +614,69 @@ impl<R: Robot> Episode<R> {
         &self.drawn
     }
 
-    /// Every rigid body's pose in B as rapier holds it ([`Mechanism::body_poses`]); after a
-    /// failure, the bodies of the step that failed.
-    pub fn body_poses(&mut self) -> Vec<BodyPose> {
-        self.mech.body_poses()
+    /// The base's motion at time `t` (s since the reset): the bed's at `t` when it moves,
+    /// else the base at rest.
+    pub fn base_motion(&self, cfg: &BatchConfig<R>, t: f64) -> BaseMotion {
+        match &cfg.bed {
+            Some(bed) if cfg.bed_moves => bed.base_motion(&self.bed.at(t)),
+            _ => self.base,
+        }
+    }
+
+    /// The bed's (roll, pitch, yaw), their rates and accelerations at time `t` (s since the
+    /// reset), nine values; zeros when the bed does not move or there is none.
+    pub fn bed_signal(&self, cfg: &BatchConfig<R>, t: f64) -> [f64; 9] {
+        if cfg.bed.is_some() && cfg.bed_moves {
+            self.bed.at(t)
+        } else {
+            [0.0; 9]
+        }
+    }
+
+    /// The bed's (roll, pitch, yaw) and their rates now (zeros when it does not move).
+    pub fn bed_state(&self, cfg: &BatchConfig<R>) -> ([f64; 3], [f64; 3]) {
+        let b = self.bed_signal(cfg, self.time(cfg));
+        ([b[0], b[1], b[2]], [b[3], b[4], b[5]])
+    }
+
+    /// Where the base frame B is in the world frame W now: `R_WB` and the position of B's
+    /// origin ([`DisturbanceBed::base_in_world`]; B is W for a robot without a bed).
+    pub fn base_in_world(&self, cfg: &BatchConfig<R>) -> (Matrix3<f64>, Vector3<f64>) {
+        match &cfg.bed {
+            Some(bed) => bed.base_in_world(&self.bed_state(cfg).0),
+            None => (Matrix3::identity(), Vector3::zeros()),
+        }
+    }
+
+    /// Whether a motor is beyond its position limits now (under [`PositionLimitRule::Stop`],
+    /// whether the episode stopped there).
+    pub fn beyond_position_limit(&self, cfg: &BatchConfig<R>) -> bool {
+        match cfg.position_limits {
+            PositionLimitRule::Report => self.beyond,
+            PositionLimitRule::Stop => self.failure == Some(Failure::PositionLimit),
+        }
+    }
+
+    /// Every rigid body's pose in the world frame W: rapier's poses in B
+    /// ([`Mechanism::body_poses`]) carried by [`Episode::base_in_world`] (as they are for a
+    /// robot without a bed, whose B is W). After a failure, the bodies of the step that failed.
+    pub fn body_poses(&mut self, cfg: &BatchConfig<R>) -> Vec<BodyPose> {
+        use nalgebra::{Quaternion, Rotation3, UnitQuaternion};
+        let poses = self.mech.body_poses();
+        if cfg.bed.is_none() {
+            return poses;
+        }
+        let (r_wb, o_w) = self.base_in_world(cfg);
+        let q_wb = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r_wb));
+        poses
+            .into_iter()
+            .map(|p| {
+                let t = o_w + r_wb * Vector3::new(p[0], p[1], p[2]);
+                let q =
+                    q_wb * UnitQuaternion::new_unchecked(Quaternion::new(p[3], p[4], p[5], p[6]));
+                [t.x, t.y, t.z, q.w, q.i, q.j, q.k]
+            })
+            .collect()
     }
 
     /// Per-motor RMSE against the noise-free reference and the pose RMSE (task-space unit)
@@ -814,6 +926,60 @@ impl<R: Robot> Batch<R> {
         })
     }
 
+    /// `steps` control periods; `commands` flat `(steps, num_envs, dof)` (checked as
+    /// [`Batch::step`]'s, naming `commands`, before any env moves). Returns the motor
+    /// coordinates and speeds after each period, flat `(steps, num_envs, dof)` each.
+    pub fn rollout(&mut self, commands: &[f64], steps: usize) -> RobotResult<(Vec<f64>, Vec<f64>)> {
+        let (n, dof) = (self.episodes.len(), self.dof());
+        if commands.len() != steps * n * dof {
+            return Err(RobotError::Shape {
+                arg: "commands".into(),
+                expected: format!("({steps}, {n}, {dof})"),
+                got: format!("{} values", commands.len()),
+            });
+        }
+        check_finite("commands", commands)?;
+        let cfg = self.cfg.clone();
+        let work = |i: usize, ep: &mut Episode<R>| -> RobotResult<(Vec<f64>, Vec<f64>)> {
+            let (mut q, mut qd) = (
+                Vec::with_capacity(steps * dof),
+                Vec::with_capacity(steps * dof),
+            );
+            for k in 0..steps {
+                let at = dof * (k * n + i);
+                ep.step(&cfg, &commands[at..at + dof])?;
+                q.extend_from_slice(ep.q());
+                qd.extend_from_slice(ep.qdot());
+            }
+            Ok((q, qd))
+        };
+        let per_env: Vec<(Vec<f64>, Vec<f64>)> = match &self.pool {
+            Some(pool) if n > 1 => pool.install(|| {
+                self.episodes
+                    .par_iter_mut()
+                    .enumerate()
+                    .map(|(i, e)| work(i, e))
+                    .collect::<RobotResult<Vec<_>>>()
+            })?,
+            _ => self
+                .episodes
+                .iter_mut()
+                .enumerate()
+                .map(|(i, e)| work(i, e))
+                .collect::<RobotResult<Vec<_>>>()?,
+        };
+        let mut q = vec![0.0; steps * n * dof];
+        let mut qd = vec![0.0; steps * n * dof];
+        for (i, (a, b)) in per_env.iter().enumerate() {
+            for k in 0..steps {
+                let at = dof * (k * n + i);
+                q[at..at + dof].copy_from_slice(&a[dof * k..dof * (k + 1)]);
+                qd[at..at + dof].copy_from_slice(&b[dof * k..dof * (k + 1)]);
+            }
+        }
+        Ok((q, qd))
+    }
+
     /// Flat `(num_envs, dof)` of a per-env motor array.
     fn gather(&self, f: impl Fn(&Episode<R>) -> &[f64]) -> Vec<f64> {
         self.episodes.iter().flat_map(|e| f(e).to_vec()).collect()
@@ -945,12 +1111,35 @@ impl<R: Robot> Batch<R> {
     pub fn bodies(&self) -> Vec<Body> {
         self.cfg.simulated.bodies()
     }
-    /// Every env's rigid bodies' poses in B as rapier holds them, flat `(num_envs, bodies, 7)`
-    /// ([`BodyPose`]: position, then the unit quaternion `w, x, y, z`).
+    /// Every env's rigid bodies' poses in the world frame W ([`Episode::body_poses`]), flat
+    /// `(num_envs, bodies, 7)` ([`BodyPose`]: position, then the unit quaternion `w, x, y, z`).
     pub fn body_poses(&mut self) -> Vec<f64> {
+        let cfg = self.cfg.clone();
         self.episodes
             .iter_mut()
-            .flat_map(|e| e.body_poses().into_iter().flatten())
+            .flat_map(|e| e.body_poses(&cfg).into_iter().flatten())
+            .collect()
+    }
+    /// Whether each env has a motor beyond its position limits ([`Episode::beyond_position_limit`]).
+    pub fn beyond_position_limit(&self) -> Vec<bool> {
+        self.episodes
+            .iter()
+            .map(|e| e.beyond_position_limit(&self.cfg))
+            .collect()
+    }
+    /// Each env's bed (roll, pitch, yaw) now, flat `(num_envs, 3)` (zeros when it does not
+    /// move).
+    pub fn bed_angles(&self) -> Vec<f64> {
+        self.episodes
+            .iter()
+            .flat_map(|e| e.bed_state(&self.cfg).0)
+            .collect()
+    }
+    /// Each env's bed angle rates now, flat `(num_envs, 3)`.
+    pub fn bed_rates(&self) -> Vec<f64> {
+        self.episodes
+            .iter()
+            .flat_map(|e| e.bed_state(&self.cfg).1)
             .collect()
     }
     /// Each env's randomized model error of this episode: the field names

@@ -12,7 +12,8 @@
 //!   of them.
 //! - [`robot_file`]: a robot file's TOML parsed, its errors named `section.key` ([`robot_file::parse`]).
 //! - [`mechanism`]: one robot as a rapier world ([`Mechanism`]) and its [`StateLayout`].
-//! - [`base`]: the motion of the robot's base ([`BaseMotion`]).
+//! - [`base`]: the motion of the robot's base ([`BaseMotion`]), and a disturbance bed that
+//!   rocks it ([`DisturbanceBed`]).
 //! - [`bodies`]: what the robot's rigid bodies look like ([`Body`], [`Shape`]), for a viewer.
 //! - [`task`]: the tracking task ([`TaskSpec`]), apart from the geometry.
 //! - [`model_error`]: model error in terms every robot understands ([`ModelError`]).
@@ -44,7 +45,7 @@ pub mod signal;
 pub mod task;
 pub mod task_space;
 
-pub use base::BaseMotion;
+pub use base::{BaseMotion, BedSignals, DisturbanceBed};
 pub use batch::{Batch, BatchConfig, EpisodeReference, Failure, PoseReference, Seeds};
 pub use bodies::{Body, BodyPose, Shape, ShapeKind};
 pub use drive::{control_step, ControlMode, Drive};
@@ -54,8 +55,8 @@ pub use model_error::ModelError;
 pub use randomization::Randomization;
 pub use reference::{motor_reference, IkNoise};
 pub use robot::{
-    Actuation, ClosedFormDynamics, Limb, ModelErrors, ParallelRobot, PoseOf, Robot, RobotFile,
-    SensorNoise, Simulated, Timing,
+    Actuation, ClosedFormDynamics, Limb, ModelErrors, ParallelRobot, PoseOf, PositionLimitRule,
+    Robot, RobotFile, SensorNoise, Simulated, Timing,
 };
 pub use task::TaskSpec;
 pub use task_space::{R3Bounds, SmoothReference, So3, So3Bounds, TaskSpace, R3};

@@ -21,7 +21,7 @@
 //! things for the Agile Eye (motors, limbs, task dimensions), and a robot with six motors must
 //! fit the same interface.
 
-use crate::base::BaseMotion;
+use crate::base::{BaseMotion, DisturbanceBed};
 use crate::batch::EpisodeReference;
 use crate::bodies::Body;
 use crate::error::{RobotError, RobotResult};
@@ -63,6 +63,20 @@ pub struct Actuation {
     /// Control periods between a command and its action (0: the command acts in the period it
     /// is given).
     pub actuation_delay: usize,
+}
+
+/// What an episode does when a motor leaves its position limits
+/// ([`Actuation::position_limits`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PositionLimitRule {
+    /// The episode stops at the physics step that crosses them, frozen at its last good
+    /// state ([`crate::Failure::PositionLimit`]).
+    #[default]
+    Stop,
+    /// The episode runs on, and reports a motor beyond them after every physics step
+    /// ([`crate::batch::Episode::beyond_position_limit`]); the task truncates the episode at
+    /// the end of that control period (the Agile Eye, docs/robot_and_task.md §5).
+    Report,
 }
 
 /// The noise the encoders add to what a controller reads (standard deviations, per motor
@@ -169,6 +183,18 @@ pub trait ParallelRobot: Clone + Debug + Send + Sync + 'static {
                 ),
             )),
         }
+    }
+
+    /// The disturbance bed the robot's base stands on, if it has one (`None`: a fixed base).
+    /// A robot with a bed draws the bed's signals first at every reset, moving or not
+    /// ([`crate::BatchConfig::bed_moves`]).
+    fn bed(&self) -> Option<DisturbanceBed> {
+        None
+    }
+
+    /// What an episode does at the motors' position limits (by default it stops there).
+    fn position_limit_rule(&self) -> PositionLimitRule {
+        PositionLimitRule::Stop
     }
 
     /// The robot's motion of the base at rest: gravity alone.

@@ -192,14 +192,16 @@ class RobotSim:
 
     @property
     def beyond_position_limit(self) -> np.ndarray:
-        """``(num_envs,)`` bool: the episode stopped because a motor left its position limits."""
-        return np.array([r == POSITION_LIMIT_REASON for r in self._native.failure_reasons], dtype=bool)
+        """``(num_envs,)`` bool: a motor is beyond its position limits. The Delta's episode stops
+        there; the Agile Eye's runs on and the task truncates it at the end of the period."""
+        return np.array(self._native.beyond_position_limit, dtype=bool)
 
     @property
     def numerical_failure(self) -> np.ndarray:
         """``(num_envs,)`` bool: the episode stopped for a numerical reason (a non-finite state,
         closure error above the threshold, a singular configuration), not a position limit."""
-        return np.array(self._native.failed, dtype=bool) & ~self.beyond_position_limit
+        reasons = self._native.failure_reasons
+        return np.array([bool(r) and r != POSITION_LIMIT_REASON for r in reasons], dtype=bool)
 
     @property
     def task_pose_name(self) -> str:
