@@ -520,7 +520,7 @@ impl Simulated for Robot {
 
     /// The Agile Eye simulator's own threshold (`sim::DEFAULT_CLOSURE_THRESHOLD`, 1e-2 rad).
     fn closure_threshold(&self) -> f64 {
-        crate::sim::DEFAULT_CLOSURE_THRESHOLD
+        crate::task::DEFAULT_CLOSURE_THRESHOLD
     }
 }
 

@@ -432,6 +432,22 @@ pub fn r_to_euler_batch(rs: &[f64], frame: EulerFrame) -> SimResult<Vec<f64>> {
     Ok(out)
 }
 
+/// Platform orientations of a reference trajectory given as camera-frame Euler angles (flat
+/// `(T, 3)`: yaw, pitch, roll); the error names `reference`.
+pub fn reference_from_euler(euler: &[f64]) -> SimResult<Vec<Matrix3<f64>>> {
+    let n = check_vec3s("reference", euler)?;
+    Ok((0..n)
+        .map(|k| camera_euler_to_r(&[euler[3 * k], euler[3 * k + 1], euler[3 * k + 2]]))
+        .collect())
+}
+
+/// Platform orientations of a reference trajectory given as rotation matrices (flat
+/// `(T, 3, 3)`, row-major, each checked a rotation); the error names `reference`.
+pub fn reference_from_rotations(rs: &[f64]) -> SimResult<Vec<Matrix3<f64>>> {
+    let n = check_rotations("reference", rs)?;
+    Ok((0..n).map(|k| mat_at(rs, k)).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -12,7 +12,8 @@
 //!   bias and gravity torques, inverse and forward dynamics), for model-based controllers.
 //! - [`perturbation`]: model error (payload, mass and friction mismatch, torque-constant error,
 //!   actuation delay, encoder noise) as named presets, and per-episode domain randomization.
-//! - [`sim`]: the simulated task around the mechanism: actuators, bed, reference, batches.
+//! - [`task`]: the tracking task (drives, the bed, the reference) in the generic episode layer
+//!   `parallel_robot::Batch`, where the Agile Eye's episodes run ([`batch_config`]).
 //! - [`interface`]: the Agile Eye behind the robot interface of `parallel_robot` (a thin
 //!   adapter; `tests/conformance.rs` runs the interface's conformance tests on it).
 //!
@@ -26,9 +27,9 @@ pub mod mechanism;
 pub mod perturbation;
 pub mod robot;
 pub mod signal;
-pub mod sim;
+pub mod task;
 
 pub use error::{SimError, SimResult};
 pub use perturbation::{ModelError, Randomization};
 pub use robot::Robot;
-pub use sim::{Batch, ControlMode, Env, Seeds, SimConfig};
+pub use task::batch_config;

@@ -416,6 +416,44 @@ impl Robot {
         }
     }
 
+    /// The robot with its physics step and control period replaced (`None`: the file's). Both
+    /// must be finite and positive, and the control period a whole multiple of the physics
+    /// step; the error names the argument.
+    pub fn with_timing(
+        mut self,
+        physics_dt: Option<f64>,
+        control_period: Option<f64>,
+    ) -> SimResult<Self> {
+        if let Some(dt) = physics_dt {
+            self.simulation.physics_dt = dt;
+        }
+        if let Some(cp) = control_period {
+            self.simulation.control_period = cp;
+        }
+        for (arg, v) in [
+            ("physics_dt", self.simulation.physics_dt),
+            ("control_period", self.simulation.control_period),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(SimError::invalid(
+                    arg,
+                    format!("must be finite and > 0, got {v}"),
+                ));
+            }
+        }
+        let ratio = self.simulation.control_period / self.simulation.physics_dt;
+        if (ratio - ratio.round()).abs() > 1e-9 * ratio || ratio.round() < 1.0 {
+            return Err(SimError::invalid(
+                "control_period",
+                format!(
+                    "must be a whole multiple of physics_dt ({}), got {}",
+                    self.simulation.physics_dt, self.simulation.control_period
+                ),
+            ));
+        }
+        Ok(self)
+    }
+
     /// The description as TOML text (parses back to the same robot).
     pub fn to_toml_string(&self) -> String {
         toml::to_string(self).expect("a robot always serialises")

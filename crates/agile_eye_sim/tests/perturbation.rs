@@ -4,17 +4,18 @@
 use agile_eye_sim::dynamics::Dynamics;
 use agile_eye_sim::kinematics::{fk, jacobian};
 use agile_eye_sim::perturbation::{self, ModelError};
-use agile_eye_sim::{Batch, ControlMode, Robot, Seeds, SimConfig};
+use agile_eye_sim::{batch_config, Robot};
 use nalgebra::Vector3;
+use parallel_robot::{Batch, ControlMode, Seeds};
 
-fn batch(robot: Robot, bed: bool, seed: u64) -> Batch {
-    let cfg = SimConfig::new(robot, ControlMode::Torque, bed, true, None, None).unwrap();
+fn batch(robot: Robot, bed: bool, seed: u64) -> Batch<Robot> {
+    let cfg = batch_config(robot, ControlMode::Torque, bed, true, ModelError::default()).unwrap();
     Batch::new(cfg, 1, seed, 1).unwrap()
 }
 
 fn holding_drift(robot: &Robot, model: &Dynamics, theta: [f64; 3]) -> f64 {
     let mut b = batch(robot.clone(), false, 0);
-    b.reset(Seeds::Keep, None, Some((&theta, &[0.0; 3])), None)
+    b.reset(Seeds::Keep, None, Some((&theta, &[0.0; 3])))
         .unwrap();
     let base = model.base_of_bed(&[0.0; 9]);
     let hold = model.gravity(&theta, &base).unwrap();
@@ -109,7 +110,7 @@ fn encoder_noise_changes_what_is_measured_not_the_robot() {
     let noisy = perturbation::apply(&perturbation::preset("noise").unwrap(), &nominal);
     // A closed loop on the true state (PD + gravity compensation) keeps the robot up for 3 s.
     let model = Dynamics::new(&nominal);
-    let run = |robot: Robot, check: &mut dyn FnMut(&Batch)| {
+    let run = |robot: Robot, check: &mut dyn FnMut(&Batch<Robot>)| {
         let mut b = batch(robot, false, 7);
         let mut out = Vec::new();
         for _ in 0..300 {
@@ -125,7 +126,7 @@ fn encoder_noise_changes_what_is_measured_not_the_robot() {
     };
     assert_eq!(run(noisy.clone(), &mut |_| {}), run(nominal, &mut |_| {}));
     let (mut sa, mut sv, mut n) = (0.0, 0.0, 0.0);
-    run(noisy, &mut |b: &Batch| {
+    run(noisy, &mut |b: &Batch<Robot>| {
         let (t, tm) = (b.theta(), b.measured_theta());
         let (v, vm) = (b.thetadot(), b.measured_thetadot());
         for i in 0..3 {
@@ -143,10 +144,25 @@ fn encoder_noise_changes_what_is_measured_not_the_robot() {
 #[test]
 fn randomization_is_seeded_new_each_episode_and_keeps_the_task_draws() {
     let robot = Robot::default_robot();
-    let mut cfg =
-        SimConfig::new(robot.clone(), ControlMode::Torque, true, true, None, None).unwrap();
-    cfg.randomization = Some(perturbation::randomization_preset("default").unwrap());
-    let plain = SimConfig::new(robot, ControlMode::Torque, true, true, None, None).unwrap();
+    let cfg = batch_config(
+        robot.clone(),
+        ControlMode::Torque,
+        true,
+        true,
+        ModelError::default(),
+    )
+    .unwrap();
+    let cfg = cfg
+        .with_randomization(perturbation::randomization_preset("default").unwrap())
+        .unwrap();
+    let plain = batch_config(
+        robot,
+        ControlMode::Torque,
+        true,
+        true,
+        ModelError::default(),
+    )
+    .unwrap();
     let mut a = Batch::new(cfg.clone(), 3, 5, 1).unwrap();
     let mut b = Batch::new(cfg, 3, 5, 1).unwrap();
     let mut c = Batch::new(plain, 3, 5, 1).unwrap();
@@ -155,11 +171,17 @@ fn randomization_is_seeded_new_each_episode_and_keeps_the_task_draws() {
     // Three robots, three different draws; the references are those of the plain batch.
     let width = a.perturbations().0.len();
     assert_ne!(first[..width], first[width..2 * width]);
-    assert_eq!(a.reference_window(&[0, 50]), c.reference_window(&[0, 50]));
-    a.reset(Seeds::Keep, None, None, None).unwrap();
-    b.reset(Seeds::Keep, None, None, None).unwrap();
-    c.reset(Seeds::Keep, None, None, None).unwrap();
+    assert_eq!(
+        a.reference_window(&[0, 50]).unwrap(),
+        c.reference_window(&[0, 50]).unwrap()
+    );
+    a.reset(Seeds::Keep, None, None).unwrap();
+    b.reset(Seeds::Keep, None, None).unwrap();
+    c.reset(Seeds::Keep, None, None).unwrap();
     assert_ne!(a.perturbations().1, first);
     assert_eq!(a.perturbations().1, b.perturbations().1);
-    assert_eq!(a.reference_window(&[0, 50]), c.reference_window(&[0, 50]));
+    assert_eq!(
+        a.reference_window(&[0, 50]).unwrap(),
+        c.reference_window(&[0, 50]).unwrap()
+    );
 }

@@ -1,17 +1,25 @@
-//! The simulator around the mechanism: actuators, bed, determinism, failures, plus a
-//! trajectory comparison against the reduced model.
+//! The Agile Eye's episodes (`agile_eye_sim::task`, the generic episode layer): actuators,
+//! bed, determinism, failures, plus a trajectory comparison against the reduced model.
 
 mod common;
 
 use agile_eye_sim::kinematics::cam;
 use agile_eye_sim::mechanism::{BaseMotion, Mechanism, SolverSettings};
-use agile_eye_sim::{Batch, ControlMode, Robot, Seeds, SimConfig, SimError};
+use agile_eye_sim::{batch_config, Robot};
 use common::{Reduced, V3};
+use parallel_robot::{Batch, BatchConfig, ControlMode, ModelError, RobotError, Seeds};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn config(mode: ControlMode, bed: bool) -> SimConfig {
-    SimConfig::new(Robot::default_robot(), mode, bed, true, None, None).unwrap()
+fn config(mode: ControlMode, bed: bool) -> BatchConfig<Robot> {
+    batch_config(
+        Robot::default_robot(),
+        mode,
+        bed,
+        true,
+        ModelError::default(),
+    )
+    .unwrap()
 }
 
 /// Inverse dynamics of the reduced model with zero motor acceleration (the torque a motor
@@ -30,7 +38,14 @@ fn velocity_mode_constant_speed_has_the_servo_steady_state() {
     robot.simulation.gravity = 0.0;
     let model = Reduced::new(&robot, V3::zeros());
     let gain = robot.actuators.velocity_servo_gain;
-    let cfg = SimConfig::new(robot, ControlMode::Velocity, false, false, None, None).unwrap();
+    let cfg = batch_config(
+        robot,
+        ControlMode::Velocity,
+        false,
+        false,
+        ModelError::default(),
+    )
+    .unwrap();
     let mut b = Batch::new(cfg, 1, 0, 1).unwrap();
     let cmd = [1.0, -0.5, 0.8];
     let mut worst: f64 = 0.0;
@@ -66,7 +81,14 @@ fn velocity_mode_tracks_a_sinusoid_within_the_servo_bound() {
     let g = cam() * V3::new(0.0, 0.0, -robot.simulation.gravity);
     let model = Reduced::new(&robot, g);
     let gain = robot.actuators.velocity_servo_gain;
-    let cfg = SimConfig::new(robot, ControlMode::Velocity, false, false, None, None).unwrap();
+    let cfg = batch_config(
+        robot,
+        ControlMode::Velocity,
+        false,
+        false,
+        ModelError::default(),
+    )
+    .unwrap();
     let cp = cfg.control_period();
     let mut b = Batch::new(cfg, 1, 0, 1).unwrap();
     let (amp, f) = (1.5, 1.0);
@@ -157,8 +179,8 @@ fn trajectories_are_deterministic_and_independent_of_batch_size() {
             b.step(&cmd).unwrap();
             traj.extend_from_slice(&b.theta()[..3]);
             traj.extend_from_slice(&b.thetadot()[..3]);
-            traj.extend_from_slice(&b.bed_euler()[..3]);
-            traj.extend_from_slice(&b.reference_window(&[0, 1])[..6]);
+            traj.extend_from_slice(&b.bed_angles()[..3]);
+            traj.extend_from_slice(&b.reference_window(&[0, 1]).unwrap()[..6]);
         }
         traj
     };
@@ -171,11 +193,11 @@ fn trajectories_are_deterministic_and_independent_of_batch_size() {
     assert!(a.iter().zip(&d).all(|(x, y)| x.to_bits() == y.to_bits()));
     // A reset with the same seed replays the same episode.
     let mut e = Batch::new(config(ControlMode::Torque, true), 3, 5, 1).unwrap();
-    let r0 = e.reference_window(&[0, 10, 100]);
+    let r0 = e.reference_window(&[0, 10, 100]).unwrap();
     let cmds = random_commands(2, 20, 3);
     let (t1, _) = e.rollout(&cmds, 20).unwrap();
-    e.reset(Seeds::Batch(5), None, None, None).unwrap();
-    assert_eq!(e.reference_window(&[0, 10, 100]), r0);
+    e.reset(Seeds::Batch(5), None, None).unwrap();
+    assert_eq!(e.reference_window(&[0, 10, 100]).unwrap(), r0);
     let (t2, _) = e.rollout(&cmds, 20).unwrap();
     assert_eq!(t1, t2);
     // Different envs get different episodes.
@@ -185,17 +207,20 @@ fn trajectories_are_deterministic_and_independent_of_batch_size() {
 #[test]
 fn a_past_reference_is_the_one_shown_then_and_the_first_before_the_episode() {
     let mut b = Batch::new(config(ControlMode::Torque, true), 2, 9, 1).unwrap();
-    let first = b.reference_window(&[0]);
+    let first = b.reference_window(&[0]).unwrap();
     // before the episode's start: its first reference, noise included
-    assert_eq!(b.reference_window(&[-3, -1, 0]), window_of(&first, 3));
-    let mut shown = vec![b.reference_window(&[0])];
+    assert_eq!(
+        b.reference_window(&[-3, -1, 0]).unwrap(),
+        window_of(&first, 3)
+    );
+    let mut shown = vec![b.reference_window(&[0]).unwrap()];
     let hold = vec![0.0; 6];
     for _ in 0..5 {
         b.step(&hold).unwrap();
-        shown.push(b.reference_window(&[0]));
+        shown.push(b.reference_window(&[0]).unwrap());
     }
     // five steps later, offsets -5..=0 read back what was shown at each step, bit for bit
-    let back = b.reference_window(&[-5, -4, -3, -2, -1, 0]);
+    let back = b.reference_window(&[-5, -4, -3, -2, -1, 0]).unwrap();
     for env in 0..2 {
         for (m, seen) in shown.iter().enumerate() {
             assert_eq!(
@@ -206,7 +231,7 @@ fn a_past_reference_is_the_one_shown_then_and_the_first_before_the_episode() {
     }
     assert_ne!(shown[0], shown[5]);
     // the clean references follow the same instants
-    let clean_back = b.reference_window_clean(&[-5, 0]);
+    let clean_back = b.reference_window_clean(&[-5, 0]).unwrap();
     assert_ne!(clean_back[..3], clean_back[3..6]);
 }
 
@@ -241,17 +266,17 @@ fn bad_input_and_numerical_failure() {
     let before = b.theta();
     let mut cmd = vec![0.0; 6];
     cmd[4] = f64::NAN;
-    assert!(matches!(b.step(&cmd), Err(SimError::NonFinite { .. })));
-    assert!(matches!(b.step(&cmd[..5]), Err(SimError::Shape { .. })));
+    assert!(matches!(b.step(&cmd), Err(RobotError::NonFinite { .. })));
+    assert!(matches!(b.step(&cmd[..5]), Err(RobotError::Shape { .. })));
     assert_eq!(b.theta(), before);
     assert!(b.time().iter().all(|t| *t == 0.0));
     assert!(matches!(
-        b.reset(Seeds::Keep, Some(&[0, 0]), None, None),
-        Err(SimError::InvalidValue { .. })
+        b.reset(Seeds::Keep, Some(&[0, 0]), None),
+        Err(RobotError::InvalidValue { .. })
     ));
     assert!(matches!(
-        b.reset(Seeds::Keep, Some(&[5]), None, None),
-        Err(SimError::InvalidValue { .. })
+        b.reset(Seeds::Keep, Some(&[5]), None),
+        Err(RobotError::InvalidValue { .. })
     ));
     // Zero torque: the top-heavy robot falls through its workspace towards a singularity.
     let mut cfg = config(ControlMode::Torque, false);
@@ -261,7 +286,7 @@ fn bad_input_and_numerical_failure() {
     for _ in 0..300 {
         f.step(&[0.0; 6]).unwrap();
         saw_limit |= f.beyond_position_limit().iter().any(|x| *x);
-        for v in f.theta().iter().chain(&f.thetadot()).chain(&f.platform_r()) {
+        for v in f.theta().iter().chain(&f.thetadot()).chain(&f.pose()) {
             assert!(v.is_finite());
         }
     }
@@ -277,7 +302,7 @@ fn bad_input_and_numerical_failure() {
     f.step(&[0.0; 6]).unwrap();
     assert_eq!(f.theta()[3 * i..3 * i + 3], frozen[3 * i..3 * i + 3]);
     assert!(!f.failure_reasons()[i].is_empty());
-    f.reset(Seeds::Keep, Some(&[i]), None, None).unwrap();
+    f.reset(Seeds::Keep, Some(&[i]), None).unwrap();
     assert!(!f.failed()[i]);
     f.step(&[0.0; 6]).unwrap();
 }
@@ -404,7 +429,7 @@ fn body_poses_are_the_bodies_of_rapier_carried_by_the_bed() {
         let poses = b.body_poses();
         assert_eq!(poses.len(), 2 * 8 * 7);
         let cfg = b.config().clone();
-        for (e, env) in b.envs().iter().enumerate() {
+        for (e, env) in b.episodes().iter().enumerate() {
             let (r_wb, o_w) = env.base_in_world(&cfg);
             let p = |body: usize| &poses[(e * 8 + body) * 7..(e * 8 + body + 1) * 7];
             for body in 0..8 {
@@ -425,13 +450,13 @@ fn body_poses_are_the_bodies_of_rapier_carried_by_the_bed() {
                 "the base is the bed's"
             );
             assert!(env.failure().is_none(), "step {k}: {:?}", env.failure());
-            for (i, th) in env.theta().into_iter().enumerate() {
+            for (i, th) in env.q().iter().copied().enumerate() {
                 let u = Unit::new_normalize(motor_axis(i));
                 let expected = r_wb * Rotation3::from_axis_angle(&u, th).into_inner();
                 let err: f64 = (rot_of(p(1 + i)) - expected).abs().max();
                 assert!(err < 1e-9, "step {k} proximal {i}: {err}");
             }
-            let platform: Matrix3<f64> = r_wb * env.platform_r();
+            let platform: Matrix3<f64> = r_wb * env.pose();
             assert!(
                 (rot_of(p(7)) - platform).abs().max() < 1e-9,
                 "step {k}: the platform"
@@ -478,7 +503,14 @@ fn motor_torque_is_the_command_clipped_and_scaled() {
     let mut robot = Robot::default_robot();
     robot.actuators.torque_constant_scale = 0.8;
     let limit = robot.actuators.torque_limit;
-    let cfg = SimConfig::new(robot.clone(), ControlMode::Torque, true, true, None, None).unwrap();
+    let cfg = batch_config(
+        robot.clone(),
+        ControlMode::Torque,
+        true,
+        true,
+        ModelError::default(),
+    )
+    .unwrap();
     let mut b = Batch::new(cfg, 1, 0, 1).unwrap();
     assert_eq!(b.motor_torque(), vec![0.0; 3]);
     b.step(&[0.25, -3.0, 0.0]).unwrap();
@@ -486,9 +518,16 @@ fn motor_torque_is_the_command_clipped_and_scaled() {
     assert!((t[0] - 0.8 * 0.25).abs() < 1e-15, "{t:?}");
     assert!((t[1] + 0.8 * limit).abs() < 1e-15, "{t:?}");
     assert_eq!(t[2], 0.0);
-    b.reset(Seeds::Keep, None, None, None).unwrap();
+    b.reset(Seeds::Keep, None, None).unwrap();
     assert_eq!(b.motor_torque(), vec![0.0; 3]);
-    let cfg = SimConfig::new(robot, ControlMode::Velocity, true, true, None, None).unwrap();
+    let cfg = batch_config(
+        robot,
+        ControlMode::Velocity,
+        true,
+        true,
+        ModelError::default(),
+    )
+    .unwrap();
     let mut b = Batch::new(cfg, 1, 0, 1).unwrap();
     b.step(&[5.0, -5.0, 0.0]).unwrap();
     let t = b.motor_torque();

@@ -160,7 +160,7 @@ pub fn load(robot: &str) -> NativeResult<Box<dyn DynRobot>> {
 }
 
 /// `perturb`: a preset name of the robot, or TOML text of model-error fields.
-fn model_error<R: Robot>(robot: &R, perturb: Option<&str>) -> NativeResult<ModelError> {
+pub fn model_error<R: Robot>(robot: &R, perturb: Option<&str>) -> NativeResult<ModelError> {
     match perturb {
         None => Ok(ModelError::default()),
         Some(t) if t.contains('=') => Ok(ModelError::from_toml_str(
@@ -172,7 +172,7 @@ fn model_error<R: Robot>(robot: &R, perturb: Option<&str>) -> NativeResult<Model
 }
 
 /// `randomize`: a randomization preset of the robot, or TOML text of `field = [low, high]`.
-fn randomization<R: Robot>(
+pub fn randomization<R: Robot>(
     robot: &R,
     randomize: Option<&str>,
 ) -> NativeResult<Option<Randomization>> {

@@ -7,7 +7,7 @@
 //! `(num_envs, *pose_shape)` for the platform's pose (`(3,)` for a position, `(3, 3)` for an
 //! orientation). Shapes are checked here, values in the core; `reset` and `step` release the
 //! GIL through [`enter_native`]; every error is a class of `masac.errors` naming its argument.
-//! The Agile Eye's own simulator (`AgileEyeSimBatch`, with its bed) is unchanged by this one.
+//! `AgileEyeSimBatch` runs the same layer for the Agile Eye, with the arrays its Python class reads.
 
 use crate::arrays::{exact_shape, slice, to_out, Array};
 use crate::errors::{enter_native, leading_shape, NativeError};

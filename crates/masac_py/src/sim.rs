@@ -1,14 +1,18 @@
-//! `masac._native.AgileEyeSimBatch`: the batched rapier simulator (`agile_eye_sim::Batch`).
+//! `masac._native.AgileEyeSimBatch`: the Agile Eye's episodes on its disturbance bed, in the
+//! generic episode layer (`parallel_robot::Batch<agile_eye_sim::Robot>`), with the arguments
+//! and arrays the Agile Eye's Python class has always read (`theta`, rotation matrices, the
+//! bed's angles, Euler-angle or rotation references).
 //!
 //! Shapes are checked here; values (finite, in range) in the core. Long calls release the GIL
 //! through [`enter_native`]. The Python class `masac.sim.AgileEyeSim` wraps this one.
 
 use crate::arrays::{exact_shape, slice, to_out, Array};
 use crate::errors::{enter_native, leading_shape, NativeError};
-use agile_eye_sim::perturbation;
-use agile_eye_sim::sim::{reference_from_euler, reference_from_rotations};
-use agile_eye_sim::{Batch, ControlMode, ModelError, Randomization, Robot, Seeds, SimConfig};
+use crate::registry::{model_error, randomization};
+use agile_eye_sim::kinematics::{reference_from_euler, reference_from_rotations};
+use agile_eye_sim::{batch_config, Robot};
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use parallel_robot::{Batch, ControlMode, Seeds};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Arc;
@@ -16,7 +20,7 @@ use std::sync::Arc;
 /// A batch of Agile Eyes in rapier worlds (see `masac.sim.AgileEyeSim`).
 #[pyclass(module = "masac._native", name = "AgileEyeSimBatch")]
 pub struct PySimBatch {
-    inner: Batch,
+    inner: Batch<Robot>,
 }
 
 #[pymethods]
@@ -47,27 +51,16 @@ impl PySimBatch {
     ) -> PyResult<Self> {
         let mode: ControlMode = control_mode.parse().map_err(NativeError::from)?;
         let inner = enter_native(py, move || {
-            let mut robot = match &robot_toml {
+            let robot = match &robot_toml {
                 Some(text) => Robot::from_toml_str(text)?,
                 None => Robot::default_robot(),
-            };
-            // A preset's name, or TOML text of the fields (`key = value` lines).
-            let is_toml = |t: &str| t.contains('=');
-            if let Some(p) = &perturb {
-                let p = if is_toml(p) {
-                    ModelError::from_toml_str(p, perturbation::ARG)?
-                } else {
-                    perturbation::preset(p)?
-                };
-                robot = perturbation::apply(&p, &robot);
             }
-            let randomization = match &randomize {
-                Some(r) if is_toml(r) => Some(Randomization::from_toml_str(r)?),
-                Some(r) => Some(perturbation::randomization_preset(r)?),
-                None => None,
-            };
-            let mut cfg = SimConfig::new(robot, mode, bed, reference, physics_dt, control_period)?;
-            cfg.randomization = randomization;
+            .with_timing(physics_dt, control_period)?;
+            let error = model_error(&robot, perturb.as_deref())?;
+            let mut cfg = batch_config(robot.clone(), mode, bed, reference, error)?;
+            if let Some(r) = randomization(&robot, randomize.as_deref())? {
+                cfg = cfg.with_randomization(r)?;
+            }
             if let Some(s) = substeps {
                 cfg.solver.substeps = s;
             }
@@ -160,7 +153,7 @@ impl PySimBatch {
         };
         let inner = &mut self.inner;
         enter_native(py, move || {
-            Ok(inner.reset(seeds, env_ids.as_deref(), state, refs)?)
+            Ok(inner.reset_with_references(seeds, env_ids.as_deref(), state, refs)?)
         })
     }
 
@@ -229,12 +222,12 @@ impl PySimBatch {
     }
     #[getter]
     fn bed(&self) -> bool {
-        self.inner.config().bed
+        self.inner.config().bed_moves
     }
-    /// The robot description in use, as TOML text.
+    /// The robot description the physics runs, model error included, as TOML text.
     #[getter]
     fn robot_toml(&self) -> String {
-        self.inner.config().robot.to_toml_string()
+        self.inner.config().simulated.to_toml_string()
     }
     #[getter]
     fn theta<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
@@ -283,15 +276,11 @@ impl PySimBatch {
     }
     #[getter]
     fn platform_r<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        to_out(
-            py,
-            self.inner.platform_r(),
-            vec![self.inner.num_envs(), 3, 3],
-        )
+        to_out(py, self.inner.pose(), vec![self.inner.num_envs(), 3, 3])
     }
     #[getter]
     fn bed_euler<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        to_out(py, self.inner.bed_euler(), vec![self.inner.num_envs(), 3])
+        to_out(py, self.inner.bed_angles(), vec![self.inner.num_envs(), 3])
     }
     #[getter]
     fn bed_rates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
@@ -336,7 +325,8 @@ impl PySimBatch {
             self.inner.reference_window_clean(&offsets)
         } else {
             self.inner.reference_window(&offsets)
-        };
+        }
+        .map_err(NativeError::from)?;
         to_out(py, data, vec![self.inner.num_envs(), p, 3])
     }
     /// The bed signal of env `env` at `times` (s since reset): (len, 9) = angles, rates,
@@ -347,7 +337,7 @@ impl PySimBatch {
         env: usize,
         times: Vec<f64>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let e = self.inner.envs().get(env).ok_or_else(|| {
+        let e = self.inner.episodes().get(env).ok_or_else(|| {
             NativeError::Value(format!(
                 "env: {env} out of range for {} envs",
                 self.inner.num_envs()
@@ -375,16 +365,16 @@ impl PySimBatch {
     fn kinetic_energy<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let e: Vec<f64> = self
             .inner
-            .envs()
+            .episodes()
             .iter()
-            .map(|e| e.mechanism().kinetic_energy())
+            .map(|e| e.mechanism().inner().kinetic_energy())
             .collect();
         to_out(py, e, vec![self.inner.num_envs()])
     }
     /// The robot's limits and geometry as a dict.
     #[getter]
     fn limits<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let r = &self.inner.config().robot;
+        let r = &self.inner.config().simulated;
         let d = PyDict::new(py);
         d.set_item("torque_limit", r.actuators.torque_limit)?;
         d.set_item("velocity_limit", r.actuators.velocity_limit)?;

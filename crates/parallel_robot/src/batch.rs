@@ -7,10 +7,10 @@
 //! [`Batch::reset_with_references`]), the motors' reference its inverse kinematics
 //! plus the task's IK noise ([`IkNoise`]), the drives in torque or velocity mode
 //! ([`Drive`]), the robot file's control period and physics step, the robot's disturbance bed
-//! when it has one ([`crate::DisturbanceBed`], the Agile Eye's), and failure detection. It is
-//! the Agile Eye simulator's episode layer (`agile_eye_sim::sim`) stated once for every robot,
-//! and gives the Agile Eye the same bits, bed, random reference, IK noise, model error, delay,
-//! encoder noise and randomization included (`crates/agile_eye_sim/tests/episodes.rs`).
+//! when it has one ([`crate::DisturbanceBed`], the Agile Eye's), and failure detection. Every
+//! robot's episodes run here, the Agile Eye's too (`agile_eye_sim::task`): the layer replaced
+//! the Agile Eye's own simulator and gives its bits, bed, random reference, IK noise, model
+//! error, delay, encoder noise and randomization included (`crates/agile_eye_sim/tests/episodes.rs`).
 //!
 //! # One control period
 //! A command (one value per motor: N m in torque mode, rad/s in velocity mode) is held for

@@ -17,8 +17,10 @@ True
 >>> sim.theta.shape, sim.pose.shape, sim.pose_unit
 ((2, 3), (2, 3), 'm')
 
-The Agile Eye's own simulator with its disturbance bed stays
-:class:`masac.robots.agile_eye.sim.AgileEyeSim`; each robot's own Python code is in its folder here
+The Agile Eye runs the same layer, its disturbance bed included (the interface's
+``DisturbanceBed``); its envs read it through :class:`masac.robots.agile_eye.sim.AgileEyeSim`,
+with the arrays and arguments they have always read (the bed's angles, rotation matrices,
+Euler-angle references). Each robot's own Python code is in its folder here
 (:mod:`masac.robots.agile_eye`, :mod:`masac.robots.delta`).
 """
 

@@ -1,7 +1,9 @@
 """The Agile Eye simulator: rapier multibody with loop closures, batched, in Rust.
 
 :class:`AgileEyeSim` steps ``num_envs`` independent robots per call with the GIL released
-(docs/robot_and_task.md §5-§7: torque or velocity actuators, the disturbance bed, the reference).
+(docs/robot_and_task.md §5-§7: torque or velocity actuators, the disturbance bed, the reference),
+in the episode layer every robot runs (``parallel_robot::batch``, as :class:`masac.robots.RobotSim`
+does), with the Agile Eye's own arrays and arguments.
 
 Time alignment (docs/robot_and_task.md §7.4): control step ``k`` runs from ``t_k`` to
 ``t_{k+1}``. After a reset or a step the simulator is at instant ``k = time / control_period``;

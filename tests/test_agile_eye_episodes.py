@@ -1,0 +1,45 @@
+"""The Agile Eye's two Python classes of episodes run one episode layer
+(``parallel_robot::batch``): :class:`masac.robots.agile_eye.sim.AgileEyeSim` (its envs' arrays,
+the bed) and :class:`masac.robots.RobotSim` (any robot's). With the bed at rest they give the
+same episodes bit for bit, and both report the position limit with the episode running on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from masac.robots import make_batch
+from masac.robots.agile_eye.sim import AgileEyeSim
+
+
+@pytest.mark.parametrize("perturb", [None, "all"])
+def test_the_agile_eyes_two_classes_run_the_same_episodes(perturb):
+    own = AgileEyeSim(num_envs=2, bed=False, reference=True, seed=7, perturb=perturb)
+    generic = make_batch("agile_eye", num_envs=2, reference="random", seed=7, perturb=perturb)
+    np.testing.assert_array_equal(own.theta, generic.theta)
+    q0 = own.theta.copy()
+    for k in range(30):
+        np.testing.assert_array_equal(own.theta_ref, generic.reference_window([0])[:, 0])
+        command = 2.0 * (q0 + 0.1 * np.sin(0.1 * k) - own.measured_theta) - 0.1 * own.measured_thetadot
+        own.step(command)
+        generic.step(command)
+        np.testing.assert_array_equal(own.theta, generic.theta)
+        np.testing.assert_array_equal(own.measured_thetadot, generic.measured_thetadot)
+        np.testing.assert_array_equal(own.platform_R, generic.pose)
+    assert np.abs(own.theta - q0).max() > 1e-3  # the robots moved
+
+
+def test_both_classes_report_the_position_limit_and_run_on():
+    own = AgileEyeSim(num_envs=1, control_mode="velocity", bed=False, reference=False, seed=0)
+    generic = make_batch("agile_eye", num_envs=1, control_mode="velocity", reference="home", seed=0)
+    limit = own.limits["position_limit"]
+    start = np.array([[limit - 0.03, 0.0, 0.0]])
+    for sim in (own, generic):
+        sim.reset(theta=start, thetadot=np.zeros((1, 3)))
+    for _ in range(6):
+        for sim in (own, generic):
+            sim.step(np.array([[1.0, 0.0, 0.0]]))
+    for sim in (own, generic):
+        assert sim.theta[0, 0] > limit
+        assert sim.beyond_position_limit.tolist() == [True]
+        assert sim.numerical_failure.tolist() == [False]
+    np.testing.assert_array_equal(own.theta, generic.theta)
