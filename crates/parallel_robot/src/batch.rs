@@ -444,9 +444,18 @@ impl<R: Robot> Episode<R> {
     }
 
     fn read_state(&mut self) {
-        self.q = self.mech.motor_positions().as_slice().to_vec();
-        self.qdot = self.mech.motor_velocities().as_slice().to_vec();
-        self.pose = self.mech.platform_pose();
+        let q = self.mech.motor_positions();
+        let pose = self.mech.platform_pose();
+        self.accept_state(&q, pose);
+    }
+
+    /// Takes the mechanism's state as the episode's, from its motor coordinates and pose
+    /// already read (once per physics step, by [`Episode::check`]'s caller).
+    fn accept_state(&mut self, q: &DVector<f64>, pose: PoseOf<R>) {
+        self.q.copy_from_slice(q.as_slice());
+        self.qdot
+            .copy_from_slice(self.mech.motor_velocities().as_slice());
+        self.pose = pose;
         self.closure = self.mech.closure_error();
         let limits = &self.drive.actuation.position_limits;
         self.beyond = self
@@ -478,11 +487,14 @@ impl<R: Robot> Episode<R> {
     }
 
     /// The failure of the mechanism's current state, if any.
-    fn check(&mut self, cfg: &BatchConfig<R>) -> Option<Failure> {
-        let q = self.mech.motor_positions();
+    fn check(
+        &mut self,
+        cfg: &BatchConfig<R>,
+        q: &DVector<f64>,
+        pose: &PoseOf<R>,
+    ) -> Option<Failure> {
         let v = self.mech.generalized_velocities();
-        let pose = self.mech.platform_pose();
-        let flat = <R::Space as TaskSpace>::to_flat(&pose);
+        let flat = <R::Space as TaskSpace>::to_flat(pose);
         if q.iter()
             .chain(v.iter())
             .chain(&flat)
@@ -501,7 +513,7 @@ impl<R: Robot> Episode<R> {
         if drift > cfg.closure_threshold {
             return Some(Failure::Closure);
         }
-        if cfg.robot.jacobian(q.as_slice(), &pose).is_err() {
+        if cfg.robot.jacobian(q.as_slice(), pose).is_err() {
             return Some(Failure::Singular);
         }
         let limits = &self.drive.actuation.position_limits;
@@ -541,18 +553,21 @@ impl<R: Robot> Episode<R> {
             let base = self.base_motion(cfg, self.n_phys as f64 * cfg.physics_dt());
             self.mech.step(&tau, &base)?;
             self.n_phys += 1;
-            if let Some(f) = self.check(cfg) {
+            let q = self.mech.motor_positions();
+            let pose = self.mech.platform_pose();
+            if let Some(f) = self.check(cfg, &q, &pose) {
                 self.failure = Some(f);
                 self.measure();
                 return Ok(()); // keep the last good state
             }
-            self.read_state();
+            self.accept_state(&q, pose);
         }
         self.k_ctrl += 1;
-        let clean = self.reference_clean_at(cfg, self.k_ctrl)?;
+        // the metric: the pose of this instant once, its IK the noise-free motor reference
+        let target = self.reference_pose_at(cfg, self.k_ctrl);
+        let clean = cfg.robot.ik(&target)?;
         self.achieved.extend_from_slice(&self.q);
         self.clean.extend_from_slice(clean.as_slice());
-        let target = self.reference_pose_at(cfg, self.k_ctrl);
         self.pose_errors
             .push(<R::Space as TaskSpace>::distance(&self.pose, &target));
         self.measure();
