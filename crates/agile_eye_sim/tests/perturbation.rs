@@ -6,11 +6,15 @@ use agile_eye_sim::kinematics::{fk, jacobian};
 use agile_eye_sim::perturbation::{self, ModelError};
 use agile_eye_sim::{batch_config, Robot};
 use nalgebra::Vector3;
-use parallel_robot::{Batch, ControlMode, Seeds};
+use parallel_robot::{Batch, BatchConfig, ControlMode, Seeds};
+
+/// `robot`'s episodes in torque mode, a random reference, the bed moving or not.
+fn episodes(robot: Robot, bed: bool) -> BatchConfig<Robot> {
+    batch_config(robot, ControlMode::Torque, bed, true, ModelError::default()).unwrap()
+}
 
 fn batch(robot: Robot, bed: bool, seed: u64) -> Batch<Robot> {
-    let cfg = batch_config(robot, ControlMode::Torque, bed, true, ModelError::default()).unwrap();
-    Batch::new(cfg, 1, seed, 1).unwrap()
+    Batch::new(episodes(robot, bed), 1, seed, 1).unwrap()
 }
 
 fn holding_drift(robot: &Robot, model: &Dynamics, theta: [f64; 3]) -> f64 {
@@ -144,25 +148,11 @@ fn encoder_noise_changes_what_is_measured_not_the_robot() {
 #[test]
 fn randomization_is_seeded_new_each_episode_and_keeps_the_task_draws() {
     let robot = Robot::default_robot();
-    let cfg = batch_config(
-        robot.clone(),
-        ControlMode::Torque,
-        true,
-        true,
-        ModelError::default(),
-    )
-    .unwrap();
+    let cfg = episodes(robot.clone(), true);
     let cfg = cfg
         .with_randomization(perturbation::randomization_preset("default").unwrap())
         .unwrap();
-    let plain = batch_config(
-        robot,
-        ControlMode::Torque,
-        true,
-        true,
-        ModelError::default(),
-    )
-    .unwrap();
+    let plain = episodes(robot, true);
     let mut a = Batch::new(cfg.clone(), 3, 5, 1).unwrap();
     let mut b = Batch::new(cfg, 3, 5, 1).unwrap();
     let mut c = Batch::new(plain, 3, 5, 1).unwrap();

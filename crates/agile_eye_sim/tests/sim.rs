@@ -11,15 +11,13 @@ use parallel_robot::{Batch, BatchConfig, ControlMode, ModelError, RobotError, Se
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// The nominal `robot`'s episodes: the bed moving or not, a random reference or home.
+fn episodes(robot: Robot, mode: ControlMode, bed: bool, reference: bool) -> BatchConfig<Robot> {
+    batch_config(robot, mode, bed, reference, ModelError::default()).unwrap()
+}
+
 fn config(mode: ControlMode, bed: bool) -> BatchConfig<Robot> {
-    batch_config(
-        Robot::default_robot(),
-        mode,
-        bed,
-        true,
-        ModelError::default(),
-    )
-    .unwrap()
+    episodes(Robot::default_robot(), mode, bed, true)
 }
 
 /// Inverse dynamics of the reduced model with zero motor acceleration (the torque a motor
@@ -38,14 +36,7 @@ fn velocity_mode_constant_speed_has_the_servo_steady_state() {
     robot.simulation.gravity = 0.0;
     let model = Reduced::new(&robot, V3::zeros());
     let gain = robot.actuators.velocity_servo_gain;
-    let cfg = batch_config(
-        robot,
-        ControlMode::Velocity,
-        false,
-        false,
-        ModelError::default(),
-    )
-    .unwrap();
+    let cfg = episodes(robot, ControlMode::Velocity, false, false);
     let mut b = Batch::new(cfg, 1, 0, 1).unwrap();
     let cmd = [1.0, -0.5, 0.8];
     let mut worst: f64 = 0.0;
@@ -81,14 +72,7 @@ fn velocity_mode_tracks_a_sinusoid_within_the_servo_bound() {
     let g = cam() * V3::new(0.0, 0.0, -robot.simulation.gravity);
     let model = Reduced::new(&robot, g);
     let gain = robot.actuators.velocity_servo_gain;
-    let cfg = batch_config(
-        robot,
-        ControlMode::Velocity,
-        false,
-        false,
-        ModelError::default(),
-    )
-    .unwrap();
+    let cfg = episodes(robot, ControlMode::Velocity, false, false);
     let cp = cfg.control_period();
     let mut b = Batch::new(cfg, 1, 0, 1).unwrap();
     let (amp, f) = (1.5, 1.0);
@@ -503,14 +487,7 @@ fn motor_torque_is_the_command_clipped_and_scaled() {
     let mut robot = Robot::default_robot();
     robot.actuators.torque_constant_scale = 0.8;
     let limit = robot.actuators.torque_limit;
-    let cfg = batch_config(
-        robot.clone(),
-        ControlMode::Torque,
-        true,
-        true,
-        ModelError::default(),
-    )
-    .unwrap();
+    let cfg = episodes(robot.clone(), ControlMode::Torque, true, true);
     let mut b = Batch::new(cfg, 1, 0, 1).unwrap();
     assert_eq!(b.motor_torque(), vec![0.0; 3]);
     b.step(&[0.25, -3.0, 0.0]).unwrap();
@@ -520,14 +497,7 @@ fn motor_torque_is_the_command_clipped_and_scaled() {
     assert_eq!(t[2], 0.0);
     b.reset(Seeds::Keep, None, None).unwrap();
     assert_eq!(b.motor_torque(), vec![0.0; 3]);
-    let cfg = batch_config(
-        robot,
-        ControlMode::Velocity,
-        true,
-        true,
-        ModelError::default(),
-    )
-    .unwrap();
+    let cfg = episodes(robot, ControlMode::Velocity, true, true);
     let mut b = Batch::new(cfg, 1, 0, 1).unwrap();
     b.step(&[5.0, -5.0, 0.0]).unwrap();
     let t = b.motor_torque();
