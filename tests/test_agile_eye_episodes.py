@@ -43,3 +43,15 @@ def test_both_classes_report_the_position_limit_and_run_on():
         assert sim.beyond_position_limit.tolist() == [True]
         assert sim.numerical_failure.tolist() == [False]
     np.testing.assert_array_equal(own.theta, generic.theta)
+
+
+def test_a_reference_window_reaches_one_episode_ahead_at_most():
+    # the IK noise of every instant up to the farthest offset is drawn and kept: a window far
+    # beyond the episode is refused, naming offsets, rather than drawing noise without end
+    from masac.errors import InvalidValueError
+
+    sim = AgileEyeSim(num_envs=1, seed=0)
+    steps = sim.episode_steps
+    assert sim.reference_window([-steps, steps]).shape == (1, 2, 3)
+    with pytest.raises(InvalidValueError, match=rf"offsets: must lie within \+-{steps}"):
+        sim.reference_window([steps + 1])

@@ -239,7 +239,8 @@ class AgileEyeSim:
         """Motor references ``(num_envs, len(offsets), 3)`` at control instants ``k + offset``
         (``k`` now), IK noise included unless ``clean``. A negative offset reads the past of
         the episode: the reference shown then (its noise is drawn once), or, before the
-        episode's start, its first reference."""
+        episode's start, its first reference. Every offset lies within one episode
+        (``|offset| <= episode_steps``; the error names ``offsets``)."""
         try:
             offs = [operator.index(o) for o in offsets]
         except TypeError:
