@@ -55,3 +55,33 @@ def test_a_reference_window_reaches_one_episode_ahead_at_most():
     assert sim.reference_window([-steps, steps]).shape == (1, 2, 3)
     with pytest.raises(InvalidValueError, match=rf"offsets: must lie within \+-{steps}"):
         sim.reference_window([steps + 1])
+
+
+def test_any_robot_with_a_bed_rocks_on_it_through_make_batch():
+    # make_batch(bed=True) runs the Agile Eye on its moving bed as AgileEyeSim does, bit for bit
+    own = AgileEyeSim(num_envs=2, bed=True, reference=True, seed=4)
+    generic = make_batch("agile_eye", num_envs=2, reference="random", seed=4, bed=True)
+    assert generic.bed and generic.has_bed
+    for _ in range(20):
+        command = 0.3 * np.sin(own.theta)
+        own.step(command)
+        generic.step(command)
+    np.testing.assert_array_equal(own.theta, generic.theta)
+    np.testing.assert_array_equal(own.bed_euler, generic.bed_angles)
+    np.testing.assert_array_equal(own.bed_rates, generic.bed_rates)
+    np.testing.assert_array_equal(own.body_poses(), generic.body_poses())
+    assert np.abs(generic.bed_angles).max() > 1e-4  # the bed moved
+    # without it the base is at rest
+    still = make_batch("agile_eye", num_envs=2, reference="random", seed=4)
+    assert not still.bed and still.has_bed
+    np.testing.assert_array_equal(still.bed_angles, np.zeros((2, 3)))
+
+
+def test_a_robot_without_a_bed_refuses_one_naming_bed():
+    from masac.errors import InvalidValueError
+
+    assert not make_batch("delta", seed=0).has_bed
+    with pytest.raises(InvalidValueError, match="bed: the delta has no disturbance bed"):
+        make_batch("delta", seed=0, bed=True)
+    with pytest.raises(InvalidValueError, match="bed: expected True or False"):
+        make_batch("agile_eye", seed=0, bed="yes")

@@ -127,6 +127,7 @@ class RobotSimBatch:
         perturb: str | None = None,
         closure_threshold: float | None = None,
         randomize: str | None = None,
+        bed: bool = False,
     ) -> None: ...
     def reset(
         self,
@@ -167,6 +168,10 @@ class RobotSimBatch:
     model_error_presets: list[str]
     randomization_presets: list[str]
     randomized: bool
+    bed: bool
+    has_bed: bool
+    bed_angles: NDArray[np.float64]
+    bed_rates: NDArray[np.float64]
     control_mode: str
     physics_dt: float
     control_period: float

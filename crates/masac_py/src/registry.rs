@@ -229,6 +229,9 @@ pub struct BatchOptions<'a> {
     pub randomize: Option<&'a str>,
     /// Replaces the robot's closure threshold.
     pub closure_threshold: Option<f64>,
+    /// Lets the robot's disturbance bed move its base (an error naming `bed` for a robot
+    /// without one).
+    pub bed: bool,
     pub num_envs: usize,
     pub seed: u64,
     pub num_threads: usize,
@@ -403,6 +406,9 @@ where
         if let Some(t) = o.closure_threshold {
             cfg.closure_threshold = t;
         }
+        if o.bed {
+            cfg = cfg.with_moving_bed()?;
+        }
         Ok(Box::new(Batch::new(
             cfg,
             o.num_envs,
@@ -466,6 +472,11 @@ pub trait DynBatch: Send + Sync {
     fn perturbations(&self) -> (Vec<&'static str>, Vec<f64>);
     /// Whether every episode draws a new robot.
     fn randomized(&self) -> bool;
+    /// Whether the robot has a disturbance bed, and whether it moves the base.
+    fn bed(&self) -> (bool, bool);
+    /// The bed's (roll, pitch, yaw) and their rates now, flat `(num_envs, 3)` each (zeros
+    /// when it does not move).
+    fn bed_state(&self) -> (Vec<f64>, Vec<f64>);
 }
 
 impl<R: Robot> DynBatch for Batch<R>
@@ -602,6 +613,12 @@ where
     fn randomized(&self) -> bool {
         self.config().randomization.is_some()
     }
+    fn bed(&self) -> (bool, bool) {
+        (self.config().bed.is_some(), self.config().bed_moves)
+    }
+    fn bed_state(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.bed_angles(), self.bed_rates())
+    }
 }
 
 #[cfg(test)]
@@ -696,6 +713,7 @@ mod tests {
                 perturb: None,
                 randomize: None,
                 closure_threshold: None,
+                bed: false,
                 num_envs: 2,
                 seed: 0,
                 num_threads: 1,

@@ -134,10 +134,12 @@ impl PyRobotSimBatch {
     /// a model-error preset of the robot or TOML text of model-error fields. `randomize`: domain
     /// randomization, a randomization preset of the robot (`randomization_presets`) or TOML
     /// text of `field = [low, high]` ranges: a new robot every episode, on top of `perturb`.
+    /// `bed`: the robot's disturbance bed rocks its base (a robot without one: an error naming
+    /// `bed`).
     #[new]
     #[pyo3(signature = (robot = "delta", num_envs = 1, control_mode = "torque",
         reference = "random", seed = 0, num_threads = 1, perturb = None,
-        closure_threshold = None, randomize = None))]
+        closure_threshold = None, randomize = None, bed = false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -150,6 +152,7 @@ impl PyRobotSimBatch {
         perturb: Option<String>,
         closure_threshold: Option<f64>,
         randomize: Option<String>,
+        bed: bool,
     ) -> PyResult<Self> {
         let mode: ControlMode = control_mode.parse().map_err(NativeError::from)?;
         if let Some(t) = closure_threshold {
@@ -169,6 +172,7 @@ impl PyRobotSimBatch {
                 perturb: perturb.as_deref(),
                 randomize: randomize.as_deref(),
                 closure_threshold,
+                bed,
                 num_envs,
                 seed,
                 num_threads,
@@ -497,6 +501,26 @@ impl PyRobotSimBatch {
     #[getter]
     fn randomized(&self) -> bool {
         self.inner.randomized()
+    }
+    /// Whether the robot's disturbance bed moves its base (`bed`).
+    #[getter]
+    fn bed(&self) -> bool {
+        self.inner.bed().1
+    }
+    /// Whether the robot stands on a disturbance bed (`bed=True` is possible).
+    #[getter]
+    fn has_bed(&self) -> bool {
+        self.inner.bed().0
+    }
+    /// The bed's (roll, pitch, yaw) now, `(num_envs, 3)` (zeros when it does not move).
+    #[getter]
+    fn bed_angles<'py>(&self, py: Python<'py>) -> PyResult<Array<'py>> {
+        to_out(py, self.inner.bed_state().0, vec![self.n(), 3])
+    }
+    /// The rates of the bed's angles now, `(num_envs, 3)`.
+    #[getter]
+    fn bed_rates<'py>(&self, py: Python<'py>) -> PyResult<Array<'py>> {
+        to_out(py, self.inner.bed_state().1, vec![self.n(), 3])
     }
     /// The names of the robot's domain randomizations (`randomize=`).
     #[getter]

@@ -102,7 +102,7 @@ _FORWARDED = frozenset(
     reference_names model_error_presets control_mode physics_dt control_period episode_steps
     closure_threshold limits theta thetadot measured_theta measured_thetadot motor_torque pose
     reference_pose pose_error time closure_error max_drift failed failure_reasons body_names
-    randomized randomization_presets""".split()
+    randomized randomization_presets bed has_bed bed_angles bed_rates""".split()
 )
 
 
@@ -187,9 +187,10 @@ class RobotSim:
 
     @property
     def s_d(self) -> np.ndarray:
-        """The shared dynamic state the agents observe ``(num_envs, 0)``: the generic robots
-        stand on a fixed base, so there is none (the Agile Eye's bed angles and rates are
-        :attr:`masac.robots.agile_eye.sim.AgileEyeSim.s_d`)."""
+        """The shared dynamic state the agents observe ``(num_envs, 0)``: the generic envs run
+        their robots on a fixed base, so there is none (a batch made with ``bed=True`` has its
+        bed's state in :attr:`bed_angles` and :attr:`bed_rates`; the Agile Eye's envs observe
+        theirs through :attr:`masac.robots.agile_eye.sim.AgileEyeSim.s_d`)."""
         return np.zeros((self.num_envs, 0))
 
     @property
@@ -308,6 +309,7 @@ def make_batch(
     randomize: Any = None,
     num_threads: int = 1,
     closure_threshold: float | None = None,
+    bed: bool = False,
 ) -> RobotSim:
     """``num_envs`` episodes of ``robot``, each in its own rapier world (:class:`RobotSim`).
 
@@ -334,6 +336,10 @@ def make_batch(
         num_threads: threads spreading the envs (1: the calling thread; 0: all cores).
         closure_threshold: closure error (``sim.closure_unit``) that fails an episode; the
             robot's own by default.
+        bed: the robot's disturbance bed rocks its base (the Agile Eye's; ``sim.has_bed``
+            says whether a robot has one, and a robot without one refuses it, naming ``bed``).
+            Its angles and rates are ``sim.bed_angles`` and ``sim.bed_rates``; the bodies are
+            drawn in the world frame, carried by it.
     """
     if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
         raise InvalidValueError(f"num_envs: expected an int >= 1, got {num_envs!r}")
@@ -343,6 +349,8 @@ def make_batch(
         raise InvalidValueError(f"control_mode: expected 'torque' or 'velocity', got {control_mode!r}")
     if not isinstance(reference, str):
         raise InvalidValueError(f"reference: expected a reference name, got {reference!r}")
+    if not isinstance(bed, (bool, np.bool_)):
+        raise InvalidValueError(f"bed: expected True or False, got {bed!r}")
     if seed is None:
         seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
     native = _native.RobotSimBatch(
@@ -355,5 +363,6 @@ def make_batch(
         _options_text("perturb", perturb),
         closure_threshold,
         _options_text("randomize", "default" if randomize is True else randomize),
+        bool(bed),
     )
     return RobotSim(native)
