@@ -85,3 +85,20 @@ def test_a_robot_without_a_bed_refuses_one_naming_bed():
         make_batch("delta", seed=0, bed=True)
     with pytest.raises(InvalidValueError, match="bed: expected True or False"):
         make_batch("agile_eye", seed=0, bed="yes")
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"physics_dt": -1.0}, "physics_dt: must be finite and > 0, got -1"),
+        ({"physics_dt": float("nan")}, "physics_dt: must be finite and > 0"),
+        ({"control_period": 0.0105}, r"control_period: must be a whole multiple of physics_dt \(0.001\)"),
+    ],
+)
+def test_timing_overrides_are_checked_as_the_robot_file_naming_the_argument(kwargs, message):
+    from masac.errors import InvalidValueError
+
+    with pytest.raises(InvalidValueError, match=message):
+        AgileEyeSim(**kwargs)
+    sim = AgileEyeSim(physics_dt=0.0005, control_period=0.01, seed=0)  # a valid override takes
+    assert sim.physics_dt == 0.0005 and round(sim.control_period / sim.physics_dt) == 20

@@ -416,9 +416,9 @@ impl Robot {
         }
     }
 
-    /// The robot with its physics step and control period replaced (`None`: the file's). Both
-    /// must be finite and positive, and the control period a whole multiple of the physics
-    /// step; the error names the argument.
+    /// The robot with its physics step and control period replaced (`None`: the file's),
+    /// checked as the file is ([`Robot::validate`]: both finite and positive, the control
+    /// period a whole multiple of the physics step); the error names the argument.
     pub fn with_timing(
         mut self,
         physics_dt: Option<f64>,
@@ -430,27 +430,13 @@ impl Robot {
         if let Some(cp) = control_period {
             self.simulation.control_period = cp;
         }
-        for (arg, v) in [
-            ("physics_dt", self.simulation.physics_dt),
-            ("control_period", self.simulation.control_period),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(SimError::invalid(
-                    arg,
-                    format!("must be finite and > 0, got {v}"),
-                ));
-            }
-        }
-        let ratio = self.simulation.control_period / self.simulation.physics_dt;
-        if (ratio - ratio.round()).abs() > 1e-9 * ratio || ratio.round() < 1.0 {
-            return Err(SimError::invalid(
-                "control_period",
-                format!(
-                    "must be a whole multiple of physics_dt ({}), got {}",
-                    self.simulation.physics_dt, self.simulation.control_period
-                ),
-            ));
-        }
+        self.validate().map_err(|e| match e {
+            SimError::Config { key, msg } => match key.strip_prefix("simulation.") {
+                Some(arg @ ("physics_dt" | "control_period")) => SimError::invalid(arg, msg),
+                _ => SimError::Config { key, msg },
+            },
+            other => other,
+        })?;
         Ok(self)
     }
 

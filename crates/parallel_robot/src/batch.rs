@@ -457,12 +457,14 @@ impl<R: Robot> Episode<R> {
             .copy_from_slice(self.mech.motor_velocities().as_slice());
         self.pose = pose;
         self.closure = self.mech.closure_error();
-        let limits = &self.drive.actuation.position_limits;
-        self.beyond = self
-            .q
-            .iter()
-            .zip(limits)
-            .any(|(x, [lo, hi])| *x < *lo || *x > *hi);
+        self.beyond = self.outside_position_limits(&self.q);
+    }
+
+    /// Whether a motor of `q` is outside its drive's position limits.
+    fn outside_position_limits(&self, q: &[f64]) -> bool {
+        q.iter()
+            .zip(&self.drive.actuation.position_limits)
+            .any(|(x, [lo, hi])| *x < *lo || *x > *hi)
     }
 
     /// The encoders' reading of the current state.
@@ -516,11 +518,8 @@ impl<R: Robot> Episode<R> {
         if cfg.robot.jacobian(q.as_slice(), pose).is_err() {
             return Some(Failure::Singular);
         }
-        let limits = &self.drive.actuation.position_limits;
         if cfg.position_limits == PositionLimitRule::Stop
-            && q.iter()
-                .zip(limits)
-                .any(|(x, [lo, hi])| *x < *lo || *x > *hi)
+            && self.outside_position_limits(q.as_slice())
         {
             return Some(Failure::PositionLimit);
         }
