@@ -222,14 +222,15 @@ fn stress(capacity: usize, layout: Layout, seconds: f64, interval_ms: u64) -> (u
             }
         }));
     }
-    // A roomy ring runs on (20 s at most) until a sampler has read an assembled row: on a
-    // loaded machine the assembler's first matches can come after `seconds`.
+    // A roomy ring runs on (60 s at most) until a sampler has read an assembled row: on a
+    // loaded machine, or under qemu, the assembler's first matches can come after `seconds`
+    // (a qemu-aarch64 run once had none within 21.5 s).
     let roomy = capacity >= 1 << 10;
     let t0 = Instant::now();
     while t0.elapsed().as_secs_f64() < seconds
         || (roomy
             && checked_asm.load(Ordering::Relaxed) == 0
-            && t0.elapsed().as_secs_f64() < seconds + 20.0)
+            && t0.elapsed().as_secs_f64() < seconds + 60.0)
     {
         std::thread::sleep(Duration::from_millis(20));
     }
