@@ -381,7 +381,7 @@ def profile_vector(n: int = 16, steps: int = 300, threads: int = 1) -> dict:
     native = 0.0
     for (fname, line, func), (_cc, nc, tt, _ct, _callers) in st.stats.items():
         rows.append((tt, nc, f"{Path(fname).name}:{line}({func})" if line else func))
-        if "AgileEyeSimBatch" in func and "'step'" in func:
+        if "RobotSimBatch" in func and "'step'" in func:
             native = tt
     rows.sort(reverse=True)
     buf = io.StringIO()

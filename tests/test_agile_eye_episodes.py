@@ -1,7 +1,8 @@
-"""The Agile Eye's two Python classes of episodes run one episode layer
-(``parallel_robot::batch``): :class:`masac.robots.agile_eye.sim.AgileEyeSim` (its envs' arrays,
-the bed) and :class:`masac.robots.RobotSim` (any robot's). With the bed at rest they give the
-same episodes bit for bit, and both report the position limit with the episode running on."""
+"""The Agile Eye's two Python classes of episodes run one native batch (``RobotSimBatch``, the
+episode layer ``parallel_robot::batch``): :class:`masac.robots.agile_eye.sim.AgileEyeSim` (its
+envs' arrays, the bed) and :class:`masac.robots.RobotSim` (any robot's). With the bed at rest
+they give the same episodes bit for bit, both report the position limit with the episode running
+on, and the first gives the figures of the native class of its own it had before."""
 
 from __future__ import annotations
 
@@ -102,3 +103,64 @@ def test_timing_overrides_are_checked_as_the_robot_file_naming_the_argument(kwar
         AgileEyeSim(**kwargs)
     sim = AgileEyeSim(physics_dt=0.0005, control_period=0.01, seed=0)  # a valid override takes
     assert sim.physics_dt == 0.0005 and round(sim.control_period / sim.physics_dt) == 20
+
+
+def test_the_class_on_the_generic_bindings_gives_the_figures_of_its_own_bindings():
+    # AgileEyeSim once had a native class of its own (AgileEyeSimBatch); it now wraps the
+    # RobotSimBatch every robot runs. These figures are that class's, printed by a build of
+    # 01df32a: everything on (the bed, a random reference, the `all` preset, randomization), then
+    # Euler-angle references per env in velocity mode with the timing and the solver replaced.
+    # Within one machine the two gave the same bits for 335 arrays of such runs; here rel 1e-9.
+    rng = np.random.default_rng(3)
+    sim = AgileEyeSim(num_envs=2, seed=5, perturb="all", randomize=True)
+    for _ in range(40):
+        sim.step(rng.normal(0, 0.4, (2, 3)))
+    pinned = {
+        "theta": [
+            [-1.5701932381952906, -3.138649875910862, -1.2131132669509161],
+            [-1.569820471513854, -0.008663251727253324, -1.4071646895440117],
+        ],
+        "bed_euler": [
+            [0.014531458732948322, -0.10130174642086683, -0.15719542187152494],
+            [0.019937767089239396, -0.09591725632967027, -0.028868912184350157],
+        ],
+        "theta_ref_next": [
+            [-0.2544770475846809, -0.10569583675853104, -0.002595101468212918],
+            [-0.4477424159744902, -0.04852472243827092, 0.008930131559165114],
+        ],
+        "kinetic_energy": [0.01717556421347571, 0.14792176855815828],
+    }
+    for name, value in pinned.items():
+        np.testing.assert_allclose(getattr(sim, name), value, rtol=1e-9, atol=1e-12, err_msg=name)
+    t = np.arange(60) * 0.01
+    euler = np.stack([0.3 * np.sin(2 * t), 0.2 * np.cos(3 * t), 0.1 * np.sin(5 * t)], axis=1)
+    sim = AgileEyeSim(
+        num_envs=2,
+        control_mode="velocity",
+        bed=False,
+        reference=np.stack([euler, 0.5 * euler], axis=1),
+        seed=11,
+        physics_dt=5e-4,
+        substeps=2,
+        projection=False,
+    )
+    for _ in range(30):
+        sim.step(rng.normal(0, 0.5, (2, 3)))
+    np.testing.assert_allclose(
+        sim.theta,
+        [
+            [-0.07061378984789718, 0.17855594750713563, -0.11001436727185902],
+            [-0.04443345875312723, 0.06337663260099877, -0.06440571853538848],
+        ],
+        rtol=1e-9,
+        atol=1e-12,
+    )
+    np.testing.assert_allclose(
+        sim.theta_ref_clean,
+        [
+            [-0.2100514246864193, 0.0050004724672286695, -0.08499201169674414],
+            [-0.10745055297508421, 0.0022569025344281787, -0.040741345952245545],
+        ],
+        rtol=1e-9,
+        atol=1e-12,
+    )

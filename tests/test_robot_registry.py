@@ -92,11 +92,20 @@ def test_robot_kind_reads_paths_text_and_dicts_alike(tmp_path):
     assert robot_kind({"robot": "delta", "name": "mine", "geometry": {"base_radius": 0.3}}) == "delta"
 
 
-def test_a_file_of_another_robot_is_refused_by_the_parser_naming_robot():
-    # The Agile Eye's own simulator reads Agile Eye files only; the key says what went wrong.
+def test_a_file_of_another_robot_is_refused_by_the_agile_eye_class_naming_robot():
+    # AgileEyeSim runs Agile Eye files only: a file whose key names another robot, or that robot's
+    # own file, is refused before anything is built, and the error says which robot it describes.
+    renamed = robot_file_text("agile_eye").replace('robot = "agile_eye"', 'robot = "delta"')
+    for text in (renamed, robot_file_text("delta")):
+        with pytest.raises(InvalidValueError, match="^robot: the file describes a delta, .*make_batch"):
+            AgileEyeSim(robot=text)
+
+
+def test_the_agile_eye_parser_refuses_a_file_naming_another_robot():
+    # Read by the Agile Eye's own parser, the key says what went wrong.
     text = robot_file_text("agile_eye").replace('robot = "agile_eye"', 'robot = "delta"')
     with pytest.raises(ConfigError, match='"robot".*"delta"'):
-        AgileEyeSim(robot=text)
+        _native.RobotDynamics(text)
 
 
 def test_the_batch_writes_its_robot_back_with_the_key():

@@ -43,16 +43,16 @@ class NonFiniteError(MasacError, ValueError):
     """An input holds NaN or infinity; nothing was changed."""
 
 
-class NotARotationError(MasacError, ValueError):
-    """A matrix that must be a rotation is not one within 1e-6."""
+class InvalidValueError(MasacError, ValueError):
+    """A value out of its allowed range, or an unknown option."""
+
+
+class NotARotationError(InvalidValueError):
+    """A matrix that must be a rotation is not one within 1e-6 (an invalid value)."""
 
 
 class SingularityError(MasacError, ValueError):
     """An orientation on a singular curve of the robot, where the Jacobian is undefined."""
-
-
-class InvalidValueError(MasacError, ValueError):
-    """A value out of its allowed range, or an unknown option."""
 
 
 class ConfigError(MasacError, ValueError):

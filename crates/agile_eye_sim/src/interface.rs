@@ -53,12 +53,11 @@ impl From<SimError> for RobotError {
                 index,
                 deviation,
                 tolerance,
-            } => RobotError::InvalidValue {
+            } => RobotError::NotARotation {
                 arg,
-                msg: format!(
-                    "item {index} is not a rotation matrix (deviation {deviation:.3e} > \
-                     {tolerance:.1e})"
-                ),
+                index,
+                deviation,
+                tolerance,
             },
             SimError::Singular { arg, index, det } => RobotError::Singular {
                 arg,

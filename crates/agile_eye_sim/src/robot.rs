@@ -416,30 +416,6 @@ impl Robot {
         }
     }
 
-    /// The robot with its physics step and control period replaced (`None`: the file's),
-    /// checked as the file is ([`Robot::validate`]: both finite and positive, the control
-    /// period a whole multiple of the physics step); the error names the argument.
-    pub fn with_timing(
-        mut self,
-        physics_dt: Option<f64>,
-        control_period: Option<f64>,
-    ) -> SimResult<Self> {
-        if let Some(dt) = physics_dt {
-            self.simulation.physics_dt = dt;
-        }
-        if let Some(cp) = control_period {
-            self.simulation.control_period = cp;
-        }
-        self.validate().map_err(|e| match e {
-            SimError::Config { key, msg } => match key.strip_prefix("simulation.") {
-                Some(arg @ ("physics_dt" | "control_period")) => SimError::invalid(arg, msg),
-                _ => SimError::Config { key, msg },
-            },
-            other => other,
-        })?;
-        Ok(self)
-    }
-
     /// The description as TOML text (parses back to the same robot).
     pub fn to_toml_string(&self) -> String {
         toml::to_string(self).expect("a robot always serialises")

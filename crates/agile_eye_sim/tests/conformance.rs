@@ -78,7 +78,7 @@ fn the_adapters_errors_name_the_argument() {
     }
     let not_a_rotation = 2.0 * nalgebra::Matrix3::identity();
     match ParallelRobot::ik(&robot, &not_a_rotation) {
-        Err(RobotError::InvalidValue { arg, .. }) => assert_eq!(arg, "R"),
+        Err(RobotError::NotARotation { arg, .. }) => assert_eq!(arg, "R"),
         other => panic!("{other:?}"),
     }
 }

@@ -75,6 +75,7 @@ fn class_and_message(e: &NativeError) -> (&'static str, String) {
             let class = match r {
                 R::Shape { .. } => "ShapeError",
                 R::NonFinite { .. } => "NonFiniteError",
+                R::NotARotation { .. } => "NotARotationError",
                 R::Singular { .. } => "SingularityError",
                 R::Unreachable { .. } | R::InvalidValue { .. } => "InvalidValueError",
                 R::Config { .. } => "ConfigError",

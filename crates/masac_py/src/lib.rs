@@ -1,6 +1,7 @@
 //! `masac._native`: the Python bindings of masac's Rust core.
 //!
-//! One crate wraps the pure crates (`agile_eye_sim`, `ea_buffer`, `ensemble_mlp`, `tracking_task`). Shapes are
+//! One crate wraps the pure crates (the robots behind `parallel_robot`, `ea_buffer`,
+//! `ensemble_mlp`, `tracking_task`). Shapes are
 //! checked here, values in the core; every error goes through [`errors::enter_native`] or the
 //! `From<NativeError> for PyErr` conversion, which raise classes of `masac.errors`.
 //!
@@ -16,7 +17,6 @@ mod errors;
 mod kinematics;
 mod registry;
 mod robot_sim;
-mod sim;
 mod task;
 
 use pyo3::prelude::*;
@@ -38,8 +38,6 @@ mod _native {
     };
     #[pymodule_export]
     use super::robot_sim::{robot_file_kind, robot_file_text, robot_names, PyRobotSimBatch};
-    #[pymodule_export]
-    use super::sim::PySimBatch;
     #[pymodule_export]
     use super::task::{reward, rmse_per_joint};
 

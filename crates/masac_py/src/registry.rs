@@ -19,7 +19,7 @@
 use crate::errors::{NativeError, NativeResult};
 use parallel_robot::{
     Actuation, Batch, BatchConfig, Body, ControlMode, Limb, Mechanism, ModelError, PoseOf,
-    Randomization, Robot, RobotError, RobotResult, Seeds, TaskSpace,
+    Randomization, Robot, RobotError, RobotResult, Seeds, SolverSettings, TaskSpace,
 };
 
 /// How a robot file written before the `robot` key existed is recognised as one robot's.
@@ -134,12 +134,16 @@ pub fn file_kind(text: &str) -> NativeResult<&'static RobotEntry> {
     kind_of_table(&table)
 }
 
-/// `robot`: a registered name (its shipped file) or a path to a robot file, read by the parser
-/// of the robot the file describes ([`file_kind`]). A file that is not TOML goes to the parser
-/// of unmarked files, which names what is wrong with it.
+/// `robot`: a registered name (its shipped file), a path to a robot file, or a robot file's
+/// text (anything with a line break), read by the parser of the robot the file describes
+/// ([`file_kind`]). A file that is not TOML goes to the parser of unmarked files, which names
+/// what is wrong with it.
 pub fn load(robot: &str) -> NativeResult<Box<dyn DynRobot>> {
     if let Some(e) = entry(robot) {
         return Ok((e.from_toml)(e.default_toml)?);
+    }
+    if robot.contains('\n') {
+        return load_text(robot);
     }
     let looks_like_path = robot.contains('/') || robot.contains('\\') || robot.ends_with(".toml");
     if !looks_like_path {
@@ -152,11 +156,16 @@ pub fn load(robot: &str) -> NativeResult<Box<dyn DynRobot>> {
         path: format!("robot: {robot}"),
         msg: e.to_string(),
     })?;
+    load_text(&text)
+}
+
+/// A robot file's text, read by the parser of the robot it describes.
+fn load_text(text: &str) -> NativeResult<Box<dyn DynRobot>> {
     let entry = match text.parse::<toml::Table>() {
         Ok(table) => kind_of_table(&table)?,
         Err(_) => unmarked_default(),
     };
-    Ok((entry.from_toml)(&text)?)
+    Ok((entry.from_toml)(text)?)
 }
 
 /// `perturb`: a preset name of the robot, or TOML text of model-error fields.
@@ -232,9 +241,40 @@ pub struct BatchOptions<'a> {
     /// Lets the robot's disturbance bed move its base (an error naming `bed` for a robot
     /// without one).
     pub bed: bool,
+    /// Replace the robot file's physics step and control period (s; checked by the robot's
+    /// own rules, [`parallel_robot::RobotFile::with_timing`]).
+    pub physics_dt: Option<f64>,
+    pub control_period: Option<f64>,
+    /// Replace the robot's solver settings: rapier's substeps per physics step, its velocity
+    /// iterations per substep, and the projection onto the closure manifold.
+    pub substeps: Option<usize>,
+    pub pgs_iterations: Option<usize>,
+    pub projection: Option<bool>,
     pub num_envs: usize,
     pub seed: u64,
     pub num_threads: usize,
+}
+
+impl Default for BatchOptions<'_> {
+    /// Torque mode, the home reference, the robot file as it is, one env on one thread.
+    fn default() -> Self {
+        BatchOptions {
+            control_mode: ControlMode::Torque,
+            reference: "home",
+            perturb: None,
+            randomize: None,
+            closure_threshold: None,
+            bed: false,
+            physics_dt: None,
+            control_period: None,
+            substeps: None,
+            pgs_iterations: None,
+            projection: None,
+            num_envs: 1,
+            seed: 0,
+            num_threads: 1,
+        }
+    }
 }
 
 /// One robot description, whatever its type: what the bindings ask of a robot.
@@ -397,14 +437,27 @@ where
     }
 
     fn build_batch(&self, o: &BatchOptions<'_>) -> NativeResult<Box<dyn DynBatch>> {
-        let reference = self.named_reference(o.reference)?;
-        let error = model_error(self, o.perturb)?;
-        let mut cfg = BatchConfig::new(self.clone(), o.control_mode, reference, error)?;
-        if let Some(r) = randomization(self, o.randomize)? {
+        let robot = match (o.physics_dt, o.control_period) {
+            (None, None) => self.clone(),
+            (dt, period) => self.with_timing(dt, period)?,
+        };
+        let reference = robot.named_reference(o.reference)?;
+        let error = model_error(&robot, o.perturb)?;
+        let mut cfg = BatchConfig::new(robot.clone(), o.control_mode, reference, error)?;
+        if let Some(r) = randomization(&robot, o.randomize)? {
             cfg = cfg.with_randomization(r)?;
         }
         if let Some(t) = o.closure_threshold {
             cfg.closure_threshold = t;
+        }
+        if let Some(s) = o.substeps {
+            cfg.solver.substeps = s;
+        }
+        if let Some(p) = o.pgs_iterations {
+            cfg.solver.pgs_iterations = p;
+        }
+        if let Some(p) = o.projection {
+            cfg.solver.projection = p;
         }
         if o.bed {
             cfg = cfg.with_moving_bed()?;
@@ -437,6 +490,12 @@ pub trait DynBatch: Send + Sync {
     fn closure_unit(&self) -> &'static str;
     /// The simulated robot's drives.
     fn actuation(&self) -> Actuation;
+    /// The robot the rapier worlds simulate (model error included) as TOML text.
+    fn simulated_toml(&self) -> String;
+    /// Physics steps per control period.
+    fn steps_per_control(&self) -> usize;
+    /// The solver settings the worlds run.
+    fn solver(&self) -> SolverSettings;
     /// `references`: flat poses of `count` trajectories of equal length (one for every reset
     /// env, or one for all), each pose `pose_shape` values.
     fn reset(
@@ -447,6 +506,9 @@ pub trait DynBatch: Send + Sync {
         references: Option<(&[f64], usize)>,
     ) -> RobotResult<()>;
     fn step(&mut self, commands: &[f64]) -> RobotResult<()>;
+    /// `steps` control periods of `commands` `(steps, num_envs, dof)`: the motor angles and
+    /// speeds after each, `(steps, num_envs, dof)` each.
+    fn rollout(&mut self, commands: &[f64], steps: usize) -> RobotResult<(Vec<f64>, Vec<f64>)>;
     fn theta(&self) -> Vec<f64>;
     fn thetadot(&self) -> Vec<f64>;
     fn measured_theta(&self) -> Vec<f64>;
@@ -477,6 +539,11 @@ pub trait DynBatch: Send + Sync {
     /// The bed's (roll, pitch, yaw) and their rates now, flat `(num_envs, 3)` each (zeros
     /// when it does not move).
     fn bed_state(&self) -> (Vec<f64>, Vec<f64>);
+    /// The bed of env `env` at `times` (s since its reset): flat `(len, 9)`, the angles, their
+    /// rates and accelerations (zeros when it does not move); an env out of range names `env`.
+    fn bed_signal(&self, env: usize, times: &[f64]) -> RobotResult<Vec<f64>>;
+    /// Each robot's kinetic energy relative to its base (J), rotor inertia included.
+    fn kinetic_energy(&self) -> Vec<f64>;
 }
 
 impl<R: Robot> DynBatch for Batch<R>
@@ -510,6 +577,15 @@ where
     fn actuation(&self) -> Actuation {
         Batch::actuation(self)
     }
+    fn simulated_toml(&self) -> String {
+        self.config().simulated.to_toml()
+    }
+    fn steps_per_control(&self) -> usize {
+        self.config().steps_per_control
+    }
+    fn solver(&self) -> SolverSettings {
+        self.config().solver
+    }
     fn reset(
         &mut self,
         seeds: Seeds,
@@ -536,7 +612,11 @@ where
                     .map(|j| {
                         flat[j * per..(j + 1) * per]
                             .chunks(size)
-                            .map(|p| <R::Space as TaskSpace>::from_flat("reference", p))
+                            .enumerate()
+                            .map(|(k, p)| {
+                                <R::Space as TaskSpace>::from_flat("reference", p)
+                                    .map_err(|e| e.at_item(k))
+                            })
                             .collect::<RobotResult<Vec<_>>>()
                             .map(std::sync::Arc::new)
                     })
@@ -548,6 +628,9 @@ where
     }
     fn step(&mut self, commands: &[f64]) -> RobotResult<()> {
         Batch::step(self, commands)
+    }
+    fn rollout(&mut self, commands: &[f64], steps: usize) -> RobotResult<(Vec<f64>, Vec<f64>)> {
+        Batch::rollout(self, commands, steps)
     }
     fn theta(&self) -> Vec<f64> {
         Batch::theta(self)
@@ -618,6 +701,23 @@ where
     }
     fn bed_state(&self) -> (Vec<f64>, Vec<f64>) {
         (self.bed_angles(), self.bed_rates())
+    }
+    fn bed_signal(&self, env: usize, times: &[f64]) -> RobotResult<Vec<f64>> {
+        let n = Batch::num_envs(self);
+        let episode = self.episodes().get(env).ok_or_else(|| {
+            RobotError::invalid("env", format!("{env} out of range for {n} envs"))
+        })?;
+        let cfg = self.config();
+        Ok(times
+            .iter()
+            .flat_map(|t| episode.bed_signal(cfg, *t))
+            .collect())
+    }
+    fn kinetic_energy(&self) -> Vec<f64> {
+        self.episodes()
+            .iter()
+            .map(|e| e.mechanism().kinetic_energy())
+            .collect()
     }
 }
 
@@ -704,19 +804,91 @@ mod tests {
     }
 
     #[test]
+    fn timing_and_solver_overrides_reach_every_robots_batch() {
+        for e in ROBOTS {
+            let robot = load(e.name).unwrap();
+            let options = BatchOptions {
+                physics_dt: Some(5e-4),
+                control_period: Some(0.02),
+                substeps: Some(3),
+                pgs_iterations: Some(2),
+                projection: Some(false),
+                ..BatchOptions::default()
+            };
+            let batch = robot.build_batch(&options).unwrap();
+            assert_eq!(batch.physics_dt(), 5e-4, "{}", e.name);
+            assert_eq!(batch.steps_per_control(), 40, "{}", e.name);
+            let solver = batch.solver();
+            assert_eq!(
+                (solver.substeps, solver.pgs_iterations),
+                (3, 2),
+                "{}",
+                e.name
+            );
+            assert!(!solver.projection, "{}", e.name);
+            // The batch's robot is the timed one: its file says so.
+            assert!(
+                batch.robot().to_toml().contains("physics_dt = 0.0005"),
+                "{}",
+                e.name
+            );
+            // Without overrides, the robot file's own timing.
+            let plain = robot.build_batch(&BatchOptions::default()).unwrap();
+            assert_eq!(plain.robot().to_toml(), robot.to_toml(), "{}", e.name);
+        }
+    }
+
+    #[test]
+    fn a_bad_timing_override_names_its_argument() {
+        for e in ROBOTS {
+            let robot = load(e.name).unwrap();
+            for (dt, period, arg) in [
+                (Some(-1e-3), None, "physics_dt"),
+                (Some(f64::NAN), None, "physics_dt"),
+                (Some(1e-3), Some(0.0105), "control_period"),
+                (None, Some(0.0), "control_period"),
+            ] {
+                let options = BatchOptions {
+                    physics_dt: dt,
+                    control_period: period,
+                    ..BatchOptions::default()
+                };
+                match robot.build_batch(&options).map(|_| ()) {
+                    Err(NativeError::Robot(RobotError::InvalidValue { arg: got, .. })) => {
+                        assert_eq!(got, arg, "{}: {dt:?} {period:?}", e.name)
+                    }
+                    other => panic!("{}: {dt:?} {period:?}: {other:?}", e.name),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_bed_signal_of_an_env_out_of_range_names_env() {
+        let batch = load("agile_eye")
+            .unwrap()
+            .build_batch(&BatchOptions {
+                bed: true,
+                num_envs: 2,
+                ..BatchOptions::default()
+            })
+            .unwrap();
+        let signal = batch.bed_signal(1, &[0.0, 0.25]).unwrap();
+        assert_eq!(signal.len(), 18);
+        assert!(signal[9..].iter().any(|v| *v != 0.0), "the bed moves");
+        match batch.bed_signal(2, &[0.0]) {
+            Err(RobotError::InvalidValue { arg, .. }) => assert_eq!(arg, "env"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
     fn each_robot_builds_a_batch_by_its_entry() {
         for e in ROBOTS {
             let robot = load(e.name).unwrap();
             let options = BatchOptions {
-                control_mode: ControlMode::Torque,
-                reference: "home",
-                perturb: None,
-                randomize: None,
-                closure_threshold: None,
-                bed: false,
                 num_envs: 2,
-                seed: 0,
-                num_threads: 1,
+                ..BatchOptions::default()
             };
             let batch = robot.build_batch(&options).unwrap();
             assert_eq!(batch.num_envs(), 2);

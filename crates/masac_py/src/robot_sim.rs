@@ -7,7 +7,8 @@
 //! `(num_envs, *pose_shape)` for the platform's pose (`(3,)` for a position, `(3, 3)` for an
 //! orientation). Shapes are checked here, values in the core; `reset` and `step` release the
 //! GIL through [`enter_native`]; every error is a class of `masac.errors` naming its argument.
-//! `AgileEyeSimBatch` runs the same layer for the Agile Eye, with the arrays its Python class reads.
+//! The Agile Eye's Python class (`masac.robots.agile_eye.sim.AgileEyeSim`) wraps this one too,
+//! with the arrays and arguments its envs read.
 
 use crate::arrays::{exact_shape, slice, to_out, Array};
 use crate::errors::{enter_native, leading_shape, NativeError};
@@ -128,18 +129,23 @@ impl PyRobotSimBatch {
 
 #[pymethods]
 impl PyRobotSimBatch {
-    /// `robot`: a built-in name (`robot_names()`) or a path to a robot file. `reference`:
+    /// `robot`: a built-in name (`robot_names()`), a path to a robot file, or a robot file's
+    /// text (TOML with a line break). `reference`:
     /// `"random"` (a new random smooth reference every episode), `"home"`, or one of the
     /// robot's named paths (the Delta: `"adept"`, `"circle"`, `"figure_eight"`). `perturb`:
     /// a model-error preset of the robot or TOML text of model-error fields. `randomize`: domain
     /// randomization, a randomization preset of the robot (`randomization_presets`) or TOML
     /// text of `field = [low, high]` ranges: a new robot every episode, on top of `perturb`.
     /// `bed`: the robot's disturbance bed rocks its base (a robot without one: an error naming
-    /// `bed`).
+    /// `bed`). `physics_dt`, `control_period` (s): replace the robot file's, checked by its
+    /// rules. `substeps`, `pgs_iterations`, `projection`: replace the robot's solver settings
+    /// (rapier's substeps per physics step and velocity iterations per substep, the projection
+    /// onto the closure manifold after every physics step).
     #[new]
     #[pyo3(signature = (robot = "delta", num_envs = 1, control_mode = "torque",
         reference = "random", seed = 0, num_threads = 1, perturb = None,
-        closure_threshold = None, randomize = None, bed = false))]
+        closure_threshold = None, randomize = None, bed = false, physics_dt = None,
+        control_period = None, substeps = None, pgs_iterations = None, projection = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -153,6 +159,11 @@ impl PyRobotSimBatch {
         closure_threshold: Option<f64>,
         randomize: Option<String>,
         bed: bool,
+        physics_dt: Option<f64>,
+        control_period: Option<f64>,
+        substeps: Option<usize>,
+        pgs_iterations: Option<usize>,
+        projection: Option<bool>,
     ) -> PyResult<Self> {
         let mode: ControlMode = control_mode.parse().map_err(NativeError::from)?;
         if let Some(t) = closure_threshold {
@@ -173,6 +184,11 @@ impl PyRobotSimBatch {
                 randomize: randomize.as_deref(),
                 closure_threshold,
                 bed,
+                physics_dt,
+                control_period,
+                substeps,
+                pgs_iterations,
+                projection,
                 num_envs,
                 seed,
                 num_threads,
@@ -264,6 +280,31 @@ impl PyRobotSimBatch {
         enter_native(py, move || Ok(inner.step(c)?))
     }
 
+    /// `T` control periods of `commands` `(T, num_envs, dof)` in one call: the motor angles
+    /// and speeds after each, `(T, num_envs, dof)` each.
+    fn rollout<'py>(
+        &mut self,
+        py: Python<'py>,
+        commands: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<(Array<'py>, Array<'py>)> {
+        let (n, dof) = (self.n(), self.dof());
+        let shape = commands.shape().to_vec();
+        if shape.len() != 3 || shape[1] != n || shape[2] != dof {
+            return Err(NativeError::Shape(format!(
+                "commands: expected shape (T, {n}, {dof}), got {shape:?}"
+            ))
+            .into());
+        }
+        let steps = shape[0];
+        let c = slice("commands", &commands)?;
+        let inner = &mut self.inner;
+        let (th, thd) = enter_native(py, move || Ok(inner.rollout(c, steps)?))?;
+        Ok((
+            to_out(py, th, vec![steps, n, dof])?,
+            to_out(py, thd, vec![steps, n, dof])?,
+        ))
+    }
+
     /// The robot's name (from its file).
     #[getter]
     fn robot_name(&self) -> String {
@@ -273,6 +314,11 @@ impl PyRobotSimBatch {
     #[getter]
     fn robot_toml(&self) -> String {
         self.inner.robot().to_toml()
+    }
+    /// The robot the physics runs as TOML text: the nominal one with `perturb` applied.
+    #[getter]
+    fn simulated_robot_toml(&self) -> String {
+        self.inner.simulated_toml()
     }
     #[getter]
     fn num_envs(&self) -> usize {
@@ -336,6 +382,21 @@ impl PyRobotSimBatch {
     #[getter]
     fn control_period(&self) -> f64 {
         self.inner.control_period()
+    }
+    /// Physics steps per control period.
+    #[getter]
+    fn steps_per_control(&self) -> usize {
+        self.inner.steps_per_control()
+    }
+    /// Rapier's substeps per physics step.
+    #[getter]
+    fn substeps(&self) -> usize {
+        self.inner.solver().substeps
+    }
+    /// Whether the passive joints are projected onto the closure manifold after every step.
+    #[getter]
+    fn projection(&self) -> bool {
+        self.inner.solver().projection
     }
     #[getter]
     fn episode_steps(&self) -> usize {
@@ -420,9 +481,10 @@ impl PyRobotSimBatch {
         let n = self.n();
         to_out(py, self.inner.time(), vec![n])
     }
-    /// Every rigid body's pose in the base frame as rapier holds it: `(num_envs, bodies, 7)` =
-    /// position (x, y, z) then unit quaternion (w, x, y, z), the bodies in the order of
-    /// `body_names` (the layout of `AgileEyeSimBatch.body_poses`). Reading them changes nothing.
+    /// Every rigid body's pose in the world frame as rapier holds it, carried by the bed where
+    /// it moves (the base frame at rest otherwise): `(num_envs, bodies, 7)` = position
+    /// (x, y, z) then unit quaternion (w, x, y, z), the bodies in the order of `body_names`.
+    /// Reading them changes nothing.
     fn body_poses<'py>(&mut self, py: Python<'py>) -> PyResult<Array<'py>> {
         let (n, k) = (self.n(), self.body_names().len());
         to_out(py, self.inner.body_poses(), vec![n, k, 7])
@@ -521,6 +583,26 @@ impl PyRobotSimBatch {
     #[getter]
     fn bed_rates<'py>(&self, py: Python<'py>) -> PyResult<Array<'py>> {
         to_out(py, self.inner.bed_state().1, vec![self.n(), 3])
+    }
+    /// The bed of env `env` at `times` (s since its reset): `(len(times), 9)`, the (roll,
+    /// pitch, yaw), their rates, their accelerations (zeros when it does not move).
+    fn bed_signal<'py>(
+        &self,
+        py: Python<'py>,
+        env: usize,
+        times: Vec<f64>,
+    ) -> PyResult<Array<'py>> {
+        let data = self
+            .inner
+            .bed_signal(env, &times)
+            .map_err(NativeError::from)?;
+        to_out(py, data, vec![times.len(), 9])
+    }
+    /// Each robot's kinetic energy relative to its base `(num_envs,)` (J), rotor inertia
+    /// included.
+    #[getter]
+    fn kinetic_energy<'py>(&self, py: Python<'py>) -> PyResult<Array<'py>> {
+        to_out(py, self.inner.kinetic_energy(), vec![self.n()])
     }
     /// The names of the robot's domain randomizations (`randomize=`).
     #[getter]

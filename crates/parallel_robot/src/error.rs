@@ -28,6 +28,15 @@ pub enum RobotError {
         index: usize,
         measure: f64,
     },
+    /// A matrix that must be a rotation and is not one within `tolerance` (the largest entry
+    /// of `R^T R - I`, or `|det R - 1|`). `index` is the item's in the array given.
+    #[error("{arg}: item {index} is not a rotation matrix (deviation {deviation:.3e} > {tolerance:.1e})")]
+    NotARotation {
+        arg: String,
+        index: usize,
+        deviation: f64,
+        tolerance: f64,
+    },
     /// A pose the robot cannot reach (inverse kinematics has no real solution).
     #[error("{arg}: item {index} is outside the reachable workspace: {msg}")]
     Unreachable {
@@ -51,6 +60,32 @@ pub type RobotResult<T> = Result<T, RobotError>;
 
 impl RobotError {
     /// An [`RobotError::InvalidValue`] naming `arg`.
+    /// The error with the item it is about set to `index`, where it names one: a check of one
+    /// item ([`crate::TaskSpace::from_flat`]) reports item 0, and a caller reading an array of
+    /// them says which.
+    pub fn at_item(self, index: usize) -> Self {
+        match self {
+            Self::NotARotation {
+                arg,
+                deviation,
+                tolerance,
+                ..
+            } => Self::NotARotation {
+                arg,
+                index,
+                deviation,
+                tolerance,
+            },
+            Self::Singular { arg, measure, .. } => Self::Singular {
+                arg,
+                index,
+                measure,
+            },
+            Self::Unreachable { arg, msg, .. } => Self::Unreachable { arg, index, msg },
+            other => other,
+        }
+    }
+
     pub fn invalid(arg: impl Into<String>, msg: impl Into<String>) -> Self {
         Self::InvalidValue {
             arg: arg.into(),

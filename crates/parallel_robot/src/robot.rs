@@ -335,6 +335,48 @@ pub trait RobotFile: ParallelRobot {
 
     /// The description as TOML text, `robot` key included: it parses back to the same robot.
     fn to_toml(&self) -> String;
+
+    /// The robot with its physics step and control period replaced (`None`: the file's). The
+    /// file keeps them in `[simulation]` (`physics_dt`, `control_period`: every robot file
+    /// does, docs/adding_a_robot.md), so the robot is written back with the new values and
+    /// read again: the robot's own checks apply (finite and positive, the control period a
+    /// whole multiple of the physics step, whatever else it asks), and an error names
+    /// `physics_dt` or `control_period`.
+    fn with_timing(&self, physics_dt: Option<f64>, control_period: Option<f64>) -> RobotResult<Self>
+    where
+        Self: Sized,
+    {
+        let mut file: toml::Table = self.to_toml().parse().map_err(|e: toml::de::Error| {
+            RobotError::invalid(
+                "robot",
+                format!("does not write valid TOML: {}", e.message()),
+            )
+        })?;
+        let simulation = file
+            .entry("simulation")
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        let Some(simulation) = simulation.as_table_mut() else {
+            return Err(RobotError::invalid(
+                "robot",
+                "its [simulation] is not a table",
+            ));
+        };
+        for (key, value) in [
+            ("physics_dt", physics_dt),
+            ("control_period", control_period),
+        ] {
+            if let Some(v) = value {
+                simulation.insert(key.to_string(), toml::Value::Float(v));
+            }
+        }
+        Self::from_toml(&file.to_string()).map_err(|e| match e {
+            RobotError::Config { key, msg } => match key.strip_prefix("simulation.") {
+                Some(arg @ ("physics_dt" | "control_period")) => RobotError::invalid(arg, msg),
+                _ => RobotError::Config { key, msg },
+            },
+            other => other,
+        })
+    }
 }
 
 /// A robot masac can use: every trait of the interface.

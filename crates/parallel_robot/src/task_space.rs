@@ -21,6 +21,10 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::fmt::Debug;
 
+/// How far a matrix may be from a rotation ([`So3`]'s poses): the largest entry of
+/// `R^T R - I` and `|det R - 1|`.
+pub const ROTATION_TOLERANCE: f64 = 1e-6;
+
 /// A set of platform poses with its geometry.
 pub trait TaskSpace: 'static + Sized {
     /// One pose.
@@ -49,7 +53,8 @@ pub trait TaskSpace: 'static + Sized {
     /// The pose as a flat array (row-major for matrices).
     fn to_flat(p: &Self::Pose) -> Vec<f64>;
 
-    /// A pose from its flat array; the error names `arg`.
+    /// A pose from its flat array; the error names `arg` (as item 0: a caller reading an array
+    /// of poses names the item, [`crate::RobotError::at_item`]).
     fn from_flat(arg: &str, values: &[f64]) -> crate::RobotResult<Self::Pose>;
 
     /// Whether `p` lies inside `bounds`.
@@ -154,11 +159,13 @@ impl TaskSpace for So3 {
             .abs()
             .max()
             .max((r.determinant() - 1.0).abs());
-        if deviation > 1e-6 {
-            return Err(crate::RobotError::invalid(
-                arg,
-                format!("is not a rotation matrix (deviation {deviation:.3e} > 1e-6)"),
-            ));
+        if deviation > ROTATION_TOLERANCE {
+            return Err(crate::RobotError::NotARotation {
+                arg: arg.to_string(),
+                index: 0,
+                deviation,
+                tolerance: ROTATION_TOLERANCE,
+            });
         }
         Ok(r)
     }

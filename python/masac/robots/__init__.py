@@ -102,7 +102,8 @@ _FORWARDED = frozenset(
     reference_names model_error_presets control_mode physics_dt control_period episode_steps
     closure_threshold limits theta thetadot measured_theta measured_thetadot motor_torque pose
     reference_pose pose_error time closure_error max_drift failed failure_reasons body_names
-    randomized randomization_presets bed has_bed bed_angles bed_rates""".split()
+    randomized randomization_presets bed has_bed bed_angles bed_rates simulated_robot_toml
+    steps_per_control substeps projection kinetic_energy""".split()
 )
 
 
@@ -119,6 +120,9 @@ class RobotSim:
 
     def __init__(self, native: _native.RobotSimBatch):
         self._native = native
+        # read on every step: kept as plain attributes (they never change)
+        self.num_envs = native.num_envs
+        self.dof = native.dof
 
     def __getattr__(self, name: str) -> Any:
         if name in _FORWARDED:
@@ -180,6 +184,25 @@ class RobotSim:
         """:meth:`step` (the name the batch env calls on every simulator)."""
         self.step(command)
 
+    def rollout(self, commands: Any) -> tuple[np.ndarray, np.ndarray]:
+        """All ``T`` control periods of ``commands`` ``(T, num_envs, dof)`` in one call; returns
+        ``(theta, thetadot)``, each ``(T, num_envs, dof)``, the states after each period."""
+        c = as_f64("commands", commands)
+        if c.ndim != 3 or c.shape[1:] != (self.num_envs, self.dof):
+            raise ShapeError(f"commands: expected shape (T, {self.num_envs}, {self.dof}), got {c.shape}")
+        return self._native.rollout(c)
+
+    def bed_signal(self, env: Any, times: Any) -> np.ndarray:
+        """The bed of env ``env`` at ``times`` (s since its reset): ``(len(times), 9)`` = the
+        (roll, pitch, yaw), their rates, their accelerations (zeros where it does not move)."""
+        try:
+            e = operator.index(env)
+        except TypeError:
+            raise InvalidValueError(f"env: expected an int, got {env!r}") from None
+        if not 0 <= e < self.num_envs:
+            raise InvalidValueError(f"env: {e} out of range for {self.num_envs} envs")
+        return self._native.bed_signal(e, as_finite_f64("times", times).reshape(-1).tolist())
+
     @property
     def theta_ref_clean(self) -> np.ndarray:
         """The noise-free motor reference of the current instant ``(num_envs, dof)``."""
@@ -218,11 +241,10 @@ class RobotSim:
         return self._native.pose, self._native.reference_pose
 
     def body_poses(self) -> np.ndarray:
-        """Every rigid body's pose in the base frame as rapier holds it, ``(num_envs, bodies, 7)``:
-        the position ``(x, y, z)`` (m) then the unit quaternion ``(w, x, y, z)``, the bodies in
-        the order of :attr:`body_names` (the layout of
-        :meth:`masac.robots.agile_eye.sim.AgileEyeSim.body_poses`). Reading them leaves the
-        simulation as it is."""
+        """Every rigid body's pose in the world frame as rapier holds it (carried by the bed where
+        it moves, else the base frame), ``(num_envs, bodies, 7)``: the position ``(x, y, z)``
+        (m) then the unit quaternion ``(w, x, y, z)``, the bodies in the order of
+        :attr:`body_names`. Reading them leaves the simulation as it is."""
         return self._native.body_poses()
 
     def body_shapes(self) -> dict:
@@ -310,6 +332,10 @@ def make_batch(
     num_threads: int = 1,
     closure_threshold: float | None = None,
     bed: bool = False,
+    physics_dt: float | None = None,
+    control_period: float | None = None,
+    substeps: int | None = None,
+    projection: bool | None = None,
 ) -> RobotSim:
     """``num_envs`` episodes of ``robot``, each in its own rapier world (:class:`RobotSim`).
 
@@ -340,6 +366,12 @@ def make_batch(
             says whether a robot has one, and a robot without one refuses it, naming ``bed``).
             Its angles and rates are ``sim.bed_angles`` and ``sim.bed_rates``; the bodies are
             drawn in the world frame, carried by it.
+        physics_dt, control_period: replace the robot file's (s), checked by its rules (finite
+            and positive, the control period a whole multiple of the physics step; the error
+            names the argument).
+        substeps: rapier's substeps per physics step (the robot's solver setting by default).
+        projection: project the passive joints onto the closure manifold after every physics
+            step (the robot's setting by default).
     """
     if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
         raise InvalidValueError(f"num_envs: expected an int >= 1, got {num_envs!r}")
@@ -351,6 +383,19 @@ def make_batch(
         raise InvalidValueError(f"reference: expected a reference name, got {reference!r}")
     if not isinstance(bed, (bool, np.bool_)):
         raise InvalidValueError(f"bed: expected True or False, got {bed!r}")
+    if projection is not None and not isinstance(projection, (bool, np.bool_)):
+        raise InvalidValueError(f"projection: expected True, False or None, got {projection!r}")
+    if substeps is not None and (
+        isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1
+    ):
+        raise InvalidValueError(f"substeps: expected an int >= 1, got {substeps!r}")
+    timing = {}
+    for name, value in (("physics_dt", physics_dt), ("control_period", control_period)):
+        if value is not None:
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise InvalidValueError(f"{name}: expected a number of seconds, got {value!r}")
+            value = float(value)
+        timing[name] = value
     if seed is None:
         seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
     native = _native.RobotSimBatch(
@@ -364,5 +409,10 @@ def make_batch(
         closure_threshold,
         _options_text("randomize", "default" if randomize is True else randomize),
         bool(bed),
+        timing["physics_dt"],
+        timing["control_period"],
+        None if substeps is None else int(substeps),
+        None,
+        None if projection is None else bool(projection),
     )
     return RobotSim(native)

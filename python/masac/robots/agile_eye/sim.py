@@ -1,9 +1,10 @@
 """The Agile Eye simulator: rapier multibody with loop closures, batched, in Rust.
 
 :class:`AgileEyeSim` steps ``num_envs`` independent robots per call with the GIL released
-(docs/robot_and_task.md §5-§7: torque or velocity actuators, the disturbance bed, the reference),
-in the episode layer every robot runs (``parallel_robot::batch``, as :class:`masac.robots.RobotSim`
-does), with the Agile Eye's own arrays and arguments.
+(docs/robot_and_task.md §5-§7: torque or velocity actuators, the disturbance bed, the reference).
+It is the native ``RobotSimBatch`` every robot runs (``parallel_robot::batch``, as
+:class:`masac.robots.RobotSim` is), set up as the paper's task, with the Agile Eye's own arrays
+and arguments: rotation matrices, the bed's angles, camera-frame Euler-angle references.
 
 Time alignment (docs/robot_and_task.md §7.4): control step ``k`` runs from ``t_k`` to
 ``t_{k+1}``. After a reset or a step the simulator is at instant ``k = time / control_period``;
@@ -26,7 +27,6 @@ the module's older name, is its command line's short name).
 
 from __future__ import annotations
 
-import operator
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,8 +35,9 @@ from typing import Any
 import numpy as np
 
 from masac import _native
-from masac._arrays import as_f64, as_finite_f64
+from masac._arrays import as_finite_f64
 from masac.errors import InvalidValueError, ShapeError
+from masac.robots import RobotSim
 from masac.robots.arguments import _options_text, _seed_u64, reset_targets, robot_toml_text
 
 __all__ = ["AgileEyeSim", "robot_toml_text", "default_robot_toml", "PERTURBATION_PRESETS"]
@@ -52,12 +53,26 @@ def default_robot_toml() -> str:
     return ROBOT_FILE.read_text()
 
 
+def _agile_eye_file(robot: Any) -> str:
+    """``robot`` (see :class:`AgileEyeSim`) as the native batch's ``robot=``: the built-in Agile
+    Eye's name, or a robot file's text, which must describe an Agile Eye."""
+    text = robot_toml_text(robot)
+    if text is None:
+        return "agile_eye"
+    kind = _native.robot_file_kind(text)
+    if kind != "agile_eye":
+        raise InvalidValueError(
+            f"robot: the file describes a {kind}, and AgileEyeSim runs the Agile Eye; "
+            "masac.robots.make_batch runs any robot"
+        )
+    return text if "\n" in text else text + "\n"
+
+
 def load_robot(robot: Any = None) -> dict:
     """The robot description as a dict (parsed with ``tomllib`` after the Rust core validated it)."""
     import tomllib
 
-    text = robot_toml_text(robot)
-    sim = _native.AgileEyeSimBatch(text, 1, "torque", False, False, 0)
+    sim = _native.RobotSimBatch(_agile_eye_file(robot), 1, "torque", "home", 0)
     return tomllib.loads(sim.robot_toml)
 
 
@@ -124,23 +139,27 @@ class AgileEyeSim:
         self._seed = _seed_u64(seed)
         self._num_envs = int(num_envs)
         random_ref, self._reference = self._parse_reference(reference)
-        self._native = _native.AgileEyeSimBatch(
-            robot_toml_text(robot),
+        self._native = _native.RobotSimBatch(
+            _agile_eye_file(robot),
             self._num_envs,
             control_mode,
-            bool(bed),
-            random_ref,
+            "random" if random_ref else "home",
             self._seed,
+            int(num_threads),
+            _options_text("perturb", perturb),
+            closure_threshold,
+            _options_text("randomize", "default" if randomize is True else randomize),
+            bool(bed),
             physics_dt,
             control_period,
             substeps,
-            projection,
             None,
-            int(num_threads),
-            closure_threshold,
-            _options_text("perturb", perturb),
-            _options_text("randomize", "default" if randomize is True else randomize),
+            projection,
         )
+        # the arguments of resets, steps and windows are checked as for every robot
+        self._robot = RobotSim(self._native)
+        # the simulated robot's limits and geometry, read once (a perturbation changes them)
+        self._limits = _limits_of(self._native.simulated_robot_toml)
         self.reset(seed=self._seed)
 
     # ------------------------------------------------------------------------------------------
@@ -156,16 +175,20 @@ class AgileEyeSim:
         return False, self._reference_arrays(reference, self._num_envs)
 
     @staticmethod
-    def _reference_arrays(reference: Any, m: int):
+    def _reference_arrays(reference: Any, m: int) -> list[np.ndarray]:
+        """A reference given as the class doc says, as rotation matrices: one ``(T, 3, 3)`` for
+        every env, or ``m`` of them, one per env."""
+        from masac.robots.agile_eye.kinematics import camera_euler_to_R
+
         arr = as_finite_f64("reference", reference)
         if arr.ndim == 2 and arr.shape[1] == 3:
-            return "euler", [arr]
+            return [camera_euler_to_R(arr)]
         if arr.ndim == 3 and arr.shape[1:] == (3, 3):
-            return "R", [arr]
+            return [arr]
         if arr.ndim == 3 and arr.shape[1:] == (m, 3):
-            return "euler", [np.ascontiguousarray(arr[:, j]) for j in range(m)]
+            return [camera_euler_to_R(np.ascontiguousarray(arr[:, j])) for j in range(m)]
         if arr.ndim == 4 and arr.shape[1:] == (m, 3, 3):
-            return "R", [np.ascontiguousarray(arr[:, j]) for j in range(m)]
+            return [np.ascontiguousarray(arr[:, j]) for j in range(m)]
         raise ShapeError(
             f"reference: expected (T, 3), (T, 3, 3), (T, {m}, 3) or (T, {m}, 3, 3), got {arr.shape}"
         )
@@ -180,50 +203,35 @@ class AgileEyeSim:
         defaults to zero); otherwise the robot starts at the clean reference of t = 0 at rest.
         ``reference``: a trajectory for these envs (see the class doc), else the sim's own.
         """
-        ids, kw = reset_targets(self._num_envs, env_ids, seed)
+        ids, _ = reset_targets(self._num_envs, env_ids, seed)
         m = self._num_envs if ids is None else len(ids)
         if ids is not None and m == 0:
             return self.observation()
-        if theta is not None or thetadot is not None:
-            if theta is None:
-                raise InvalidValueError("thetadot: give theta too")
-            th = as_finite_f64("theta", theta)
-            thd = np.zeros_like(th) if thetadot is None else as_finite_f64("thetadot", thetadot)
-            for name, a in (("theta", th), ("thetadot", thd)):
-                if a.shape != (m, 3):
-                    raise ShapeError(f"{name}: expected shape ({m}, 3), got {a.shape}")
-            kw["theta"], kw["thetadot"] = th, thd
-        ref = self._reference if reference is None else self._reference_arrays(reference, m)
-        if ref is not None:
-            kind, arrays = ref
+        arrays = self._reference if reference is None else self._reference_arrays(reference, m)
+        rotations = None
+        if arrays is not None:
             if len(arrays) not in (1, m):
                 arrays = [arrays[i] for i in ids]  # per-env trajectories given at construction
-            kw["references"], kw["reference_kind"] = arrays, kind
-        self._native.reset(env_ids=ids, **kw)
+            rotations = arrays[0] if len(arrays) == 1 else np.stack(arrays)
+        self._robot.reset(seed=seed, env_ids=ids, theta=theta, thetadot=thetadot, reference=rotations)
         return self.observation()
 
     def step(self, command) -> dict:
         """Advances every env one control period under ``command`` ``(num_envs, 3)`` (N*m in
         torque mode, rad/s in velocity mode); returns the observations. Non-finite commands
         raise ``NonFiniteError`` before anything moves. Failed envs stay frozen."""
-        self.advance(command)
+        self._robot.step(command)
         return self.observation()
 
     def advance(self, command) -> None:
         """:meth:`step` without building the observations (for a caller that reads back only
         the state it needs, as the environments do)."""
-        c = as_f64("command", command)
-        if c.shape != (self._num_envs, 3):
-            raise ShapeError(f"command: expected shape ({self._num_envs}, 3), got {c.shape}")
-        self._native.step(c)
+        self._robot.step(command)
 
     def rollout(self, commands) -> tuple[np.ndarray, np.ndarray]:
         """All ``T`` control steps of ``commands`` ``(T, num_envs, 3)`` in one call; returns
         ``(theta, thetadot)``, each ``(T, num_envs, 3)``, the states after each step."""
-        c = as_f64("commands", commands)
-        if c.ndim != 3 or c.shape[1:] != (self._num_envs, 3):
-            raise ShapeError(f"commands: expected shape (T, {self._num_envs}, 3), got {c.shape}")
-        return self._native.rollout(c)
+        return self._robot.rollout(commands)
 
     def observation(self) -> dict:
         """``theta``, ``thetadot`` ``(n, 3)``, ``s_d`` ``(n, 6)`` (bed angles then rates) and
@@ -231,7 +239,7 @@ class AgileEyeSim:
         return {
             "theta": self.theta,
             "thetadot": self.thetadot,
-            "s_d": np.concatenate([self.bed_euler, self.bed_rates], axis=-1),
+            "s_d": self.s_d,
             "theta_ref_next": self.theta_ref_next,
         }
 
@@ -241,19 +249,12 @@ class AgileEyeSim:
         the episode: the reference shown then (its noise is drawn once), or, before the
         episode's start, its first reference. Every offset lies within one episode
         (``|offset| <= episode_steps``; the error names ``offsets``)."""
-        try:
-            offs = [operator.index(o) for o in offsets]
-        except TypeError:
-            raise InvalidValueError(f"offsets: expected integers, got {list(offsets)!r}") from None
-        if any(abs(o) > 2**62 for o in offs):
-            raise InvalidValueError(f"offsets: out of range, got {offs}")
-        return self._native.reference_window(offs, bool(clean))
+        return self._robot.reference_window(offsets, clean)
 
     def bed_signal(self, env: int, times) -> np.ndarray:
         """The bed of env ``env`` at ``times`` (s since its reset): ``(len(times), 9)`` =
         (roll, pitch, yaw), their rates, their accelerations (zeros with the bed off)."""
-        t = as_finite_f64("times", times).reshape(-1)
-        return self._native.bed_signal(int(env), t.tolist())
+        return self._robot.bed_signal(env, times)
 
     # ------------------------------------------------------------------------------------------
     @property
@@ -285,18 +286,17 @@ class AgileEyeSim:
     def perturbations(self) -> dict[str, np.ndarray]:
         """This episode's randomized robot of every env: field name -> ``(n,)`` values (the
         identity, e.g. scales of 1, without ``randomize``)."""
-        names, values = self._native.perturbations()
-        return {k: values[:, j].copy() for j, k in enumerate(names)}
+        return self._robot.perturbations
 
     @property
     def platform_R(self) -> np.ndarray:
         """Platform orientation ``(n, 3, 3)`` in the base frame B."""
-        return self._native.platform_r
+        return self._native.pose
 
     @property
     def bed_euler(self) -> np.ndarray:
         """The bed's ``(roll, pitch, yaw)`` ``(n, 3)`` (zeros with the bed off)."""
-        return self._native.bed_euler
+        return self._native.bed_angles
 
     @property
     def bed_rates(self) -> np.ndarray:
@@ -344,7 +344,7 @@ class AgileEyeSim:
         """Every rigid body's pose in the world frame W as rapier holds it, the bed's motion
         included: ``(n, bodies, 7)``, the position ``(x, y, z)`` (m) then the orientation as a
         unit quaternion ``(w, x, y, z)``. Reading them leaves the simulation as it is."""
-        return self._native.body_poses()
+        return self._robot.body_poses()
 
     def body_shapes(self) -> dict:
         """What each body of :attr:`body_names` looks like, in its own frame, from the robot file
@@ -422,12 +422,12 @@ class AgileEyeSim:
     def limits(self) -> dict:
         """Actuator limits and geometry: ``torque_limit``, ``velocity_limit``, ``position_limit``,
         ``velocity_servo_gain``, ``proximal_radius``, ``distal_radius``, ``episode_steps``,
-        ``pivot_depth``."""
-        return dict(self._native.limits)
+        ``pivot_depth``, of the simulated robot (``perturb`` applied)."""
+        return dict(self._limits)
 
     @property
     def episode_steps(self) -> int:
-        return int(self._native.limits["episode_steps"])
+        return int(self._limits["episode_steps"])
 
     @property
     def physics_dt(self) -> float:
@@ -451,14 +451,32 @@ class AgileEyeSim:
 
     @property
     def robot_toml(self) -> str:
-        """The robot description in use (TOML)."""
-        return self._native.robot_toml
+        """The robot description the physics runs (TOML), model error included."""
+        return self._native.simulated_robot_toml
 
     def __repr__(self) -> str:
         return (
             f"AgileEyeSim(num_envs={self._num_envs}, control_mode={self.control_mode!r}, "
             f"bed={self.bed}, physics_dt={self.physics_dt}, control_period={self.control_period})"
         )
+
+
+def _limits_of(robot_toml: str) -> dict:
+    """:attr:`AgileEyeSim.limits` of a robot file's text."""
+    import tomllib
+
+    r = tomllib.loads(robot_toml)
+    drives, geometry = r["actuators"], r["geometry"]
+    return {
+        "torque_limit": drives["torque_limit"],
+        "velocity_limit": drives["velocity_limit"],
+        "position_limit": drives["position_limit"],
+        "velocity_servo_gain": drives["velocity_servo_gain"],
+        "proximal_radius": geometry["proximal_radius"],
+        "distal_radius": geometry["distal_radius"],
+        "episode_steps": r["simulation"]["episode_steps"],
+        "pivot_depth": r["bed"]["pivot_depth"],
+    }
 
 
 # ----------------------------------------------------------------------------------------------
