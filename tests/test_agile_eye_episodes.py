@@ -146,21 +146,15 @@ def test_the_class_on_the_generic_bindings_gives_the_figures_of_its_own_bindings
     )
     for _ in range(30):
         sim.step(rng.normal(0, 0.5, (2, 3)))
-    np.testing.assert_allclose(
-        sim.theta,
-        [
+    pinned = {
+        "theta": [
             [-0.07061378984789718, 0.17855594750713563, -0.11001436727185902],
             [-0.04443345875312723, 0.06337663260099877, -0.06440571853538848],
         ],
-        rtol=1e-9,
-        atol=1e-12,
-    )
-    np.testing.assert_allclose(
-        sim.theta_ref_clean,
-        [
+        "theta_ref_clean": [
             [-0.2100514246864193, 0.0050004724672286695, -0.08499201169674414],
             [-0.10745055297508421, 0.0022569025344281787, -0.040741345952245545],
         ],
-        rtol=1e-9,
-        atol=1e-12,
-    )
+    }
+    for name, value in pinned.items():
+        np.testing.assert_allclose(getattr(sim, name), value, rtol=1e-9, atol=1e-12, err_msg=name)

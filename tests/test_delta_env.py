@@ -43,13 +43,19 @@ def test_robot_files_are_recognised_by_their_geometry(tmp_path):
         RobotBatchEnv(1, robot="scara")
 
 
-@pytest.mark.parametrize(
-    ("option", "value"),
-    [("bed", True), ("physics_dt", 0.0005), ("control_period", 0.02)],
-)
-def test_options_only_the_agile_eye_has_are_refused_by_name(option, value):
-    with pytest.raises(InvalidValueError, match=f"^{option}: the delta"):
-        RobotBatchEnv(1, robot="delta", **{option: value})
+def test_an_option_only_the_agile_eye_has_is_refused_by_name():
+    with pytest.raises(InvalidValueError, match="^bed: the delta has no disturbance bed"):
+        RobotBatchEnv(1, robot="delta", bed=True)
+
+
+def test_the_delta_env_takes_the_robot_files_periods_replaced():
+    env = RobotBatchEnv(1, robot="delta", physics_dt=0.0005, control_period=0.02, seed=0)
+    env.reset(seed=0)
+    assert (env.sim.physics_dt, env.sim.control_period, env.sim.steps_per_control) == (0.0005, 0.02, 40)
+    env.step(np.zeros((1, 3, 1), np.float32))
+    assert env.sim.time[0] == pytest.approx(0.02, abs=1e-15)
+    with pytest.raises(InvalidValueError, match="^control_period: "):
+        RobotBatchEnv(1, robot="delta", control_period=0.0105)
 
 
 def test_a_delta_reference_is_one_of_its_named_paths():

@@ -540,7 +540,7 @@ impl ModelErrors for Robot {
     }
 
     fn model_error_preset(&self, name: &str) -> RobotResult<ModelError> {
-        Ok(perturbation::preset(name)?)
+        perturbation::preset(name)
     }
 
     fn with_model_error(&self, error: &ModelError) -> RobotResult<Self> {

@@ -19,10 +19,12 @@ use crate::robot::Robot;
 use nalgebra::Vector3;
 pub use parallel_robot::{ModelError, Randomization};
 
+use parallel_robot::model_error::PresetParts;
 pub use parallel_robot::model_error::ARG;
+use parallel_robot::RobotResult;
 
-/// The named model errors, in the order evaluations report them.
-pub const PRESETS: [&str; 6] = ["nominal", "payload", "mismatch", "delay", "noise", "all"];
+/// The named model errors, in the order evaluations report them (every robot's).
+pub use parallel_robot::model_error::PRESETS;
 
 /// The payload preset's point mass: 0.1 kg (40 % of the platform), 4 cm out along the
 /// pointing axis and 1 cm off it along the camera's x axis (an off-centre lens).
@@ -58,28 +60,13 @@ fn noise_preset(p: &mut ModelError) {
 /// - `delay`: one control period of actuation delay;
 /// - `noise`: encoder noise (1 mrad, 0.05 rad/s);
 /// - `all`: every one of the above at once.
-pub fn preset(name: &str) -> SimResult<ModelError> {
-    let mut p = ModelError::default();
-    match name {
-        "nominal" => {}
-        "payload" => payload_preset(&mut p),
-        "mismatch" => mismatch_preset(&mut p),
-        "delay" => p.actuation_delay = 1,
-        "noise" => noise_preset(&mut p),
-        "all" => {
-            payload_preset(&mut p);
-            mismatch_preset(&mut p);
-            p.actuation_delay = 1;
-            noise_preset(&mut p);
-        }
-        other => {
-            return Err(SimError::invalid(
-                ARG,
-                format!("unknown preset {other:?}; expected one of {PRESETS:?}"),
-            ))
-        }
+pub fn preset(name: &str) -> RobotResult<ModelError> {
+    PresetParts {
+        payload: payload_preset,
+        mismatch: mismatch_preset,
+        noise: noise_preset,
     }
-    Ok(p)
+    .preset(name)
 }
 
 /// The perturbed robot. A payload joins any the robot already carries as one point mass at
@@ -160,7 +147,7 @@ mod tests {
         assert_eq!(all.actuators.actuation_delay, 1);
         all.validate().unwrap();
         match preset("heavy") {
-            Err(SimError::InvalidValue { arg, .. }) => assert_eq!(arg, "perturb"),
+            Err(parallel_robot::RobotError::InvalidValue { arg, .. }) => assert_eq!(arg, "perturb"),
             other => panic!("{other:?}"),
         }
     }

@@ -71,26 +71,11 @@ fn one() -> f64 {
     1.0
 }
 
-/// `[payload]` (optional): a point mass fixed to the platform, e.g. a camera's lens.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-pub struct Payload {
-    /// kg (0: none).
-    pub mass: f64,
-    /// Its position in the platform's frame, which is B at home (m from O).
-    pub offset: [f64; 3],
-}
-
-/// `[sensors]` (optional): what the motor encoders add to the true state. Controllers and
-/// observations see the measured values; rewards and the metric use the true ones.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-pub struct Sensors {
-    /// Standard deviation of Gaussian noise on each measured motor angle (rad).
-    pub encoder_noise_std: f64,
-    /// Standard deviation of Gaussian noise on each measured motor speed (rad/s).
-    pub velocity_noise_std: f64,
-}
+/// `[payload]` (optional): a point mass fixed to the platform, such as a camera's lens; its
+/// offset is in the platform's frame, which is B at home (m from O).
+pub use parallel_robot::robot_file::Payload;
+/// `[sensors]` (optional): the motor encoders' noise (rad, rad/s).
+pub use parallel_robot::robot_file::Sensors;
 
 /// `[simulation]`: time steps and gravity.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -310,12 +295,6 @@ impl Robot {
             ("reference.amplitude_pitch", self.reference.amplitude_pitch),
             ("reference.amplitude_roll", self.reference.amplitude_roll),
             ("reference.ik_noise_std", self.reference.ik_noise_std),
-            ("payload.mass", self.payload.mass),
-            ("sensors.encoder_noise_std", self.sensors.encoder_noise_std),
-            (
-                "sensors.velocity_noise_std",
-                self.sensors.velocity_noise_std,
-            ),
         ];
         for (key, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -341,11 +320,11 @@ impl Robot {
                 ),
             });
         }
-        if let Some(v) = self.payload.offset.iter().find(|v| !v.is_finite()) {
-            return Err(SimError::Config {
-                key: "payload.offset".into(),
-                msg: format!("must be finite, got {v}"),
-            });
+        for section in [self.payload.validate(), self.sensors.validate()] {
+            section.map_err(|e| match e {
+                parallel_robot::RobotError::Config { key, msg } => SimError::Config { key, msg },
+                other => SimError::invalid("robot", other.to_string()),
+            })?;
         }
         for (key, band) in [
             ("bed.frequency_band", self.bed.frequency_band),

@@ -13,6 +13,7 @@ use crate::robot::Delta;
 use crate::trajectory::{Reference, REFERENCES};
 use nalgebra::{DMatrix, DVector, Vector3};
 use parallel_robot::error::check_len;
+use parallel_robot::model_error::PresetParts;
 use parallel_robot::{
     Actuation, BaseMotion, Body, ClosedFormDynamics, EpisodeReference, Limb, ModelError,
     ModelErrors, ParallelRobot, Randomization, RobotError, RobotFile, RobotResult, SensorNoise,
@@ -32,8 +33,8 @@ fn q3(arg: &str, q: &[f64]) -> RobotResult<[f64; 3]> {
 /// The closure error (m) above which a Delta episode has failed.
 pub const CLOSURE_THRESHOLD: f64 = 1e-3;
 
-/// The model-error presets of the Delta, in the order evaluations report them.
-pub const PRESETS: [&str; 6] = ["nominal", "payload", "mismatch", "delay", "noise", "all"];
+/// The model-error presets of the Delta, in the order evaluations report them (every robot's).
+pub use parallel_robot::model_error::PRESETS;
 
 /// The payload preset: the picked object, 1 kg at the platform's centre (the top of the
 /// 0 to 1 kg range of a 6 kg-class Delta's picks, the gripper's own mass left in the platform).
@@ -273,27 +274,12 @@ impl ModelErrors for Delta {
     }
 
     fn model_error_preset(&self, name: &str) -> RobotResult<ModelError> {
-        let mut e = ModelError::default();
-        match name {
-            "nominal" => {}
-            "payload" => payload_preset(&mut e),
-            "mismatch" => mismatch_preset(&mut e),
-            "delay" => e.actuation_delay = 1,
-            "noise" => noise_preset(&mut e),
-            "all" => {
-                payload_preset(&mut e);
-                mismatch_preset(&mut e);
-                e.actuation_delay = 1;
-                noise_preset(&mut e);
-            }
-            other => {
-                return Err(RobotError::invalid(
-                    parallel_robot::model_error::ARG,
-                    format!("unknown preset {other:?}; expected one of {PRESETS:?}"),
-                ))
-            }
+        PresetParts {
+            payload: payload_preset,
+            mismatch: mismatch_preset,
+            noise: noise_preset,
         }
-        Ok(e)
+        .preset(name)
     }
 
     /// The links (upper arms with their inertia, elbow pins, forearm bars) scale with

@@ -125,24 +125,12 @@ pub struct Trajectories {
     pub figure_eight_period: f64,
 }
 
-/// `[payload]`: a point mass at the platform.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-pub struct Payload {
-    pub mass: f64,
-    /// Its position from the platform's centre (m). The platform does not turn, so only its
-    /// mass matters to the motion; the offset moves its weight's line of action, which a
-    /// translating platform does not feel either.
-    pub offset: [f64; 3],
-}
-
-/// `[sensors]`: encoder noise.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-pub struct Sensors {
-    pub encoder_noise_std: f64,
-    pub velocity_noise_std: f64,
-}
+/// `[payload]`: a point mass at the platform, its offset from the platform's centre (m). The
+/// platform does not turn, so only its mass matters to the motion; the offset moves its
+/// weight's line of action, which a translating platform does not feel either.
+pub use parallel_robot::robot_file::Payload;
+/// `[sensors]`: the encoders' noise (rad, rad/s).
+pub use parallel_robot::robot_file::Sensors;
 
 /// The whole robot file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -315,12 +303,6 @@ impl Delta {
             ("actuators.motor_damping", a.motor_damping),
             ("simulation.gravity", s.gravity),
             ("task.ik_noise_std", self.task.ik_noise_std),
-            ("payload.mass", self.payload.mass),
-            ("sensors.encoder_noise_std", self.sensors.encoder_noise_std),
-            (
-                "sensors.velocity_noise_std",
-                self.sensors.velocity_noise_std,
-            ),
         ];
         for (key, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -364,12 +346,8 @@ impl Delta {
                 ),
             ));
         }
-        if self.payload.offset.iter().any(|v| !v.is_finite()) {
-            return Err(config(
-                "payload.offset",
-                format!("must be finite, got {:?}", self.payload.offset),
-            ));
-        }
+        self.payload.validate()?;
+        self.sensors.validate()?;
         let steps = s.control_period / s.physics_dt;
         if (steps - steps.round()).abs() > 1e-9 * steps.max(1.0) || steps.round() < 1.0 {
             return Err(config(

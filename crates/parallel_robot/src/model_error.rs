@@ -18,6 +18,48 @@ pub const ARG: &str = "perturb";
 /// The largest actuation delay accepted, in control periods.
 pub const MAX_ACTUATION_DELAY: usize = 10;
 
+/// The model-error presets every robot names, in the order evaluations report them
+/// (docs/model_error.md): none, a payload, a mismatched model (masses, friction, torque
+/// constant), one control period of actuation delay, encoder noise, and all of them at once.
+pub const PRESETS: [&str; 6] = ["nominal", "payload", "mismatch", "delay", "noise", "all"];
+
+/// What a robot's [`PRESETS`] are made of: the parts whose values depend on the robot (what a
+/// realistic payload, mismatch and encoder are), each setting its own fields of a
+/// [`ModelError`]. The delay is one control period on every robot.
+pub struct PresetParts {
+    pub payload: fn(&mut ModelError),
+    pub mismatch: fn(&mut ModelError),
+    pub noise: fn(&mut ModelError),
+}
+
+impl PresetParts {
+    /// The preset `name` of [`PRESETS`]: `"all"` is every part at once; an unknown name is an
+    /// error naming [`ARG`] that lists them.
+    pub fn preset(&self, name: &str) -> RobotResult<ModelError> {
+        let mut e = ModelError::default();
+        match name {
+            "nominal" => {}
+            "payload" => (self.payload)(&mut e),
+            "mismatch" => (self.mismatch)(&mut e),
+            "delay" => e.actuation_delay = 1,
+            "noise" => (self.noise)(&mut e),
+            "all" => {
+                (self.payload)(&mut e);
+                (self.mismatch)(&mut e);
+                e.actuation_delay = 1;
+                (self.noise)(&mut e);
+            }
+            other => {
+                return Err(RobotError::invalid(
+                    ARG,
+                    format!("unknown preset {other:?}; expected one of {PRESETS:?}"),
+                ))
+            }
+        }
+        Ok(e)
+    }
+}
+
 /// Differences between the simulated robot and its nominal description. The default is none.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -167,6 +209,36 @@ mod tests {
             ..Default::default()
         };
         assert!(e.validate().is_err());
+    }
+
+    #[test]
+    fn the_all_preset_is_every_part_at_once_and_an_unknown_name_lists_them() {
+        let parts = PresetParts {
+            payload: |e| e.payload_mass = 0.5,
+            mismatch: |e| e.link_mass_scale = 1.25,
+            noise: |e| e.encoder_noise_std = 1e-3,
+        };
+        assert_eq!(parts.preset("nominal").unwrap(), ModelError::default());
+        assert_eq!(parts.preset("delay").unwrap().actuation_delay, 1);
+        let all = parts.preset("all").unwrap();
+        assert_eq!(
+            (all.payload_mass, all.link_mass_scale, all.actuation_delay),
+            (0.5, 1.25, 1)
+        );
+        assert_eq!(all.encoder_noise_std, 1e-3);
+        for name in &PRESETS[1..5] {
+            // each part alone leaves the others at their nominal values
+            let one = parts.preset(name).unwrap();
+            assert_ne!(one, ModelError::default(), "{name}");
+            assert_ne!(one, all, "{name}");
+        }
+        match parts.preset("heavy") {
+            Err(RobotError::InvalidValue { arg, msg }) => {
+                assert_eq!(arg, ARG);
+                assert!(PRESETS.iter().all(|p| msg.contains(p)), "{msg}");
+            }
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

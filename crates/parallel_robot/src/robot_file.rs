@@ -8,6 +8,66 @@
 
 use crate::error::{RobotError, RobotResult};
 use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// `[payload]` (optional in a robot file): a point mass fixed to the platform, such as a
+/// camera's lens or a picked object. A model error's payload joins it
+/// ([`crate::ModelErrors::with_model_error`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Payload {
+    /// kg (0: none).
+    pub mass: f64,
+    /// Its position in the platform's frame (m; the robot's file says where that frame's
+    /// origin is).
+    pub offset: [f64; 3],
+}
+
+impl Payload {
+    /// The mass finite and >= 0, the offset finite; the error names `payload.mass` or
+    /// `payload.offset`.
+    pub fn validate(&self) -> RobotResult<()> {
+        non_negative("payload.mass", self.mass)?;
+        if self.offset.iter().any(|v| !v.is_finite()) {
+            return Err(RobotError::Config {
+                key: "payload.offset".into(),
+                msg: format!("must be finite, got {:?}", self.offset),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// `[sensors]` (optional in a robot file): what the motor encoders add to the true state.
+/// Controllers and observations see the measured values; rewards and the metric the true ones.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Sensors {
+    /// Standard deviation of Gaussian noise on each measured motor angle (rad, or m for a
+    /// linear motor).
+    pub encoder_noise_std: f64,
+    /// Standard deviation of Gaussian noise on each measured motor speed.
+    pub velocity_noise_std: f64,
+}
+
+impl Sensors {
+    /// Both finite and >= 0; the error names the key (`sensors.encoder_noise_std`).
+    pub fn validate(&self) -> RobotResult<()> {
+        non_negative("sensors.encoder_noise_std", self.encoder_noise_std)?;
+        non_negative("sensors.velocity_noise_std", self.velocity_noise_std)
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> RobotResult<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(RobotError::Config {
+            key: key.into(),
+            msg: format!("must be finite and >= 0, got {v}"),
+        })
+    }
+}
 
 /// Parses `text` as a robot description `T`. A parse error is a [`RobotError::Config`] whose key
 /// is `section.key` (the last `[section]` header before the error), the table's own name where
@@ -51,7 +111,37 @@ pub fn error_key(text: &str, err: &toml::de::Error, top_level: &[&str]) -> (Stri
 #[cfg(test)]
 mod tests {
     use super::*;
-    use serde::Deserialize;
+
+    #[test]
+    fn the_shared_sections_name_the_bad_key() {
+        assert!(Payload::default().validate().is_ok() && Sensors::default().validate().is_ok());
+        let key_of = |r: RobotResult<()>| match r {
+            Err(RobotError::Config { key, .. }) => key,
+            other => panic!("{other:?}"),
+        };
+        let payload = |mass, offset| Payload { mass, offset };
+        assert_eq!(key_of(payload(-0.1, [0.0; 3]).validate()), "payload.mass");
+        assert_eq!(
+            key_of(payload(f64::NAN, [0.0; 3]).validate()),
+            "payload.mass"
+        );
+        assert_eq!(
+            key_of(payload(0.1, [0.0, f64::INFINITY, 0.0]).validate()),
+            "payload.offset"
+        );
+        let sensors = |encoder_noise_std, velocity_noise_std| Sensors {
+            encoder_noise_std,
+            velocity_noise_std,
+        };
+        assert_eq!(
+            key_of(sensors(-1e-3, 0.0).validate()),
+            "sensors.encoder_noise_std"
+        );
+        assert_eq!(
+            key_of(sensors(0.0, f64::NAN).validate()),
+            "sensors.velocity_noise_std"
+        );
+    }
 
     #[derive(Debug, Deserialize)]
     #[serde(deny_unknown_fields)]

@@ -104,9 +104,8 @@ class RobotBatchEnv:
             package's robot file), a name of :func:`masac.robots.available_robots`
             (``"agile_eye"``, ``"delta"``), or a robot file (a path; for the Agile Eye also TOML
             text or a dict).
-        physics_dt, control_period: the Agile Eye's overrides of its robot file's periods
-            (passed to :class:`masac.robots.agile_eye.sim.AgileEyeSim`); other robots keep their
-            file's.
+        physics_dt, control_period: replace the robot file's physics step and control period
+            (s; any robot, checked by its rules, the error naming the argument).
         autoreset: reset finished robots inside :meth:`step` (``SAME_STEP``); with ``False`` a
             finished robot keeps its last state until :meth:`reset`.
         num_threads: threads of the simulator spreading the robots (1: the calling thread,
@@ -275,11 +274,7 @@ class RobotBatchEnv:
                 randomize=randomize,
             )
         else:
-            self._refuse_agile_eye_options(
-                bed=bed,
-                physics_dt=physics_dt,
-                control_period=control_period,
-            )
+            self._refuse_agile_eye_options(bed=bed)
             if residual not in ROBOT_RESIDUAL_BASES:
                 raise InvalidValueError(
                     f"residual: the {self.robot_name} has the residual bases "
@@ -300,6 +295,8 @@ class RobotBatchEnv:
                 perturb=perturb,
                 randomize=randomize,
                 num_threads=int(num_threads),
+                physics_dt=physics_dt,
+                control_period=control_period,
             )
         self._settings["bed"] = bed
         #: ``(kp, kd)`` of a learner's PD prior (``actor_prior``) on this robot: the Agile Eye's
@@ -373,11 +370,7 @@ class RobotBatchEnv:
 
     def _refuse_agile_eye_options(self, **given: Any) -> None:
         """Options only the Agile Eye's simulator has, refused for another robot by name."""
-        why = {
-            "bed": "has no disturbance bed",
-            "physics_dt": "keeps its robot file's physics step",
-            "control_period": "keeps its robot file's control period",
-        }
+        why = {"bed": "has no disturbance bed"}
         for name, value in given.items():
             if value is not None and value is not False:
                 raise InvalidValueError(f"{name}: the {self.robot_name} {why[name]}, got {value!r}")
