@@ -6,7 +6,8 @@ argument."""
 
 import numpy as np
 import pytest
-from masac.errors import InvalidValueError, NotARotationError, ShapeError
+from masac import _native
+from masac.errors import InvalidValueError, NonFiniteError, NotARotationError, ShapeError
 from masac.robots import available_robots, make_batch, robot_file_text
 from masac.robots.agile_eye.sim import AgileEyeSim
 
@@ -30,6 +31,8 @@ def test_a_bad_timing_is_refused_naming_its_argument(robot):
         ({"physics_dt": "1ms"}, "physics_dt"),
         ({"physics_dt": 1e-3, "control_period": 0.0105}, "control_period"),
         ({"control_period": 0.0}, "control_period"),
+        ({"physics_dt": 1e-9}, "control_period"),  # 10 million physics steps a period
+        ({"control_period": 1e3}, "control_period"),
         ({"substeps": 0}, "substeps"),
         ({"substeps": 1.5}, "substeps"),
         ({"projection": "yes"}, "projection"),
@@ -100,6 +103,10 @@ def test_the_bed_signal_is_the_bed_the_episode_runs():
             sim.bed_signal(env, [0.0])
     with pytest.raises(InvalidValueError, match="^env: "):
         sim.bed_signal("0", [0.0])
+    with pytest.raises(NonFiniteError, match="^times: "):
+        sim.bed_signal(0, [0.0, np.nan])
+    with pytest.raises(NonFiniteError, match="^times: "):  # the native class checks them too
+        _native.RobotSimBatch("agile_eye", 1, bed=True).bed_signal(0, [np.inf])
 
 
 @pytest.mark.parametrize("robot", available_robots())

@@ -703,6 +703,7 @@ where
         (self.bed_angles(), self.bed_rates())
     }
     fn bed_signal(&self, env: usize, times: &[f64]) -> RobotResult<Vec<f64>> {
+        parallel_robot::error::check_finite("times", times)?;
         let n = Batch::num_envs(self);
         let episode = self.episodes().get(env).ok_or_else(|| {
             RobotError::invalid("env", format!("{env} out of range for {n} envs"))
@@ -847,6 +848,7 @@ mod tests {
                 (Some(f64::NAN), None, "physics_dt"),
                 (Some(1e-3), Some(0.0105), "control_period"),
                 (None, Some(0.0), "control_period"),
+                (Some(1e-9), None, "control_period"),
             ] {
                 let options = BatchOptions {
                     physics_dt: dt,

@@ -132,6 +132,11 @@ impl Failure {
     }
 }
 
+/// The most physics steps one control period may take: a 10 ms period at 0.1 us, far finer than
+/// any simulation of a robot needs, and a mistaken unit (a physics step in microseconds read
+/// as seconds) is refused at once rather than stepping for hours.
+pub const MAX_STEPS_PER_CONTROL: usize = 100_000;
+
 /// Everything the episodes of a batch share.
 #[derive(Clone)]
 pub struct BatchConfig<R: Robot> {
@@ -184,6 +189,16 @@ impl<R: Robot> BatchConfig<R> {
                 format!(
                     "must be a whole multiple of physics_dt ({}), got {}",
                     timing.physics_dt, timing.control_period
+                ),
+            ));
+        }
+        if steps > MAX_STEPS_PER_CONTROL as f64 {
+            return Err(RobotError::invalid(
+                "control_period",
+                format!(
+                    "{} s is {steps} physics steps of {} s; at most {MAX_STEPS_PER_CONTROL} \
+                     make one control period",
+                    timing.control_period, timing.physics_dt
                 ),
             ));
         }
