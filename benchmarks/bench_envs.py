@@ -436,6 +436,7 @@ def split(cfg: dict, steps: int) -> dict:
     if cfg["side"] == "masac":
         u = env.unwrapped if hasattr(env, "unwrapped") else env
         sim = (u._batch if hasattr(u, "_batch") else u).sim
+        sim = getattr(sim, "_robot", sim)  # AgileEyeSim steps through the RobotSim it wraps
         sim._native = _TimedNative(sim._native)
         timers.append(sim._native)
     else:
