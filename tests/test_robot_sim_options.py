@@ -147,3 +147,38 @@ def test_a_reference_that_is_not_a_rotation_names_its_item():
         eye.reset(reference=bad)
     # a rotation error is an invalid value too
     assert issubclass(NotARotationError, InvalidValueError)
+
+
+def test_the_model_on_a_moving_bed_is_the_agile_eyes_own_bed_model():
+    from masac.robots.agile_eye import dynamics
+
+    sim = make_batch("agile_eye", num_envs=1, reference="home", seed=0, bed=True)
+    rng = np.random.default_rng(1)
+    theta = rng.uniform(-0.4, 0.4, (5, 3))
+    thetadot = rng.normal(0, 1.0, (5, 3))
+    thetaddot = rng.normal(0, 5.0, (5, 3))
+    bed = sim.bed_signal(0, [0.1, 0.7, 1.3, 2.9, 4.2])  # (5, 9): angles, rates, accelerations
+    assert np.abs(bed[:, 6:]).max() > 0
+    for generic, own in [
+        (sim.gravity_torque(theta, bed), dynamics.gravity(theta, bed)),
+        (sim.bias(theta, thetadot, bed), dynamics.bias(theta, thetadot, bed)),
+        (
+            sim.inverse_dynamics(theta, thetadot, thetaddot, bed),
+            dynamics.inverse_dynamics(theta, thetadot, thetaddot, bed),
+        ),
+        (sim.gravity_torque(theta, bed[:, :6]), dynamics.gravity(theta, bed[:, :6])),
+    ]:
+        np.testing.assert_allclose(generic, own, rtol=1e-12, atol=1e-15)
+    # the bed tilts gravity and swings the base: its loads differ from the base at rest, and a
+    # bed at zero is the base at rest
+    assert np.abs(sim.gravity_torque(theta, bed) - sim.gravity_torque(theta)).max() > 1e-3
+    np.testing.assert_array_equal(sim.gravity_torque(theta, np.zeros((5, 9))), sim.gravity_torque(theta))
+    with pytest.raises(ShapeError, match="^bed: "):
+        sim.gravity_torque(theta, bed[:3])
+    with pytest.raises(ShapeError, match="^bed: "):
+        sim.gravity_torque(theta, bed[:, :4])
+    with pytest.raises(NonFiniteError, match="^bed: "):
+        sim.gravity_torque(theta, np.full((5, 9), np.nan))
+    delta = make_batch("delta", reference="home", seed=0)
+    with pytest.raises(InvalidValueError, match="^bed: the delta has no disturbance bed"):
+        delta.gravity_torque(np.zeros((1, 3)), np.zeros((1, 9)))

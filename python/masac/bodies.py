@@ -9,7 +9,7 @@ colours).
 Every robot of :mod:`masac.robots` (the Delta, ...) describes its bodies in its own crate, from
 its robot file, behind the robot interface (``parallel_robot::Simulated::bodies``);
 :func:`shapes_from_native` turns that description (``RobotSimBatch.body_shapes``) into
-:class:`Shape` s, so that one viewer draws every robot. The Agile Eye's own simulator draws its
+:class:`Shape` s, so that one viewer draws every robot. The Agile Eye's class of episodes draws its
 bodies in Python, from its robot file: :func:`masac.robots.agile_eye.bodies.body_shapes`
 (``body_shapes`` here is that function under its older name, kept for existing code).
 """

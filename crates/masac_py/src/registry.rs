@@ -308,7 +308,16 @@ pub trait DynRobot: Send + Sync {
     fn kinematics(&self, question: Kinematics, input: &[f64]) -> NativeResult<Vec<f64>>;
     /// `term` of the model over a batch of motor states: `q` and each of `rest` (qdot, qddot as
     /// the term needs) hold `rows * dof` values. A non-finite input names its flat index.
-    fn model_term(&self, term: Term, q: &[f64], rest: &[&[f64]]) -> NativeResult<Vec<f64>>;
+    /// `bed`: the disturbance bed's (roll, pitch, yaw), rates and accelerations of each row
+    /// (`rows * 9` values; `None`: the base at rest); a robot without a bed refuses it, naming
+    /// `bed`.
+    fn model_term(
+        &self,
+        term: Term,
+        q: &[f64],
+        rest: &[&[f64]],
+        bed: Option<&[f64]>,
+    ) -> NativeResult<Vec<f64>>;
     /// A batch of the robot's episodes.
     fn build_batch(&self, options: &BatchOptions<'_>) -> NativeResult<Box<dyn DynBatch>>;
     /// A copy, to ask the closed-form model with the GIL released.
@@ -396,15 +405,47 @@ where
         Ok(out)
     }
 
-    fn model_term(&self, term: Term, q: &[f64], rest: &[&[f64]]) -> NativeResult<Vec<f64>> {
+    fn model_term(
+        &self,
+        term: Term,
+        q: &[f64],
+        rest: &[&[f64]],
+        bed: Option<&[f64]>,
+    ) -> NativeResult<Vec<f64>> {
         let dof = DynRobot::dof(self);
-        let base = self.base_at_rest();
         let rows = q.len() / dof;
+        let beds = match bed {
+            None => None,
+            Some(values) => {
+                let Some(model) = self.bed() else {
+                    return Err(RobotError::invalid(
+                        "bed",
+                        format!("the {} has no disturbance bed", DynRobot::name(self)),
+                    )
+                    .into());
+                };
+                parallel_robot::error::check_finite("bed", values)?;
+                if values.len() != rows * 9 {
+                    return Err(NativeError::Shape(format!(
+                        "bed: expected {rows} rows of 9 values, got {}",
+                        values.len()
+                    )));
+                }
+                Some((model, values))
+            }
+        };
+        let at_rest = self.base_at_rest();
         let per_row = if matches!(term, Term::Mass) { dof } else { 1 };
         let mut out = Vec::with_capacity(rows * dof * per_row);
         for i in 0..rows {
             let s = dof * i..dof * (i + 1);
             let qi = &q[s.clone()];
+            let base = match &beds {
+                None => at_rest,
+                Some((model, values)) => {
+                    model.base_motion(values[9 * i..9 * (i + 1)].try_into().expect("9 values"))
+                }
+            };
             let at = |e: RobotError| -> NativeError {
                 match e {
                     RobotError::NonFinite { arg, index } => RobotError::NonFinite {

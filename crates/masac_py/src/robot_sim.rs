@@ -93,12 +93,13 @@ impl PyRobotSimBatch {
         to_out(py, out, shape)
     }
     /// Checks `theta` and the other motor arrays of a model call: `(..., dof)`, the same
-    /// leading shape.
+    /// leading shape; `bed` `(..., 9)` with that leading shape too.
     fn model<'py>(
         &self,
         py: Python<'py>,
         theta: PyReadonlyArrayDyn<'py, f64>,
         others: &[(&str, &PyReadonlyArrayDyn<'py, f64>)],
+        bed: Option<PyReadonlyArrayDyn<'py, f64>>,
         term: Term,
     ) -> PyResult<Array<'py>> {
         let dof = self.dof();
@@ -116,8 +117,24 @@ impl PyRobotSimBatch {
             }
             arrays.push(slice(arg, a)?);
         }
+        let bed = match &bed {
+            None => None,
+            Some(b) => {
+                if leading_shape("bed", b.shape(), &[9])? != lead {
+                    return Err(NativeError::Shape(format!(
+                        "bed: expected shape {:?} + (9,) to match theta, got {:?}",
+                        lead,
+                        b.shape()
+                    ))
+                    .into());
+                }
+                Some(slice("bed", b)?)
+            }
+        };
         let robot = self.inner.robot().clone_box();
-        let data = enter_native(py, move || robot.model_term(term, arrays[0], &arrays[1..]))?;
+        let data = enter_native(py, move || {
+            robot.model_term(term, arrays[0], &arrays[1..], bed)
+        })?;
         let mut shape = lead;
         shape.push(dof);
         if matches!(term, Term::Mass) {
@@ -615,24 +632,31 @@ impl PyRobotSimBatch {
         py: Python<'py>,
         theta: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<Array<'py>> {
-        self.model(py, theta, &[], Term::Mass)
+        self.model(py, theta, &[], None, Term::Mass)
     }
-    /// Every term but inertia (Coriolis, friction, gravity) `(..., dof)`, base at rest.
+    /// Every term but inertia (Coriolis, friction, gravity) `(..., dof)`: the base at rest, or
+    /// moved by the disturbance bed at `bed` `(..., 9)` (its (roll, pitch, yaw), their rates
+    /// and accelerations; a robot without a bed refuses it, naming `bed`).
+    #[pyo3(signature = (theta, thetadot, bed = None))]
     fn bias<'py>(
         &self,
         py: Python<'py>,
         theta: PyReadonlyArrayDyn<'py, f64>,
         thetadot: PyReadonlyArrayDyn<'py, f64>,
+        bed: Option<PyReadonlyArrayDyn<'py, f64>>,
     ) -> PyResult<Array<'py>> {
-        self.model(py, theta, &[("thetadot", &thetadot)], Term::Bias)
+        self.model(py, theta, &[("thetadot", &thetadot)], bed, Term::Bias)
     }
-    /// The torques that hold the robot still against gravity `(..., dof)`.
+    /// The torques that hold the robot still against gravity `(..., dof)`, on the base at rest
+    /// or at `bed` (as `bias` takes it).
+    #[pyo3(signature = (theta, bed = None))]
     fn gravity_torque<'py>(
         &self,
         py: Python<'py>,
         theta: PyReadonlyArrayDyn<'py, f64>,
+        bed: Option<PyReadonlyArrayDyn<'py, f64>>,
     ) -> PyResult<Array<'py>> {
-        self.model(py, theta, &[], Term::Gravity)
+        self.model(py, theta, &[], bed, Term::Gravity)
     }
     /// The motor angles of platform poses `(..., *pose_shape)` (closed-form IK): `(..., dof)`.
     fn ik<'py>(&self, py: Python<'py>, pose: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Array<'py>> {
@@ -677,18 +701,22 @@ impl PyRobotSimBatch {
         let dof = self.dof();
         self.kinematics(py, "theta", theta, &[dof], vec![], Kinematics::Singularity)
     }
-    /// The torques that produce `thetaddot`: `M thetaddot + bias` `(..., dof)`.
+    /// The torques that produce `thetaddot`: `M thetaddot + bias` `(..., dof)`, on the base at
+    /// rest or at `bed` (as `bias` takes it).
+    #[pyo3(signature = (theta, thetadot, thetaddot, bed = None))]
     fn inverse_dynamics<'py>(
         &self,
         py: Python<'py>,
         theta: PyReadonlyArrayDyn<'py, f64>,
         thetadot: PyReadonlyArrayDyn<'py, f64>,
         thetaddot: PyReadonlyArrayDyn<'py, f64>,
+        bed: Option<PyReadonlyArrayDyn<'py, f64>>,
     ) -> PyResult<Array<'py>> {
         self.model(
             py,
             theta,
             &[("thetadot", &thetadot), ("thetaddot", &thetaddot)],
+            bed,
             Term::Inverse,
         )
     }

@@ -3,10 +3,10 @@ envs.
 
 :class:`RobotBatchEnv` (also named :class:`AgileEyeBatchEnv`, its default robot) is what the
 learners train on and what the PettingZoo, Gymnasium and vector environments are built from. Its
-``robot`` is the Agile Eye (``None``, ``"agile_eye"`` or an Agile Eye robot file: the Agile Eye's
-own simulator :class:`masac.robots.agile_eye.sim.AgileEyeSim`, with its disturbance bed) or any
-other robot of :mod:`masac.robots` (``"delta"`` or a Delta robot file: the generic episode layer,
-:func:`masac.robots.make_batch`); above the simulator nothing here names a robot: the agents
+``robot`` is the Agile Eye (``None``, ``"agile_eye"`` or an Agile Eye robot file: its class
+:class:`masac.robots.agile_eye.sim.AgileEyeSim`, with its disturbance bed) or any other robot of
+:mod:`masac.robots` (``"delta"`` or a Delta robot file: :func:`masac.robots.make_batch`); both
+run the same native episodes (``RobotSimBatch``); above the simulator nothing here names a robot: the agents
 are one per motor (``dof`` of them), the shared dynamic state ``s_d`` is the simulator's (the
 Agile Eye's bed; empty for a robot on a fixed base). One call of :meth:`step` advances every robot by one control
 period through one call of the Rust simulator, computes every agent's reward with the task's

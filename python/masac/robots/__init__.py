@@ -62,8 +62,8 @@ def robot_kind(robot: Any) -> str:
     read as the core reads it (``masac._native.robot_file_kind``): the robot its top-level
     ``robot`` key names (``robot = "delta"``), or, in a file written before that key, a Delta
     when its ``[geometry]`` has ``forearm_length``, otherwise an Agile Eye. The envs use it to
-    pick the simulator: the Agile Eye's own (with its disturbance bed and domain randomization)
-    or the generic one of :func:`make_batch`."""
+    pick the simulator's class: the Agile Eye's (:class:`~masac.robots.agile_eye.sim.AgileEyeSim`,
+    its arrays and disturbance bed) or :func:`make_batch`'s, over the same native episodes."""
     from masac.robots.arguments import robot_toml_text
 
     if robot is None:
@@ -297,20 +297,29 @@ class RobotSim:
         """The nominal model's ``M(theta)`` ``(..., dof, dof)`` at ``theta`` ``(..., dof)``."""
         return self._native.mass_matrix(as_finite_f64("theta", theta))
 
-    def bias(self, theta: Any, thetadot: Any) -> np.ndarray:
-        """Every term but inertia (Coriolis, friction, gravity) ``(..., dof)``, base at rest."""
-        return self._native.bias(as_finite_f64("theta", theta), as_finite_f64("thetadot", thetadot))
+    def bias(self, theta: Any, thetadot: Any, bed: Any = None) -> np.ndarray:
+        """Every term but inertia (Coriolis, friction, gravity) ``(..., dof)``: the base at rest,
+        or moved by the disturbance bed at ``bed`` (see :meth:`gravity_torque`)."""
+        return self._native.bias(
+            as_finite_f64("theta", theta), as_finite_f64("thetadot", thetadot), _bed_rows(bed)
+        )
 
-    def gravity_torque(self, theta: Any) -> np.ndarray:
-        """The torques that hold the robot still against gravity ``(..., dof)``."""
-        return self._native.gravity_torque(as_finite_f64("theta", theta))
+    def gravity_torque(self, theta: Any, bed: Any = None) -> np.ndarray:
+        """The torques that hold the robot still against gravity ``(..., dof)``. ``bed``: the
+        robot's disturbance bed, the base at rest without it: its (roll, pitch, yaw), their rates
+        and accelerations ``(..., 9)``, or the first six (an env's ``s_d``; accelerations zero),
+        for each row of ``theta`` (:meth:`bed_signal` gives them; a robot without a bed refuses
+        it, naming ``bed``)."""
+        return self._native.gravity_torque(as_finite_f64("theta", theta), _bed_rows(bed))
 
-    def inverse_dynamics(self, theta: Any, thetadot: Any, thetaddot: Any) -> np.ndarray:
-        """The torques that produce ``thetaddot``: ``M thetaddot + bias`` ``(..., dof)``."""
+    def inverse_dynamics(self, theta: Any, thetadot: Any, thetaddot: Any, bed: Any = None) -> np.ndarray:
+        """The torques that produce ``thetaddot``: ``M thetaddot + bias`` ``(..., dof)``, on the
+        base at rest or at ``bed`` (see :meth:`gravity_torque`)."""
         return self._native.inverse_dynamics(
             as_finite_f64("theta", theta),
             as_finite_f64("thetadot", thetadot),
             as_finite_f64("thetaddot", thetaddot),
+            _bed_rows(bed),
         )
 
     def __repr__(self) -> str:
@@ -318,6 +327,19 @@ class RobotSim:
             f"RobotSim(robot={self.robot_name!r}, num_envs={self.num_envs}, "
             f"control_mode={self.control_mode!r}, reference={self.reference!r})"
         )
+
+
+def _bed_rows(bed: Any) -> np.ndarray | None:
+    """A bed state ``(..., 6)`` or ``(..., 9)`` as the native model reads it, ``(..., 9)``
+    (accelerations zero where only angles and rates are given)."""
+    if bed is None:
+        return None
+    b = as_finite_f64("bed", bed)
+    if b.ndim == 0 or b.shape[-1] not in (6, 9):
+        raise ShapeError(f"bed: expected shape (..., 6) or (..., 9), got {b.shape}")
+    if b.shape[-1] == 6:
+        b = np.concatenate([b, np.zeros(b.shape[:-1] + (3,))], axis=-1)
+    return b
 
 
 def make_batch(

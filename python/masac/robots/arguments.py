@@ -1,8 +1,8 @@
 """How every robot's simulator reads its arguments: robot files, model-error options, seeds and
 the envs a reset touches.
 
-The Agile Eye's own simulator (:class:`masac.robots.agile_eye.sim.AgileEyeSim`) and the generic
-episodes of any robot (:func:`masac.robots.make_batch`) take the same kinds of arguments and
+The Agile Eye's class of episodes (:class:`masac.robots.agile_eye.sim.AgileEyeSim`) and the
+generic one of any robot (:func:`masac.robots.make_batch`) take the same kinds of arguments and
 hand the Rust core the same forms of them, so they read them here, once:
 
 - :func:`robot_toml_text`: a robot given by name, path, TOML text or a dict shaped like the

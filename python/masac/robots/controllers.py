@@ -583,7 +583,7 @@ class EnvPolicy:
         """Binds the controller to ``env``'s simulator (same control mode required)."""
         if getattr(env, "robot_name", "agile_eye") == "agile_eye" and not hasattr(env.sim, "dof"):
             raise InvalidValueError(
-                "env: the Agile Eye's own simulator has its own baselines (masac.controllers, "
+                "env: the Agile Eye's env has its own baselines (masac.controllers, "
                 "masac.agents.pid); EnvPolicy drives the robots of masac.robots"
             )
         if env.control_mode != self.controller.control_mode:

@@ -11,7 +11,7 @@ model trained on another robot file is refused.
 
 ``robot`` names the robot the baselines drive (a name of :mod:`masac.robots` or a robot file;
 by default the first model's, else the Agile Eye). Every robot runs the same way, in the batch
-env of :meth:`masac.evaluation.Scenario.env`: the Agile Eye in its own simulator with its bed
+env of :meth:`masac.evaluation.Scenario.env`: the Agile Eye in its own class (:class:`~masac.robots.agile_eye.sim.AgileEyeSim`) with its bed
 and its baselines, the Delta (or any robot of :mod:`masac.robots`) in its batch with the named
 baselines of :mod:`masac.robots.controllers` (``pid-velocity``, ``pid-torque``,
 ``pd-gravity``, ``computed-torque``, as env policies) and the learners trained on it: episode

@@ -7,8 +7,8 @@ yaws the robot's base while it tracks its reference (docs/robot_and_task.md). It
 in the Rust crate ``crates/agile_eye_sim`` behind the robot interface of
 ``crates/parallel_robot``; this folder is its Python side:
 
-- :mod:`masac.robots.agile_eye.sim`: :class:`AgileEyeSim`, the Agile Eye's own batched
-  simulator with its disturbance bed, model-error presets (:data:`PERTURBATION_PRESETS`) and
+- :mod:`masac.robots.agile_eye.sim`: :class:`AgileEyeSim`, the Agile Eye's batched episodes
+  (the native ``RobotSimBatch`` every robot runs) with its disturbance bed, model-error presets (:data:`PERTURBATION_PRESETS`) and
   domain randomization, and the helpers that read its robot file (:func:`default_robot_toml`,
   :func:`load_robot`, :func:`robot_toml_text`);
 - :mod:`masac.robots.agile_eye.kinematics`: its closed-form inverse and forward kinematics,
