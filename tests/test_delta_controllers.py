@@ -76,6 +76,20 @@ def test_the_same_controllers_drive_the_agile_eye():
         _ = r.pose_rmse_mm
 
 
+def test_on_the_agile_eyes_moving_bed_the_model_based_controllers_compensate_it():
+    # The bed tilts gravity and swings the base (the generic model takes it, bed=); ignoring it
+    # leaves computed torque far behind, and on a base at rest the option changes nothing.
+    def rmse(controller, bed):
+        return run_episodes("agile_eye", controller, 2, SEED, steps=300, bed=bed).mean_rmse_sum
+
+    compensated = rmse(ComputedTorque(3600.0, 120.0, 20), True)
+    ignored = rmse(ComputedTorque(3600.0, 120.0, 20, compensate_bed=False), True)
+    assert compensated < 0.5 * ignored
+    still = rmse(ComputedTorque(3600.0, 120.0, 20), False)
+    assert still == rmse(ComputedTorque(3600.0, 120.0, 20, compensate_bed=False), False)
+    assert rmse(PDGravity(20.0, 0.22), True) < rmse(PDGravity(20.0, 0.22, compensate_bed=False), True)
+
+
 class _QuadraticReference:
     """A stand-in robot whose motor references are r(t) = c0 + c1 t + c2 t^2 (no noise)."""
 
@@ -168,6 +182,7 @@ def test_bad_arguments_are_typed_errors_naming_the_argument():
         (lambda: VelocityPID(feedforward="yes"), "feedforward"),
         (lambda: VelocityPID(integral_limit=-0.1), "integral_limit"),
         (lambda: PDGravity(clean_reference=1), "clean_reference"),
+        (lambda: ComputedTorque(compensate_bed="yes"), "compensate_bed"),
         (lambda: ComputedTorque(preview=11), "preview"),
         (lambda: ComputedTorque(preview=1), "preview"),
         (lambda: ComputedTorque(preview=True), "preview"),

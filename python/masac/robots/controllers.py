@@ -6,7 +6,10 @@ once for every robot behind the robot interface: they read only what a
 :class:`~masac.robots.RobotSim` exposes (its ``dof``, ``control_period``, drive ``limits``, the
 encoders' ``measured_theta`` and ``measured_thetadot``, the motor references of its
 ``reference_window`` and the nominal closed-form model ``mass_matrix``, ``bias``,
-``gravity_torque`` and ``inverse_dynamics``), so nothing here names a robot. Each motor is
+``gravity_torque`` and ``inverse_dynamics``, and on a robot whose disturbance bed moves its base,
+``make_batch(..., bed=True)``, the bed's ``bed_angles`` and ``bed_rates``, whose loads the
+model-based controllers cancel unless built with ``compensate_bed=False``), so nothing here
+names a robot. Each motor is
 controlled on its own reference (the inverse kinematics of the platform's reference pose, the
 task's IK noise included), as the Agile Eye's controllers (:mod:`masac.controllers`,
 :mod:`masac.agents.pid`) do.
@@ -176,10 +179,12 @@ class JointController:
 
     control_mode = "torque"
 
-    def __init__(self, clean_reference: bool = False):
-        if not isinstance(clean_reference, (bool, np.bool_)):
-            raise InvalidValueError(f"clean_reference: expected a bool, got {clean_reference!r}")
+    def __init__(self, clean_reference: bool = False, compensate_bed: bool = True):
+        for name, value in (("clean_reference", clean_reference), ("compensate_bed", compensate_bed)):
+            if not isinstance(value, (bool, np.bool_)):
+                raise InvalidValueError(f"{name}: expected a bool, got {value!r}")
         self.clean_reference = bool(clean_reference)
+        self.compensate_bed = bool(compensate_bed)
         self.robot = None
 
     def reset(self, robot, env_ids: Any = None) -> None:
@@ -199,6 +204,10 @@ class JointController:
                 )
             self.robot = robot
             self.dt = float(robot.control_period)
+            # a moving base (a robot's disturbance bed, make_batch(bed=True)) enters the model
+            self._bed_moves = self.compensate_bed and bool(getattr(robot, "bed", False))
+            self._bed_rates = np.zeros((robot.num_envs, 3))
+            self._bed_seen = np.zeros(robot.num_envs, dtype=bool)
             self._bind(robot)
             env_ids = None
         mask = np.zeros(robot.num_envs, dtype=bool)
@@ -211,6 +220,7 @@ class JointController:
             ):
                 raise InvalidValueError(f"env_ids: expected indices in [0, {mask.size}), got {env_ids!r}")
             mask[ids] = True
+        self._bed_seen[mask] = False
         self._restart(mask)
 
     def _bind(self, robot) -> None:
@@ -230,6 +240,19 @@ class JointController:
 
     def _command(self, robot) -> np.ndarray:
         raise NotImplementedError
+
+    def _bed(self, robot) -> np.ndarray | None:
+        """The state of the robot's moving bed the model compensates, ``(num_envs, 9)``: its
+        angles and rates as the robot reports them, and their accelerations estimated from the
+        change of the rates since the last command (zero at an episode's first); ``None``
+        where the base does not move (or ``compensate_bed=False``)."""
+        if not self._bed_moves:
+            return None
+        angles, rates = robot.bed_angles, robot.bed_rates
+        accel = np.where(self._bed_seen[:, None], (rates - self._bed_rates) / self.dt, 0.0)
+        self._bed_rates = rates.copy()
+        self._bed_seen[:] = True
+        return np.concatenate([angles, rates, accel], axis=1)
 
     def _next_reference(self, robot) -> np.ndarray:
         """The motor references of ``t_{k+1}`` as shown, ``(num_envs, dof)``."""
@@ -308,6 +331,8 @@ class PDGravity(JointController):
             :data:`MAX_PREVIEW`): samples on both sides of ``t_{k+1}`` make the fit's position
             lag the reference less.
         clean_reference: read the noise-free reference (an oracle; see the module).
+        compensate_bed: on a robot whose disturbance bed moves its base, hold against gravity
+            in the bed's current orientation (``False``: as if the base were at rest).
     """
 
     def __init__(
@@ -317,8 +342,9 @@ class PDGravity(JointController):
         window: int | None = None,
         clean_reference: bool = False,
         preview: int = PREVIEW,
+        compensate_bed: bool = True,
     ):
-        super().__init__(clean_reference)
+        super().__init__(clean_reference, compensate_bed)
         self.kp, self.kd, self.window = _gain("kp", kp), _gain("kd", kd), _window(window, allow_none=True)
         self.preview = _preview(preview, self.window)
         self.name = (
@@ -334,7 +360,7 @@ class PDGravity(JointController):
     def _command(self, robot):
         q, qd = robot.measured_theta, robot.measured_thetadot
         r = self._next_reference(robot) if self._fit is None else self._fit(robot, self.clean_reference)[0]
-        return self.kp * (r - q) - self.kd * qd + robot.gravity_torque(q)
+        return self.kp * (r - q) - self.kd * qd + robot.gravity_torque(q, self._bed(robot))
 
 
 class ComputedTorque(JointController):
@@ -351,6 +377,9 @@ class ComputedTorque(JointController):
             with samples on both sides of ``t_k`` the fit no longer lags the reference
             (``computed-torque-preview``: :data:`PREVIEW_CT_GAINS`).
         clean_reference: read the noise-free reference (an oracle; see the module).
+        compensate_bed: on a robot whose disturbance bed moves its base, cancel the bed's loads
+            too (its angles and rates as reported, its accelerations from the change of the
+            rates; ``False``: the model of the base at rest).
     """
 
     def __init__(
@@ -360,8 +389,9 @@ class ComputedTorque(JointController):
         window: int = 20,
         clean_reference: bool = False,
         preview: int = PREVIEW,
+        compensate_bed: bool = True,
     ):
-        super().__init__(clean_reference)
+        super().__init__(clean_reference, compensate_bed)
         self.kp, self.kd, self.window = _gain("kp", kp), _gain("kd", kd), _window(window)
         self.preview = _preview(preview, self.window)
         self.name = (
@@ -376,7 +406,7 @@ class ComputedTorque(JointController):
     def _command(self, robot):
         q, qd = robot.measured_theta, robot.measured_thetadot
         r, v, a = self._fit(robot, self.clean_reference)
-        return robot.inverse_dynamics(q, qd, a + self.kp * (r - q) + self.kd * (v - qd))
+        return robot.inverse_dynamics(q, qd, a + self.kp * (r - q) + self.kd * (v - qd), self._bed(robot))
 
 
 class VelocityPID(_Integrating):
@@ -499,6 +529,7 @@ def run_episodes(
     *,
     steps: int | None = None,
     num_threads: int = 1,
+    bed: bool = False,
 ) -> EpisodeResults:
     """Runs ``controller`` on ``episodes`` episodes of ``robot`` at once and scores them.
 
@@ -514,6 +545,8 @@ def run_episodes(
             controller's model stays nominal.
         steps: control steps per episode (default: the robot file's ``episode_steps``).
         num_threads: threads spreading the episodes (see :func:`~masac.robots.make_batch`).
+        bed: the robot's disturbance bed rocks its base (the Agile Eye's); the model-based
+            controllers compensate it unless built with ``compensate_bed=False``.
 
     Same arguments, same results, bit for bit.
     """
@@ -536,6 +569,7 @@ def run_episodes(
         seed=int(seed),
         perturb=perturb,
         num_threads=num_threads,
+        bed=bed,
     )
     n = sim.episode_steps if steps is None else steps
     controller.reset(sim)
