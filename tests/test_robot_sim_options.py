@@ -7,7 +7,7 @@ argument."""
 import numpy as np
 import pytest
 from masac import _native
-from masac.errors import InvalidValueError, NonFiniteError, NotARotationError, ShapeError
+from masac.errors import InvalidValueError, NonFiniteError, NotARotationError, ShapeError, SingularityError
 from masac.robots import available_robots, make_batch, robot_file_text
 from masac.robots.agile_eye.sim import AgileEyeSim
 
@@ -182,3 +182,18 @@ def test_the_model_on_a_moving_bed_is_the_agile_eyes_own_bed_model():
     delta = make_batch("delta", reference="home", seed=0)
     with pytest.raises(InvalidValueError, match="^bed: the delta has no disturbance bed"):
         delta.gravity_torque(np.zeros((1, 3)), np.zeros((1, 9)))
+
+
+def test_a_batched_model_or_kinematics_error_names_the_row_it_is_about():
+    # theta = (pi/2, pi/2, 0) is on a singular curve of the Agile Eye: the third row here
+    eye = make_batch("agile_eye", reference="home", seed=0)
+    h = np.pi / 2
+    theta = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [h, h, 0.0]])
+    for call in (eye.mass_matrix, eye.gravity_torque, eye.jacobian):
+        with pytest.raises(SingularityError, match=r"^theta: item 2 is singular"):
+            call(theta)
+    with pytest.raises(NotARotationError, match=r"^pose: item 1 is not a rotation matrix"):
+        eye.ik(np.stack([np.eye(3), 2 * np.eye(3)]))
+    delta = make_batch("delta", reference="home", seed=0)
+    with pytest.raises(InvalidValueError, match=r"^pose: item 1 is outside the reachable workspace"):
+        delta.ik(np.array([[0.0, 0.0, -0.9], [0.0, 0.0, 5.0]]))

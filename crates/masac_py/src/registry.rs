@@ -379,8 +379,7 @@ where
         };
         let mut out = Vec::new();
         for (i, row) in input.chunks(width).enumerate() {
-            let at =
-                |e: RobotError| -> NativeError { NativeError::Value(format!("{arg}[{i}]: {e}")) };
+            let at = |e: RobotError| row_error(e, arg, i, width);
             match question {
                 Kinematics::Ik => {
                     let pose = R::Space::from_flat(arg, row).map_err(at)?;
@@ -446,16 +445,7 @@ where
                     model.base_motion(values[9 * i..9 * (i + 1)].try_into().expect("9 values"))
                 }
             };
-            let at = |e: RobotError| -> NativeError {
-                match e {
-                    RobotError::NonFinite { arg, index } => RobotError::NonFinite {
-                        arg,
-                        index: dof * i + index,
-                    }
-                    .into(),
-                    other => other.into(),
-                }
-            };
+            let at = |e: RobotError| row_error(e, "theta", i, dof);
             match term {
                 Term::Mass => {
                     let m = self.mass_matrix(qi).map_err(at)?;
@@ -513,6 +503,42 @@ where
 
     fn clone_box(&self) -> Box<dyn DynRobot> {
         Box::new(self.clone())
+    }
+}
+
+/// The error of row `i` (of `width` values) of the array `arg` a batched call was given, as
+/// the caller reads it: an error about one item keeps its class and names `arg`'s item `i` (a
+/// non-finite value its flat index, in the array the robot named); any other error says which
+/// row it is about.
+fn row_error(e: RobotError, arg: &str, i: usize, width: usize) -> NativeError {
+    let arg = arg.to_string();
+    match e {
+        RobotError::NonFinite { arg: named, index } => RobotError::NonFinite {
+            arg: named,
+            index: width * i + index,
+        }
+        .into(),
+        RobotError::Singular { measure, .. } => RobotError::Singular {
+            arg,
+            index: i,
+            measure,
+        }
+        .into(),
+        RobotError::Unreachable { msg, .. } => {
+            RobotError::Unreachable { arg, index: i, msg }.into()
+        }
+        RobotError::NotARotation {
+            deviation,
+            tolerance,
+            ..
+        } => RobotError::NotARotation {
+            arg,
+            index: i,
+            deviation,
+            tolerance,
+        }
+        .into(),
+        other => NativeError::Value(format!("{arg}[{i}]: {other}")),
     }
 }
 
