@@ -14,12 +14,12 @@
 
 use crate::error::{check_finite, check_items, SimError, SimResult};
 use nalgebra::{Matrix3, Vector3};
-/// The axis rotations and ZYX Euler angles, shared with the task space of every robot.
-pub use parallel_robot::rotations::{euler_zyx_to_r, r_to_euler_zyx, rot_x, rot_y, rot_z};
+/// The axis rotations, ZYX Euler angles and the rotation check, shared with the task space of
+/// every robot.
+pub use parallel_robot::rotations::{
+    euler_zyx_to_r, r_to_euler_zyx, rot_x, rot_y, rot_z, rotation_deviation, ROTATION_TOLERANCE,
+};
 use std::f64::consts::PI;
-
-/// Tolerance on `|R^T R - I|` (and on `det R - 1`) for a matrix to count as a rotation.
-pub const ROTATION_TOLERANCE: f64 = 1e-6;
 
 /// Below this `|det A|` the velocity kinematics is treated as singular.
 pub const SINGULAR_DET: f64 = 1e-12;
@@ -229,12 +229,6 @@ pub fn r_to_camera_euler(r: &Matrix3<f64>) -> [f64; 3] {
     r_to_euler_zyx(&(c.transpose() * r * c))
 }
 
-/// How far `r` is from a proper rotation: `max(|R^T R - I|_max, |det R - 1|)`.
-pub fn rotation_deviation(r: &Matrix3<f64>) -> f64 {
-    let e = (r.transpose() * r - Matrix3::identity()).abs().max();
-    e.max((r.determinant() - 1.0).abs())
-}
-
 // ---------------------------------------------------------------------------------------------
 // Batched, validating entry points (flat row-major arrays).
 // ---------------------------------------------------------------------------------------------
@@ -430,22 +424,6 @@ pub fn r_to_euler_batch(rs: &[f64], frame: EulerFrame) -> SimResult<Vec<f64>> {
         });
     }
     Ok(out)
-}
-
-/// Platform orientations of a reference trajectory given as camera-frame Euler angles (flat
-/// `(T, 3)`: yaw, pitch, roll); the error names `reference`.
-pub fn reference_from_euler(euler: &[f64]) -> SimResult<Vec<Matrix3<f64>>> {
-    let n = check_vec3s("reference", euler)?;
-    Ok((0..n)
-        .map(|k| camera_euler_to_r(&[euler[3 * k], euler[3 * k + 1], euler[3 * k + 2]]))
-        .collect())
-}
-
-/// Platform orientations of a reference trajectory given as rotation matrices (flat
-/// `(T, 3, 3)`, row-major, each checked a rotation); the error names `reference`.
-pub fn reference_from_rotations(rs: &[f64]) -> SimResult<Vec<Matrix3<f64>>> {
-    let n = check_rotations("reference", rs)?;
-    Ok((0..n).map(|k| mat_at(rs, k)).collect())
 }
 
 #[cfg(test)]

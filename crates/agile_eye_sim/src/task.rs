@@ -4,8 +4,9 @@
 //! episodes run in: the drives in torque or velocity mode, the disturbance bed rocking the
 //! base ([`crate::interface::disturbance_bed`]), the random reference with its IK noise, the
 //! position limit reported at the end of a control period, model error and randomization.
-//! [`batch_config`] sets that layer up as the paper's task, the way the Python class
-//! `masac.sim.AgileEyeSim` asks for it: the bed on or off, a random reference or home.
+//! [`batch_config`] sets that layer up as the paper's task for Rust code: the bed on or off, a
+//! random reference or home (the bindings build the same configuration through their registry,
+//! as for every robot: `crates/masac_py/src/registry.rs`).
 //!
 //! # Determinism
 //! Env `i` of a batch seeded with `s` draws from `ChaCha8Rng::seed_from_u64(s)` on stream `i`

@@ -8,6 +8,15 @@
 use nalgebra::Matrix3;
 
 /// Rotation about x by `a` (rad).
+/// How far a matrix may be from a rotation ([`rotation_deviation`]) and still count as one.
+pub const ROTATION_TOLERANCE: f64 = 1e-6;
+
+/// How far `r` is from a rotation: the largest entry of `R^T R - I`, or `|det R - 1|`.
+pub fn rotation_deviation(r: &Matrix3<f64>) -> f64 {
+    let e = (r.transpose() * r - Matrix3::identity()).abs().max();
+    e.max((r.determinant() - 1.0).abs())
+}
+
 pub fn rot_x(a: f64) -> Matrix3<f64> {
     let (s, c) = a.sin_cos();
     Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)

@@ -14,16 +14,12 @@
 //! - how a task bounds the poses a reference may visit ([`TaskSpace::Bounds`]), and how random
 //!   smooth references inside those bounds are drawn ([`SmoothReference`]).
 
-use crate::rotations::{euler_zyx_to_r, r_to_euler_zyx};
+use crate::rotations::{euler_zyx_to_r, r_to_euler_zyx, rotation_deviation, ROTATION_TOLERANCE};
 use crate::signal::SmoothSignal;
 use nalgebra::{DVector, Matrix3, Rotation3, Vector3};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::fmt::Debug;
-
-/// How far a matrix may be from a rotation ([`So3`]'s poses): the largest entry of
-/// `R^T R - I` and `|det R - 1|`.
-pub const ROTATION_TOLERANCE: f64 = 1e-6;
 
 /// A set of platform poses with its geometry.
 pub trait TaskSpace: 'static + Sized {
@@ -155,10 +151,7 @@ impl TaskSpace for So3 {
     fn from_flat(arg: &str, values: &[f64]) -> crate::RobotResult<Self::Pose> {
         crate::error::check_len(arg, values, 9)?;
         let r = Matrix3::from_row_slice(values);
-        let deviation = (r.transpose() * r - Matrix3::identity())
-            .abs()
-            .max()
-            .max((r.determinant() - 1.0).abs());
+        let deviation = rotation_deviation(&r);
         if deviation > ROTATION_TOLERANCE {
             return Err(crate::RobotError::NotARotation {
                 arg: arg.to_string(),
